@@ -1,0 +1,60 @@
+"""The ``fxlab`` command line.
+
+Each sub-command lives in its own module ``fxlab/cli/<name>.py`` that defines
+``add_arguments(parser)`` and ``run(args) -> int``; :data:`COMMANDS` maps command names to modules
+and one-line help. Errors derived from :class:`fxlab.core.FxlabError` are printed as
+``fxlab: error: ...`` with exit status 2, never as a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ..core.errors import FxlabError
+
+#: command name -> (module under fxlab.cli, one-line help)
+COMMANDS = {
+    "convert-ict": ("convert_ict", "build fxlab's HDF5 model file from an ICT-FaceKit checkout"),
+    "landmarks": ("landmarks", "detect a face and its 68 landmarks in a photo"),
+    "fit-landmarks": ("fit_landmarks", "fit camera, identity and expression to 68 landmarks"),
+    "reconstruct": ("reconstruct", "dense 3D reconstruction of a face photo"),
+    "transfer": ("transfer", "put the expression of one photo onto the face in another"),
+    "bench": ("bench", "run the benchmark report (speed and accuracy tables)"),
+}
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="fxlab", description="fxlab: facial expression transfer with a 3D morphable model")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (modname, helptext) in COMMANDS.items():
+        try:
+            mod = importlib.import_module(f"{__name__}.{modname}")
+        except ModuleNotFoundError as e:
+            if e.name != f"{__name__}.{modname}":
+                raise
+            continue  # command not built yet
+        p = sub.add_parser(name, help=helptext, description=(mod.__doc__ or helptext).strip().splitlines()[0])
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 1
+    try:
+        return int(args._run(args) or 0)
+    except FxlabError as e:
+        print(f"fxlab {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,185 @@
+"""Reading and writing photos.
+
+fxlab works on images as ``float32`` arrays of shape ``(H, W, 3)``, RGB, sRGB-encoded values in
+``[0, 1]``; pixel ``(row, col)`` has its centre at image coordinates ``x = col, y = row``
+(OpenCV's convention, used by :mod:`fxlab.camera`).
+
+:func:`read_image` accepts what people actually have: 8- and 16-bit, grayscale, RGBA (alpha
+dropped, or composited over a background), palette PNGs and EXIF-rotated JPEGs.
+"""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ImageReadError, InvalidInputError
+from .io import atomic_write
+
+#: Images larger than this many pixels are refused (a decompression-bomb guard; 400 megapixels).
+MAX_PIXELS = 400_000_000
+
+
+def _srgb_float(arr):
+    if arr.dtype == np.uint8:
+        return arr.astype(np.float32) / 255.0
+    if arr.dtype == np.uint16:
+        return arr.astype(np.float32) / 65535.0
+    if arr.dtype in (np.int32, np.uint32):
+        return np.clip(arr.astype(np.float32) / 65535.0, 0, 1)
+    if np.issubdtype(arr.dtype, np.floating):
+        a = arr.astype(np.float32)
+        if np.nanmax(a) > 1.0 + 1e-6:  # float images stored as 0..255
+            a = a / 255.0
+        return np.clip(np.nan_to_num(a), 0, 1)
+    if arr.dtype == bool:
+        return arr.astype(np.float32)
+    raise ImageReadError(f"unsupported pixel type {arr.dtype}")
+
+
+def _to_rgb(a, alpha, background):
+    """(H, W[, C]) float -> (H, W, 3); alpha composited over ``background`` (None: dropped)."""
+    if a.ndim == 2:
+        a = a[..., None]
+    c = a.shape[2]
+    if c in (2, 4):
+        colour, al = a[..., :c - 1], a[..., c - 1:]
+        if background is not None:
+            colour = colour * al + np.asarray(background, np.float32).reshape(1, 1, -1)[..., :colour.shape[2]] * (1 - al)
+        alpha.append(al[..., 0])
+        a = colour
+    if a.shape[2] == 1:
+        a = np.repeat(a, 3, axis=2)
+    return np.ascontiguousarray(a[..., :3], dtype=np.float32)
+
+
+def read_image(path, *, background=None, return_alpha=False):
+    """Read a photo as RGB float32 in [0, 1] (sRGB-encoded).
+
+    Parameters
+    ----------
+    path : str or Path
+        Any format Pillow or OpenCV reads (PNG, JPEG, PPM, TIFF, BMP, WebP ...).
+    background : None or sequence of 3 floats
+        For images with an alpha channel: ``None`` (default) drops alpha; otherwise the colour
+        (RGB in [0, 1]) the image is composited over.
+    return_alpha : bool
+        Also return the alpha channel (``None`` when the file has none).
+
+    Returns
+    -------
+    image : ndarray, shape (H, W, 3), float32
+        Grayscale is repeated into three channels; 16-bit data keeps its precision; EXIF
+        orientation is applied.
+    alpha : ndarray (H, W) float32 or None
+        Only with ``return_alpha=True``.
+
+    Raises
+    ------
+    ImageReadError
+        The file is missing, not an image, truncated, empty or larger than :data:`MAX_PIXELS`.
+    """
+    from PIL import Image, ImageOps, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.exists():
+        raise ImageReadError(f"image file not found: {path}")
+    if path.is_dir():
+        raise ImageReadError(f"{path} is a folder, not an image file")
+    Image.MAX_IMAGE_PIXELS = MAX_PIXELS
+    arr = None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                w, h = im.size
+                if w * h > MAX_PIXELS:
+                    raise ImageReadError(f"{path} has {w}x{h} pixels, more than fxlab reads "
+                                         f"({MAX_PIXELS / 1e6:.0f} MP); downscale it first")
+                im = ImageOps.exif_transpose(im)
+                mode = im.mode
+                if mode == "P":
+                    im = im.convert("RGBA" if "transparency" in im.info else "RGB")
+                elif mode in ("CMYK", "YCbCr", "LAB", "HSV"):
+                    im = im.convert("RGB")
+                elif mode == "1":
+                    im = im.convert("L")
+                elif mode == "PA":
+                    im = im.convert("RGBA")
+                if im.mode in ("I;16", "I;16B", "I;16L", "I;16N"):
+                    arr = np.asarray(im).astype(np.uint16)
+                elif im.mode == "I":
+                    a = np.asarray(im)
+                    arr = a.astype(np.uint16) if a.max() > 255 else a.astype(np.uint8)
+                else:
+                    arr = np.asarray(im)
+                fmt = im.format if hasattr(im, "format") else None
+    except ImageReadError:
+        raise
+    except (UnidentifiedImageError, Image.DecompressionBombError, Image.DecompressionBombWarning) as e:
+        raise ImageReadError(f"cannot read {path} as an image ({e}); is it a PNG/JPEG file?") from None
+    except (OSError, SyntaxError, ValueError) as e:
+        raise ImageReadError(f"cannot read image {path}: {e} (truncated or corrupt file?)") from None
+    # Pillow reduces 16-bit RGB(A) PNG/TIFF to 8 bits: take those from OpenCV at full depth.
+    if path.suffix.lower() in (".png", ".tif", ".tiff") and arr.dtype == np.uint8 and arr.ndim == 3:
+        import cv2
+        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if raw is not None and raw.dtype == np.uint16 and raw.ndim == 3 and raw.shape[:2] == arr.shape[:2]:
+            arr = raw[..., [2, 1, 0, 3][:raw.shape[2]]] if raw.shape[2] == 4 else raw[..., ::-1]
+    if arr.size == 0 or arr.shape[0] < 2 or arr.shape[1] < 2:
+        raise ImageReadError(f"image {path} is empty ({arr.shape})")
+    alpha = []
+    rgb = _to_rgb(_srgb_float(arr), alpha, background)
+    if return_alpha:
+        return rgb, (alpha[0] if alpha else None)
+    return rgb
+
+
+def as_rgb_float(image):
+    """Normalise an in-memory image (any of the layouts :func:`read_image` accepts) to (H, W, 3) float32 [0, 1]."""
+    a = np.asarray(image)
+    if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] not in (1, 2, 3, 4)):
+        raise InvalidInputError(f"expected an image of shape (H, W), (H, W, 3) or (H, W, 4), got {a.shape}")
+    return _to_rgb(_srgb_float(a), [], None)
+
+
+def to_uint8(image):
+    """(H, W[, C]) float in [0, 1] -> uint8 with rounding."""
+    a = np.asarray(image)
+    if a.dtype == np.uint8:
+        return a
+    return (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def write_image(path, image):
+    """Write an RGB (or gray) float [0, 1] or uint8 image atomically; the suffix picks the format.
+
+    A 16-bit PNG is written when ``image`` is uint16.
+    """
+    import cv2
+
+    path = Path(path)
+    a = np.asarray(image)
+    if a.dtype != np.uint16:
+        a = to_uint8(a)
+    if a.ndim == 3 and a.shape[2] >= 3:
+        a = a[..., [2, 1, 0] + ([3] if a.shape[2] == 4 else [])]
+    ext = path.suffix.lower() or ".png"
+    ok, buf = cv2.imencode(ext, a)
+    if not ok:
+        raise ImageReadError(f"cannot encode an image as {ext} for {path}")
+    with atomic_write(path, "wb") as f:
+        f.write(buf.tobytes())
+
+
+def srgb_to_linear(c):
+    """sRGB-encoded values in [0, 1] -> linear RGB (IEC 61966-2-1)."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c):
+    """Linear RGB -> sRGB-encoded values (inputs clipped to [0, 1])."""
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
