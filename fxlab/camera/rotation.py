@@ -1,0 +1,117 @@
+"""Rotations: axis-angle (Rodrigues) vectors, their exact derivative, and head-pose angles.
+
+All angles inside rotation vectors are in radians; the yaw/pitch/roll helpers take and return
+degrees.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def skew(v):
+    """The (3, 3) cross-product matrix ``[v]_x`` with ``skew(v) @ w == np.cross(v, w)``."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def rodrigues(rvec):
+    """Rotation matrix (3, 3) of an axis-angle vector ``rvec`` (3,), angle = ``|rvec|`` in radians.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> R = rodrigues([0, np.pi / 2, 0])
+    >>> np.round(R @ [0, 0, 1], 6)
+    array([1., 0., 0.])
+    """
+    v = np.asarray(rvec, dtype=np.float64).reshape(3)
+    th = np.linalg.norm(v)
+    K = skew(v)
+    if th < 1e-8:  # second-order series keeps it smooth at 0
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th ** 2) * (K @ K)
+
+
+def rodrigues_jacobian(rvec):
+    """Exact derivatives of :func:`rodrigues`: array (3, 3, 3) with ``[i] = dR / d rvec_i``.
+
+    Uses Gallego & Yezzi (2015), "A compact formula for the derivative of a 3-D rotation in
+    exponential coordinates": ``dR/dv_i = (v_i [v]_x + [v x (I - R) e_i]_x) R / |v|^2``, with the
+    limit ``[e_i]_x`` at ``v = 0``.
+    """
+    v = np.asarray(rvec, dtype=np.float64).reshape(3)
+    th2 = v @ v
+    if th2 < 1e-16:
+        return np.stack([skew(e) for e in np.eye(3)])
+    R = rodrigues(v)
+    I_R = np.eye(3) - R
+    out = np.empty((3, 3, 3))
+    for i in range(3):
+        out[i] = (v[i] * skew(v) + skew(np.cross(v, I_R[:, i]))) @ R / th2
+    return out
+
+
+def rotation_to_rvec(R):
+    """Axis-angle vector (3,) of a rotation matrix (3, 3) (inverse of :func:`rodrigues`)."""
+    R = np.asarray(R, dtype=np.float64)
+    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    th = np.arccos(c)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-6:
+        return 0.5 * w
+    if np.pi - th < 1e-4:  # near pi the antisymmetric part vanishes: use the symmetric one
+        B = (R + np.eye(3)) / 2.0
+        axis = np.sqrt(np.clip(np.diag(B), 0, None))
+        k = int(np.argmax(axis))
+        axis = B[:, k] / max(np.sqrt(B[k, k]), 1e-12)
+        axis /= np.linalg.norm(axis)
+        if w @ axis < 0:
+            axis = -axis
+        return axis * th
+    return w * (th / (2.0 * np.sin(th)))
+
+
+def _rx(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _ry(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _rz(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def euler_to_matrix(yaw=0.0, pitch=0.0, roll=0.0):
+    """Head rotation ``Ry(yaw) @ Rx(pitch) @ Rz(roll)`` (3, 3) in the model frame; angles in degrees.
+
+    Model frame: x to the subject's left, y up, z towards the viewer. Positive yaw turns the nose
+    towards the subject's left (image right for a frontal camera), positive pitch tilts the nose
+    down, positive roll turns the top of the head towards the subject's right (image left).
+    """
+    y, p, r = np.radians([yaw, pitch, roll])
+    return _ry(y) @ _rx(p) @ _rz(r)
+
+
+def euler_to_rvec(yaw=0.0, pitch=0.0, roll=0.0):
+    """Axis-angle vector (3,) of :func:`euler_to_matrix` (angles in degrees)."""
+    return rotation_to_rvec(euler_to_matrix(yaw, pitch, roll))
+
+
+def matrix_to_euler(R):
+    """(yaw, pitch, roll) in degrees of a head rotation ``R = Ry(yaw) Rx(pitch) Rz(roll)``."""
+    R = np.asarray(R, dtype=np.float64)
+    pitch = np.arcsin(np.clip(-R[1, 2], -1.0, 1.0))
+    yaw = np.arctan2(R[0, 2], R[2, 2])
+    roll = np.arctan2(R[1, 0], R[1, 1])
+    return tuple(float(a) for a in np.degrees([yaw, pitch, roll]))
+
+
+def rotation_angle_between(R1, R2):
+    """Angle in degrees of the rotation ``R1^T R2`` (the geodesic distance between rotations)."""
+    R = np.asarray(R1).T @ np.asarray(R2)
+    return float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))

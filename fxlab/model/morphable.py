@@ -1,0 +1,299 @@
+"""The linear morphable face model: geometry = mean + E_id alpha + E_exp beta.
+
+All geometry is in **millimetres** in the model frame (x to the subject's left, y up, z towards the
+viewer); loaders convert from the file's unit. Bases are stored as ``(3 N, K)`` float32 matrices
+whose row ``3 i + c`` is coordinate ``c`` of vertex ``i`` and whose columns are pre-scaled by the
+mode's standard deviation, so that identity (and PCA expression / albedo) coefficients have the
+prior N(0, 1). Blendshape expression models keep their weights in [0, 1].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Optional
+
+import numpy as np
+
+from ..core.errors import InvalidInputError
+
+
+def _coeffs(x, n, what):
+    if x is None:
+        return np.zeros(n)
+    a = np.asarray(x, dtype=np.float64).reshape(-1)
+    if a.shape[0] > n:
+        raise InvalidInputError(f"{what} has {a.shape[0]} coefficients, the model has {n}")
+    if not np.all(np.isfinite(a)):
+        raise InvalidInputError(f"{what} coefficients must be finite")
+    if a.shape[0] < n:  # fewer coefficients than modes: the rest are zero (leading modes)
+        a = np.concatenate([a, np.zeros(n - a.shape[0])])
+    return a
+
+
+def vertex_normals(vertices, triangles):
+    """Area-weighted unit vertex normals (N, 3) of a triangle mesh (outward for CCW triangles).
+
+    Parameters
+    ----------
+    vertices : (N, 3) float, any unit.
+    triangles : (T, 3) int.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    tri = np.asarray(triangles)
+    fn = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, tri[:, k], fn)
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.where(ln > 0, ln, 1.0)
+
+
+@dataclass
+class MorphableModel:
+    """A linear 3D morphable face model.
+
+    Attributes
+    ----------
+    mean : (N, 3) float32, mm.
+    identity_basis : (3N, K) float32, mm per unit coefficient (prior N(0, 1)).
+    expression_basis : (3N, M) float32, mm per unit coefficient.
+    expression_kind : ``"blendshape"`` (weights in [0, 1]) or ``"pca"`` (prior N(0, 1)).
+    expression_names : list of M str.
+    triangles : (T, 3) int32, counter-clockwise seen from outside.
+    landmark_ids : (68,) int64 vertex ids of the iBUG 68 points, or None.
+    contour_ids : dict ``{"left": ids, "right": ids}`` jaw-contour candidate vertices (ordered
+        from the top of the jaw to the chin), possibly empty.
+    vertex_regions : dict name -> vertex ids; triangle_regions : dict name -> triangle ids.
+    uv : (U, 2) float32 texture coordinates or None; triangle_uv : (T, 3) int32 or None.
+    triangle_material : (T,) int16 or None, indices into ``material_names``.
+    albedo_mean : (N, 3) float32 linear RGB or None; albedo_basis : (3N, L) float32 or None;
+    albedo_kind : ``"pca"`` (the model's own), ``"generic"`` (see :mod:`fxlab.model.albedo`) or None.
+    name, source : str; meta : dict of extra information (e.g. ``overlay_regions``).
+    """
+
+    mean: np.ndarray
+    identity_basis: np.ndarray
+    expression_basis: np.ndarray
+    triangles: np.ndarray
+    expression_kind: str = "blendshape"
+    expression_names: list = field(default_factory=list)
+    landmark_ids: Optional[np.ndarray] = None
+    contour_ids: dict = field(default_factory=dict)
+    vertex_regions: dict = field(default_factory=dict)
+    triangle_regions: dict = field(default_factory=dict)
+    uv: Optional[np.ndarray] = None
+    triangle_uv: Optional[np.ndarray] = None
+    triangle_material: Optional[np.ndarray] = None
+    material_names: list = field(default_factory=list)
+    albedo_mean: Optional[np.ndarray] = None
+    albedo_basis: Optional[np.ndarray] = None
+    albedo_kind: Optional[str] = None
+    name: str = "model"
+    source: str = ""
+    meta: dict = field(default_factory=dict)
+    units: str = "mm"
+
+    def __post_init__(self):
+        n = self.mean.shape[0]
+        for nm in ("identity_basis", "expression_basis"):
+            b = getattr(self, nm)
+            if b.ndim != 2 or b.shape[0] != 3 * n:
+                raise InvalidInputError(f"{nm} must have shape (3N, K) = ({3 * n}, K), got {b.shape}")
+        if self.expression_kind not in ("blendshape", "pca"):
+            raise InvalidInputError(f"expression_kind must be 'blendshape' or 'pca', got {self.expression_kind!r}")
+        if not self.expression_names:
+            self.expression_names = [f"exp{k:03d}" for k in range(self.n_expression)]
+        self._lmk_cache = None
+
+    # -- sizes --------------------------------------------------------------------------------
+    @property
+    def n_vertices(self):
+        return self.mean.shape[0]
+
+    @property
+    def n_identity(self):
+        return self.identity_basis.shape[1]
+
+    @property
+    def n_expression(self):
+        return self.expression_basis.shape[1]
+
+    @property
+    def n_albedo(self):
+        return 0 if self.albedo_basis is None else self.albedo_basis.shape[1]
+
+    @property
+    def n_triangles(self):
+        return self.triangles.shape[0]
+
+    def __repr__(self):
+        return (f"MorphableModel({self.name!r}: {self.n_vertices} vertices, {self.n_triangles} triangles, "
+                f"{self.n_identity} identity modes, {self.n_expression} {self.expression_kind} expressions, "
+                f"albedo={self.albedo_kind}, units={self.units})")
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def check_coefficients(self, alpha=None, beta=None):
+        """Validated full-length coefficient vectors ``(alpha (K,), beta (M,))`` (zeros where None)."""
+        return (_coeffs(alpha, self.n_identity, "identity (alpha)"),
+                _coeffs(beta, self.n_expression, "expression (beta)"))
+
+    def geometry(self, alpha=None, beta=None):
+        """Vertices (N, 3) in mm: ``mean + E_id alpha + E_exp beta``.
+
+        Examples
+        --------
+        >>> import fxlab
+        >>> m = fxlab.load_model()                     # doctest: +SKIP
+        >>> m.geometry(beta=m.expression_vector(jawOpen=1.0)).shape   # doctest: +SKIP
+        (26719, 3)
+        """
+        a, b = self.check_coefficients(alpha, beta)
+        d = self.identity_basis @ a.astype(np.float32) + self.expression_basis @ b.astype(np.float32)
+        return self.mean.astype(np.float64) + d.reshape(-1, 3)
+
+    def identity_geometry(self, alpha=None):
+        """Neutral-expression vertices (N, 3) mm of identity ``alpha``."""
+        return self.geometry(alpha, None)
+
+    def expression_displacement(self, beta):
+        """The expression part ``E_exp beta`` as (N, 3) mm (what a transfer carries over)."""
+        _, b = self.check_coefficients(None, beta)
+        return (self.expression_basis @ b.astype(np.float32)).reshape(-1, 3).astype(np.float64)
+
+    def subset(self, vertex_ids):
+        """Rows of the model at some vertices: ``(mean (k, 3), E_id (k, 3, K), E_exp (k, 3, M))``, float64."""
+        ids = np.asarray(vertex_ids, dtype=np.int64)
+        rows = (3 * ids[:, None] + np.arange(3)).reshape(-1)
+        return (self.mean[ids].astype(np.float64),
+                self.identity_basis[rows].astype(np.float64).reshape(len(ids), 3, -1),
+                self.expression_basis[rows].astype(np.float64).reshape(len(ids), 3, -1))
+
+    def subset_geometry(self, vertex_ids, alpha=None, beta=None):
+        """Vertices (k, 3) mm at ``vertex_ids`` only, without forming the full mesh."""
+        a, b = self.check_coefficients(alpha, beta)
+        mu, Ei, Ee = self.subset(vertex_ids)
+        return mu + Ei @ a + Ee @ b
+
+    def landmark_basis(self):
+        """Cached ``(mean (68, 3), E_id (68, 3, K), E_exp (68, 3, M))`` at the landmark vertices."""
+        if self.landmark_ids is None:
+            raise InvalidInputError(f"model {self.name!r} has no 68-landmark vertex ids; give them to the "
+                                    "loader (landmarks=...) to fit landmarks")
+        if self._lmk_cache is None:
+            self._lmk_cache = self.subset(self.landmark_ids)
+        return self._lmk_cache
+
+    def landmark_geometry(self, alpha=None, beta=None):
+        """The 68 landmark vertices (68, 3) in mm, computed from the 68 rows only."""
+        a, b = self.check_coefficients(alpha, beta)
+        mu, Ei, Ee = self.landmark_basis()
+        return mu + Ei @ a + Ee @ b
+
+    def vertex_normals(self, vertices=None):
+        """Unit vertex normals (N, 3) of ``vertices`` (default: the mean) with this model's triangles."""
+        return vertex_normals(self.mean if vertices is None else vertices, self.triangles)
+
+    def expression_vector(self, **weights):
+        """A beta vector (M,) from named weights, e.g. ``expression_vector(jawOpen=0.8, mouthSmile_L=0.5)``."""
+        b = np.zeros(self.n_expression)
+        index = {n: i for i, n in enumerate(self.expression_names)}
+        for k, w in weights.items():
+            if k not in index:
+                raise InvalidInputError(f"unknown expression {k!r}; the model has: {', '.join(self.expression_names)}")
+            b[index[k]] = w
+        return b
+
+    # -- colour -------------------------------------------------------------------------------
+    def albedo(self, gamma=None):
+        """Per-vertex linear-RGB albedo (N, 3): ``albedo_mean + E_alb gamma`` (clipped to [0, 1])."""
+        if self.albedo_mean is None:
+            raise InvalidInputError(f"model {self.name!r} has no albedo model; use "
+                                    "fxlab.model.with_generic_albedo(model)")
+        g = _coeffs(gamma, self.n_albedo, "albedo (gamma)")
+        a = self.albedo_mean.astype(np.float64)
+        if self.n_albedo:
+            a = a + (self.albedo_basis @ g.astype(np.float32)).reshape(-1, 3)
+        return np.clip(a, 0.0, 1.0)
+
+    # -- regions ------------------------------------------------------------------------------
+    def region_vertices(self, *names):
+        """Sorted unique vertex ids of the union of named regions."""
+        missing = [n for n in names if n not in self.vertex_regions]
+        if missing:
+            raise InvalidInputError(f"unknown region(s) {missing}; the model has: {sorted(self.vertex_regions)}")
+        return np.unique(np.concatenate([self.vertex_regions[n] for n in names]))
+
+    def region_triangles(self, *names):
+        """Sorted unique triangle ids of the union of named regions."""
+        missing = [n for n in names if n not in self.triangle_regions]
+        if missing:
+            raise InvalidInputError(f"unknown region(s) {missing}; the model has: {sorted(self.triangle_regions)}")
+        return np.unique(np.concatenate([self.triangle_regions[n] for n in names]))
+
+    def vertex_mask(self, *names):
+        """(N,) bool mask of the named regions' vertices."""
+        m = np.zeros(self.n_vertices, bool)
+        m[self.region_vertices(*names)] = True
+        return m
+
+    def crop(self, *regions, vertex_ids=None):
+        """A new model restricted to some regions (or explicit vertex ids), consistently re-indexed.
+
+        Triangles are kept when all three corners are kept; landmark and contour ids are re-indexed
+        (a landmark outside the crop raises, since the sparse fit needs all 68); regions are
+        intersected; bases, albedo and UVs follow.
+
+        Examples
+        --------
+        >>> face = model.crop("face")                  # doctest: +SKIP
+        """
+        if vertex_ids is None:
+            if not regions:
+                raise InvalidInputError("crop() needs region names or vertex_ids")
+            keep = self.region_vertices(*regions)
+        else:
+            keep = np.unique(np.asarray(vertex_ids, dtype=np.int64))
+        new_index = -np.ones(self.n_vertices, np.int64)
+        new_index[keep] = np.arange(len(keep))
+        tri_keep = np.all(new_index[self.triangles] >= 0, axis=1)
+        tri_ids = np.nonzero(tri_keep)[0]
+        tri_new = -np.ones(self.n_triangles, np.int64)
+        tri_new[tri_ids] = np.arange(len(tri_ids))
+        rows = (3 * keep[:, None] + np.arange(3)).reshape(-1)
+        lmk = None
+        if self.landmark_ids is not None:
+            lmk = new_index[self.landmark_ids]
+            if np.any(lmk < 0):
+                raise InvalidInputError(f"crop {regions or 'vertex_ids'} drops landmark(s) "
+                                        f"{np.nonzero(lmk < 0)[0].tolist()}; include their vertices")
+        def _remap(d, index):
+            out = {}
+            for k, ids in d.items():
+                r = index[np.asarray(ids, np.int64)]
+                r = r[r >= 0]
+                if len(r):
+                    out[k] = r
+            return out
+        contour = {k: new_index[np.asarray(v, np.int64)] for k, v in self.contour_ids.items()}
+        contour = {k: v[v >= 0] for k, v in contour.items()}
+        m = MorphableModel(
+            mean=np.ascontiguousarray(self.mean[keep]),
+            identity_basis=np.ascontiguousarray(self.identity_basis[rows]),
+            expression_basis=np.ascontiguousarray(self.expression_basis[rows]),
+            triangles=new_index[self.triangles[tri_ids]].astype(np.int32),
+            expression_kind=self.expression_kind, expression_names=list(self.expression_names),
+            landmark_ids=lmk, contour_ids=contour,
+            vertex_regions=_remap(self.vertex_regions, new_index),
+            triangle_regions=_remap(self.triangle_regions, tri_new),
+            uv=self.uv, triangle_uv=None if self.triangle_uv is None else self.triangle_uv[tri_ids],
+            triangle_material=None if self.triangle_material is None else self.triangle_material[tri_ids],
+            material_names=list(self.material_names),
+            albedo_mean=None if self.albedo_mean is None else np.ascontiguousarray(self.albedo_mean[keep]),
+            albedo_basis=None if self.albedo_basis is None else np.ascontiguousarray(self.albedo_basis[rows]),
+            albedo_kind=self.albedo_kind, name=f"{self.name}[{'+'.join(regions) or 'subset'}]",
+            source=self.source, meta=dict(self.meta, crop_vertex_ids=keep, parent_vertices=self.n_vertices),
+            units=self.units)
+        return m
+
+    def copy_with(self, **changes):
+        """A shallow copy with some attributes replaced (arrays are shared, not copied)."""
+        return replace(self, **changes)
