@@ -1,0 +1,45 @@
+"""Rendering: CPU rasteriser (numba), OpenGL backend, image sampling (and SH shading, Mitsuba set-up).
+
+The public names below are loaded lazily, on first use, so ``import fxlab.render`` (or of one of its
+sub-modules) stays cheap and does not pull in numba or moderngl.
+
+- :func:`rasterize` -> :class:`Raster` (per-pixel triangle id, perspective-correct barycentrics,
+  depth), backends ``"numba"`` (default), ``"opengl"``, ``"python"``
+- :func:`vertex_visibility`: front-facing, in-image and unoccluded vertices
+- :func:`render_attributes`: per-vertex values (colours...) to an image
+- :func:`warmup`: compile the numba kernels ahead of timed work
+- :func:`sample_bilinear`, :func:`image_gradients`: image sampling with the pixel-centre convention
+- :class:`RenderBackendError`: a backend (OpenGL/EGL) is not available
+"""
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "Raster": "raster",
+    "rasterize": "raster",
+    "rasterize_reference": "raster",
+    "render_attributes": "raster",
+    "vertex_visibility": "raster",
+    "warmup": "raster",
+    "MAX_INCIDENCE_DEG": "raster",
+    "RenderBackendError": "raster_gl",
+    "gl_available": "raster_gl",
+    "sample_bilinear": "sampling",
+    "image_gradients": "sampling",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'fxlab.render' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
