@@ -52,23 +52,29 @@ def rodrigues_jacobian(rvec):
 
 
 def rotation_to_rvec(R):
-    """Axis-angle vector (3,) of a rotation matrix (3, 3) (inverse of :func:`rodrigues`)."""
+    """Axis-angle vector (3,) of a rotation matrix (3, 3) (inverse of :func:`rodrigues`).
+
+    The angle comes from ``atan2(|w| / 2, (tr R - 1) / 2)`` (accurate at every angle); beyond
+    pi/2 the axis comes from the symmetric part ``(R + R^T) / 2 = cos th I + (1 - cos th) a a^T``,
+    which stays well conditioned up to and at pi (where ``+a`` and ``-a`` are the same rotation).
+    """
     R = np.asarray(R, dtype=np.float64)
-    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    th = np.arccos(c)
     w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = 0.5 * np.linalg.norm(w)          # sin th
+    c = 0.5 * (np.trace(R) - 1.0)        # cos th
+    th = np.arctan2(s, c)
     if th < 1e-6:
-        return 0.5 * w
-    if np.pi - th < 1e-4:  # near pi the antisymmetric part vanishes: use the symmetric one
-        B = (R + np.eye(3)) / 2.0
-        axis = np.sqrt(np.clip(np.diag(B), 0, None))
-        k = int(np.argmax(axis))
-        axis = B[:, k] / max(np.sqrt(B[k, k]), 1e-12)
-        axis /= np.linalg.norm(axis)
-        if w @ axis < 0:
-            axis = -axis
-        return axis * th
-    return w * (th / (2.0 * np.sin(th)))
+        return 0.5 * w                   # sin th ~ th: error O(th^3)
+    if th < np.pi / 2:
+        return w * (th / (2.0 * s))
+    S = 0.5 * (R + R.T)
+    A = (S - c * np.eye(3)) / (1.0 - c)  # a a^T
+    k = int(np.argmax(np.diag(A)))
+    axis = A[:, k] / np.sqrt(max(A[k, k], 1e-300))
+    axis /= np.linalg.norm(axis)
+    if w @ axis < 0:
+        axis = -axis
+    return axis * th
 
 
 def _rx(a):
