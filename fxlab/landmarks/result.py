@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import FxlabError, LandmarkFileError
-from ..core.io import atomic_write, read_json, write_json
+from ..core.io import atomic_write, read_json
 from .scheme import N_POINTS, default_point_weights
 
 #: version tag written into landmark JSON files
@@ -136,7 +136,8 @@ class LandmarkResult:
         if path.suffix.lower() == ".pts":
             write_pts(path, self.points)
         else:
-            write_json(path, self.to_dict())
+            with atomic_write(path, "w") as f:
+                f.write(_dumps(self.to_dict()))
         return path
 
     @classmethod
@@ -148,6 +149,28 @@ class LandmarkResult:
         """A deep copy (arrays copied)."""
         return dataclasses.replace(self, **{f.name: (getattr(self, f.name).copy() if isinstance(getattr(self, f.name), np.ndarray) else getattr(self, f.name))
                                             for f in dataclasses.fields(self)})
+
+
+def _plain(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _dumps(d):
+    """JSON text with one point (or box) per line: readable and diff-friendly."""
+    import json
+    parts = []
+    for k, v in d.items():
+        v = _plain(v)
+        if isinstance(v, list) and v and isinstance(v[0], (list, tuple)):
+            rows = ",\n".join("  " + json.dumps([_plain(x) for x in row]) for row in v)
+            parts.append(f" {json.dumps(k)}: [\n{rows}\n ]")
+        else:
+            parts.append(f" {json.dumps(k)}: {json.dumps(v)}")
+    return "{\n" + ",\n".join(parts) + "\n}\n"
 
 
 def read_pts(path):
