@@ -1,0 +1,50 @@
+"""The benchmark: speed per stage (the seed's Table 1) and accuracy on synthetic faces.
+
+- :mod:`fxlab.bench.speed`: time every stage of one transfer on a real photo pair, several runs.
+- :mod:`fxlab.bench.accuracy`: :func:`~fxlab.bench.accuracy.evaluate_sample`, a pure function
+  ``(sample path, settings) -> dict of metrics`` for one synthetic face with ground truth.
+- :mod:`fxlab.bench.parallel`: :func:`~fxlab.bench.parallel.map_samples` maps such a function over
+  a data set with a process pool or a Dask cluster, without changing it.
+- :mod:`fxlab.bench.report`: the tables (Markdown, CSV, text) and plots (PNG).
+
+The ``fxlab bench`` command (:mod:`fxlab.cli.bench`) puts them together. Names are loaded lazily
+so that ``import fxlab.bench`` stays cheap.
+"""
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "map_samples": "parallel",
+    "default_jobs": "parallel",
+    "call_safely": "parallel",
+    "SCHEDULERS": "parallel",
+    "STAGES": "report",
+    "METRICS": "report",
+    "SEED_TABLE1": "report",
+    "speed_table": "report",
+    "accuracy_table": "report",
+    "to_markdown": "report",
+    "to_text": "report",
+    "write_report": "report",
+    "time_pipeline": "speed",
+    "benchmark_speed": "speed",
+    "evaluate_sample": "accuracy",
+    "evaluate_set": "accuracy",
+    "list_samples": "accuracy",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'fxlab.bench' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
