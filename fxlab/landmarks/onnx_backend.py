@@ -134,7 +134,7 @@ class OnnxLandmarkModel:
         if a > 1.25 or b > 1.25:
             # Anti-alias: blur a window around the region (not the whole photo) before sampling.
             sx, sy = 0.5 * math.sqrt(max(a * a - 1, 0)), 0.5 * math.sqrt(max(b * b - 1, 0))
-            mx, my = int(3 * sx + 3), int(3 * sy + 3)
+            mx, my = int(4 * sx + 3), int(4 * sy + 3)  # OpenCV float kernels reach 4 sigma
             H, W = img.shape[:2]
             c0, r0 = max(0, int(math.floor(X0)) - mx), max(0, int(math.floor(Y0)) - my)
             c1, r1 = min(W, int(math.ceil(X0 + rw)) + mx + 1), min(H, int(math.ceil(Y0 + rh)) + my + 1)
