@@ -5,9 +5,11 @@ Same interface and result as the numba z-buffer (:func:`fxlab.render.raster.rast
 all triangles into two render targets:
 
 * an ``R32I`` target with ``gl_PrimitiveIDIn + 1`` (0 = empty; shifted to -1 on read-back),
-* an ``RGBA32F`` target with the perspective-correct barycentrics (a geometry shader gives the
-  three corners the varyings (1,0,0), (0,1,0), (0,0,1); "smooth" interpolation is perspective
-  correct) and camera ``z`` in the alpha channel (``inf`` where empty),
+* an ``RGBA32F`` target with the perspective-correct barycentrics and camera ``z`` in the alpha
+  channel (``inf`` where empty). The fragment shader computes them by intersecting the pixel
+  centre's ray with the triangle in double precision (the geometry shader hands it the triangle's
+  three camera-frame corners as flat varyings) rather than by interpolating varyings, whose
+  float32 plane equations are off by up to ~4e-3 on pixel-sized triangles in llvmpipe,
 
 with a depth buffer for the z-test. The geometry shader also does the back-face test in camera
 coordinates, ``dot(cross(V1 - V0, V2 - V0), V0) < 0`` (the same rule as the CPU backend), and
@@ -43,7 +45,7 @@ class RenderBackendError(FxlabError, RuntimeError):
 
 
 _VERTEX = """
-#version 330 core
+#version 400 core
 in vec3 in_pos;
 uniform mat4 proj;
 out vec3 v_cam;
@@ -53,22 +55,26 @@ void main() {
 }
 """
 
+# The geometry shader culls back faces and hands the fragment shader the whole (unclipped)
+# triangle in camera coordinates, so it can intersect each pixel's ray with it exactly.
 _GEOMETRY = """
-#version 330 core
+#version 400 core
 layout(triangles) in;
 layout(triangle_strip, max_vertices = 3) out;
 in vec3 v_cam[];
 uniform bool cull;
-out vec3 g_bary;
-out float g_z;
+flat out vec3 g_p0;
+flat out vec3 g_p1;
+flat out vec3 g_p2;
 flat out int g_id;
 void main() {
     vec3 p0 = v_cam[0];
     if (cull && !(dot(cross(v_cam[1] - p0, v_cam[2] - p0), p0) < 0.0)) return;
     for (int k = 0; k < 3; ++k) {
         gl_Position = gl_in[k].gl_Position;
-        g_bary = vec3(k == 0, k == 1, k == 2);
-        g_z = v_cam[k].z;
+        g_p0 = v_cam[0];
+        g_p1 = v_cam[1];
+        g_p2 = v_cam[2];
         g_id = gl_PrimitiveIDIn + 1;
         EmitVertex();
     }
@@ -76,16 +82,34 @@ void main() {
 }
 """
 
+# Barycentrics and depth by intersecting the pixel centre's ray (x - cx) / f, (y - cy) / f, 1)
+# with the triangle's plane in double precision (Moeller-Trumbore): the perspective-correct
+# barycentrics by construction, exact to ~1e-12 whatever the triangle's size or clipping,
+# unlike interpolated varyings (float32 plane equations, ~1e-3 on pixel-sized triangles).
 _FRAGMENT = """
-#version 330 core
-in vec3 g_bary;
-in float g_z;
+#version 400 core
+flat in vec3 g_p0;
+flat in vec3 g_p1;
+flat in vec3 g_p2;
 flat in int g_id;
+uniform dvec3 cam;   // (f, cx, cy)
 layout(location = 0) out int out_id;
 layout(location = 1) out vec4 out_bz;
 void main() {
+    dvec3 p0 = dvec3(g_p0);
+    dvec3 e1 = dvec3(g_p1) - p0;
+    dvec3 e2 = dvec3(g_p2) - p0;
+    dvec3 r = dvec3((double(gl_FragCoord.x) - 0.5 - cam.y) / cam.x,
+                    (double(gl_FragCoord.y) - 0.5 - cam.z) / cam.x, 1.0);
+    dvec3 pv = cross(r, e2);
+    double inv_det = 1.0 / dot(e1, pv);
+    dvec3 tv = -p0;
+    double b1 = dot(tv, pv) * inv_det;
+    dvec3 qv = cross(tv, e1);
+    double b2 = dot(r, qv) * inv_det;
+    double z = dot(e2, qv) * inv_det;
     out_id = g_id;
-    out_bz = vec4(g_bary, g_z);
+    out_bz = vec4(float(1.0 - b1 - b2), float(b1), float(b2), float(z));
 }
 """
 
@@ -105,10 +129,10 @@ def _context():
             "pip install 'fxlab[gl]' (or pip install moderngl), or use backend='numba'."
         ) from exc
     try:
-        ctx = moderngl.create_standalone_context(backend="egl", require=330)
+        ctx = moderngl.create_standalone_context(backend="egl", require=400)
     except Exception as exc:  # moderngl raises plain Exception when EGL/GL is missing
         raise RenderBackendError(
-            f"could not create a headless OpenGL 3.3 context through EGL ({exc}). Install the "
+            f"could not create a headless OpenGL 4.0 context through EGL ({exc}). Install the "
             f"Debian packages {DEBIAN_PACKAGES} (sudo apt-get install {DEBIAN_PACKAGES}), or "
             "use backend='numba'."
         ) from exc
@@ -219,6 +243,7 @@ def rasterize_gl(vertices_cam, triangles, *, focal_px, cx, cy, width, height, ne
         prog["proj"].write(projection_matrix(focal_px, cx, cy, width, height, z_near, z_far)
                            .T.astype(np.float32).tobytes())  # GLSL wants column-major
         prog["cull"].value = bool(cull_backfaces)
+        prog["cam"].value = (focal_px, cx, cy)
         fbo.use()
         ctx.viewport = (0, 0, width, height)
         ctx.enable_only(mgl.DEPTH_TEST)
