@@ -1,0 +1,51 @@
+"""Stage 4: expression transfer into the target photo, and its quality measures.
+
+- :mod:`fxlab.transfer.params`: the target's identity, camera, albedo and lighting with the
+  source's expression (intensity, per-region, replace / relative modes).
+- :mod:`fxlab.transfer.render`: the photo as texture: backward warp through the old and new mesh,
+  shading ratio, filling of newly uncovered mouth interior and eyes.
+- :mod:`fxlab.transfer.composite`: seamless blending (Laplacian pyramid, Poisson, feathered alpha)
+  that leaves every pixel outside the dilated face mask untouched.
+- :mod:`fxlab.transfer.pipeline`: :func:`transfer_expression`, photos in, photo out, with timings.
+- :mod:`fxlab.transfer.quality`: PSNR/SSIM, mesh error, identity and expression similarity,
+  background PSNR, seam score, and a Markdown report.
+- :mod:`fxlab.transfer.synthetic`: synthetic pairs with ground truth rendered by fxlab itself.
+
+Names are loaded lazily so that ``import fxlab.transfer`` stays cheap.
+"""
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "FaceParams": "params",
+    "transfer_parameters": "params",
+    "transfer_beta": "params",
+    "expression_mask": "params",
+    "REGION_PREFIXES": "params",
+    "render_transfer": "render",
+    "TransferRender": "render",
+    "composite": "composite",
+    "face_blend_mask": "composite",
+    "laplacian_blend": "composite",
+    "transfer_expression": "pipeline",
+    "transfer_fits": "pipeline",
+    "TransferResult": "pipeline",
+    "synthetic_pair": "synthetic",
+    "render_face": "synthetic",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'fxlab.transfer' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -1,0 +1,187 @@
+"""Compositing the re-rendered face into the photo: only the face changes, without a seam.
+
+Three methods, all working on the face region's bounding box only and pasted back:
+
+``"pyramid"`` (default)
+    Laplacian pyramid blend (Burt & Adelson 1983) with ``levels`` levels (5): low frequencies are
+    mixed over wide transitions, fine detail over narrow ones, so colour differences fade out
+    smoothly while no detail is blurred. About 10 ms for a 512^2 face.
+``"poisson"``
+    :func:`cv2.seamlessClone` (Perez et al. 2003, gradient-domain): the face's gradients with the
+    photo's values on the mask border. Slower (60-100 ms), works on 8-bit images, and can bleed
+    the border colour into the face.
+``"alpha"``
+    Feathered alpha: a Gaussian-blurred mask, ``out = a * face + (1 - a) * photo``.
+
+Guarantees (tested): every pixel outside the **dilated face mask** returned by
+:func:`face_blend_mask` is the photo's own value, bit for bit; the output has the photo's
+resolution and dtype (float32); faces touching or crossing the image border work (the box is
+clipped, the pyramid is padded by reflection).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core.errors import InvalidInputError
+
+METHODS = ("pyramid", "poisson", "alpha")
+
+
+def _odd(k):
+    k = int(max(1, round(k)))
+    return k + 1 - k % 2
+
+
+def face_blend_mask(mask, *, margin_px=None, feather_px=None):
+    """The soft blend weight and the dilated hard mask around a face mask.
+
+    Parameters
+    ----------
+    mask : (H, W) bool, pixels the new face covers (or may change).
+    margin_px : int, dilation of the hard mask (default: 4 % of the face box diagonal, >= 4 px).
+    feather_px : float, Gaussian sigma of the soft weight's fall-off (default ``margin_px / 3``).
+
+    Returns
+    -------
+    weight : (H, W) float32 in [0, 1]: 1 on the mask, a smoothstep ramp outside it that reaches 0
+        at ``min(3 feather_px, 0.75 margin_px)`` from the mask, 0 outside ``dilated``.
+    dilated : (H, W) bool, the only pixels compositing may change.
+    box : (y0, y1, x0, x1) int, a box holding ``dilated`` (exclusive ends), or None if empty.
+    """
+    import cv2
+    m = np.asarray(mask, bool)
+    if m.ndim != 2:
+        raise InvalidInputError(f"mask must be (H, W), got {m.shape}")
+    if not m.any():
+        return np.zeros(m.shape, np.float32), np.zeros(m.shape, bool), None
+    H, W = m.shape
+    rr, cc = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+    ymin, ymax, xmin, xmax = rr[0], rr[-1], cc[0], cc[-1]
+    diag = math.hypot(ymax - ymin + 1, xmax - xmin + 1)
+    margin = int(max(4, round(0.04 * diag))) if margin_px is None else int(max(1, margin_px))
+    feather = margin / 3.0 if feather_px is None else float(feather_px)
+    y0, y1 = max(0, ymin - margin - 1), min(H, ymax + margin + 2)
+    x0, x1 = max(0, xmin - margin - 1), min(W, xmax + margin + 2)
+    sub = m[y0:y1, x0:x1]
+    # distance (px) of every pixel to the face mask: cheap, exact dilation and a smooth ramp
+    dist = cv2.distanceTransform((~sub).astype(np.uint8), cv2.DIST_L2, 3)
+    dil = dist <= margin
+    # the weight falls from 1 at the mask to 0 at 3 feather-sigmas (<= 3/4 of the margin) outside
+    reach = max(1.0, min(3.0 * feather, 0.75 * margin))
+    x = np.clip(dist / reach, 0.0, 1.0)
+    w_sub = (1.0 - x * x * (3.0 - 2.0 * x)).astype(np.float32)  # smoothstep
+    weight = np.zeros((H, W), np.float32)
+    weight[y0:y1, x0:x1] = w_sub
+    dilated = np.zeros((H, W), bool)
+    dilated[y0:y1, x0:x1] = dil
+    box = (y0, y1, x0, x1)
+    return weight, dilated, box
+
+
+def laplacian_blend(a, b, weight, levels=5):
+    """Blend two images (H, W, C) with a weight (H, W) through Laplacian pyramids.
+
+    ``out = collapse(G(weight) * L(a) + (1 - G(weight)) * L(b))``: ``weight = 1`` takes ``a``.
+    Any size works (the images are padded by reflection to a multiple of ``2**(levels-1)``).
+
+    Returns
+    -------
+    (H, W, C) float32
+    """
+    import cv2
+    a = np.asarray(a, np.float32)
+    b = np.asarray(b, np.float32)
+    w = np.asarray(weight, np.float32)
+    H, W = w.shape
+    levels = int(max(1, levels))
+    m = 2 ** (levels - 1)
+    ph, pw = (-H) % m, (-W) % m
+    if ph or pw:
+        a = cv2.copyMakeBorder(a, 0, ph, 0, pw, cv2.BORDER_REFLECT)
+        b = cv2.copyMakeBorder(b, 0, ph, 0, pw, cv2.BORDER_REFLECT)
+        w = cv2.copyMakeBorder(w, 0, ph, 0, pw, cv2.BORDER_REFLECT)
+    # blend the difference only: out = b + collapse(G(w) * L(a - b)) (same result, half the work)
+    d = a - b
+    gd, gw = [d], [w]
+    for _ in range(levels - 1):
+        gd.append(cv2.pyrDown(gd[-1]))
+        gw.append(cv2.pyrDown(gw[-1]))
+    out = gd[-1] * gw[-1][..., None]
+    for lv in range(levels - 2, -1, -1):
+        up = cv2.pyrUp(gd[lv + 1], dstsize=(gd[lv].shape[1], gd[lv].shape[0]))
+        lap = gd[lv] - up
+        out = cv2.pyrUp(out, dstsize=(gd[lv].shape[1], gd[lv].shape[0])) + lap * gw[lv][..., None]
+    return (b + out)[:H, :W]
+
+
+def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, feather_px=None):
+    """Blend the re-rendered face into the photo; only pixels inside the dilated mask change.
+
+    Parameters
+    ----------
+    photo : (H, W, 3) float32 sRGB [0, 1], the target photo (full resolution).
+    face : (H, W, 3) float32, the photo with the new face rendered in (equal to ``photo`` away
+        from the face, e.g. :attr:`TransferRender.image`).
+    mask : (H, W) bool, the pixels the face covers (``TransferRender.mask``).
+    method : ``"pyramid"`` (default), ``"poisson"`` or ``"alpha"`` (see the module docstring).
+    levels : pyramid levels (``"pyramid"``).
+    margin_px, feather_px : see :func:`face_blend_mask`.
+
+    Returns
+    -------
+    out : (H, W, 3) float32 in [0, 1]
+    dilated : (H, W) bool, the pixels that may differ from ``photo`` (all others are equal).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> photo = np.zeros((64, 64, 3), np.float32); face = photo.copy(); face[20:40, 20:40] = 1
+    >>> mask = face[..., 0] > 0
+    >>> out, dil = composite(photo, face, mask)
+    >>> bool(np.array_equal(out[~dil], photo[~dil])), round(float(out[30, 30, 0]), 2)
+    (True, 1.0)
+    """
+    import cv2
+    photo = np.asarray(photo)
+    face = np.asarray(face)
+    if photo.shape != face.shape or photo.ndim != 3 or np.shape(mask) != photo.shape[:2]:
+        raise InvalidInputError(f"photo {photo.shape}, face {face.shape} and mask {np.shape(mask)} "
+                                "must be (H, W, 3), (H, W, 3) and (H, W)")
+    if method not in METHODS:
+        raise InvalidInputError(f"unknown compositing method {method!r}; choose one of {', '.join(METHODS)}")
+    weight, dilated, box = face_blend_mask(mask, margin_px=margin_px, feather_px=feather_px)
+    out = np.array(photo, dtype=np.float32, copy=True)
+    if box is None:
+        return out, dilated
+    y0, y1, x0, x1 = box
+    P = out[y0:y1, x0:x1]
+    Fc = np.asarray(face[y0:y1, x0:x1], np.float32)
+    w = weight[y0:y1, x0:x1]
+    d = dilated[y0:y1, x0:x1]
+    if method == "pyramid":
+        blend = laplacian_blend(Fc, P, w, levels=levels)
+    elif method == "alpha":
+        blend = P + w[..., None] * (Fc - P)
+    else:
+        # seamlessClone needs the mask strictly inside its source: pad by a few pixels
+        pad = 4
+        src = cv2.copyMakeBorder((np.clip(Fc, 0, 1) * 255 + 0.5).astype(np.uint8), pad, pad, pad, pad,
+                                 cv2.BORDER_REFLECT)
+        dst = cv2.copyMakeBorder((np.clip(P, 0, 1) * 255 + 0.5).astype(np.uint8), pad, pad, pad, pad,
+                                 cv2.BORDER_REFLECT)
+        mk = np.zeros(src.shape[:2], np.uint8)
+        mk[pad:-pad, pad:-pad] = (w > 0.5).astype(np.uint8) * 255
+        if mk.any():
+            ys, xs = np.nonzero(mk)
+            center = (int(xs.min() + (xs.max() - xs.min() + 1) // 2), int(ys.min() + (ys.max() - ys.min() + 1) // 2))
+            # seamlessClone writes into its mask argument: give it a copy
+            res = cv2.seamlessClone(src, dst, mk.copy(), center, cv2.NORMAL_CLONE)
+            blend = res[pad:-pad, pad:-pad].astype(np.float32) / 255.0
+            # keep full precision where the clone did not act; feather its edge
+            blend = P + w[..., None] * (blend - P)
+        else:
+            blend = P
+    np.copyto(P, np.clip(blend, 0.0, 1.0), where=d[..., None])
+    return out, dilated

@@ -1,0 +1,372 @@
+"""Rendering the transferred face into the target photo, keeping the photo's own pixels.
+
+The photo itself is the face texture. For every output pixel covered by the *new* mesh (target
+identity and camera, transferred expression), the rasteriser gives ``(triangle, barycentrics)``;
+the same surface point on the *old* mesh (the target's fitted expression) projects to a point
+``q`` in the target photo, which is sampled bilinearly there. This backward warp moves the photo's
+pixels with the mesh's change of shape and keeps their full detail (no texture resampling onto
+vertices). Then:
+
+* **shading change**: the warped colour (linear RGB) is multiplied by the ratio of SH shading with
+  the new and the old normals, ``s(n_new) / s(n_old)`` per vertex, interpolated per pixel and
+  clamped to ``ratio_range``, so that creases and folds appear and flattened areas lose theirs.
+  The target fit's ``sh_coeffs`` are used; a fit without lighting (sparse only) gets
+  :func:`frontal_lighting`.
+* **uncovered regions**: a surface point that the old view does not show (it is occluded in the
+  old render -- mouth interior behind closed lips, eyeball under a lid -- or falls outside the
+  photo) has no photo colour. It is filled from the model: albedo (``gamma``) x shading with the
+  target's lighting, times an occlusion factor for the mouth interior that grows with how far the
+  lips part, colour-matched to the photo by a per-channel gain fitted on the visible skin. With
+  ``mouth_fill="source"`` the mouth interior is taken instead from the *source* photo through the
+  source fit (where the source shows it), colour-matched by the ratio of the two photos' skin
+  colours.
+* **covered regions** disappear by themselves: the new render's z-buffer decides what is seen.
+
+The mesh rendered is the face, head and neck, mouth interior (teeth, gums and tongue, mouth
+socket) and eyes (eyeballs, eye sockets); eyelashes and the ICT transparent overlays are left out.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.errors import InvalidInputError
+from ..core.images import as_rgb_float, linear_to_srgb, srgb_to_linear
+from ..model.morphable import vertex_normals
+from ..render.sh import ambient, shade
+from .params import FaceParams
+
+#: Region groups of the rendered mesh (ICT names; a model without them renders all triangles as skin).
+SKIN_REGIONS = ("face", "head_and_neck")
+MOUTH_REGIONS = ("teeth", "gums_and_tongue", "mouth_socket")
+EYE_REGIONS = ("eyeball_left", "eyeball_right", "eye_socket_left", "eye_socket_right")
+#: Kind codes of :func:`render_mesh`.
+SKIN, MOUTH, EYE = 0, 1, 2
+#: Light transport the local SH model ignores inside the mouth: fraction of unoccluded shading.
+MOUTH_OCCLUSION = {"teeth": 0.75, "gums_and_tongue": 0.55, "mouth_socket": 0.4}
+#: Lip gap (mm, inner lip landmarks) at which the mouth interior gets its full :data:`MOUTH_OCCLUSION`.
+FULL_OPENING_MM = 20.0
+#: The occlusion factor of a barely parted mouth, relative to a fully open one.
+MIN_OPENING_GATE = 0.35
+
+_MESH_CACHE = {}
+
+
+def render_mesh(model):
+    """The triangles rendered by the transfer and what each is.
+
+    Returns
+    -------
+    triangles : (T', 3) int64, a subset of ``model.triangles``.
+    kind : (T',) int8, :data:`SKIN`, :data:`MOUTH` or :data:`EYE`.
+    vertex_occlusion : (N,) float64, mouth-interior occlusion factor per vertex (1 elsewhere).
+    """
+    key = id(model)
+    hit = _MESH_CACHE.get(key)
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    regions = model.triangle_regions
+    if all(r in regions for r in SKIN_REGIONS):
+        groups = [(SKIN, SKIN_REGIONS), (MOUTH, MOUTH_REGIONS), (EYE, EYE_REGIONS)]
+        kind_t = np.full(model.n_triangles, -1, np.int8)
+        for code, names in groups:
+            for nm in names:
+                if nm in regions:
+                    kind_t[np.asarray(regions[nm], np.int64)] = code
+        keep = np.nonzero(kind_t >= 0)[0]
+    else:
+        kind_t = np.zeros(model.n_triangles, np.int8)
+        keep = np.arange(model.n_triangles)
+    occ = np.ones(model.n_vertices)
+    for nm, f in MOUTH_OCCLUSION.items():
+        if nm in model.vertex_regions:
+            occ[np.asarray(model.vertex_regions[nm], np.int64)] = f
+    out = (np.ascontiguousarray(model.triangles[keep], np.int64), kind_t[keep].copy(), occ)
+    _MESH_CACHE[key] = (model, out)
+    return out
+
+
+def frontal_lighting(level=1.0, directional=0.35):
+    """Generic SH shading (9, 3): ambient ``level`` plus a light from the camera's direction.
+
+    Used for the shading ratio when a fit has no lighting; white, camera frame.
+    """
+    L = ambient(level)
+    L[2] = -directional * level / 0.488602511902920  # Y10 ~ z: light towards -z (from the camera)
+    return L
+
+
+def mouth_opening_mm(model, vertices):
+    """Mean inner-lip gap (mm) of a mesh: landmark pairs 61-67, 62-66, 63-65."""
+    if model.landmark_ids is None:
+        return 0.0
+    ids = model.landmark_ids
+    v = np.asarray(vertices)
+    return float(np.mean([np.linalg.norm(v[ids[a]] - v[ids[b]]) for a, b in ((61, 67), (62, 66), (63, 65))]))
+
+
+@dataclass
+class TransferRender:
+    """The re-rendered face and everything that explains it (all images (H, W[, C]) float32).
+
+    Attributes
+    ----------
+    image : the target photo (sRGB [0, 1]) with the covered pixels replaced by the new face;
+        pixels outside ``mask`` are the photo's, bit for bit.
+    mask : bool, pixels covered by the new or the old mesh (what compositing may change).
+    covered : bool, pixels covered by the new mesh.
+    warped : bool, covered pixels whose colour comes from the target photo (backward warp).
+    filled : bool, covered pixels filled from the model (or the source photo): newly uncovered.
+    kind : int8, :data:`SKIN`/:data:`MOUTH`/:data:`EYE` of the visible triangle, -1 if empty.
+    source_xy : (H, W, 2) float32, where each covered pixel was sampled in the photo (NaN elsewhere).
+    shading_ratio : (H, W, 3) float32, applied shading change (1 where not covered).
+    flow_px : (H, W) float32, length of the backward warp (pixels; 0 where not covered).
+    model_render : (H, W, 3) float32, the colour-matched model render (sRGB) on covered pixels.
+    colour_gain : (3,) per-channel gain matching the model render to the photo.
+    vertices_old, vertices_new : (N, 3) camera-frame vertices (mm).
+    raster_old, raster_new : the two :class:`fxlab.render.Raster`.
+    opening_mm : inner-lip gap of the new mesh.
+    timings_ms : dict of step timings.
+    """
+
+    image: np.ndarray
+    mask: np.ndarray
+    covered: np.ndarray
+    warped: np.ndarray
+    filled: np.ndarray
+    kind: np.ndarray
+    source_xy: np.ndarray
+    shading_ratio: np.ndarray
+    flow_px: np.ndarray
+    model_render: np.ndarray
+    colour_gain: np.ndarray
+    vertices_old: np.ndarray
+    vertices_new: np.ndarray
+    raster_old: object = None
+    raster_new: object = None
+    opening_mm: float = 0.0
+    lighting: str = "fit"
+    timings_ms: dict = field(default_factory=dict)
+
+
+def _albedo(model, p: FaceParams):
+    if p.albedo is not None and np.shape(p.albedo) == (model.n_vertices, 3):
+        return np.clip(np.asarray(p.albedo, np.float64), 0, 1)
+    if model.albedo_mean is not None:
+        return model.albedo(p.gamma)
+    return np.full((model.n_vertices, 3), 0.5)
+
+
+def _project(cam, X):
+    z = np.maximum(X[:, 2], 1e-6)
+    return np.stack([cam.focal_px * X[:, 0] / z + cam.cx, cam.focal_px * X[:, 1] / z + cam.cy], 1)
+
+
+def _seen(raster, cam, X, tri, q):
+    """Does the old render show the surface point ``X`` (camera frame) of triangle ``tri`` at ``q``?"""
+    H, W = raster.shape
+    qi = np.rint(q).astype(np.int64)
+    inside = (qi[:, 0] >= 0) & (qi[:, 0] < W) & (qi[:, 1] >= 0) & (qi[:, 1] < H) & np.isfinite(q).all(1)
+    qi[:, 0] = np.clip(qi[:, 0], 0, W - 1)
+    qi[:, 1] = np.clip(qi[:, 1], 0, H - 1)
+    t_old = raster.triangle_id[qi[:, 1], qi[:, 0]]
+    d_old = raster.depth[qi[:, 1], qi[:, 0]].astype(np.float64)
+    # the nearest pixel sample may lie up to sqrt(2)/2 px away on a slanted surface (see
+    # fxlab.render.vertex_visibility): relative tolerance for 75 deg incidence, plus 0.5 mm
+    tol = (math.sqrt(2) / 2) * math.tan(math.radians(75.0)) * X[:, 2] / cam.focal_px + 0.5
+    return inside & ((t_old == tri) | (X[:, 2] <= d_old + tol)), inside
+
+
+def _blur(a, sigma):
+    import cv2
+    k = int(2 * math.ceil(3 * sigma) + 1)
+    return cv2.GaussianBlur(a, (k, k), sigma, borderType=cv2.BORDER_REPLICATE)
+
+
+def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio_range=(0.5, 2.0),
+                    mouth_fill="model", source_image=None, source_fit=None, fill_softness_px=1.0,
+                    backend="numba"):
+    """Render the target photo's face with a new expression (backward warp + shading change + fill).
+
+    Parameters
+    ----------
+    model : MorphableModel
+    image : (H, W, 3) float32 sRGB in [0, 1], the target photo at the resolution of its fit.
+    target_fit : fit of ``image`` (camera, alpha, beta, optional gamma / sh_coeffs).
+    new_params : fit-like with the new ``beta`` (e.g. :func:`fxlab.transfer.transfer_parameters`);
+        its camera, alpha and lighting should be the target's.
+    shading : bool, apply the shading ratio (default True).
+    ratio_range : (lo, hi), clamp of the per-vertex shading ratio (unitless).
+    mouth_fill : ``"model"`` (default) or ``"source"``: how to fill a newly visible mouth interior.
+    source_image, source_fit : the source photo and its fit, for ``mouth_fill="source"``.
+    fill_softness_px : Gaussian sigma (pixels) of the transition between warped and filled pixels.
+    backend : rasteriser backend (see :func:`fxlab.render.rasterize`).
+
+    Returns
+    -------
+    TransferRender
+
+    Examples
+    --------
+    >>> new = transfer_parameters(model, fit_t, fit_s)                  # doctest: +SKIP
+    >>> r = render_transfer(model, photo_t, fit_t, new)                 # doctest: +SKIP
+    >>> r.image.shape == photo_t.shape                                  # doctest: +SKIP
+    True
+    """
+    import time
+    from ..render import rasterize
+    from ..render.sampling import sample_bilinear
+
+    t0 = time.perf_counter()
+    timings = {}
+    img = as_rgb_float(image)
+    H, W = img.shape[:2]
+    old = FaceParams.from_fit(target_fit, model)
+    new = FaceParams.from_fit(new_params, model)
+    cam = old.camera
+    if (cam.width, cam.height) != (W, H):
+        raise InvalidInputError(f"the target fit's camera is for a {cam.width}x{cam.height} image but the "
+                                f"photo is {W}x{H}; fit the photo at this resolution (or use camera.scaled)")
+    if mouth_fill not in ("model", "source"):
+        raise InvalidInputError(f"mouth_fill must be 'model' or 'source', got {mouth_fill!r}")
+    lo, hi = float(ratio_range[0]), float(ratio_range[1])
+    if not (0 < lo <= 1 <= hi):
+        raise InvalidInputError(f"ratio_range must satisfy 0 < lo <= 1 <= hi, got {ratio_range}")
+    F, kind_t, occ_v = render_mesh(model)
+    R, tvec = cam.R, cam.t
+    Vo = model.geometry(old.alpha, old.beta) @ R.T + tvec
+    if np.array_equal(new.beta, old.beta) and np.array_equal(new.alpha, old.alpha):
+        Vn = Vo
+    else:
+        Vn = model.geometry(new.alpha, new.beta) @ R.T + tvec
+    kw = dict(focal_px=cam.focal_px, cx=cam.cx, cy=cam.cy, width=W, height=H, backend=backend)
+    r_new = rasterize(Vn, F, **kw)
+    r_old = r_new if Vn is Vo else rasterize(Vo, F, **kw)
+    timings["rasterise"] = (time.perf_counter() - t0) * 1e3
+
+    t1 = time.perf_counter()
+    rows, cols, tri, bary = r_new.pixels()
+    Fv = F[tri]
+    b = bary.astype(np.float64)[:, :, None]
+    X_old = (b * Vo[Fv]).sum(1)
+    q = _project(cam, X_old)
+    seen, _ = _seen(r_old, cam, X_old, tri, q)
+    lin_photo = srgb_to_linear(sample_bilinear(img, q)[0])
+
+    # shading: per vertex, then barycentric per pixel
+    used = np.unique(F)
+    lighting = "fit" if old.sh_coeffs is not None else "frontal"
+    L = old.sh_coeffs if old.sh_coeffs is not None else frontal_lighting()
+    n_new = vertex_normals(Vn, F)
+    s_new = np.zeros((model.n_vertices, 3))
+    s_new[used] = shade(n_new[used], L)
+    if shading and Vn is not Vo:
+        n_old = vertex_normals(Vo, F)
+        s_old = np.zeros_like(s_new)
+        s_old[used] = shade(n_old[used], L)
+        ok = s_old > 1e-3
+        ratio_v = np.where(ok, np.clip(s_new / np.where(ok, s_old, 1.0), lo, hi), 1.0)
+        ratio_px = (b * ratio_v[Fv]).sum(1)
+    else:
+        ratio_px = np.ones((len(rows), 3))
+    warped_lin = lin_photo * ratio_px
+
+    # model colour for what the photo does not show
+    kind_px = kind_t[tri]
+    opening = mouth_opening_mm(model, (Vn - tvec) @ R)  # model frame (rotation is orthonormal)
+    gate = MIN_OPENING_GATE + (1 - MIN_OPENING_GATE) * min(1.0, opening / FULL_OPENING_MM)
+    occ = np.where(occ_v < 1, occ_v * gate, 1.0)
+    col_v = _albedo(model, old) * np.maximum(s_new, 0) * occ[:, None]
+    model_lin = (b * col_v[Fv]).sum(1)
+    skin_seen = seen & (kind_px == SKIN)
+    gain = np.ones(3)
+    if skin_seen.sum() > 50:
+        mp, pp = model_lin[skin_seen], lin_photo[skin_seen]
+        gain = np.clip((mp * pp).sum(0) / np.maximum((mp * mp).sum(0), 1e-12), 0.2, 5.0)
+    model_lin = model_lin * gain
+    fill_lin = model_lin.copy()
+    if mouth_fill == "source" and source_image is not None and source_fit is not None:
+        fill_lin = _source_mouth(model, fill_lin, source_image, source_fit, tri, b, Fv, kind_px,
+                                 lin_photo[skin_seen], backend)
+    timings["warp_shade"] = (time.perf_counter() - t1) * 1e3
+
+    t2 = time.perf_counter()
+    w = np.zeros((H, W), np.float32)
+    w[rows, cols] = (~seen).astype(np.float32)
+    if fill_softness_px > 0 and not seen.all():
+        w = np.clip(_blur(w, fill_softness_px), 0, 1)
+        wp = np.maximum(w[rows, cols], (~seen).astype(np.float32))
+    else:
+        wp = w[rows, cols]
+    wp = wp.astype(np.float64)[:, None]
+    out_lin = (1 - wp) * warped_lin + wp * fill_lin
+    # a pixel the old mesh already showed, unchanged, must stay the photo's own value exactly
+    same = seen & (np.abs(q[:, 0] - cols) < 2e-3) & (np.abs(q[:, 1] - rows) < 2e-3) & \
+        (np.abs(ratio_px - 1).max(1) < 1e-9) & (wp[:, 0] == 0)
+    out = img.copy()
+    vals = linear_to_srgb(out_lin).astype(np.float32)
+    vals[same] = img[rows[same], cols[same]]
+    out[rows, cols] = vals
+
+    covered = r_new.mask.copy()
+    mask = covered | r_old.mask
+    warped_m = np.zeros((H, W), bool)
+    warped_m[rows, cols] = seen
+    filled = covered & ~warped_m
+    kind_img = np.full((H, W), -1, np.int8)
+    kind_img[rows, cols] = kind_px
+    sxy = np.full((H, W, 2), np.nan, np.float32)
+    sxy[rows, cols] = q
+    ratio_img = np.ones((H, W, 3), np.float32)
+    ratio_img[rows, cols] = ratio_px
+    flow = np.zeros((H, W), np.float32)
+    flow[rows, cols] = np.hypot(q[:, 0] - cols, q[:, 1] - rows)
+    mr = np.zeros((H, W, 3), np.float32)
+    mr[rows, cols] = linear_to_srgb(model_lin)
+    timings["fill_assemble"] = (time.perf_counter() - t2) * 1e3
+    timings["total"] = (time.perf_counter() - t0) * 1e3
+    return TransferRender(image=out, mask=mask, covered=covered, warped=warped_m, filled=filled,
+                          kind=kind_img, source_xy=sxy, shading_ratio=ratio_img, flow_px=flow,
+                          model_render=mr, colour_gain=gain, vertices_old=Vo, vertices_new=Vn,
+                          raster_old=r_old, raster_new=r_new, opening_mm=opening, lighting=lighting,
+                          timings_ms=timings)
+
+
+def _source_mouth(model, fill_lin, source_image, source_fit, tri, b, Fv, kind_px, target_skin_lin,
+                  backend):
+    """Replace the model colour of mouth pixels by the source photo's, where the source shows them."""
+    from ..render import rasterize
+    from ..render.sampling import sample_bilinear
+
+    src = as_rgb_float(source_image)
+    s = FaceParams.from_fit(source_fit, model)
+    cam = s.camera
+    Hs, Ws = src.shape[:2]
+    if (cam.width, cam.height) != (Ws, Hs):
+        raise InvalidInputError("the source fit's camera does not match the source photo's size")
+    F, _, _ = render_mesh(model)
+    Vs = model.geometry(s.alpha, s.beta) @ cam.R.T + cam.t
+    r = rasterize(Vs, F, focal_px=cam.focal_px, cx=cam.cx, cy=cam.cy, width=Ws, height=Hs, backend=backend)
+    m = kind_px == MOUTH
+    if not m.any():
+        return fill_lin
+    X = (b[m] * Vs[Fv[m]]).sum(1)
+    q = _project(cam, X)
+    seen, _ = _seen(r, cam, X, tri[m], q)
+    if not seen.any():
+        return fill_lin
+    vals = srgb_to_linear(sample_bilinear(src, q)[0])
+    # colour-match: ratio of the two photos' mean skin colours (visible skin of the source render)
+    rows, cols, tri_s, bary_s = r.pixels()
+    kind_t = render_mesh(model)[1]
+    skin = kind_t[tri_s] == SKIN
+    gain = np.ones(3)
+    if skin.sum() > 50 and len(target_skin_lin) > 50:
+        src_skin = srgb_to_linear(src[rows[skin], cols[skin]]).mean(0)
+        gain = np.clip(np.mean(target_skin_lin, 0) / np.maximum(src_skin, 1e-4), 0.2, 5.0)
+    out = fill_lin.copy()
+    idx = np.nonzero(m)[0][seen]
+    out[idx] = vals[seen] * gain
+    return out
