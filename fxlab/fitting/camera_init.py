@@ -1,0 +1,89 @@
+"""Initial cameras for the sparse fit: the seed's fixed guess and a closed-form PnP estimate.
+
+Both return a :class:`fxlab.camera.Camera` whose principal point is the image centre.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from ..camera import FLIP, Camera, focal_from_fov
+from ..camera.rotation import rotation_to_rvec
+
+#: Fields of view (degrees, horizontal) tried by :func:`pnp_camera`.
+DEFAULT_FOV_CANDIDATES = (10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0, 75.0)
+
+#: landmarks used for PnP: the inner points 17-67 (the jaw points slide on turned heads)
+PNP_POINTS = np.arange(17, 68)
+
+
+def seed_camera(image_size, *, distance_mm=400.0, fov_deg=60.0):
+    """The seed's initial camera: frontal head (``rvec = 0``), 40 cm away on the optical axis, 60 deg fov.
+
+    Parameters
+    ----------
+    image_size : (W, H) pixels.
+    distance_mm : float, distance of the model origin from the camera (mm).
+    fov_deg : float, horizontal field of view (degrees).
+
+    Returns
+    -------
+    Camera
+    """
+    w, h = int(image_size[0]), int(image_size[1])
+    return Camera.from_fov(fov_deg, w, h, t=(0.0, 0.0, distance_mm))
+
+
+def reprojection_rmse(camera, points3d, points2d):
+    """RMS distance in pixels between ``camera.project(points3d)`` (N, 3) mm and ``points2d`` (N, 2)."""
+    d = camera.project(points3d) - np.asarray(points2d, dtype=np.float64)
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CANDIDATES,
+               return_all=False):
+    """Closed-form camera from 3D-2D correspondences with a search over the field of view.
+
+    For every candidate field of view, ``cv2.solvePnP`` (SQPnP, a globally optimal closed form,
+    followed by OpenCV's iterative Levenberg-Marquardt polish) gives rotation and translation;
+    the candidate with the smallest reprojection error wins.
+
+    Parameters
+    ----------
+    points3d : (N, 3) model points in mm (e.g. the mean face's landmark vertices), N >= 6.
+    points2d : (N, 2) image points in pixels.
+    image_size : (W, H) pixels.
+    fov_candidates : sequence of horizontal fields of view in degrees.
+    return_all : bool, also return a list of ``(fov_deg, rmse_px, Camera)`` for every candidate.
+
+    Returns
+    -------
+    Camera (and the list when ``return_all``).
+    """
+    w, h = int(image_size[0]), int(image_size[1])
+    obj = np.ascontiguousarray(points3d, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.ascontiguousarray(points2d, dtype=np.float64).reshape(-1, 1, 2)
+    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    trials = []
+    best = None
+    for fov in fov_candidates:
+        f = focal_from_fov(fov, w)
+        K = np.array([[f, 0, cx], [0, f, cy], [0, 0, 1.0]])
+        ok, rv, tv = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_SQPNP)
+        if not ok:
+            continue
+        rv, tv = cv2.solvePnPRefineLM(obj, img, K, None, rv, tv)
+        R_cv, _ = cv2.Rodrigues(rv)
+        tv = tv.reshape(3)
+        if tv[2] <= 0:
+            continue
+        cam = Camera(rvec=rotation_to_rvec(FLIP @ R_cv), t=tv, focal_px=f, cx=cx, cy=cy, width=w, height=h)
+        if np.any(cam.to_camera(points3d)[:, 2] <= 0):
+            continue
+        e = reprojection_rmse(cam, points3d, points2d)
+        trials.append((float(fov), e, cam))
+        if best is None or e < best[1]:
+            best = (fov, e, cam)
+    if best is None:  # degenerate input: fall back to the seed guess
+        best = (60.0, np.inf, seed_camera(image_size))
+    return (best[2], trials) if return_all else best[2]

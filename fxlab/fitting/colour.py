@@ -1,0 +1,517 @@
+"""Colour and lighting from a photo: the dense fit's linear stage (the seed's section 3.2.2).
+
+Every visible projected vertex reads the photo bilinearly (the seed's equation 6). The image is
+**linearised** first (sRGB -> linear RGB) because the image formation model is
+``image_srgb = linear_to_srgb(albedo * shading)`` with per-vertex albedo ``a`` and spherical-harmonic
+shading ``s(n) = sh_basis(n) @ L`` of the vertex normal ``n`` in the **camera frame**
+(``docs/conventions.md``). With the geometry fixed, the colour at sampled vertex ``i``, channel
+``c`` is bilinear in the unknowns:
+
+    I_ic  ~  (abar_ic + A_ic gamma) * (Y(n_i) . L_c)
+
+so :func:`solve_colour` alternates two regularised linear least-squares problems:
+
+1. albedo given light: ``min_gamma  sum_ic (s_ic (abar_ic + A_ic gamma) - I_ic)^2 + w_albedo * n * |gamma|^2``
+2. light given albedo: ``min_L  sum_ic (a_ic Y_i L_c - I_ic)^2 + w_light * n * |L - L_prior|^2``
+
+(``n`` = number of samples, so the weights do not depend on the image size). Albedo and light are
+only determined up to a per-channel scale ``k_c`` (``a k_c`` and ``L / k_c`` give the same image);
+the albedo prior ``N(0, 1)`` on ``gamma`` pins it near the model's mean albedo.
+
+:func:`fit_vertex_colours` is the seed's variant: the per-vertex colour is the sampled colour
+itself, no lighting (shading 1), and the albedo model only fills in the vertices nobody sees.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from ..core.errors import InvalidInputError
+from ..core.images import as_rgb_float, linear_to_srgb, srgb_to_linear
+from ..render import sh as _sh
+
+#: Default weight of the albedo prior (per sample; see the module docstring).
+W_ALBEDO = 1e-6
+#: Default weight pulling the SH lighting towards its prior (per sample, tiny: keeps the 9x3 solve
+#: well posed when few normals are seen).
+W_LIGHT = 1e-7
+
+
+# --------------------------------------------------------------------------------------------
+# Model helpers: which triangles to draw, which vertices are skin
+# --------------------------------------------------------------------------------------------
+def render_triangles(model):
+    """Triangle ids (T',) drawn when rendering ``model``: all but the transparent overlay regions
+    (``model.meta['overlay_regions']``, e.g. ICT's eye blend / occlusion / lacrimal shells)."""
+    key = ("render_triangles",)
+    cache = model.meta.setdefault("_fxlab_cache", {})
+    if key not in cache:
+        over = [r for r in model.meta.get("overlay_regions", []) if r in model.triangle_regions]
+        keep = np.ones(model.n_triangles, bool)
+        if over:
+            keep[model.region_triangles(*over)] = False
+        cache[key] = np.nonzero(keep)[0]
+    return cache[key]
+
+
+def skin_vertex_ids(model, *, eye_margin_mm=4.0, brow_margin_mm=6.0, mouth_margin_mm=1.0,
+                    regions=("narrow_face", "face")):
+    """Vertex ids (k,) of skin that the colour and photometric terms use.
+
+    The first of ``regions`` present in the model (the whole mesh if none), restricted to vertices
+    that the albedo basis covers, minus, on the model's mean shape seen from the front (x, y in mm):
+
+    * the eyes: inside the eye contours (landmarks 36-41, 42-47) grown by ``eye_margin_mm``;
+    * the eyebrows: within ``brow_margin_mm`` of the brow polylines (landmarks 17-21, 22-26);
+    * the mouth interior: inside the inner lip contour (landmarks 60-67) grown by ``mouth_margin_mm``
+      (the lips themselves stay in).
+
+    Hair, beards and glasses are not modelled; the photometric term's robust weight handles them.
+    """
+    key = ("skin", eye_margin_mm, brow_margin_mm, mouth_margin_mm, tuple(regions))
+    cache = model.meta.setdefault("_fxlab_cache", {})
+    if key in cache:
+        return cache[key]
+    reg = next((r for r in regions if r in model.vertex_regions), None)
+    ids = model.region_vertices(reg) if reg else np.arange(model.n_vertices)
+    if model.albedo_basis is not None and model.n_albedo:
+        B = model.albedo_basis.reshape(model.n_vertices, 3, -1)
+        covered = np.abs(B).reshape(model.n_vertices, -1).max(axis=1) > 0
+        if covered[ids].any():
+            ids = ids[covered[ids]]
+    if model.landmark_ids is not None and len(model.landmark_ids) == 68:
+        from matplotlib.path import Path as MplPath
+        lm = model.mean[model.landmark_ids].astype(np.float64)[:, :2]
+        xy = model.mean[ids].astype(np.float64)[:, :2]
+        drop = np.zeros(len(ids), bool)
+        for poly, margin in ((lm[36:42], eye_margin_mm), (lm[42:48], eye_margin_mm),
+                             (lm[60:68], mouth_margin_mm)):
+            drop |= MplPath(poly).contains_points(xy, radius=0.0)
+            drop |= _dist_to_polyline(xy, np.vstack([poly, poly[:1]])) < margin
+        for seg in (lm[17:22], lm[22:27]):
+            drop |= _dist_to_polyline(xy, seg) < brow_margin_mm
+        ids = ids[~drop]
+    lash = [r for r in ("eyelashes_left", "eyelashes_right") if r in model.vertex_regions]
+    if lash:  # skin that eyelashes hang over (seen from the front) gets their colour mixed in
+        from scipy.spatial import cKDTree
+        L = model.mean[model.region_vertices(*lash)].astype(np.float64)[:, :2]
+        d, _ = cKDTree(L).query(model.mean[ids].astype(np.float64)[:, :2])
+        ids = ids[d > eye_margin_mm]
+    cache[key] = np.asarray(ids, np.int64)
+    return cache[key]
+
+
+def _dist_to_polyline(p, poly):
+    """Distance (k,) from points p (k, 2) to a polyline (m, 2)."""
+    d = np.full(len(p), np.inf)
+    for a, b in zip(poly[:-1], poly[1:]):
+        ab = b - a
+        t = np.clip(((p - a) @ ab) / max(ab @ ab, 1e-12), 0.0, 1.0)
+        d = np.minimum(d, np.linalg.norm(p - (a + t[:, None] * ab), axis=1))
+    return d
+
+
+def _channel_separable(model):
+    """True when albedo column ``3 m + c`` only touches channel ``c`` (the generic basis)."""
+    cache = model.meta.setdefault("_fxlab_cache", {})
+    if "albedo_separable" not in cache:
+        B = model.albedo_basis
+        ok = B is not None and B.shape[1] % 3 == 0
+        if ok:
+            Bv = B.reshape(model.n_vertices, 3, -1)
+            for c in range(3):
+                other = [k for k in range(3) if k != c]
+                if np.any(Bv[:, other][:, :, c::3] != 0):
+                    ok = False
+                    break
+        cache["albedo_separable"] = bool(ok)
+    return cache["albedo_separable"]
+
+
+# --------------------------------------------------------------------------------------------
+# Geometry -> visibility and samples
+# --------------------------------------------------------------------------------------------
+def linearize(image):
+    """sRGB image (H, W, 3) in [0, 1] -> linear RGB float32 (H, W, 3)."""
+    img = as_rgb_float(image)
+    return srgb_to_linear(img).astype(np.float32)
+
+
+def camera_normals(model, vertices, camera):
+    """Unit vertex normals (N, 3) of ``vertices`` (model frame, mm) rotated into the camera frame."""
+    return model.vertex_normals(vertices) @ camera.R.T
+
+
+def visibility(model, vertices, camera, *, min_cos=0.0):
+    """Visible vertices of a fitted mesh and the raster that decided it.
+
+    Parameters
+    ----------
+    model : MorphableModel
+    vertices : (N, 3) float, model frame, mm.
+    camera : fxlab.camera.Camera
+    min_cos : float
+        Also require ``cos(angle between normal and line of sight) > min_cos`` (0: front-facing).
+
+    Returns
+    -------
+    visible : (N,) bool
+    raster : fxlab.render.Raster of the drawn triangles (:func:`render_triangles`); its
+        ``triangle_id`` indexes ``model.triangles[render_triangles(model)]``.
+    vertices_cam : (N, 3) float64 camera-frame vertices, mm.
+    normals_cam : (N, 3) float64 camera-frame unit normals.
+    """
+    from ..render import rasterize, vertex_visibility
+
+    V = np.asarray(vertices, np.float64)
+    Vc = camera.to_camera(V)
+    tri = model.triangles[render_triangles(model)]
+    r = rasterize(Vc, tri, focal_px=camera.focal_px, cx=camera.cx, cy=camera.cy,
+                  width=camera.width, height=camera.height)
+    n_c = camera_normals(model, V, camera)
+    vis = vertex_visibility(Vc, tri, r)
+    view = Vc / np.linalg.norm(Vc, axis=1, keepdims=True)
+    vis &= -np.sum(n_c * view, axis=1) > min_cos
+    return vis, r, Vc, n_c
+
+
+# --------------------------------------------------------------------------------------------
+# The result
+# --------------------------------------------------------------------------------------------
+@dataclass
+class ColourFit:
+    """Albedo coefficients and SH lighting fitted to one photo.
+
+    Attributes
+    ----------
+    gamma : (L,) float64 albedo coefficients (prior N(0, 1)).
+    sh_coeffs : (9, 3) float64 SH shading coefficients, camera frame (``shade(n, sh_coeffs)``).
+    vertex_ids : (k,) int64 the sampled (visible skin) vertices.
+    samples : (k, 3) float64 linear-RGB image colour at those vertices.
+    predicted : (k, 3) float64 model colour ``albedo * shading`` there.
+    visible : (N,) bool visibility of every vertex.
+    variant : ``"sh"`` (albedo + lighting) or ``"seed"`` (per-vertex colour, no lighting).
+    vertex_colours : (N, 3) float64 linear RGB: the seed variant's per-vertex colour (sampled where
+        visible, albedo model elsewhere); for ``"sh"`` the fitted ``albedo * shading``.
+    iterations : int; history : list of per-iteration RMS residuals (linear RGB).
+    timings_ms : dict stage -> milliseconds.
+    """
+
+    gamma: np.ndarray
+    sh_coeffs: np.ndarray
+    vertex_ids: np.ndarray
+    samples: np.ndarray
+    predicted: np.ndarray
+    visible: np.ndarray
+    variant: str = "sh"
+    vertex_colours: np.ndarray | None = None
+    iterations: int = 0
+    history: list = field(default_factory=list)
+    timings_ms: dict = field(default_factory=dict)
+
+    @property
+    def residual(self):
+        """(k, 3) ``predicted - samples`` (linear RGB)."""
+        return self.predicted - self.samples
+
+    @property
+    def rmse(self):
+        """RMS residual over samples and channels (linear RGB)."""
+        return float(np.sqrt(np.mean(self.residual ** 2))) if len(self.samples) else float("nan")
+
+    def albedo(self, model):
+        """Per-vertex linear albedo (N, 3) of the fitted ``gamma`` (unclipped)."""
+        return albedo_unclipped(model, self.gamma)
+
+
+def albedo_unclipped(model, gamma):
+    """``albedo_mean + E_alb gamma`` (N, 3) without clipping (what the fit models)."""
+    a = model.albedo_mean.astype(np.float64)
+    if model.n_albedo and gamma is not None and len(gamma):
+        a = a + (model.albedo_basis @ np.asarray(gamma, np.float32)).reshape(-1, 3)
+    return a
+
+
+def shaded_colours(albedo, normals_cam, sh_coeffs):
+    """Linear colour (N, 3) = ``albedo * shade(normals_cam, sh_coeffs)``."""
+    return np.asarray(albedo, np.float64) * _sh.shade(normals_cam, sh_coeffs)
+
+
+def render_colours(model, vertices, camera, colours_linear, *, background=None, srgb=True):
+    """Render per-vertex linear colours with the fitted mesh (Gouraud, perspective-correct).
+
+    Parameters
+    ----------
+    model, vertices (N, 3) mm, camera : the fitted mesh.
+    colours_linear : (N, 3) linear RGB per vertex.
+    background : None or (H, W, 3) image (sRGB if ``srgb`` else linear) to draw over.
+    srgb : bool, return sRGB-encoded values (default) or linear.
+
+    Returns
+    -------
+    image : (H, W, 3) float32; mask : (H, W) bool pixels covered by the mesh.
+    """
+    from ..render import rasterize
+
+    Vc = camera.to_camera(vertices)
+    tri = model.triangles[render_triangles(model)]
+    r = rasterize(Vc, tri, focal_px=camera.focal_px, cx=camera.cx, cy=camera.cy,
+                  width=camera.width, height=camera.height)
+    img = r.interpolate(np.asarray(colours_linear, np.float64))
+    if srgb:
+        img = linear_to_srgb(img)
+    img = img.astype(np.float32)
+    if background is not None:
+        bg = np.asarray(background, np.float32)
+        img = np.where(r.mask[..., None], img, bg)
+    return img, r.mask
+
+
+# --------------------------------------------------------------------------------------------
+# The linear solves
+# --------------------------------------------------------------------------------------------
+def _albedo_rows(model, ids):
+    """(abar (k, 3), A (k, 3, L)) float64 at vertex ids."""
+    abar = model.albedo_mean[ids].astype(np.float64)
+    if not model.n_albedo:
+        return abar, np.zeros((len(ids), 3, 0))
+    rows = (3 * ids[:, None] + np.arange(3)).reshape(-1)
+    A = model.albedo_basis[rows].astype(np.float64).reshape(len(ids), 3, -1)
+    return abar, A
+
+
+def solve_albedo(abar, A, shading, samples, *, w_albedo=W_ALBEDO, separable=None, weights=None):
+    """Albedo coefficients given shading: regularised linear least squares.
+
+    Parameters
+    ----------
+    abar : (k, 3) mean albedo at the samples; A : (k, 3, L) albedo basis rows there.
+    shading : (k, 3) linear shading; samples : (k, 3) linear image colours.
+    w_albedo : prior weight per sample (``w_albedo * k * |gamma|^2`` is added).
+    separable : bool or None, use the per-channel block structure (auto-detected when None).
+    weights : (k,) optional per-sample weights.
+
+    Returns
+    -------
+    gamma : (L,) float64
+    """
+    k, _, L = A.shape
+    if L == 0:
+        return np.zeros(0)
+    w = np.ones(k) if weights is None else np.asarray(weights, np.float64)
+    lam = w_albedo * max(float(w.sum()), 1.0)
+    rhs_res = samples - shading * abar  # (k, 3)
+    if separable is None:
+        separable = L % 3 == 0 and not np.any(A[:, 0, 1::3]) and not np.any(A[:, 1, 0::3])
+    if separable:
+        gamma = np.zeros(L)
+        for c in range(3):
+            D = A[:, c, c::3] * shading[:, c:c + 1]
+            Dw = D * w[:, None]
+            H = Dw.T @ D + lam * np.eye(D.shape[1])
+            gamma[c::3] = np.linalg.solve(H, Dw.T @ rhs_res[:, c])
+        return gamma
+    D = (A * shading[:, :, None]).reshape(3 * k, L)
+    ww = np.repeat(w, 3)
+    H = (D * ww[:, None]).T @ D + lam * np.eye(L)
+    return np.linalg.solve(H, (D * ww[:, None]).T @ rhs_res.reshape(-1))
+
+
+def solve_lighting(albedo, Y, samples, *, w_light=W_LIGHT, prior=None, weights=None):
+    """SH lighting (9, 3) given albedo: per-channel regularised linear least squares.
+
+    Parameters
+    ----------
+    albedo : (k, 3) linear albedo at the samples; Y : (k, 9) ``sh_basis`` of their camera-frame
+    normals; samples : (k, 3) linear colours; w_light : weight per sample of ``|L - prior|^2``;
+    prior : (9, 3) or None (zeros); weights : (k,) optional.
+    """
+    k = len(Y)
+    w = np.ones(k) if weights is None else np.asarray(weights, np.float64)
+    lam = w_light * max(float(w.sum()), 1.0)
+    P = np.zeros((9, 3)) if prior is None else np.asarray(prior, np.float64)
+    L = np.zeros((9, 3))
+    for c in range(3):
+        D = Y * albedo[:, c:c + 1]
+        Dw = D * w[:, None]
+        H = Dw.T @ D + lam * np.eye(9)
+        L[:, c] = np.linalg.solve(H, Dw.T @ samples[:, c] + lam * P[:, c])
+    return L
+
+
+def _check_inputs(model, image, vertices, camera):
+    if model.albedo_mean is None:
+        raise InvalidInputError(f"model {model.name!r} has no albedo model; load it with "
+                                "fxlab.load_model(albedo='auto') or fxlab.model.with_generic_albedo")
+    V = np.asarray(vertices, np.float64)
+    if V.shape != (model.n_vertices, 3):
+        raise InvalidInputError(f"vertices must have shape ({model.n_vertices}, 3), got {V.shape}")
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise InvalidInputError(f"image must be (H, W, 3) RGB, got shape {img.shape}")
+    if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
+        raise InvalidInputError(f"camera is for {camera.width}x{camera.height} images but the image is "
+                                f"{img.shape[1]}x{img.shape[0]}; use camera.scaled(...)")
+    return V
+
+
+#: Samples brighter than this (sRGB, any channel) are treated as clipped and not used.
+SATURATION = 0.995
+
+
+def sample_vertices(image_linear, camera, vertices, ids, raster=None, *, depth_tolerance=None):
+    """Bilinear samples (k, 3) of a linear image at projected vertices ``ids`` and their validity (k,).
+
+    With a ``raster`` of the same mesh, a sample is also invalid when any of the four pixels it
+    interpolates shows something other than the vertex's own surface: background, or a depth more
+    than ``depth_tolerance`` mm (default ``max(2, 4 z / f)``, about 4 pixels of a 45-degree slope)
+    away from the vertex's depth. Such samples mix colours across silhouettes and occlusions.
+    Samples at or above :data:`SATURATION` (clipped highlights) are invalid as well.
+    """
+    from ..render import sample_bilinear
+
+    P = np.asarray(vertices, np.float64)[ids]
+    uv = camera.project(P)
+    vals, ok = sample_bilinear(image_linear, uv)
+    ok &= np.all(vals < srgb_to_linear(SATURATION), axis=1)
+    if raster is not None:
+        z = camera.to_camera(P)[:, 2]
+        tol = np.maximum(2.0, 4.0 * z / camera.focal_px) if depth_tolerance is None else depth_tolerance
+        H, W = raster.depth.shape
+        x0 = np.clip(np.floor(uv[:, 0]).astype(np.int64), 0, W - 1)
+        y0 = np.clip(np.floor(uv[:, 1]).astype(np.int64), 0, H - 1)
+        for dy in (0, 1):
+            for dx in (0, 1):
+                d = raster.depth[np.minimum(y0 + dy, H - 1), np.minimum(x0 + dx, W - 1)]
+                ok &= np.abs(d - z) < tol
+    return vals, ok
+
+
+def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_ALBEDO,
+                 w_light=W_LIGHT, n_iter=6, min_cos=0.2, linear=False, light_init=None,
+                 visible=None, normals_cam=None, raster=None, tol=1e-6, huber=0.05):
+    """Fit albedo coefficients and SH lighting to a photo for a fixed mesh and camera.
+
+    Parameters
+    ----------
+    model : MorphableModel with an albedo model.
+    image : (H, W, 3) float in [0, 1], sRGB-encoded (``linear=True``: already linear RGB).
+    vertices : (N, 3) fitted vertices (model frame, mm); camera : its Camera (image size = image's).
+    vertex_ids : vertex ids to use (default :func:`skin_vertex_ids`); only the visible ones are sampled.
+    w_albedo : weight of the albedo prior |gamma|^2 per sample (default :data:`W_ALBEDO`).
+    w_light : weight of |L - L_prior|^2 per sample (default :data:`W_LIGHT`).
+    n_iter : alternations (albedo | light); stops early when the RMS changes less than ``tol``.
+    min_cos : skip grazing vertices, ``cos(normal, line of sight) <= min_cos`` (their colours mix
+        with the background).
+    light_init : (9, 3) start lighting (default: ambient at the mean brightness).
+    visible, normals_cam, raster : precomputed (N,) visibility, (N, 3) camera normals and the
+        Raster from :func:`visibility` (all three skip the rasterisation).
+    huber : robust threshold (linear RGB, per-vertex colour distance) of the iteratively
+        reweighted solves: samples off by more (hair, shadows, specular highlights) get weight
+        ``huber / |r|``; ``None`` for plain least squares.
+
+    Returns
+    -------
+    ColourFit
+
+    Examples
+    --------
+    >>> fit = solve_colour(model, image, model.geometry(alpha, beta), camera)   # doctest: +SKIP
+    >>> fit.rmse < 0.01                                                        # doctest: +SKIP
+    True
+    """
+    t0 = time.perf_counter()
+    V = _check_inputs(model, image, vertices, camera)
+    img = np.asarray(image, np.float32) if linear else linearize(image)
+    t1 = time.perf_counter()
+    if visible is None or normals_cam is None or raster is None:
+        visible, raster, _, normals_cam = visibility(model, V, camera, min_cos=min_cos)
+    t2 = time.perf_counter()
+    ids = skin_vertex_ids(model) if vertex_ids is None else np.asarray(vertex_ids, np.int64)
+    ids = ids[visible[ids]]
+    samples, ok = sample_vertices(img, camera, V, ids, raster)
+    ids, samples = ids[ok], samples[ok].astype(np.float64)
+    if len(ids) < 30:
+        raise InvalidInputError(f"only {len(ids)} skin vertices are visible; is the camera looking at the face?")
+    abar, A = _albedo_rows(model, ids)
+    Y = _sh.sh_basis(normals_cam[ids])
+    sep = _channel_separable(model)
+    t3 = time.perf_counter()
+    L = _sh.ambient(float(np.mean(samples / np.maximum(abar, 1e-3)))) if light_init is None \
+        else np.asarray(light_init, np.float64)
+    gamma = np.zeros(model.n_albedo)
+    history = []
+    prev = np.inf
+    it = 0
+    w = None
+    for it in range(1, n_iter + 1):
+        shading = Y @ L
+        gamma = solve_albedo(abar, A, shading, samples, w_albedo=w_albedo, separable=sep, weights=w)
+        alb = abar + np.einsum("kcl,l->kc", A, gamma)
+        L = solve_lighting(alb, Y, samples, w_light=w_light, prior=L, weights=w)
+        res = alb * (Y @ L) - samples
+        rms = float(np.sqrt(np.mean(res ** 2)))
+        if huber is not None:
+            rn = np.linalg.norm(res, axis=1)
+            w = np.minimum(1.0, huber / np.maximum(rn, 1e-12))
+        history.append(rms)
+        if abs(prev - rms) < tol:
+            break
+        prev = rms
+    t4 = time.perf_counter()
+    alb = abar + np.einsum("kcl,l->kc", A, gamma)
+    pred = alb * (Y @ L)
+    full = shaded_colours(albedo_unclipped(model, gamma), normals_cam, L)
+    t5 = time.perf_counter()
+    ms = lambda a, b: 1e3 * (b - a)  # noqa: E731
+    return ColourFit(gamma=gamma, sh_coeffs=L, vertex_ids=ids, samples=samples, predicted=pred,
+                     visible=visible, variant="sh", vertex_colours=full, iterations=it,
+                     history=history,
+                     timings_ms={"linearize": ms(t0, t1), "visibility": ms(t1, t2),
+                                 "sample": ms(t2, t3), "solve": ms(t3, t4), "colours": ms(t4, t5),
+                                 "total": ms(t0, t5)})
+
+
+def fit_vertex_colours(model, image, vertices, camera, *, w_albedo=W_ALBEDO, min_cos=0.0,
+                       linear=False):
+    """The seed's colour stage: per-vertex colour sampled from the photo, no lighting model.
+
+    Every visible vertex (any region) takes the bilinearly sampled colour at its projection (the
+    seed's equation 6); ``gamma`` is fitted to the visible skin with shading 1 (so the "albedo"
+    absorbs the light), and the albedo model fills in the vertices nobody sees.
+
+    Returns
+    -------
+    ColourFit with ``variant="seed"``, ``sh_coeffs = ambient(1)`` and ``vertex_colours`` (N, 3)
+    linear RGB.
+    """
+    t0 = time.perf_counter()
+    V = _check_inputs(model, image, vertices, camera)
+    img = np.asarray(image, np.float32) if linear else linearize(image)
+    visible, r, _, n_c = visibility(model, V, camera, min_cos=min_cos)
+    t1 = time.perf_counter()
+    all_ids = np.nonzero(visible)[0]
+    cols, ok = sample_vertices(img, camera, V, all_ids, r)
+    all_ids, cols = all_ids[ok], cols[ok].astype(np.float64)
+    skin = skin_vertex_ids(model)
+    in_skin = np.zeros(model.n_vertices, bool)
+    in_skin[skin] = True
+    sel = in_skin[all_ids]
+    ids, samples = all_ids[sel], cols[sel]
+    abar, A = _albedo_rows(model, ids)
+    gamma = solve_albedo(abar, A, np.ones_like(samples), samples, w_albedo=w_albedo,
+                         separable=_channel_separable(model)) if len(ids) else np.zeros(model.n_albedo)
+    colours = albedo_unclipped(model, gamma)
+    colours[all_ids] = cols
+    pred = colours[ids]
+    t2 = time.perf_counter()
+    vis = np.zeros(model.n_vertices, bool)
+    vis[all_ids] = True
+    return ColourFit(gamma=gamma, sh_coeffs=_sh.ambient(1.0), vertex_ids=ids, samples=samples,
+                     predicted=pred, visible=vis, variant="seed", vertex_colours=colours,
+                     iterations=1, history=[0.0],
+                     timings_ms={"visibility": 1e3 * (t1 - t0), "solve": 1e3 * (t2 - t1),
+                                 "total": 1e3 * (t2 - t0)})

@@ -1,0 +1,242 @@
+"""A small Levenberg-Marquardt solver with box bounds, diagonal priors and an energy history.
+
+The objective it minimises is
+
+    E(x) = ||r(x)||^2 + sum_i p_i (x_i - m_i)^2 + sum_i l_i x_i ,
+
+with the residual vector ``r(x)`` and its Jacobian given by the caller (analytic, never by finite
+differences here), ``p`` a diagonal quadratic prior (Tikhonov weights), ``m`` its centre and ``l``
+an optional linear term (an L1 penalty for variables that are kept non-negative). Bounds
+``lower <= x <= upper`` are honoured exactly: every step solves the damped Gauss-Newton model as a
+box-constrained quadratic program (:func:`box_qp`), so a bounded variable never leaves its box.
+
+The sparse landmark fit (:mod:`fxlab.fitting.sparse`) and the dense fit use it.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+
+def _chol_solve(H, b):
+    c = scipy.linalg.cho_factor(H, check_finite=False)
+    return scipy.linalg.cho_solve(c, b, check_finite=False)
+
+
+def box_qp(H, g, lower=None, upper=None, x0=None, *, max_iter=50, tol=1e-10):
+    """Minimise ``0.5 x^T H x + g^T x`` subject to ``lower <= x <= upper`` (projected Newton).
+
+    Variables without finite bounds are eliminated first (Schur complement), so the iterative
+    part only sees the bounded ones. For those, Bertsekas' projected Newton method: variables at
+    a bound whose gradient pushes outwards are held, a Newton step is taken in the others, and a
+    projected Armijo line search keeps the bounds.
+
+    Parameters
+    ----------
+    H : (n, n) symmetric positive definite array.
+    g : (n,) array.
+    lower, upper : (n,) arrays or None; entries may be -inf / +inf.
+    x0 : (n,) start for the bounded variables (clipped to the box), default 0 clipped.
+    max_iter : int, maximum number of Newton steps.
+    tol : float, stop when the projected gradient's max-norm is below ``tol * (1 + |g|_inf)``.
+
+    Returns
+    -------
+    x : (n,) array, the constrained minimiser.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> box_qp(np.eye(2), np.array([-2.0, 1.0]), lower=np.zeros(2), upper=np.ones(2))
+    array([1., 0.])
+    """
+    H = np.asarray(H, dtype=np.float64)
+    g = np.asarray(g, dtype=np.float64)
+    n = g.shape[0]
+    lo = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=np.float64)
+    hi = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=np.float64)
+    bnd = np.isfinite(lo) | np.isfinite(hi)
+    if not np.any(bnd):
+        return -_chol_solve(H, g)
+    if np.all(bnd):
+        return _box_qp_bounded(H, g, lo, hi, x0, max_iter, tol)
+    u = ~bnd
+    Huu = H[np.ix_(u, u)]
+    Hub = H[np.ix_(u, bnd)]
+    c = scipy.linalg.cho_factor(Huu, check_finite=False)
+    Z = scipy.linalg.cho_solve(c, np.column_stack([Hub, g[u]]), check_finite=False)
+    Hr = H[np.ix_(bnd, bnd)] - Hub.T @ Z[:, :-1]
+    gr = g[bnd] - Hub.T @ Z[:, -1]
+    xb = _box_qp_bounded(0.5 * (Hr + Hr.T), gr, lo[bnd], hi[bnd], None if x0 is None else
+                         np.asarray(x0)[bnd], max_iter, tol)
+    x = np.empty(n)
+    x[bnd] = xb
+    x[u] = -(Z[:, -1] + Z[:, :-1] @ xb)
+    return x
+
+
+def _box_qp_bounded(H, g, lo, hi, x0, max_iter, tol):
+    n = g.shape[0]
+    x = np.clip(np.zeros(n) if x0 is None else np.asarray(x0, dtype=np.float64), lo, hi)
+    scale = tol * (1.0 + np.max(np.abs(g)))
+    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+    fx = 0.5 * x @ (H @ x) + g @ x
+    for _ in range(max_iter):
+        grad = H @ x + g
+        eps = 1e-9 * span
+        at_lo = (x <= lo + eps) & (grad > 0)
+        at_hi = (x >= hi - eps) & (grad < 0)
+        free = ~(at_lo | at_hi)
+        pg = np.where(free, grad, 0.0)
+        if np.max(np.abs(pg), initial=0.0) <= scale:
+            break
+        d = np.zeros(n)
+        try:
+            d[free] = -_chol_solve(H[np.ix_(free, free)], grad[free])
+        except np.linalg.LinAlgError:
+            d[free] = -grad[free] / np.maximum(np.diag(H)[free], 1e-12)
+        step = 1.0
+        for _ls in range(40):
+            xn = np.clip(x + step * d, lo, hi)
+            fn = 0.5 * xn @ (H @ xn) + g @ xn
+            if fn <= fx + 1e-4 * grad @ (xn - x):
+                break
+            step *= 0.5
+        else:
+            break
+        done = np.max(np.abs(xn - x)) <= 1e-14 * (1.0 + np.max(np.abs(x)))
+        x, fx = xn, fn
+        if done:
+            break
+    return x
+
+
+@dataclass
+class LMResult:
+    """Outcome of :func:`levenberg_marquardt`.
+
+    Attributes
+    ----------
+    x : (n,) the solution.
+    energy : list of float, ``E`` at the start and after every accepted step.
+    n_iter : int, number of iterations (accepted or rejected steps).
+    n_eval : int, number of residual / Jacobian evaluations.
+    converged : bool; message : str, why it stopped.
+    time_ms : float, wall time.
+    """
+
+    x: np.ndarray
+    energy: list = field(default_factory=list)
+    n_iter: int = 0
+    n_eval: int = 0
+    converged: bool = False
+    message: str = ""
+    time_ms: float = 0.0
+
+
+def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=None, lower=None,
+                        upper=None, max_iter=50, ftol=1e-9, xtol=1e-10, gtol=1e-10, damping=1e-4,
+                        callback=None):
+    """Minimise ``||r(x)||^2 + sum p (x - m)^2 + l . x`` within box bounds (Levenberg-Marquardt).
+
+    Parameters
+    ----------
+    fun : callable ``fun(x) -> (r (m,), J (m, n))``, the residuals and their analytic Jacobian.
+        It may also return ``(r, J, e)`` where ``e`` replaces ``||r||^2`` as the data energy
+        (used by robust losses evaluated by iteratively re-weighted residuals).
+    x0 : (n,) start.
+    prior_weight : (n,) non-negative Tikhonov weights ``p`` (default 0).
+    prior_mean : (n,) prior centre ``m`` (default 0).
+    linear : (n,) linear term ``l`` (default 0), e.g. an L1 weight on variables kept >= 0.
+    lower, upper : (n,) bounds or None (entries may be infinite).
+    max_iter : int, maximum number of iterations.
+    ftol : float, stop when an accepted step lowers E by less than ``ftol * E``.
+    xtol : float, stop when the step is below ``xtol * (|x| + xtol)``.
+    gtol : float, stop when the projected gradient's max-norm is below ``gtol``.
+    damping : float, initial Marquardt damping ``mu`` (the step solves ``(H + mu diag(H)) dx = -g``).
+    callback : callable ``callback(iteration, x, E)`` called after every accepted step.
+
+    Returns
+    -------
+    LMResult with the energy history (one value per accepted step, starting at ``E(x0)``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> A = np.array([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0]]); b = np.array([1.0, 2.0, 3.0])
+    >>> res = levenberg_marquardt(lambda x: (A @ x - b, A), np.zeros(2))
+    >>> np.allclose(res.x, np.linalg.lstsq(A, b, rcond=None)[0])
+    True
+    """
+    t0 = time.perf_counter()
+    x = np.asarray(x0, dtype=np.float64).copy()
+    n = x.shape[0]
+    p = np.zeros(n) if prior_weight is None else np.asarray(prior_weight, dtype=np.float64)
+    m = np.zeros(n) if prior_mean is None else np.asarray(prior_mean, dtype=np.float64)
+    lin = np.zeros(n) if linear is None else np.asarray(linear, dtype=np.float64)
+    lo = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=np.float64)
+    hi = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=np.float64)
+    x = np.clip(x, lo, hi)
+
+    def evaluate(v):
+        out = fun(v)
+        r, J = out[0], out[1]
+        e_data = out[2] if len(out) > 2 else float(r @ r)
+        dv = v - m
+        return r, J, e_data + float(p @ (dv * dv)) + float(lin @ v)
+
+    r, J, E = evaluate(x)
+    res = LMResult(x=x, energy=[E], n_eval=1)
+    mu = None
+    nu = 2.0
+    for it in range(max_iter):
+        res.n_iter = it + 1
+        JtJ = J.T @ J
+        H = JtJ + np.diag(p)
+        g = J.T @ r + p * (x - m) + 0.5 * lin  # half the gradient of E
+        # projected gradient (zero where a bound blocks the descent)
+        pg = np.where(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)), 0.0, g)
+        if np.max(np.abs(pg)) <= gtol:
+            res.converged, res.message = True, "gradient below gtol"
+            break
+        D = np.maximum(np.diag(H), 1e-12 * max(np.max(np.diag(H)), 1e-300))
+        if mu is None:
+            mu = damping
+        accepted = False
+        while not accepted:
+            dx = box_qp(H + mu * np.diag(D), g, lo - x, hi - x)
+            pred = -(2.0 * g @ dx + dx @ (H @ dx))
+            xn = x + dx
+            rn, Jn, En = evaluate(xn)
+            res.n_eval += 1
+            rho = (E - En) / pred if pred > 0 else -1.0
+            if rho > 0:
+                accepted = True
+                mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                nu = 2.0
+            else:
+                mu *= nu
+                nu *= 2.0
+                if mu > 1e16 or not np.isfinite(mu):
+                    break
+        if not accepted:
+            res.converged, res.message = True, "no further decrease (damping exhausted)"
+            break
+        small_step = np.linalg.norm(dx) <= xtol * (np.linalg.norm(x) + xtol)
+        small_decrease = (E - En) <= ftol * max(E, 1e-300)
+        x, r, J, E = xn, rn, Jn, En
+        res.energy.append(E)
+        if callback is not None:
+            callback(it, x, E)
+        if small_step or small_decrease:
+            res.converged = True
+            res.message = "step below xtol" if small_step else "relative decrease below ftol"
+            break
+    else:
+        res.message = "max_iter reached"
+    res.x = x
+    res.time_ms = 1e3 * (time.perf_counter() - t0)
+    return res

@@ -1,0 +1,575 @@
+"""Photometric refinement (analysis by synthesis, as in Face2Face): camera, identity, expression,
+albedo and lighting jointly, by Levenberg-Marquardt with analytic Jacobians.
+
+Energy (``x`` = rotation ``rvec``, translation ``t``, focal ``f``, identity ``alpha``, expression
+``beta``, albedo ``gamma``, SH lighting ``L`` (9 x 3))::
+
+    E(x) = w_photo / n * sum_i rho(|I(u_i) - a_i * s(n_i)|) / sigma_photo^2      photometric
+         + w_landmarks * sum_j c_j |Pi(v_j) - f_j|^2 / landmark_sigma^2           68 landmarks
+         + lambda_identity |alpha|^2 + lambda_expression |beta|^2 + expression_l1 sum(beta)
+         + lambda_albedo |gamma|^2 + lambda_light |L - L_0|^2 + lambda_focal ((f - f_0) / f_0)^2
+
+* The photometric term lives on ``n`` **skin vertices** (:func:`fxlab.fitting.colour.skin_vertex_ids`:
+  face minus eyes, brows, mouth interior), visible and not grazing, drawn at random (fixed seed)
+  at each pyramid level; ``u_i`` is vertex ``i``'s projection, ``I`` the **linear-RGB** image sampled
+  bilinearly, ``a_i`` the albedo, ``s(n_i) = sh_basis(n_i) L`` the SH shading of the camera-frame
+  unit normal. Because the synthetic "exact" renders are Gouraud-shaded vertex colours, a vertex
+  sample sees exactly the model's colour there (up to the pixel grid).
+* ``rho`` is Huber's loss on the per-vertex colour distance (threshold ``huber * sigma_photo``):
+  hair, beards, glasses, shadows and highlights that the model cannot explain get weight
+  ``threshold / |r|`` instead of dragging the fit (iteratively re-weighted).
+* Coarse to fine: the image is reduced by ``levels`` (area averaging; the camera follows with
+  :meth:`fxlab.camera.Camera.scaled`), a few LM iterations per level; visibility and the vertex
+  sample are recomputed at each level.
+* Bounded blendshape weights ``0 <= beta <= 1`` are honoured exactly by the solver's box-constrained
+  steps (:func:`fxlab.fitting.lm.levenberg_marquardt`).
+
+Jacobians, all analytic: the image term chains the image gradient (central differences, sampled
+bilinearly) through the projection (:meth:`~fxlab.camera.Camera.jacobians`) and the bases; the
+model colour chains albedo, the SH basis derivative (:func:`fxlab.render.sh.sh_basis_jacobian`), the
+rotation of the normal into the camera frame and -- with ``normals="full"`` -- the derivative of
+the normalised area-weighted vertex normal with respect to all vertices of its 1-ring
+(``d(e1 x e2) = skew(V_{k+2} - V_{k+1}) dV_k`` per corner, then ``(I - n n^T) / |N|``).
+``normals="fixed"`` (the default, faster) treats the model-frame normals as constant within an
+iteration for the identity/expression part (they are recomputed at every evaluation, and their
+rotation with ``rvec`` is always differentiated). The full derivative is checked against finite
+differences in ``tests/test_dense_photometric.py``.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..camera import FLIP, Camera
+from ..camera.rotation import rodrigues, rodrigues_jacobian
+from ..core.errors import InvalidInputError
+from ..render import sh as _sh
+from . import colour as _colour
+
+
+@dataclass
+class PhotometricSettings:
+    """Named weights and switches of the photometric refinement, with their defaults.
+
+    Attributes
+    ----------
+    w_photo : float (default 2000)
+        Weight of the photometric term, which is a *mean* over the sampled vertices: it counts as
+        about ``w_photo`` independent measurements of noise ``sigma_photo`` whatever the number of
+        samples (neighbouring vertices are far from independent).
+    sigma_photo : float (default 0.02, linear RGB)
+        Assumed colour noise / model error per vertex.
+    huber : float (default 2.0)
+        Huber threshold in units of ``sigma_photo`` on the per-vertex colour distance.
+    w_landmarks : float (default 1.0) and landmark_sigma : float px (default 2.0, as the sparse fit).
+    lambda_identity, lambda_expression, expression_l1 : float (default 1, 1, 0.5, as the sparse fit).
+    lambda_albedo : float (default 1.0), weight of ``|gamma|^2`` (the albedo model's N(0, 1) prior).
+    lambda_light : float (default 1e-3), weight of ``|L - L_0|^2`` (``L_0`` the colour solve's light).
+    lambda_focal : float (default 100), weight of the relative focal change squared.
+    refine_camera, refine_focal, refine_identity, refine_expression, refine_colour : bool
+        Which blocks are optimised (all True by default).
+    levels : tuple of float (default (0.25, 0.5, 1.0)), image scales coarse to fine; scales giving
+        an image smaller than ``min_size`` px are skipped.
+    iterations : tuple of int (default (5, 4, 3)), LM iterations per level.
+    n_samples : int (default 2000), sampled skin vertices at full resolution (scaled with the level,
+        at least ``min_samples``).
+    min_samples : int (default 400).
+    min_size : int (default 48).
+    min_cos : float (default 0.2), skip vertices seen at grazing angles (cos(normal, view) <= min_cos).
+    normals : ``"fixed"`` (default) or ``"full"``, see the module docstring.
+    seed : int (default 0), vertex sampling.
+    """
+
+    w_photo: float = 2000.0
+    sigma_photo: float = 0.02
+    huber: float = 2.0
+    w_landmarks: float = 1.0
+    landmark_sigma: float = 2.0
+    lambda_identity: float = 1.0
+    lambda_expression: float = 1.0
+    expression_l1: float = 0.5
+    lambda_albedo: float = 1.0
+    lambda_light: float = 1e-3
+    lambda_focal: float = 100.0
+    refine_camera: bool = True
+    refine_focal: bool = True
+    refine_identity: bool = True
+    refine_expression: bool = True
+    refine_colour: bool = True
+    levels: tuple = (0.25, 0.5, 1.0)
+    iterations: tuple = (5, 4, 3)
+    n_samples: int = 2000
+    min_samples: int = 400
+    min_size: int = 48
+    min_cos: float = 0.2
+    normals: str = "fixed"
+    seed: int = 0
+
+    def validate(self):
+        for nm in ("w_photo", "sigma_photo", "huber", "w_landmarks", "landmark_sigma", "lambda_identity",
+                   "lambda_expression", "expression_l1", "lambda_albedo", "lambda_light", "lambda_focal"):
+            v = getattr(self, nm)
+            if not (np.isfinite(v) and v >= 0):
+                raise InvalidInputError(f"{nm} must be a non-negative number, got {v}")
+        if self.sigma_photo <= 0 or self.landmark_sigma <= 0:
+            raise InvalidInputError("sigma_photo and landmark_sigma must be positive")
+        if self.normals not in ("fixed", "full"):
+            raise InvalidInputError(f"normals must be 'fixed' or 'full', got {self.normals!r}")
+        if len(self.levels) != len(self.iterations) or not self.levels:
+            raise InvalidInputError("levels and iterations must be non-empty and of the same length")
+        if any(not (0 < s <= 1) for s in self.levels):
+            raise InvalidInputError(f"levels must be scales in (0, 1], got {self.levels}")
+        return self
+
+
+def settings_from(settings=None, **overrides):
+    """A validated :class:`PhotometricSettings` from ``settings`` (object, dict or None) and overrides."""
+    s = PhotometricSettings() if settings is None else settings
+    if not isinstance(s, PhotometricSettings):
+        s = PhotometricSettings(**dict(s))
+    unknown = set(overrides) - set(PhotometricSettings.__dataclass_fields__)
+    if unknown:
+        raise InvalidInputError(f"unknown photometric setting(s) {sorted(unknown)}; "
+                                f"known: {sorted(PhotometricSettings.__dataclass_fields__)}")
+    return replace(s, **overrides).validate()
+
+
+# --------------------------------------------------------------------------------------------
+# Images
+# --------------------------------------------------------------------------------------------
+def image_pyramid(image_linear, scales):
+    """Area-averaged reductions of an image, one per scale (a scale of 1 returns the image).
+
+    Parameters
+    ----------
+    image_linear : (H, W, 3) float32; scales : sequence of float in (0, 1].
+
+    Returns
+    -------
+    list of (h, w, 3) float32 with ``h = round(H s)``, ``w = round(W s)`` (the sizes
+    :meth:`fxlab.camera.Camera.scaled` gives).
+    """
+    import cv2
+
+    H, W = image_linear.shape[:2]
+    out = []
+    for s in scales:
+        if s == 1.0:
+            out.append(np.ascontiguousarray(image_linear, np.float32))
+        else:
+            size = (max(1, int(round(W * s))), max(1, int(round(H * s))))
+            out.append(cv2.resize(np.asarray(image_linear, np.float32), size, interpolation=cv2.INTER_AREA))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Mesh helpers
+# --------------------------------------------------------------------------------------------
+def _vertex_faces(model):
+    """CSR (indptr, face ids) of the faces around each vertex (cached on the model)."""
+    cache = model.meta.setdefault("_fxlab_cache", {})
+    if "vertex_faces" not in cache:
+        tri = np.asarray(model.triangles, np.int64)
+        v = tri.reshape(-1)
+        f = np.repeat(np.arange(len(tri)), 3)
+        order = np.argsort(v, kind="stable")
+        indptr = np.zeros(model.n_vertices + 1, np.int64)
+        np.add.at(indptr, v + 1, 1)
+        cache["vertex_faces"] = (np.cumsum(indptr), f[order])
+    return cache["vertex_faces"]
+
+
+class _SampleSet:
+    """The sampled vertices, their 1-rings (for normals) and the model rows there."""
+
+    def __init__(self, model, ids, geo_cols):
+        self.ids = np.asarray(ids, np.int64)
+        indptr, faces = _vertex_faces(model)
+        counts = indptr[self.ids + 1] - indptr[self.ids]
+        D = int(counts.max())
+        adj = -np.ones((len(self.ids), D), np.int64)
+        for d in range(D):
+            has = counts > d
+            adj[has, d] = faces[indptr[self.ids[has]] + d]
+        uf, inv = np.unique(adj[adj >= 0], return_inverse=True)
+        tri = np.asarray(model.triangles, np.int64)[uf]
+        ring, tri_local = np.unique(tri, return_inverse=True)
+        self.tri = tri_local.reshape(-1, 3)                     # (Fa, 3) ring-local
+        adj_local = np.full(adj.shape, len(uf), np.int64)       # padding -> a zero face
+        adj_local[adj >= 0] = inv
+        self.adj = adj_local
+        self.ring = ring
+        pos = np.searchsorted(ring, self.ids)
+        self.sample_in_ring = pos
+        mu, Ei, Ee = model.subset(ring)
+        E = np.concatenate([Ei, Ee], axis=2)[:, :, geo_cols]     # (R, 3, Pg)
+        self.mu_ring = mu
+        self.E_ring = np.ascontiguousarray(E)
+        self.mu = mu[pos]
+        self.E = np.ascontiguousarray(E[pos])
+        self.abar, self.A = _colour._albedo_rows(model, self.ids)
+
+    def normals(self, V_ring):
+        """Unnormalised area-weighted normals (S, 3) at the samples, model frame."""
+        t = self.tri
+        fn = np.cross(V_ring[t[:, 1]] - V_ring[t[:, 0]], V_ring[t[:, 2]] - V_ring[t[:, 0]])
+        fn = np.vstack([fn, np.zeros((1, 3))])
+        return fn[self.adj].sum(axis=1)
+
+    def normal_jacobian(self, V_ring):
+        """d N_s / d theta_geo (S, 3, Pg) of the unnormalised normals (the full derivative)."""
+        S = len(self.ids)
+        t = self.tri
+        rows, cols, vals = [], [], []
+        # pairs (sample s, face f) -> for each corner k: block skew(V_{k+2} - V_{k+1}) at (s, vertex)
+        s_idx, d_idx = np.nonzero(self.adj < len(t))
+        f_idx = self.adj[s_idx, d_idx]
+        for k in range(3):
+            vk = t[f_idx, k]
+            e = V_ring[t[f_idx, (k + 2) % 3]] - V_ring[t[f_idx, (k + 1) % 3]]  # skew(e) dV_k
+            Sk = _skew(e)  # (P, 3, 3)
+            r = (3 * s_idx[:, None, None] + np.arange(3)[None, :, None]) * np.ones((1, 1, 3), np.int64)
+            c = (3 * vk[:, None, None] + np.arange(3)[None, None, :]) * np.ones((1, 3, 1), np.int64)
+            rows.append(r.reshape(-1))
+            cols.append(c.reshape(-1))
+            vals.append(Sk.reshape(-1))
+        C = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(3 * S, 3 * len(self.ring)))
+        C.sum_duplicates()
+        return (C @ self.E_ring.reshape(3 * len(self.ring), -1)).reshape(S, 3, -1)
+
+
+def _skew(e):
+    z = np.zeros(len(e))
+    return np.stack([np.stack([z, -e[:, 2], e[:, 1]], -1), np.stack([e[:, 2], z, -e[:, 0]], -1),
+                     np.stack([-e[:, 1], e[:, 0], z], -1)], axis=1)
+
+
+# --------------------------------------------------------------------------------------------
+# The parameter vector
+# --------------------------------------------------------------------------------------------
+class Layout:
+    """Slices of the parameter vector ``x = [rvec 3, t 3, focal 1, alpha K, beta M, gamma Lg, L 27]``."""
+
+    def __init__(self, K, M, Lg):
+        self.K, self.M, self.Lg = K, M, Lg
+        o = 0
+        self.rvec = slice(o, o + 3); o += 3
+        self.t = slice(o, o + 3); o += 3
+        self.focal = slice(o, o + 1); o += 1
+        self.alpha = slice(o, o + K); o += K
+        self.beta = slice(o, o + M); o += M
+        self.geo = slice(self.alpha.start, o)
+        self.gamma = slice(o, o + Lg); o += Lg
+        self.light = slice(o, o + 27); o += 27
+        self.n = o
+
+    def pack(self, camera, alpha, beta, gamma, L):
+        x = np.zeros(self.n)
+        x[self.rvec], x[self.t], x[self.focal] = camera.rvec, camera.t, camera.focal_px
+        x[self.alpha], x[self.beta] = alpha, beta
+        x[self.gamma] = gamma
+        x[self.light] = np.asarray(L, np.float64).reshape(-1)
+        return x
+
+    def camera(self, x, like):
+        return Camera(x[self.rvec], x[self.t], float(x[self.focal][0]), like.cx, like.cy, like.width, like.height)
+
+    def unpack(self, x, like):
+        return (self.camera(x, like), x[self.alpha].copy(), x[self.beta].copy(), x[self.gamma].copy(),
+                x[self.light].reshape(9, 3).copy())
+
+
+# --------------------------------------------------------------------------------------------
+# One pyramid level: residuals and Jacobian
+# --------------------------------------------------------------------------------------------
+class PhotometricProblem:
+    """Residuals ``r(x)`` and Jacobian ``J(x)`` of the refinement energy at one image scale.
+
+    Parameters
+    ----------
+    model : MorphableModel; layout : Layout; camera0 : the full-resolution Camera (intrinsics
+    template); image_level : (h, w, 3) linear image at ``scale``; scale : float;
+    sample_ids : (S,) skin vertex ids; landmarks : (68, 2) px at full resolution or None;
+    landmark_ids : (68,) vertex ids; landmark_weights : (68,); settings : PhotometricSettings.
+    """
+
+    def __init__(self, model, layout, camera0, image_level, scale, sample_ids, landmarks, landmark_ids,
+                 landmark_weights, settings):
+        from ..render import image_gradients
+
+        self.model, self.lay, self.cam0, self.scale, self.s = model, layout, camera0, scale, settings
+        self.img = np.ascontiguousarray(image_level, np.float32)
+        gx, gy = image_gradients(self.img)
+        self.grad = np.ascontiguousarray(np.concatenate([gx, gy], axis=2))  # (h, w, 6)
+        self.samples = _SampleSet(model, sample_ids, np.r_[np.arange(layout.K), model.n_identity + np.arange(layout.M)])
+        self.lmk = None
+        if landmarks is not None and settings.w_landmarks > 0:
+            mu, Ei, Ee = model.subset(landmark_ids)
+            self.lmk = (np.asarray(landmarks, np.float64), mu,
+                        np.concatenate([Ei[:, :, :layout.K], Ee[:, :, :layout.M]], axis=2),
+                        np.sqrt(np.asarray(landmark_weights, np.float64)))
+        self.last = {}
+
+    def level_camera(self, cam):
+        return cam.scaled(self.scale) if self.scale != 1.0 else cam
+
+    def __call__(self, x, jacobian=True):
+        from ..render import sample_bilinear
+
+        lay, S, st = self.lay, self.samples, self.s
+        cam = lay.camera(x, self.cam0)
+        camL = self.level_camera(cam)
+        theta = x[lay.geo]
+        V_ring = S.mu_ring + S.E_ring @ theta
+        Vs = V_ring[S.sample_in_ring]
+        N = S.normals(V_ring)
+        nN = np.linalg.norm(N, axis=1, keepdims=True)
+        nm = N / np.maximum(nN, 1e-12)
+        Rh = rodrigues(x[lay.rvec])
+        R = FLIP @ Rh
+        nc = nm @ R.T
+        L = x[lay.light].reshape(9, 3)
+        Y = _sh.sh_basis(nc)
+        shade = Y @ L
+        gam = x[lay.gamma]
+        alb = S.abar + (S.A @ gam if lay.Lg else 0.0)
+        pred = alb * shade
+        jac = camL.jacobians(Vs)
+        uv = jac["uv"]
+        Ival, ok = sample_bilinear(self.img, uv)
+        ok &= jac["points_cam"][:, 2] > 1.0
+        r = np.where(ok[:, None], pred - Ival, 0.0)
+        n_ok = max(int(ok.sum()), 1)
+        # Huber on the per-vertex colour distance (IRLS weights)
+        delta = st.huber * st.sigma_photo
+        e = np.linalg.norm(r, axis=1)
+        w = np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-30))
+        rho = np.where(e <= delta, e * e, 2.0 * delta * e - delta * delta)
+        c_photo = st.w_photo / (n_ok * st.sigma_photo ** 2)
+        sw = np.sqrt(c_photo * w) * ok
+        r_photo = (r * sw[:, None]).reshape(-1)
+        E_photo = c_photo * float(rho[ok].sum())
+        # landmarks
+        r_l = np.zeros(0)
+        E_lmk = 0.0
+        if self.lmk is not None:
+            f_lm, mu_l, E_l, cw = self.lmk
+            Vl = mu_l + E_l @ theta
+            jl = cam.jacobians(Vl)
+            cl = np.sqrt(st.w_landmarks) / st.landmark_sigma * cw
+            r_l = ((jl["uv"] - f_lm) * cl[:, None]).reshape(-1)
+            E_lmk = float(r_l @ r_l)
+        self.last = {"E_photo": E_photo, "E_landmarks": E_lmk, "n_samples": n_ok,
+                     "rms_photo": float(np.sqrt(np.mean(r[ok] ** 2))) if ok.any() else float("nan"),
+                     "outlier_fraction": float(np.mean(e[ok] > delta)) if ok.any() else 0.0}
+        rr = np.concatenate([r_photo, r_l])
+        if not jacobian:
+            return rr, None, E_photo + E_lmk
+        # ---- Jacobian of the photometric rows (S, 3, n) ----
+        n = lay.n
+        J = np.zeros((len(Vs), 3, n))
+        G = np.stack([sample_bilinear(self.grad[..., :3], uv)[0],
+                      sample_bilinear(self.grad[..., 3:], uv)[0]], axis=2).astype(np.float64)  # (S,3,2)
+        Jsh = _sh.sh_basis_jacobian(nc)                         # (S, 9, 3)
+        dshade_dnc = np.einsum("kc,skj->scj", L, Jsh)           # (S, 3, 3)
+        dpred_dnc = alb[:, :, None] * dshade_dnc
+        if st.refine_camera:
+            dR = rodrigues_jacobian(x[lay.rvec])                # (3, 3, 3): dRh / drvec_i
+            dnc_drvec = np.einsum("ab,ibc,sc->sai", FLIP, dR, nm)
+            J[:, :, lay.rvec] = (np.einsum("scj,sji->sci", dpred_dnc, dnc_drvec)
+                                 - np.einsum("sca,sai->sci", G, jac["d_rvec"]))
+            J[:, :, lay.t] = -np.einsum("sca,sai->sci", G, jac["d_t"])
+            if st.refine_focal:
+                J[:, :, lay.focal] = -self.scale * np.einsum("sca,sa->sc", G, jac["d_focal"])[:, :, None]
+        if st.refine_identity or st.refine_expression:
+            dI_dp = np.einsum("sca,sab->scb", G, jac["d_points"])   # (S, 3, 3)
+            Jg = -np.einsum("scb,sbp->scp", dI_dp, S.E)
+            if st.normals == "full":
+                dN = S.normal_jacobian(V_ring)                       # (S, 3, Pg)
+                P = (np.eye(3)[None] - nm[:, :, None] * nm[:, None, :]) / np.maximum(nN, 1e-12)[:, :, None]
+                dnm = np.einsum("sab,sbp->sap", P, dN)
+                Jg += np.einsum("scj,jk,skp->scp", dpred_dnc, R, dnm)
+            if not st.refine_identity:
+                Jg[:, :, :lay.K] = 0.0
+            if not st.refine_expression:
+                Jg[:, :, lay.K:] = 0.0
+            J[:, :, lay.geo] = Jg
+        if st.refine_colour:
+            if lay.Lg:
+                J[:, :, lay.gamma] = shade[:, :, None] * S.A
+            Jl = J[:, :, lay.light].reshape(len(Vs), 3, 9, 3)
+            for c in range(3):
+                Jl[:, c, :, c] = alb[:, c:c + 1] * Y
+            J[:, :, lay.light] = Jl.reshape(len(Vs), 3, 27)
+        J *= sw[:, None, None]
+        J = J.reshape(-1, n)
+        if self.lmk is not None:
+            Jl_ = np.zeros((68, 2, n))
+            if st.refine_camera:
+                Jl_[:, :, lay.rvec] = jl["d_rvec"]
+                Jl_[:, :, lay.t] = jl["d_t"]
+                if st.refine_focal:
+                    Jl_[:, :, lay.focal] = jl["d_focal"][:, :, None]
+            Jg_l = np.einsum("sab,sbp->sap", jl["d_points"], E_l)
+            if not st.refine_identity:
+                Jg_l[:, :, :lay.K] = 0.0
+            if not st.refine_expression:
+                Jg_l[:, :, lay.K:] = 0.0
+            Jl_[:, :, lay.geo] = Jg_l
+            J = np.vstack([J, (Jl_ * cl[:, None, None]).reshape(-1, n)])
+        return rr, J, E_photo + E_lmk
+
+
+def choose_samples(model, vertices, camera, n, *, min_cos=0.2, rng=None, candidates=None):
+    """Visible, non-grazing skin vertices (up to ``n``, at random) and the visibility raster.
+
+    Parameters
+    ----------
+    model, vertices (N, 3) mm, camera (at the level's resolution); n : int.
+    candidates : vertex ids to draw from (default :func:`~fxlab.fitting.colour.skin_vertex_ids`).
+
+    Returns
+    -------
+    ids : (k,) sorted vertex ids; visible : (N,) bool.
+    """
+    vis, raster, Vc, nc = _colour.visibility(model, vertices, camera, min_cos=min_cos)
+    cand = _colour.skin_vertex_ids(model) if candidates is None else np.asarray(candidates, np.int64)
+    cand = cand[vis[cand]]
+    img_dummy = np.zeros((camera.height, camera.width, 3), np.float32)
+    _, ok = _colour.sample_vertices(img_dummy, camera, vertices, cand, raster)
+    cand = cand[ok]
+    rng = np.random.default_rng(0) if rng is None else rng
+    if len(cand) > n:
+        cand = np.sort(rng.choice(cand, size=n, replace=False))
+    return cand, vis
+
+
+@dataclass
+class RefineResult:
+    """Output of :func:`refine`: the refined parameters and what happened on the way."""
+
+    camera: Camera
+    alpha: np.ndarray
+    beta: np.ndarray
+    gamma: np.ndarray
+    sh_coeffs: np.ndarray
+    energy_history: list = field(default_factory=list)
+    levels: list = field(default_factory=list)
+    timings_ms: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+
+
+def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=None, landmark_ids=None,
+           landmark_weights=None, settings=None, linear=False, **overrides):
+    """Photometric refinement of a fitted face (see the module docstring for the energy).
+
+    Parameters
+    ----------
+    model : MorphableModel with an albedo model.
+    image : (H, W, 3) float in [0, 1] sRGB (``linear=True``: linear RGB).
+    camera : Camera at the image's resolution; alpha (K,), beta (M,), gamma (Lg,), sh_coeffs (9, 3):
+        the start (e.g. the sparse fit and :func:`fxlab.fitting.colour.solve_colour`).
+    landmarks : (68, 2) px or None (no landmark term); landmark_ids : (68,) vertex ids (default
+        the model's); landmark_weights : (68,) (default 1).
+    settings : PhotometricSettings or dict; ``**overrides`` change single fields.
+
+    Returns
+    -------
+    RefineResult with ``energy_history`` (one dict per accepted LM step: level, scale, E and its
+    parts) and per-level timings in ms.
+    """
+    from .lm import levenberg_marquardt
+
+    t_start = time.perf_counter()
+    st = settings_from(settings, **overrides)
+    img = np.asarray(image, np.float32) if linear else _colour.linearize(image)
+    if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
+        raise InvalidInputError(f"camera is for {camera.width}x{camera.height} but the image is "
+                                f"{img.shape[1]}x{img.shape[0]}")
+    K, M, Lg = model.n_identity, model.n_expression, model.n_albedo
+    lay = Layout(K, M, Lg)
+    a0, b0 = model.check_coefficients(alpha, beta)
+    g0 = np.zeros(Lg) if gamma is None else np.asarray(gamma, np.float64)
+    L0 = np.asarray(sh_coeffs, np.float64).reshape(9, 3)
+    x = lay.pack(camera, a0, b0, g0, L0)
+    f0 = camera.focal_px
+    if landmarks is not None:
+        landmarks = np.asarray(landmarks, np.float64).reshape(68, 2)
+        landmark_ids = model.landmark_ids if landmark_ids is None else np.asarray(landmark_ids, np.int64)
+        landmark_weights = np.ones(68) if landmark_weights is None else np.asarray(landmark_weights, np.float64)
+    # priors, bounds, L1
+    p = np.zeros(lay.n)
+    m = np.zeros(lay.n)
+    lin = np.zeros(lay.n)
+    p[lay.focal] = st.lambda_focal / f0 ** 2
+    m[lay.focal] = f0
+    p[lay.alpha] = st.lambda_identity
+    p[lay.beta] = st.lambda_expression
+    p[lay.gamma] = st.lambda_albedo
+    p[lay.light] = st.lambda_light
+    m[lay.light] = L0.reshape(-1)
+    lo = np.full(lay.n, -np.inf)
+    hi = np.full(lay.n, np.inf)
+    lo[lay.focal] = 0.2 * f0
+    hi[lay.focal] = 5.0 * f0
+    if model.expression_kind == "blendshape":
+        lo[lay.beta], hi[lay.beta] = 0.0, 1.0
+        lin[lay.beta] = st.expression_l1
+        x[lay.beta] = np.clip(x[lay.beta], 0.0, 1.0)
+    # frozen blocks: pin them with bounds
+    frozen = np.zeros(lay.n, bool)
+    if not st.refine_camera:
+        frozen[lay.rvec] = frozen[lay.t] = frozen[lay.focal] = True
+    if not st.refine_focal:
+        frozen[lay.focal] = True
+    if not st.refine_identity:
+        frozen[lay.alpha] = True
+    if not st.refine_expression:
+        frozen[lay.beta] = True
+    if not st.refine_colour:
+        frozen[lay.gamma] = frozen[lay.light] = True
+    rng = np.random.default_rng(st.seed)
+    scales = [s for s in st.levels if min(camera.width, camera.height) * s >= st.min_size] or [st.levels[-1]]
+    iters = [it for s, it in zip(st.levels, st.iterations) if s in scales]
+    pyr = image_pyramid(img, scales)
+    history, levels, timings = [], [], {}
+    for li, (s, n_it, im_l) in enumerate(zip(scales, iters, pyr)):
+        t0 = time.perf_counter()
+        cam, a, b, g, L = lay.unpack(x, camera)
+        camL = cam.scaled(s) if s != 1.0 else cam
+        V = model.geometry(a, b)
+        n_s = max(st.min_samples, int(round(st.n_samples * s)))
+        ids, _ = choose_samples(model, V, camL, n_s, min_cos=st.min_cos, rng=rng)
+        if len(ids) < 30:
+            raise InvalidInputError(f"only {len(ids)} skin vertices are visible at scale {s}; "
+                                    "is the start pose right?")
+        prob = PhotometricProblem(model, lay, camera, im_l, s, ids, landmarks, landmark_ids,
+                                  landmark_weights, st)
+        t1 = time.perf_counter()
+
+        def fun(v, _prob=prob):
+            return _prob(v)
+
+        lo_f = np.where(frozen, x, lo)
+        hi_f = np.where(frozen, x, hi)
+        res = levenberg_marquardt(fun, x, prior_weight=p, prior_mean=m, linear=lin, lower=lo_f, upper=hi_f,
+                                  max_iter=n_it, ftol=1e-7, damping=1e-3)
+        x = res.x
+        prob(x, jacobian=False)
+        info = dict(prob.last)
+        for k, E in enumerate(res.energy):
+            history.append({"level": li, "scale": s, "step": k, "E": float(E)})
+        t2 = time.perf_counter()
+        levels.append({"scale": s, "size": [camL.width, camL.height], "n_samples": int(len(ids)),
+                       "iterations": res.n_iter, "evaluations": res.n_eval, "E_start": float(res.energy[0]),
+                       "E_end": float(res.energy[-1]), **info, "message": res.message,
+                       "setup_ms": 1e3 * (t1 - t0), "solve_ms": 1e3 * (t2 - t1)})
+        timings[f"level{li}_{camL.width}px"] = 1e3 * (t2 - t0)
+    timings["total"] = 1e3 * (time.perf_counter() - t_start)
+    cam, a, b, g, L = lay.unpack(x, camera)
+    return RefineResult(camera=cam, alpha=a, beta=b, gamma=g, sh_coeffs=L, energy_history=history,
+                        levels=levels, timings_ms=timings, settings=asdict(st))

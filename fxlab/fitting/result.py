@@ -1,0 +1,122 @@
+"""The result of a sparse (landmark) fit, with JSON save / load (``FIT.json``)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..camera import Camera
+from ..core.errors import FxlabError
+from ..core.io import read_json, write_json
+
+FORMAT = "fxlab.sparse_fit/1"
+
+
+@dataclass
+class SparseFit:
+    """Camera, identity and expression fitted to 68 landmarks.
+
+    Attributes
+    ----------
+    camera : Camera (pose, translation in mm, focal length in px, principal point).
+    alpha : (K,) identity coefficients (prior N(0, 1)).
+    beta : (M,) expression coefficients (blendshape weights in [0, 1] for ICT).
+    expression_names : list of M str.
+    landmarks : (68, 2) the input landmarks (px).
+    landmarks_fit : (68, 2) the fitted model's projected landmarks (px).
+    residuals : (68, 2) ``landmarks_fit - landmarks`` (px).
+    rmse_px : float, RMS of the per-point residual distance (px), over all 68 points.
+    correspondence : (68,) model vertex id used for each landmark (differs from the model's
+        landmark ids on the jaw when the silhouette contour is matched).
+    energy : dict stage -> list of energies (one per accepted iteration, starting value first).
+    iterations : dict stage -> int.
+    timings_ms : dict stage -> float (``"total"`` included).
+    settings : dict of the settings used.
+    weights : (68,) per-point weights used (1 = full weight).
+    """
+
+    camera: Camera
+    alpha: np.ndarray
+    beta: np.ndarray
+    expression_names: list
+    landmarks: np.ndarray
+    landmarks_fit: np.ndarray
+    correspondence: np.ndarray
+    weights: np.ndarray
+    energy: dict = field(default_factory=dict)
+    iterations: dict = field(default_factory=dict)
+    timings_ms: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def residuals(self):
+        """(68, 2) fitted minus given landmarks, px."""
+        return self.landmarks_fit - self.landmarks
+
+    @property
+    def rmse_px(self):
+        """RMS landmark distance (px) over the 68 points."""
+        r = self.residuals
+        return float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+
+    @property
+    def image_size(self):
+        return (self.camera.width, self.camera.height)
+
+    def geometry(self, model):
+        """Fitted vertices (N, 3) in mm, model frame."""
+        return model.geometry(self.alpha, self.beta)
+
+    def copy(self):
+        return SparseFit(camera=self.camera.copy(), alpha=self.alpha.copy(), beta=self.beta.copy(),
+                         expression_names=list(self.expression_names), landmarks=self.landmarks.copy(),
+                         landmarks_fit=self.landmarks_fit.copy(), correspondence=self.correspondence.copy(),
+                         weights=self.weights.copy(),
+                         energy={k: list(v) for k, v in self.energy.items()},
+                         iterations=dict(self.iterations), timings_ms=dict(self.timings_ms),
+                         settings=dict(self.settings))
+
+    # -- JSON -----------------------------------------------------------------------------------
+    def to_dict(self):
+        """JSON-ready dict: the ``FIT.json`` layout."""
+        return {"format": FORMAT, "camera": self.camera.to_dict(), "alpha": self.alpha, "beta": self.beta,
+                "expression_names": list(self.expression_names), "landmarks": self.landmarks,
+                "landmarks_fit": self.landmarks_fit, "residuals": self.residuals, "rmse_px": self.rmse_px,
+                "correspondence": self.correspondence, "weights": self.weights,
+                "energy": self.energy, "iterations": self.iterations, "timings_ms": self.timings_ms,
+                "settings": self.settings}
+
+    @classmethod
+    def from_dict(cls, d):
+        """Inverse of :meth:`to_dict`."""
+        try:
+            lm = np.asarray(d["landmarks_fit"], dtype=np.float64)
+            return cls(camera=Camera.from_dict(d["camera"]), alpha=np.asarray(d["alpha"], np.float64),
+                       beta=np.asarray(d["beta"], np.float64), expression_names=list(d["expression_names"]),
+                       landmarks=np.asarray(d.get("landmarks", lm), np.float64), landmarks_fit=lm,
+                       correspondence=np.asarray(d.get("correspondence", np.zeros(len(lm))), np.int64),
+                       weights=np.asarray(d.get("weights", np.ones(len(lm))), np.float64),
+                       energy={k: list(v) for k, v in d.get("energy", {}).items()},
+                       iterations=dict(d.get("iterations", {})), timings_ms=dict(d.get("timings_ms", {})),
+                       settings=dict(d.get("settings", {})))
+        except (KeyError, TypeError, ValueError) as e:
+            raise FxlabError(f"not a sparse-fit file ({e!r}); expected the keys camera, alpha, beta, "
+                             f"expression_names, landmarks_fit") from None
+
+    def save(self, path):
+        """Write the fit as JSON, atomically (no half-written file on failure)."""
+        write_json(path, self.to_dict())
+        return Path(path)
+
+    @classmethod
+    def load(cls, path):
+        """Read a fit written by :meth:`save`."""
+        return cls.from_dict(read_json(path, what="sparse-fit file"))
+
+    def summary(self):
+        """One line: rmse, pose, fov, stage timings."""
+        yaw, pitch, roll = self.camera.pose_angles()
+        t = ", ".join(f"{k} {v:.2f} ms" for k, v in self.timings_ms.items())
+        return (f"SparseFit: rmse {self.rmse_px:.3f} px, yaw {yaw:.1f} pitch {pitch:.1f} roll {roll:.1f} deg, "
+                f"fov {self.camera.fov_deg:.1f} deg, t_z {self.camera.t[2]:.0f} mm; {t}")

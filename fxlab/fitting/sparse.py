@@ -1,0 +1,579 @@
+"""The sparse fit: camera, identity and expression from 68 image landmarks.
+
+Energy (all stages; ``f_j`` the given landmarks, ``v_j`` the corresponding model vertices)::
+
+    E = sum_j w_j ||Pi(R v_j + t) - f_j||^2 / sigma^2            data (pixels / sigma)
+        + lambda_identity * ||alpha||^2                          identity prior N(0, I)
+        + lambda_expression * ||beta||^2 + expression_l1 * sum(beta)   blendshape prior, beta in [0, 1]
+
+with ``v = mean + E_id alpha + E_exp beta`` at the landmark vertices only (the 68 rows are
+precomputed; no full-mesh product happens in the loop). ``sigma`` (``landmark_sigma``, pixels) is
+the assumed landmark noise: it sets the weight of the data term against the priors.
+
+Stages, usable one by one (each takes and returns a :class:`~fxlab.fitting.result.SparseFit`):
+
+1. :func:`fit_camera` - rotation, translation and focal length (log-parametrised) with the shape
+   fixed (the mean face at first), Levenberg-Marquardt with the analytic Jacobians of
+   :meth:`fxlab.camera.Camera.jacobians`. Its start is :func:`initial_fit` (``init="pnp"``: SQPnP
+   with a field-of-view search, :func:`fxlab.fitting.camera_init.pnp_camera`; ``init="seed"``: the
+   seed's frontal 40 cm / 60 degree guess).
+2. :func:`fit_shape` - identity and expression with the camera fixed: Gauss-Newton on the
+   linearised projection (``d_points`` Jacobian times the landmark bases), bounded blendshape
+   weights handled exactly by a box-constrained step (:func:`fxlab.fitting.lm.box_qp`).
+3. :func:`fit_joint` - camera, identity and expression together (bounded LM).
+
+:func:`fit_landmarks` runs all three. The jaw points 0-16 either keep fixed vertices
+(``jaw="fixed"``) or are matched to the model's silhouette on the turned-away side, re-chosen
+between solver rounds (``jaw="contour"``, :mod:`fxlab.fitting.contour`). ``robust="huber"``
+down-weights outlying landmarks (iteratively re-weighted).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from ..camera import Camera
+from ..core.errors import InvalidInputError, LandmarkFileError
+from . import contour as _contour
+from .camera_init import PNP_POINTS, pnp_camera, seed_camera
+from .lm import levenberg_marquardt
+from .result import SparseFit
+
+N_LANDMARKS = 68
+
+
+@dataclass
+class SparseSettings:
+    """Named weights and switches of the sparse fit, with their defaults.
+
+    Attributes
+    ----------
+    landmark_sigma : float, px (default 2.0)
+        Assumed landmark noise (standard deviation per coordinate). The data term is
+        ``sum w_j |r_j|^2 / sigma^2``; smaller values trust the landmarks more against the priors.
+        2 px suits detector landmarks on photos of faces about 200-300 px wide.
+    lambda_identity : float (default 1.0)
+        Weight of ``||alpha||^2``; 1 is the model's own N(0, I) prior (MAP).
+    lambda_expression : float (default 1.0)
+        Weight of ``||beta||^2`` (blendshape weights; for PCA expressions 1 is the N(0, I) prior).
+    expression_l1 : float (default 0.5)
+        Weight of ``sum(beta)`` for blendshapes (an L1 penalty, since beta >= 0): favours few active
+        blendshapes. Ignored for PCA expression models.
+    jaw : ``"contour"`` (default) or ``"fixed"``
+        Match jaw landmarks 0-16 to the silhouette on the turned-away side, or keep fixed vertices.
+    jaw_weight : float (default 1.0)
+        Multiplies the weights of the jaw points 0-16 (less reliable on photos).
+    robust : None (default) or ``"huber"``
+        Huber loss on each point's residual distance, threshold ``huber_k * landmark_sigma``.
+    huber_k : float (default 2.0).
+    init : ``"pnp"`` (default) or ``"seed"``.
+    fix_focal : bool (default False), keep the initial focal length in every stage.
+    focal_px : float or None: a known focal length (px); implies a fixed focal.
+    max_iter_camera, max_iter_shape, max_iter_joint : int (default 30, 10, 30).
+    contour_rounds : int (default 4), re-choice rounds of the jaw correspondences per stage.
+    ftol : float (default 1e-6), relative energy decrease at which a stage stops.
+    """
+
+    landmark_sigma: float = 2.0
+    lambda_identity: float = 1.0
+    lambda_expression: float = 1.0
+    expression_l1: float = 0.5
+    jaw: str = "contour"
+    jaw_weight: float = 1.0
+    robust: str | None = None
+    huber_k: float = 2.0
+    init: str = "pnp"
+    fix_focal: bool = False
+    focal_px: float | None = None
+    max_iter_camera: int = 30
+    max_iter_shape: int = 10
+    max_iter_joint: int = 30
+    contour_rounds: int = 4
+    ftol: float = 1e-6
+
+    def validate(self):
+        if not (np.isfinite(self.landmark_sigma) and self.landmark_sigma > 0):
+            raise InvalidInputError(f"landmark_sigma must be a positive number of pixels, got {self.landmark_sigma}")
+        for nm in ("lambda_identity", "lambda_expression", "expression_l1", "jaw_weight", "huber_k"):
+            v = getattr(self, nm)
+            if not (np.isfinite(v) and v >= 0):
+                raise InvalidInputError(f"{nm} must be a non-negative number, got {v}")
+        if self.jaw not in ("contour", "fixed"):
+            raise InvalidInputError(f"jaw must be 'contour' or 'fixed', got {self.jaw!r}")
+        if self.robust not in (None, "huber"):
+            raise InvalidInputError(f"robust must be None or 'huber', got {self.robust!r}")
+        if self.init not in ("pnp", "seed"):
+            raise InvalidInputError(f"init must be 'pnp' or 'seed', got {self.init!r}")
+        if self.focal_px is not None and not (np.isfinite(self.focal_px) and self.focal_px > 0):
+            raise InvalidInputError(f"focal_px must be positive, got {self.focal_px}")
+        return self
+
+
+def _settings(settings=None, **overrides):
+    s = SparseSettings() if settings is None else settings
+    if not isinstance(s, SparseSettings):
+        s = SparseSettings(**dict(s))
+    unknown = set(overrides) - set(SparseSettings.__dataclass_fields__)
+    if unknown:
+        raise InvalidInputError(f"unknown sparse-fit setting(s) {sorted(unknown)}; "
+                                f"known: {sorted(SparseSettings.__dataclass_fields__)}")
+    return replace(s, **overrides).validate()
+
+
+# -- input checks ---------------------------------------------------------------------------------
+def check_landmarks(landmarks, image_size=None, *, weights=None, margin=1.0):
+    """Validate 68 landmarks (and optional weights) for fitting.
+
+    Parameters
+    ----------
+    landmarks : (68, 2) array-like, pixels.
+    image_size : (W, H) or None. Points further than ``margin`` image sizes outside the image are
+        rejected (a sign of the wrong image or of normalised coordinates).
+    weights : (68,) non-negative per-point weights or None.
+
+    Returns
+    -------
+    landmarks (68, 2) float64, weights (68,) float64.
+
+    Raises
+    ------
+    LandmarkFileError for a wrong shape, NaNs or points far outside the image;
+    InvalidInputError for a bad image size or weights.
+    """
+    try:
+        L = np.asarray(landmarks, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise LandmarkFileError("landmarks must be 68 numeric (x, y) pairs in pixels") from None
+    if L.ndim != 2 or L.shape != (N_LANDMARKS, 2):
+        raise LandmarkFileError(f"expected 68 landmarks of shape (68, 2), got shape {L.shape}; "
+                                "the fit needs the full iBUG 68-point scheme")
+    if not np.all(np.isfinite(L)):
+        bad = np.nonzero(~np.all(np.isfinite(L), axis=1))[0]
+        raise LandmarkFileError(f"landmarks {bad.tolist()} are not finite (NaN or inf); "
+                                "give all 68 points (use weights=0 for missing ones)")
+    if image_size is not None:
+        try:
+            W, H = (float(v) for v in image_size)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"image_size must be (width, height), got {image_size!r}") from None
+        if not (W >= 8 and H >= 8 and np.isfinite(W) and np.isfinite(H)):
+            raise InvalidInputError(f"image size must be at least 8x8 pixels, got {image_size}")
+        out = ((L[:, 0] < -margin * W) | (L[:, 0] > (1 + margin) * W)
+               | (L[:, 1] < -margin * H) | (L[:, 1] > (1 + margin) * H))
+        if np.any(out):
+            raise LandmarkFileError(f"landmarks {np.nonzero(out)[0].tolist()} lie far outside the "
+                                    f"{int(W)}x{int(H)} image; are they in pixels of this image?")
+        if np.ptp(L[:, 0]) < 2 and np.ptp(L[:, 1]) < 2:
+            raise LandmarkFileError("the landmarks span less than 2 pixels; are they normalised to [0, 1]? "
+                                    "give them in pixels")
+    if weights is None:
+        w = np.ones(N_LANDMARKS)
+    else:
+        w = np.asarray(weights, dtype=np.float64).reshape(-1)
+        if w.shape != (N_LANDMARKS,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise InvalidInputError("weights must be 68 finite non-negative numbers")
+        if np.count_nonzero(w[17:]) < 6:
+            raise InvalidInputError("at least 6 inner landmarks (17-67) need a positive weight")
+    return L, w
+
+
+# -- the problem: landmark bases, weights, residuals --------------------------------------------
+class _Problem:
+    """The landmark rows of the model, the observations and the weights (internal)."""
+
+    def __init__(self, model, landmarks, weights, settings):
+        self.model = model
+        self.s = settings
+        self.L = landmarks
+        self.cache = _contour.candidate_cache(model)
+        w = weights.copy()
+        w[:17] *= settings.jaw_weight
+        self.w = w
+        self.K, self.M = model.n_identity, model.n_expression
+        self.blend = model.expression_kind == "blendshape"
+        self.set_correspondence(self.cache.landmark_index.copy())
+
+    def set_correspondence(self, idx):
+        c = self.cache
+        self.corr = idx
+        self.mu, self.Ei, self.Ee = c.mean[idx], c.E_id[idx], c.E_exp[idx]
+
+    def points(self, alpha, beta):
+        return self.mu + self.Ei @ alpha + self.Ee @ beta
+
+    def weights_sqrt(self, uv):
+        """Per-point sqrt weights (68,) including 1/sigma and the robust IRLS factor; data energy."""
+        sig = self.s.landmark_sigma
+        d = uv - self.L
+        e2 = np.sum(d * d, axis=1)
+        if self.s.robust == "huber":
+            k = self.s.huber_k * sig
+            e = np.sqrt(e2)
+            h = np.where(e <= k, 1.0, k / np.maximum(e, 1e-300))
+            rho = np.where(e <= k, e2, 2.0 * k * e - k * k)
+        else:
+            h = 1.0
+            rho = e2
+        sw = np.sqrt(self.w * h) / sig
+        return sw, float(np.sum(self.w * rho) / sig ** 2), d
+
+    # priors over the shape block [alpha, beta]
+    def shape_priors(self):
+        s = self.s
+        p = np.concatenate([np.full(self.K, s.lambda_identity), np.full(self.M, s.lambda_expression)])
+        lin = np.zeros(self.K + self.M)
+        lo = np.full(self.K + self.M, -np.inf)
+        hi = np.full(self.K + self.M, np.inf)
+        if self.blend:
+            lin[self.K:] = s.expression_l1
+            lo[self.K:] = 0.0
+            hi[self.K:] = 1.0
+        return p, lin, lo, hi
+
+
+def _camera_from(cam0, x):
+    """Camera from the fit's camera vector ``x = (rvec (3), u, v, log s, log f)``.
+
+    ``u = t_x / t_z`` and ``v = t_y / t_z`` place the model origin in the image, ``s = f / t_z``
+    (px per mm) is the image scale and ``f`` the focal length, so that ``log f`` alone only changes
+    the perspective distortion: this removes most of the focal-length / distance ambiguity from
+    the solver's valley.
+    """
+    f = float(np.exp(x[6]))
+    tz = float(np.exp(x[6] - x[5]))
+    return Camera(rvec=x[:3], t=(x[3] * tz, x[4] * tz, tz), focal_px=f, cx=cam0.cx, cy=cam0.cy,
+                  width=cam0.width, height=cam0.height)
+
+
+def _cam_vector(cam):
+    tz = cam.t[2]
+    return np.concatenate([cam.rvec, [cam.t[0] / tz, cam.t[1] / tz, np.log(cam.focal_px / tz),
+                                      np.log(cam.focal_px)]])
+
+
+def _data_block(prob, cam, X, want_cam, want_shape):
+    """Residuals (136,) and Jacobian blocks at model points X (68, 3)."""
+    jac = cam.jacobians(X)
+    uv = jac["uv"]
+    sw, e_data, d = prob.weights_sqrt(uv)
+    r = (d * sw[:, None]).reshape(-1)
+    blocks = []
+    if want_cam:
+        Dt, t, tz = jac["d_t"], cam.t, cam.t[2]
+        Jt = Dt @ t  # (68, 2)
+        Jc = np.concatenate([jac["d_rvec"], (Dt[:, :, 0] * tz)[:, :, None], (Dt[:, :, 1] * tz)[:, :, None],
+                             -Jt[:, :, None], (Jt + jac["d_focal"] * cam.focal_px)[:, :, None]], axis=2)
+        blocks.append(Jc)
+    if want_shape:
+        Dp = jac["d_points"]  # (68, 2, 3)
+        blocks.append(np.einsum("nac,nck->nak", Dp, prob.Ei))
+        blocks.append(np.einsum("nac,nck->nak", Dp, prob.Ee))
+    J = np.concatenate(blocks, axis=2) * sw[:, None, None]
+    return r, J.reshape(2 * N_LANDMARKS, -1), e_data
+
+
+# -- stages ---------------------------------------------------------------------------------------
+def _new_fit(model, L, w, cam, alpha, beta, s, corr):
+    fit = SparseFit(camera=cam, alpha=alpha, beta=beta, expression_names=list(model.expression_names),
+                    landmarks=L, landmarks_fit=np.zeros_like(L), correspondence=corr, weights=w,
+                    settings=_settings_dict(s))
+    return fit
+
+
+def _settings_dict(s):
+    return {k: v for k, v in asdict(s).items()}
+
+
+def _finish(prob, fit, cam, alpha, beta, stage, energy, n_iter, t0):
+    out = fit.copy()
+    out.camera, out.alpha, out.beta = cam, alpha, beta
+    out.correspondence = prob.cache.ids[prob.corr]
+    out.landmarks_fit = cam.project(prob.points(alpha, beta))
+    out.energy[stage] = energy
+    out.iterations[stage] = n_iter
+    out.timings_ms[stage] = 1e3 * (time.perf_counter() - t0)
+    out.settings = _settings_dict(prob.s)
+    return out
+
+
+def initial_fit(model, landmarks, image_size, *, init="pnp", weights=None, settings=None, **kw):
+    """Stage 0: the starting camera (mean face, ``alpha = beta = 0``) as a :class:`SparseFit`.
+
+    Parameters
+    ----------
+    model : MorphableModel with 68 landmark ids.
+    landmarks : (68, 2) pixels.
+    image_size : (W, H) pixels.
+    init : ``"pnp"`` (SQPnP on the mean face's inner landmarks with a field-of-view search) or
+        ``"seed"`` (frontal, 40 cm, 60 degrees).
+    weights : (68,) per-point weights or None.
+    settings : SparseSettings or None; ``**kw`` override its fields.
+
+    Returns
+    -------
+    SparseFit (stage ``"init"`` in ``timings_ms``).
+    """
+    t0 = time.perf_counter()
+    s = _settings(settings, init=init, **kw)
+    L, w = check_landmarks(landmarks, image_size, weights=weights)
+    W, H = int(image_size[0]), int(image_size[1])
+    if s.init == "seed":
+        cam = seed_camera((W, H))
+    else:
+        mu = model.landmark_basis()[0]
+        sel = PNP_POINTS[w[PNP_POINTS] > 0]
+        if s.focal_px is not None:
+            from ..camera import fov_from_focal
+            cam = pnp_camera(mu[sel], L[sel], (W, H), fov_candidates=(fov_from_focal(s.focal_px, W),))
+        else:
+            cam = pnp_camera(mu[sel], L[sel], (W, H))
+    if s.focal_px is not None:
+        cam = replace(cam, focal_px=float(s.focal_px))
+    prob = _Problem(model, L, w, s)
+    fit = _new_fit(model, L, w, cam, np.zeros(model.n_identity), np.zeros(model.n_expression), s, prob.corr)
+    return _finish(prob, fit, cam, fit.alpha, fit.beta, "init", [], 0, t0)
+
+
+def _update_contour(prob, cam, alpha, beta):
+    if prob.s.jaw != "contour":
+        return False
+    new = _contour.choose_contour(prob.cache, cam, alpha, beta, prob.L)
+    changed = not np.array_equal(new, prob.corr)
+    if changed:
+        prob.set_correspondence(new)
+    return changed
+
+
+def _rounds(prob, fit, cam, alpha, beta, run_once):
+    """Run ``run_once`` (one LM solve) until the jaw correspondences stop changing."""
+    energy, n_iter = [], 0
+    rounds = prob.s.contour_rounds if prob.s.jaw == "contour" else 1
+    for k in range(max(rounds, 1)):
+        if prob.s.jaw == "contour":
+            changed = _update_contour(prob, cam, alpha, beta)
+            if k > 0 and not changed:
+                break
+        cam, alpha, beta, res = run_once(cam, alpha, beta)
+        energy.extend(res.energy if not energy else res.energy[1:] if res.energy[0] == energy[-1] else res.energy)
+        n_iter += res.n_iter
+    return cam, alpha, beta, energy, n_iter
+
+
+def _problem_for(model, fit, settings, kw):
+    base = dict(fit.settings) if fit.settings else {}
+    s = _settings(SparseSettings(**{k: v for k, v in base.items() if k in SparseSettings.__dataclass_fields__})
+                  if settings is None else settings, **kw)
+    prob = _Problem(model, fit.landmarks, fit.weights, s)
+    # keep the correspondences found so far
+    if len(fit.correspondence) == N_LANDMARKS:
+        pos = {int(v): i for i, v in enumerate(prob.cache.ids)}
+        idx = np.array([pos.get(int(v), -1) for v in fit.correspondence])
+        if np.all(idx >= 0):
+            prob.set_correspondence(idx)
+    return prob
+
+
+def fit_camera(model, fit, *, settings=None, **kw):
+    """Stage 1: camera (rotation, translation, focal length) with the shape of ``fit`` held fixed.
+
+    Levenberg-Marquardt over ``(rvec, t, log f)`` with the analytic Jacobians of
+    :meth:`Camera.jacobians`; the principal point stays at the image centre.
+
+    Parameters
+    ----------
+    model : MorphableModel.
+    fit : SparseFit, e.g. from :func:`initial_fit` (its camera is the start).
+    settings, **kw : SparseSettings fields (``landmark_sigma``, ``jaw``, ``robust``, ``fix_focal``, ...).
+
+    Returns
+    -------
+    SparseFit with stage ``"camera"`` in ``energy``, ``iterations`` and ``timings_ms``.
+    """
+    t0 = time.perf_counter()
+    prob = _problem_for(model, fit, settings, kw)
+    fix_f = prob.s.fix_focal or prob.s.focal_px is not None
+
+    def run_once(cam, alpha, beta):
+        X = prob.points(alpha, beta)
+        cam0 = cam
+
+        def fun(x):
+            r, J, e = _data_block(prob, _camera_from(cam0, x), X, True, False)
+            return r, (J[:, :6] if fix_f else J), e
+
+        x0 = _cam_vector(cam)
+        if fix_f:
+            res = levenberg_marquardt(lambda v: fun(np.r_[v, x0[6]]), x0[:6], max_iter=prob.s.max_iter_camera,
+                                      ftol=prob.s.ftol)
+            x = np.r_[res.x, x0[6]]
+        else:
+            res = levenberg_marquardt(fun, x0, max_iter=prob.s.max_iter_camera, ftol=prob.s.ftol)
+            x = res.x
+        return _camera_from(cam0, x), alpha, beta, res
+
+    cam, alpha, beta, energy, n_iter = _rounds(prob, fit, fit.camera, fit.alpha, fit.beta, run_once)
+    return _finish(prob, fit, cam, alpha, beta, "camera", energy, n_iter, t0)
+
+
+def fit_shape(model, fit, *, settings=None, **kw):
+    """Stage 2: identity and expression with the camera of ``fit`` held fixed.
+
+    Gauss-Newton on the linearised projection (``d_points`` Jacobian times the landmark bases) with
+    the Tikhonov priors; blendshape weights stay in [0, 1] (each step is a box-constrained
+    least-squares problem). Damping starts tiny, so this is Gauss-Newton unless a step fails.
+
+    Returns
+    -------
+    SparseFit with stage ``"shape"``.
+    """
+    t0 = time.perf_counter()
+    prob = _problem_for(model, fit, settings, kw)
+    p, lin, lo, hi = prob.shape_priors()
+    K = prob.K
+
+    def run_once(cam, alpha, beta):
+        def fun(x):
+            return _data_block(prob, cam, prob.points(x[:K], x[K:]), False, True)
+
+        res = levenberg_marquardt(fun, np.r_[alpha, beta], prior_weight=p, linear=lin, lower=lo, upper=hi,
+                                  max_iter=prob.s.max_iter_shape, ftol=prob.s.ftol, damping=1e-8)
+        return cam, res.x[:K].copy(), res.x[K:].copy(), res
+
+    cam, alpha, beta, energy, n_iter = _rounds(prob, fit, fit.camera, fit.alpha, fit.beta, run_once)
+    return _finish(prob, fit, cam, alpha, beta, "shape", energy, n_iter, t0)
+
+
+def fit_joint(model, fit, *, settings=None, **kw):
+    """Stage 3: camera, identity and expression refined together (bounded Levenberg-Marquardt).
+
+    Returns
+    -------
+    SparseFit with stage ``"joint"``.
+    """
+    t0 = time.perf_counter()
+    prob = _problem_for(model, fit, settings, kw)
+    p_s, lin_s, lo_s, hi_s = prob.shape_priors()
+    fix_f = prob.s.fix_focal or prob.s.focal_px is not None
+    nc = 6 if fix_f else 7
+    p = np.r_[np.zeros(nc), p_s]
+    lin = np.r_[np.zeros(nc), lin_s]
+    lo = np.r_[np.full(nc, -np.inf), lo_s]
+    hi = np.r_[np.full(nc, np.inf), hi_s]
+    K = prob.K
+
+    def run_once(cam, alpha, beta):
+        cam0 = cam
+        logf = np.log(cam0.focal_px)
+
+        def unpack(x):
+            xc = np.r_[x[:6], logf] if fix_f else x[:7]
+            return _camera_from(cam0, xc), x[nc:nc + K], x[nc + K:]
+
+        def fun(x):
+            c, a, b = unpack(x)
+            r, J, e = _data_block(prob, c, prob.points(a, b), True, True)
+            if fix_f:
+                J = np.delete(J, 6, axis=1)
+            return r, J, e
+
+        x0 = np.r_[_cam_vector(cam)[:nc], alpha, beta]
+        res = levenberg_marquardt(fun, x0, prior_weight=p, linear=lin, lower=lo, upper=hi,
+                                  max_iter=prob.s.max_iter_joint, ftol=prob.s.ftol)
+        c, a, b = unpack(res.x)
+        return c, a.copy(), b.copy(), res
+
+    cam, alpha, beta, energy, n_iter = _rounds(prob, fit, fit.camera, fit.alpha, fit.beta, run_once)
+    return _finish(prob, fit, cam, alpha, beta, "joint", energy, n_iter, t0)
+
+
+def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None, robust=None, init=None,
+                  weights=None, settings=None, **kw):
+    """The whole sparse fit: initial camera, camera, shape, joint refinement.
+
+    Parameters
+    ----------
+    model : MorphableModel with 68 landmark ids (e.g. ``fxlab.load_model()``).
+    landmarks : (68, 2) image points in pixels (iBUG order, 0-based, pixel centres at integers).
+    image_size : (W, H) pixels.
+    landmark_sigma : float px, assumed landmark noise (default ``SparseSettings.landmark_sigma``).
+    jaw : ``"contour"`` or ``"fixed"`` (default contour).
+    robust : None or ``"huber"``.
+    init : ``"pnp"`` or ``"seed"``.
+    weights : (68,) per-point weights from the detector, or None.
+    settings : SparseSettings; ``**kw`` override any of its fields.
+
+    Returns
+    -------
+    SparseFit with the energies, iterations and timings of the stages ``init``, ``camera``,
+    ``shape``, ``joint`` and ``total`` (ms).
+
+    Examples
+    --------
+    >>> import fxlab
+    >>> from fxlab.fitting import fit_landmarks, synthetic_face
+    >>> model = fxlab.load_model()                                 # doctest: +SKIP
+    >>> face = synthetic_face(model, seed=0, noise_px=1.0)         # doctest: +SKIP
+    >>> fit = fit_landmarks(model, face.noisy, (512, 512))          # doctest: +SKIP
+    >>> fit.rmse_px < 2                                            # doctest: +SKIP
+    True
+    """
+    t0 = time.perf_counter()
+    over = {k: v for k, v in dict(landmark_sigma=landmark_sigma, jaw=jaw, init=init).items() if v is not None}
+    if robust is not None:
+        over["robust"] = robust
+    s = _settings(settings, **over, **kw)
+    fit = initial_fit(model, landmarks, image_size, weights=weights, settings=s)
+    fit = fit_camera(model, fit, settings=s)
+    fit = fit_shape(model, fit, settings=s)
+    fit = fit_joint(model, fit, settings=s)
+    fit.timings_ms["total"] = 1e3 * (time.perf_counter() - t0)
+    return fit
+
+
+# -- the reference: MAP shape given the true camera -----------------------------------------------
+def map_shape_given_camera(model, landmarks, camera, *, landmark_sigma=1.0, beta_mean=None, beta_cov=None,
+                           n_iter=5, correspondence=None):
+    """MAP identity and expression with a known camera under Gaussian priors (the accuracy reference).
+
+    Minimises ``sum_j |Pi(v_j) - f_j|^2 / sigma^2 + |alpha|^2 + (beta - m)^T C^-1 (beta - m)`` by
+    Gauss-Newton (the projection is nonlinear only through the perspective divide), without
+    bounds: with the true camera, the true noise sigma and the true first two moments of the
+    expression distribution this is the linear minimum-mean-square-error estimate, i.e. the best
+    any fit that uses only the 68 landmarks can do on average, up to the nonlinearity.
+
+    Parameters
+    ----------
+    model : MorphableModel.
+    landmarks : (68, 2) px.
+    camera : Camera (the true one).
+    landmark_sigma : float px.
+    beta_mean : (M,) prior mean of beta (default 0); beta_cov : (M, M) prior covariance (default I).
+    n_iter : int, Gauss-Newton iterations.
+    correspondence : (68,) vertex ids (default the model's landmark ids).
+
+    Returns
+    -------
+    alpha (K,), beta (M,).
+    """
+    L, _ = check_landmarks(landmarks)
+    ids = model.landmark_ids if correspondence is None else np.asarray(correspondence)
+    mu, Ei, Ee = model.subset(ids)
+    K, M = model.n_identity, model.n_expression
+    m = np.zeros(M) if beta_mean is None else np.asarray(beta_mean, float)
+    C = np.eye(M) if beta_cov is None else np.asarray(beta_cov, float)
+    Cinv = np.linalg.inv(C + 1e-6 * np.eye(M))
+    P = np.zeros((K + M, K + M))
+    P[:K, :K] = np.eye(K)
+    P[K:, K:] = Cinv
+    x = np.r_[np.zeros(K), m]
+    E = np.concatenate([Ei, Ee], axis=2)  # (68, 3, K+M)
+    for _ in range(n_iter):
+        X = mu + E @ x
+        jac = camera.jacobians(X)
+        A = np.einsum("nac,nck->nak", jac["d_points"], E).reshape(2 * N_LANDMARKS, -1) / landmark_sigma
+        b = (L - jac["uv"]).reshape(-1) / landmark_sigma + A @ x
+        prior_c = np.r_[np.zeros(K), Cinv @ m]
+        x = np.linalg.solve(A.T @ A + P, A.T @ b + prior_c)
+    return x[:K], x[K:]
