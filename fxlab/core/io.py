@@ -41,7 +41,8 @@ def atomic_write(path, mode="wb"):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.stem + ".", suffix=path.suffix)
     try:
-        with os.fdopen(fd, mode) as f:
+        os.close(fd)
+        with open(tmp, mode) as f:  # opened by name so that f.name is the temporary path
             yield f
         os.replace(tmp, path)
     except BaseException:
