@@ -133,9 +133,13 @@ def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_pa
     elif model_path is not None:
         dlib_backend.shape_predictor(model_path)  # fail on a bad model before the (slow) detection
 
-    image, name = load_image(image_or_path)
-    H, W = image.shape[:2]
-    img_u8 = dlib_backend.to_dlib_image(to_uint8(image))
+    a = image_or_path
+    if isinstance(a, np.ndarray) and a.dtype == np.uint8 and a.ndim == 3 and a.shape[2] == 3:
+        img_u8, image, name = np.ascontiguousarray(a), None, "the image"  # no float round trip
+    else:
+        image, name = load_image(a)
+        img_u8 = dlib_backend.to_dlib_image(to_uint8(image))
+    H, W = img_u8.shape[:2]
     if box is not None:
         faces, scores = _box_arg(box)[None], np.array([1.0])
     else:
@@ -151,7 +155,7 @@ def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_pa
     if backend == "dlib":
         pts = dlib_backend.predict_points(img_u8, faces[k], model_path=model_path)
     else:
-        pts = model.predict(image, faces[k])
+        pts = model.predict(image if image is not None else img_u8.astype(np.float32) / 255.0, faces[k])
     return LandmarkResult(points=pts, box=faces[k], confidence=float(scores[k]), n_faces=len(faces),
                           face_index=k, backend=backend, image_size=(W, H), weights=weights,
                           faces=faces, scores=scores)
