@@ -141,3 +141,56 @@ def test_constants_match_reference_file():
         for k, v in ICT_REGIONS.items():
             np.testing.assert_array_equal(f[f"regions/{k}"][()], v)
         assert set(f["regions"]) == set(ICT_REGIONS)
+
+
+def test_reproduces_reference_file_from_its_own_objs(tmp_path):
+    """Write the reference file's mesh (and 2 identity + 2 expression shapes) as ICT OBJs, convert
+    them, and get the reference layout back: the converter and the loader agree with the asset."""
+    from fxlab.model import loaders
+    if not loaders.DEFAULT_MODEL.is_file():
+        pytest.skip("reference ICT file not available")
+    fx = tmp_path / "FaceXModel"
+    fx.mkdir()
+    with h5py.File(loaders.DEFAULT_MODEL, "r") as f:
+        v = f["mesh/vertices"][()].astype(np.float64)
+        P, PU = f["mesh/polygons"][()], f["mesh/polygon_uv"][()]
+        uv, pm = f["mesh/uv"][()], f["mesh/polygon_material"][()]
+        mats = [x.decode() for x in f["mesh/material_names"][()]]
+        idd = f["identity/deltas"][:2].astype(np.float64)
+        names = [x.decode() for x in f["expression/names"][()]]
+        sel = [names.index("jawOpen"), names.index("eyeBlink_L")]
+        exd = f["expression/deltas"][sorted(sel)].astype(np.float64)
+        exn = [names[i] for i in sorted(sel)]
+    faces = []
+    last = None
+    for p, pu, m in zip(P.tolist(), PU.tolist(), pm.tolist()):
+        if m != last:
+            faces.append(f"usemtl {mats[m]}")
+            last = m
+        faces.append("f " + " ".join(f"{a + 1}/{b + 1}" for a, b in zip(p, pu) if a >= 0))
+    tail = "\n".join("vt %.7f %.7f" % tuple(t) for t in uv.tolist()) + "\n" + "\n".join(faces) + "\n"
+
+    def write(name, verts):
+        (fx / name).write_text("\n".join("v %.9f %.9f %.9f" % tuple(r) for r in verts.tolist()) + "\n" + tail)
+
+    write("generic_neutral_mesh.obj", v)
+    for k in range(2):
+        write(f"identity{k:03d}.obj", v + idd[k])
+    for name, d in zip(exn, exd):
+        write(f"{name}.obj", v + d)
+    out = convert_ict(tmp_path, tmp_path / "ict.h5", log=None, compression=None)
+    with h5py.File(out, "r") as f, h5py.File(loaders.DEFAULT_MODEL, "r") as ref:
+        for k in ("mesh/polygons", "mesh/polygon_uv", "mesh/polygon_material", "landmarks/ibug68",
+                  "landmarks/extended_jawline_left"):
+            np.testing.assert_array_equal(f[k][()], ref[k][()], err_msg=k)
+        np.testing.assert_allclose(f["mesh/uv"][()], ref["mesh/uv"][()], atol=1e-7)
+        np.testing.assert_allclose(f["mesh/vertices"][()], ref["mesh/vertices"][()], atol=1e-6)
+        # 9 decimals in the OBJ, float32 in the file: deltas agree to ~1e-6 cm
+        np.testing.assert_allclose(f["identity/deltas"][()], ref["identity/deltas"][:2], atol=5e-6)
+        np.testing.assert_allclose(f["expression/deltas"][()], ref["expression/deltas"][sorted(sel)], atol=5e-6)
+        assert [x.decode() for x in f["mesh/material_names"][()]] == mats
+        assert set(f["regions"]) == set(ref["regions"])
+    m = fxlab.load_model(out, cache=False, albedo=None)
+    r = fxlab.load_model(loaders.DEFAULT_MODEL)
+    np.testing.assert_array_equal(m.triangles, r.triangles)
+    np.testing.assert_array_equal(m.landmark_ids, r.landmark_ids)
