@@ -1,0 +1,78 @@
+"""Landmark and pose errors."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..camera.rotation import rotation_angle_between
+from ..core.errors import InvalidInputError
+
+#: outer eye corners (iBUG 0-based) that normalise the NME
+OUTER_EYE_CORNERS = (36, 45)
+
+
+def _pair(a, b):
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 2 or a.shape[1] != 2:
+        raise InvalidInputError(f"expected two (N, 2) point arrays of the same shape, got {a.shape} and {b.shape}")
+    return a, b
+
+
+def landmark_errors(pred, true):
+    """Per-point distances (N,) in pixels between predicted and true landmarks (N, 2)."""
+    a, b = _pair(pred, true)
+    return np.linalg.norm(a - b, axis=1)
+
+
+def landmark_rmse(pred, true, *, mask=None):
+    """Root mean square point distance in pixels (over the points in ``mask``, default all).
+
+    Examples
+    --------
+    >>> landmark_rmse([[0.0, 0.0], [3.0, 4.0]], [[0.0, 0.0], [0.0, 0.0]])
+    3.5355339059327378
+    """
+    e = landmark_errors(pred, true)
+    if mask is not None:
+        e = e[np.asarray(mask)]
+    return float(np.sqrt(np.mean(e * e)))
+
+
+def nme(pred, true, *, corners=OUTER_EYE_CORNERS):
+    """Normalised mean error: mean point distance divided by the true outer-eye-corner distance.
+
+    Parameters
+    ----------
+    pred, true : (68, 2) pixels.
+    corners : the two landmark indices whose true distance normalises (default 36, 45).
+
+    Returns
+    -------
+    float, dimensionless (multiply by 100 for percent).
+    """
+    a, b = _pair(pred, true)
+    d = np.linalg.norm(b[corners[0]] - b[corners[1]])
+    if not d > 0:
+        raise InvalidInputError("the normalising eye corners coincide; NME is undefined")
+    return float(np.mean(np.linalg.norm(a - b, axis=1)) / d)
+
+
+def pose_error_deg(R_pred, R_true):
+    """Geodesic angle in degrees between two rotations (3, 3), e.g. ``fit.camera.R`` and the truth."""
+    return rotation_angle_between(np.asarray(R_pred), np.asarray(R_true))
+
+
+def camera_errors(cam_pred, cam_true):
+    """Pose (deg), yaw/pitch/roll (deg), translation (mm), focal (relative) and fov (deg) errors.
+
+    Returns
+    -------
+    dict with ``pose_deg``, ``yaw_deg``, ``pitch_deg``, ``roll_deg`` (signed, predicted minus true),
+    ``t_mm`` (Euclidean), ``focal_rel`` (``f_pred / f_true - 1``), ``fov_deg`` (signed).
+    """
+    a, b = np.array(cam_pred.pose_angles()), np.array(cam_true.pose_angles())
+    return {"pose_deg": pose_error_deg(cam_pred.R, cam_true.R), "yaw_deg": float(a[0] - b[0]),
+            "pitch_deg": float(a[1] - b[1]), "roll_deg": float(a[2] - b[2]),
+            "t_mm": float(np.linalg.norm(cam_pred.t - cam_true.t)),
+            "focal_rel": float(cam_pred.focal_px / cam_true.focal_px - 1.0),
+            "fov_deg": float(cam_pred.fov_deg - cam_true.fov_deg)}
