@@ -1,0 +1,139 @@
+"""fxlab.core.images.read_image on what people have: gray, RGBA, 16-bit, palette, EXIF-rotated
+JPEG; and clear ImageReadError for truncated, non-image, missing files."""
+import numpy as np
+import pytest
+from PIL import Image
+
+from fxlab.core.errors import ImageReadError
+from fxlab.core.images import (as_rgb_float, linear_to_srgb, read_image, srgb_to_linear, to_uint8,
+                               write_image)
+
+H, W = 12, 20
+
+
+def _rgb8(seed=0):
+    return np.random.default_rng(seed).integers(0, 256, (H, W, 3), dtype=np.uint8)
+
+
+def _check(img, shape=(H, W, 3)):
+    assert img.dtype == np.float32 and img.shape == shape
+    assert img.min() >= 0.0 and img.max() <= 1.0
+
+
+def test_rgb_png_exact(tmp_path):
+    a = _rgb8()
+    Image.fromarray(a).save(tmp_path / "a.png")
+    img = read_image(tmp_path / "a.png")
+    _check(img)
+    np.testing.assert_allclose(img, a / 255.0, atol=1e-7)
+
+
+def test_grayscale(tmp_path):
+    g = _rgb8()[..., 0]
+    Image.fromarray(g, "L").save(tmp_path / "g.png")
+    img = read_image(tmp_path / "g.png")
+    _check(img)
+    for c in range(3):
+        np.testing.assert_allclose(img[..., c], g / 255.0, atol=1e-7)
+
+
+def test_rgba_drop_and_composite(tmp_path):
+    a = _rgb8()
+    alpha = np.linspace(0, 255, W, dtype=np.uint8)[None].repeat(H, 0)
+    Image.fromarray(np.dstack([a, alpha]), "RGBA").save(tmp_path / "a.png")
+    img, al = read_image(tmp_path / "a.png", return_alpha=True)
+    _check(img)
+    np.testing.assert_allclose(img, a / 255.0, atol=1e-7)
+    np.testing.assert_allclose(al, alpha / 255.0, atol=1e-7)
+    white = read_image(tmp_path / "a.png", background=(1.0, 1.0, 1.0))
+    ref = a / 255.0 * (alpha / 255.0)[..., None] + (1 - alpha / 255.0)[..., None]
+    np.testing.assert_allclose(white, ref, atol=1e-6)
+    # no alpha channel -> None
+    Image.fromarray(a).save(tmp_path / "b.png")
+    assert read_image(tmp_path / "b.png", return_alpha=True)[1] is None
+
+
+def test_16bit_gray_and_rgb_keep_precision(tmp_path):
+    import cv2
+    g16 = np.random.default_rng(1).integers(0, 65536, (H, W), dtype=np.uint16)
+    cv2.imwrite(str(tmp_path / "g16.png"), g16)
+    img = read_image(tmp_path / "g16.png")
+    _check(img)
+    # 16-bit precision: values not on the 8-bit grid survive (error << 1/255)
+    np.testing.assert_allclose(img[..., 0], g16 / 65535.0, atol=1e-6)
+    rgb16 = np.random.default_rng(2).integers(0, 65536, (H, W, 3), dtype=np.uint16)
+    cv2.imwrite(str(tmp_path / "c16.png"), rgb16[..., ::-1])   # OpenCV writes BGR
+    img = read_image(tmp_path / "c16.png")
+    _check(img)
+    np.testing.assert_allclose(img, rgb16 / 65535.0, atol=1e-6)
+    # write_image of uint16 gives 16-bit PNGs that read back exactly
+    write_image(tmp_path / "w16.png", rgb16)
+    np.testing.assert_allclose(read_image(tmp_path / "w16.png"), rgb16 / 65535.0, atol=1e-6)
+
+
+def test_palette_png(tmp_path):
+    a = _rgb8()
+    pal = Image.fromarray(a).quantize(colors=16)
+    pal.save(tmp_path / "p.png")
+    ref = np.asarray(pal.convert("RGB")) / 255.0
+    img = read_image(tmp_path / "p.png")
+    _check(img)
+    np.testing.assert_allclose(img, ref, atol=1e-7)
+    # palette with a transparent entry -> RGBA -> alpha available
+    pal.info["transparency"] = 0
+    pal.save(tmp_path / "pt.png", transparency=0)
+    img, al = read_image(tmp_path / "pt.png", return_alpha=True)
+    idx = np.asarray(pal)
+    assert al is not None and np.all(al[idx == 0] == 0) and np.all(al[idx != 0] == 1)
+
+
+def test_exif_rotated_jpeg(tmp_path):
+    # a wide image whose left half is dark and right half bright, stored with orientation 6
+    # (rotate 90 deg clockwise to display): it must come back tall, with the dark half on top
+    a = np.zeros((40, 64, 3), np.uint8)
+    a[:, 32:] = 230
+    im = Image.fromarray(a)
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    im.save(tmp_path / "r.jpg", exif=exif.tobytes(), quality=95)
+    img = read_image(tmp_path / "r.jpg")
+    _check(img, (64, 40, 3))
+    assert img[:24].mean() < 0.1 and img[40:].mean() > 0.8
+
+
+def test_errors(tmp_path):
+    with pytest.raises(ImageReadError, match="not found.*missing.png"):
+        read_image(tmp_path / "missing.png")
+    (tmp_path / "notes.png").write_text("this is not an image\n")
+    with pytest.raises(ImageReadError, match="notes.png"):
+        read_image(tmp_path / "notes.png")
+    with pytest.raises(ImageReadError, match="folder"):
+        read_image(tmp_path)
+    # truncated PNG and JPEG: an error naming the file, not a partly black image
+    Image.fromarray(_rgb8()).save(tmp_path / "full.png")
+    data = (tmp_path / "full.png").read_bytes()
+    (tmp_path / "cut.png").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ImageReadError, match="cut.png"):
+        read_image(tmp_path / "cut.png")
+    big = np.random.default_rng(3).integers(0, 256, (200, 300, 3), dtype=np.uint8)
+    Image.fromarray(big).save(tmp_path / "full.jpg", quality=90)
+    data = (tmp_path / "full.jpg").read_bytes()
+    (tmp_path / "cut.jpg").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ImageReadError, match="cut.jpg"):
+        read_image(tmp_path / "cut.jpg")
+    (tmp_path / "empty.jpg").write_bytes(b"")
+    with pytest.raises(ImageReadError, match="empty.jpg"):
+        read_image(tmp_path / "empty.jpg")
+
+
+def test_srgb_round_trip_and_helpers(tmp_path):
+    x = np.linspace(0, 1, 1001)
+    np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(x)), x, atol=1e-12)
+    # the IEC 61966-2-1 reference points
+    assert srgb_to_linear(0.5) == pytest.approx(0.21404, abs=1e-5)
+    assert linear_to_srgb(0.0031308) == pytest.approx(0.04045, abs=1e-6)
+    np.testing.assert_array_equal(to_uint8(np.array([0, 0.5, 1.0, 1.7, -1])), [0, 128, 255, 255, 0])
+    assert as_rgb_float(np.zeros((4, 5), np.uint8)).shape == (4, 5, 3)
+    a = _rgb8(4)
+    write_image(tmp_path / "x.png", a / 255.0)
+    np.testing.assert_allclose(read_image(tmp_path / "x.png"), a / 255.0, atol=1e-7)
