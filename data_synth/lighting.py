@@ -1,0 +1,60 @@
+"""Spherical-harmonic lighting as a Mitsuba environment map (camera frame = world frame).
+
+fxlab's lighting ``L`` (9, 3) gives the Lambertian shading ``s(n) = sh_basis(n) @ L`` of a surface
+with unit normal ``n`` in the camera frame (:mod:`fxlab.render.sh`). A distant environment with
+radiance ``R(w) = sh_basis(w) @ radiance_coefficients(L)`` gives exactly that shading to a
+diffuse BRDF ``albedo / pi`` wherever the whole hemisphere is unoccluded. We bake ``R`` into the
+latitude-longitude bitmap of Mitsuba's ``envmap`` emitter.
+
+Mitsuba's envmap maps a local direction ``d`` to texture coordinates
+``u = atan2(d_x, -d_z) / (2 pi)``, ``v = acos(d_y) / pi`` (``y`` is the map's pole); it appends a
+periodic column and samples column ``j`` of a ``W``-wide map at ``u = (j + 1/2) / W`` and row ``i``
+of an ``H``-high map at ``v = i / (H - 1)`` (poles included), with bilinear interpolation. We leave
+``to_world`` at the identity, so local = world = fxlab's camera frame, and evaluate ``R`` at
+exactly those texel directions. The residual is the bilinear interpolation error of a smooth
+quadratic, well under 0.1 % at the default 128 x 65 texels (``tests/test_synth_render.py``
+checks a white sphere against :func:`fxlab.render.sh.shade`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from fxlab.render.sh import radiance
+
+#: Default envmap size (width; the height is width / 2 + 1).
+ENVMAP_WIDTH = 128
+
+
+def envmap_directions(width=ENVMAP_WIDTH, height=None):
+    """Unit directions (H, W, 3) of the texels of a Mitsuba lat-long envmap, in its local frame.
+
+    Parameters
+    ----------
+    width : int, texels around the equator (>= 4).
+    height : int or None, texels from pole to pole (default ``width // 2 + 1``).
+    """
+    height = width // 2 + 1 if height is None else int(height)
+    phi = 2.0 * np.pi * (np.arange(width) + 0.5) / width
+    theta = np.pi * np.arange(height) / (height - 1)
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    return np.stack([np.sin(ph) * np.sin(th), np.cos(th), -np.cos(ph) * np.sin(th)], axis=-1)
+
+
+def sh_envmap(sh_coeffs, width=ENVMAP_WIDTH):
+    """Radiance bitmap (H, W, 3) float32, linear RGB, of SH shading coefficients ``sh_coeffs`` (9, 3).
+
+    Negative radiance (impossible light) is clipped to 0; :func:`fxlab.render.sh.random_lighting`
+    never produces it.
+    """
+    d = envmap_directions(width)
+    r = radiance(sh_coeffs, d.reshape(-1, 3)).reshape(d.shape)
+    return np.ascontiguousarray(np.clip(r, 0.0, None), dtype=np.float32)
+
+
+def envmap_emitter(sh_coeffs, width=ENVMAP_WIDTH):
+    """A Mitsuba scene-dict entry (``{'type': 'envmap', 'bitmap': ...}``) for SH lighting (9, 3).
+
+    Needs an initialised Mitsuba variant (:func:`fxlab.render.mitsuba_setup.init_mitsuba`).
+    """
+    import mitsuba as mi
+    return {"type": "envmap", "bitmap": mi.Bitmap(sh_envmap(sh_coeffs, width)), "scale": 1.0}

@@ -1,0 +1,381 @@
+"""Rendering a synthetic face with Mitsuba 3, plus pixel-exact ground-truth maps.
+
+The scene lives in fxlab's **camera frame** (x right, y down, z forward, mm): vertices are mapped
+with :meth:`fxlab.camera.Camera.to_camera` and the Mitsuba ``perspective`` sensor sits at the
+origin with ``to_world = look_at(origin=0, target=+z, up=-y)``. Mitsuba's camera-local ``x`` axis
+is ``cross(up, dir) = -x``, and its film ``x`` grows towards local ``-x``, so film ``x`` grows with
+camera ``x`` and film ``y`` with camera ``y``: no mirror (verified by ``tests/test_synth_render.py``).
+The horizontal field of view is ``fov_axis='x'``; Mitsuba's film pixel ``j`` covers ``[j, j+1]``,
+fxlab's ``[j - 1/2, j + 1/2]``, and the default principal points (film centre ``W/2`` vs
+``(W-1)/2``) coincide, so a principal point ``(cx, cy)`` becomes
+``principal_point_offset_x = -(cx - (W-1)/2) / W`` (and likewise for ``y``; the minus sign was
+measured, Mitsuba's offset moves the image the other way).
+
+Two image-formation modes:
+
+``realistic``
+    Per-region meshes and materials (skin: ``diffuse`` with per-vertex albedo; sclera, iris,
+    teeth, gums and tongue: ``principled`` with a glossy specular lobe; mouth socket, eye sockets,
+    eyelashes: two-sided ``diffuse``), lit by the SH lighting baked into an ``envmap``
+    (:mod:`data_synth.lighting`), optionally plus a ``directional`` light, with the ``path``
+    integrator (``max_depth=3``: direct light with shadows, plus one indirect bounce) and the
+    envmap hidden from camera rays (``hide_emitters``). Shadows, inter-reflections, specular
+    highlights and the mouth interior are what the fitting meets on photos.
+``exact``
+    The image formation the fitting models, rendered by Mitsuba: every vertex gets the linear colour
+    ``c_i = albedo_i * sh_basis(n_i) @ L`` (``n_i`` the unit vertex normal of
+    :func:`fxlab.model.vertex_normals` on the full posed mesh, rotated into the camera frame,
+    ``c_i`` clipped at 0); each mesh is an ``area`` emitter whose radiance is the
+    ``mesh_attribute`` texture of ``c`` (perspective-correct barycentric, i.e. Gouraud,
+    interpolation) on a black BSDF, and the ``path`` integrator with ``max_depth=1`` returns only
+    that emission: no shadows, no inter-reflection, no specular.
+
+In both modes the pixel value is the box-filtered mean over ``spp`` random positions inside the
+pixel of the linear radiance, composited over the background with Mitsuba's coverage alpha
+(``rgb + (1 - alpha) * background``, linear), then sRGB-encoded and quantised to 8 bits.
+
+Ground-truth maps (depth, triangle id, region masks) come from one ray per pixel **centre**
+through Mitsuba's ray tracer (``scene.ray_intersect``), not from the anti-aliased render.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fxlab.core.errors import InvalidInputError
+from fxlab.core.images import linear_to_srgb, srgb_to_linear
+from fxlab.render.mitsuba_setup import init_mitsuba, is_vectorized
+from fxlab.render.sh import shade
+
+from .lighting import ENVMAP_WIDTH, envmap_emitter
+from .sampler import background_image
+
+MODES = ("realistic", "exact")
+#: Default samples per pixel.
+DEFAULT_SPP = 16
+
+#: (region, material) rendered; together they partition the ICT triangles that are not overlays.
+RENDER_REGIONS = (
+    ("face", "skin"), ("head_and_neck", "skin"), ("mouth_socket", "cavity"),
+    ("gums_and_tongue", "wet"), ("teeth", "teeth"),
+    ("sclera_left", "eye"), ("sclera_right", "eye"), ("iris_left", "eye"), ("iris_right", "eye"),
+    ("eyelashes_left", "lashes"), ("eyelashes_right", "lashes"),
+    ("eye_socket_left", "cavity"), ("eye_socket_right", "cavity"),
+)
+#: Regions whose pixels form the face mask (everything but the back of the head and the neck).
+FACE_MASK_REGIONS = ("face", "mouth_socket", "gums_and_tongue", "teeth", "sclera_left", "sclera_right",
+                     "iris_left", "iris_right", "eyelashes_left", "eyelashes_right",
+                     "eye_socket_left", "eye_socket_right")
+#: Regions that do not hide landmarks (thin eyelashes and the eyeballs at the lid margin).
+NON_OCCLUDING_REGIONS = ("eyelashes_left", "eyelashes_right", "sclera_left", "sclera_right", "iris_left", "iris_right")
+#: Regions whose pixels form the skin mask (the facial skin, lips included).
+SKIN_MASK_REGIONS = ("face",)
+
+
+def _bsdf(material, mi):
+    albedo = {"type": "mesh_attribute", "name": "vertex_albedo"}
+    if material == "skin":
+        return {"type": "diffuse", "reflectance": albedo}
+    if material == "eye":  # wet, glossy: strong narrow highlight
+        return {"type": "principled", "base_color": albedo, "roughness": 0.08, "specular": 0.6}
+    if material == "teeth":
+        return {"type": "principled", "base_color": albedo, "roughness": 0.3, "specular": 0.5}
+    if material == "wet":
+        return {"type": "principled", "base_color": albedo, "roughness": 0.35, "specular": 0.5}
+    if material in ("cavity", "lashes"):
+        return {"type": "twosided", "bsdf": {"type": "diffuse", "reflectance": albedo}}
+    raise InvalidInputError(f"unknown material {material!r}")
+
+
+@dataclass
+class RenderSettings:
+    """How a face is rendered.
+
+    Attributes
+    ----------
+    mode : ``"realistic"`` or ``"exact"`` (see the module docstring).
+    spp : samples per pixel (>= 1).
+    max_depth : path length of the realistic mode (3 = direct light + one bounce).
+    envmap_width : texels of the baked SH envmap around the equator.
+    variant : Mitsuba variant, or None for :func:`fxlab.render.mitsuba_setup.init_mitsuba`'s choice.
+    """
+
+    mode: str = "realistic"
+    spp: int = DEFAULT_SPP
+    max_depth: int = 3
+    envmap_width: int = ENVMAP_WIDTH
+    variant: str = None
+
+    def validate(self):
+        if self.mode not in MODES:
+            raise InvalidInputError(f"render mode must be one of {MODES}, got {self.mode!r}")
+        if int(self.spp) < 1:
+            raise InvalidInputError(f"samples per pixel must be >= 1, got {self.spp}")
+        if int(self.max_depth) < 1:
+            raise InvalidInputError(f"max_depth must be >= 1, got {self.max_depth}")
+        if int(self.envmap_width) < 8:
+            raise InvalidInputError(f"envmap_width must be >= 8, got {self.envmap_width}")
+        return self
+
+    def to_dict(self):
+        return {"mode": self.mode, "spp": int(self.spp), "max_depth": int(self.max_depth) if self.mode == "realistic" else 1,
+                "envmap_width": int(self.envmap_width), "integrator": "path", "rfilter": "box",
+                "sampler": "independent"}
+
+
+@dataclass
+class RenderResult:
+    """A rendered face.
+
+    Attributes
+    ----------
+    image : (H, W, 3) float32 sRGB in [0, 1] (already quantised to 8-bit levels).
+    linear : (H, W, 3) float32 linear RGB before the background and the quantisation.
+    alpha : (H, W) float32 coverage of the head (anti-aliased).
+    depth : (H, W) float32 camera-frame Z in mm at pixel centres, 0 where no surface.
+    triangle_id : (H, W) int32 model triangle id at pixel centres, -1 where no surface.
+    face_mask, skin_mask : (H, W) bool (pixel centres; see FACE_MASK_REGIONS, SKIN_MASK_REGIONS).
+    vertices_cam : (N, 3) posed vertices in the camera frame (mm).
+    seconds : dict of timings.
+    """
+
+    image: np.ndarray
+    linear: np.ndarray
+    alpha: np.ndarray
+    depth: np.ndarray
+    triangle_id: np.ndarray
+    face_mask: np.ndarray
+    skin_mask: np.ndarray
+    vertices_cam: np.ndarray
+    seconds: dict = field(default_factory=dict)
+
+
+class FaceRenderer:
+    """Renders :class:`~data_synth.sampler.FaceParams` of one model with Mitsuba 3.
+
+    Parameters
+    ----------
+    model : MorphableModel (ICT-FaceKit with regions and albedo).
+    settings : RenderSettings.
+
+    Examples
+    --------
+    >>> r = FaceRenderer(fxlab.load_model(), RenderSettings(spp=4))    # doctest: +SKIP
+    >>> out = r.render(params)                                           # doctest: +SKIP
+    """
+
+    def __init__(self, model, settings=None):
+        self.model = model
+        self.settings = (settings or RenderSettings()).validate()
+        self.variant = init_mitsuba(self.settings.variant)
+        import mitsuba as mi
+        self.mi = mi
+        missing = [r for r, _ in RENDER_REGIONS if r not in model.triangle_regions]
+        if missing:
+            raise InvalidInputError(f"model {model.name!r} lacks the regions {missing} the synthetic "
+                                    "renderer needs (use the ICT-FaceKit model)")
+        self.regions = []
+        for name, material in RENDER_REGIONS:
+            tids = np.asarray(model.triangle_regions[name], np.int64)
+            tri = model.triangles[tids]
+            vids, local = np.unique(tri, return_inverse=True)
+            self.regions.append({"name": name, "material": material, "tids": tids, "vids": vids,
+                                 "faces": local.reshape(-1, 3).astype(np.uint32)})
+        self.region_of_triangle = -np.ones(model.n_triangles, np.int16)
+        for k, r in enumerate(self.regions):
+            self.region_of_triangle[r["tids"]] = k
+        names = [r["name"] for r in self.regions]
+        self.face_regions = np.array([n in FACE_MASK_REGIONS for n in names])
+        self.skin_regions = np.array([n in SKIN_MASK_REGIONS for n in names])
+
+    # -- scene ------------------------------------------------------------------------------------
+    def _mesh(self, k, V, N, colour, emissive):
+        mi = self.mi
+        r = self.regions[k]
+        props = mi.Properties()
+        if emissive:
+            props["bsdf"] = mi.load_dict({"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.0, 0.0, 0.0]}})
+            props["emitter"] = mi.load_dict({"type": "area", "radiance": {"type": "mesh_attribute",
+                                                                             "name": "vertex_radiance"}})
+        else:
+            props["bsdf"] = mi.load_dict(_bsdf(r["material"], mi))
+        mesh = mi.Mesh(r["name"], vertex_count=len(r["vids"]), face_count=len(r["faces"]),
+                       has_vertex_normals=True, has_vertex_texcoords=False, props=props)
+        p = mi.traverse(mesh)
+        p["vertex_positions"] = np.ascontiguousarray(V[r["vids"]], np.float32).ravel()
+        p["vertex_normals"] = np.ascontiguousarray(N[r["vids"]], np.float32).ravel()
+        p["faces"] = r["faces"].ravel()
+        p.update()
+        mesh.add_attribute("vertex_radiance" if emissive else "vertex_albedo", 3,
+                           np.ascontiguousarray(colour[r["vids"]], np.float32).ravel())
+        mesh.add_attribute("face_tid", 1, r["tids"].astype(np.float32))
+        return mesh
+
+    def _sensor(self, cam):
+        mi = self.mi
+        W, H = cam.width, cam.height
+        return {"type": "perspective", "fov": cam.fov_deg, "fov_axis": "x",
+                "principal_point_offset_x": -(cam.cx - (W - 1) / 2.0) / W,
+                "principal_point_offset_y": -(cam.cy - (H - 1) / 2.0) / H,
+                "near_clip": 1.0, "far_clip": 1e5,
+                "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[0, 0, 1], up=[0, -1, 0]),
+                "film": {"type": "hdrfilm", "width": W, "height": H, "pixel_format": "rgba",
+                         "rfilter": {"type": "box"}},
+                "sampler": {"type": "independent", "sample_count": int(self.settings.spp)}}
+
+    def geometry(self, params):
+        """Posed vertices and unit normals in the camera frame, ``(V (N, 3) mm, N (N, 3))``."""
+        cam = params.camera
+        Vm = self.model.geometry(params.alpha, params.beta)
+        Nm = self.model.vertex_normals(Vm)
+        return cam.to_camera(Vm), cam.normals_to_camera(Nm)
+
+    def vertex_radiance(self, params, normals_cam):
+        """The exact mode's per-vertex linear colour (N, 3): ``albedo * sh shade(n)``, clipped at 0."""
+        return np.clip(self.model.albedo(params.gamma) * shade(normals_cam, params.lighting), 0.0, None)
+
+    def build_scene(self, params, mode=None, geometry=None):
+        """The Mitsuba scene (``mi.Scene``) of a face, in the camera frame."""
+        mi = self.mi
+        mode = mode or self.settings.mode
+        V, N = self.geometry(params) if geometry is None else geometry
+        emissive = mode == "exact"
+        colour = self.vertex_radiance(params, N) if emissive else self.model.albedo(params.gamma)
+        scene = {"type": "scene", "sensor": self._sensor(params.camera)}
+        if emissive:
+            scene["integrator"] = {"type": "path", "max_depth": 1}
+        else:
+            scene["integrator"] = {"type": "path", "max_depth": int(self.settings.max_depth),
+                                   "hide_emitters": True}
+            scene["sky"] = envmap_emitter(params.lighting, self.settings.envmap_width)
+            if params.directional:
+                scene["sun"] = {"type": "directional", "direction": list(map(float, params.directional["direction"])),
+                                "irradiance": {"type": "rgb", "value": list(map(float, params.directional["irradiance"]))}}
+        for k in range(len(self.regions)):
+            scene[f"m{k:02d}"] = self._mesh(k, V, N, colour, emissive)
+        return mi.load_dict(scene)
+
+    # -- rays -----------------------------------------------------------------------------------
+    def cast(self, scene, directions, t_min=None):
+        """Trace rays from the camera centre along camera-frame ``directions`` (R, 3).
+
+        ``t_min`` (R,) mm starts each ray that far from the camera (default 0).
+
+        Returns ``(t (R,) mm along the unit direction from the camera, inf for a miss;
+        triangle id (R,) int, -1 for a miss)``.
+        """
+        mi = self.mi
+        d = np.asarray(directions, np.float64)
+        d = d / np.linalg.norm(d, axis=1, keepdims=True)
+        t0 = np.zeros(len(d)) if t_min is None else np.asarray(t_min, np.float64)
+        o = d * t0[:, None]
+        if is_vectorized(self.variant):
+            import drjit as dr
+            f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))
+            ray = mi.Ray3f(mi.Point3f(f32(o[:, 0]), f32(o[:, 1]), f32(o[:, 2])),
+                           mi.Vector3f(f32(d[:, 0]), f32(d[:, 1]), f32(d[:, 2])))
+            si = scene.ray_intersect(ray)
+            valid = si.is_valid()
+            tid = si.shape.eval_attribute_1("face_tid", si, valid)
+            dr.eval(si.t, tid, valid)
+            valid = np.asarray(valid, bool)
+            t = np.where(valid, np.asarray(si.t, np.float64) + t0, np.inf)
+            tid = np.where(valid, np.rint(np.asarray(tid, np.float64)).astype(np.int64), -1)
+            return t, tid
+        t = np.full(len(d), np.inf)
+        tid = -np.ones(len(d), np.int64)
+        for i in range(len(d)):
+            si = scene.ray_intersect(mi.Ray3f(mi.Point3f(*o[i].astype(np.float32)), mi.Vector3f(*d[i].astype(np.float32))))
+            if si.is_valid():
+                t[i] = si.t + t0[i]
+                tid[i] = int(round(si.shape.eval_attribute_1("face_tid", si)))
+        return t, tid
+
+    def point_visibility(self, scene, points_cam, tol_mm=1.0, ignore=NON_OCCLUDING_REGIONS):
+        """(P,) bool: camera-frame points not hidden by the surface.
+
+        A point is visible when the first surface a ray from the camera towards it meets, skipping
+        the regions in ``ignore`` (by default eyelashes and eyeballs, which sit at the lid margin
+        where the eye landmarks are), lies no nearer than ``tol_mm`` before the point.
+        """
+        p = np.asarray(points_cam, np.float64)
+        dist = np.linalg.norm(p, axis=1)
+        skip = np.zeros(len(self.regions) + 1, bool)
+        for k, r in enumerate(self.regions):
+            skip[k] = r["name"] in ignore
+        t_start = np.zeros(len(p))
+        t = np.full(len(p), np.inf)
+        todo = np.arange(len(p))
+        for _ in range(8):  # step through ignored surfaces
+            tt, tid = self.cast(scene, p[todo], t_start[todo])
+            reg = np.where(tid >= 0, self.region_of_triangle[np.maximum(tid, 0)], -1)
+            again = (tid >= 0) & skip[reg] & (tt < dist[todo] - tol_mm)
+            t[todo[~again]] = tt[~again]
+            t_start[todo[again]] = tt[again] + 0.05
+            todo = todo[again]
+            if not len(todo):
+                break
+        return t >= dist - tol_mm
+
+    def pixel_maps(self, scene, cam, bbox=None):
+        """Depth (H, W) mm (0: none) and triangle id (H, W) (-1: none) at pixel centres.
+
+        ``bbox`` (x0, y0, x1, y1) limits the rays to a window (the rest is background).
+        """
+        W, H = cam.width, cam.height
+        x0, y0, x1, y1 = (0, 0, W, H) if bbox is None else bbox
+        ys, xs = np.mgrid[y0:y1, x0:x1]
+        d = np.stack([(xs.ravel() - cam.cx) / cam.focal_px, (ys.ravel() - cam.cy) / cam.focal_px,
+                      np.ones(xs.size)], 1)
+        t, tid = self.cast(scene, d)
+        z = np.where(np.isfinite(t), t / np.linalg.norm(d, axis=1), 0.0)
+        depth = np.zeros((H, W), np.float32)
+        tri = -np.ones((H, W), np.int32)
+        depth[y0:y1, x0:x1] = z.reshape(ys.shape)
+        tri[y0:y1, x0:x1] = tid.reshape(ys.shape)
+        return depth, tri
+
+    # -- rendering ------------------------------------------------------------------------------
+    def render(self, params, mode=None, *, maps=True):
+        """Render a face: image, coverage, and (``maps=True``) depth, triangle ids and masks.
+
+        Returns
+        -------
+        RenderResult
+        """
+        mi = self.mi
+        cam = params.camera
+        t0 = time.perf_counter()
+        V, N = self.geometry(params)
+        if np.any(V[:, 2] <= 1.0):
+            raise InvalidInputError("part of the head is behind the camera (z <= 1 mm); move the camera back")
+        scene = self.build_scene(params, mode, (V, N))
+        t1 = time.perf_counter()
+        raw = np.array(mi.render(scene, seed=int(params.render_seed) % (2 ** 32), spp=int(self.settings.spp)),
+                       dtype=np.float32)
+        t2 = time.perf_counter()
+        rgb, alpha = raw[..., :3], np.clip(raw[..., 3], 0.0, 1.0)
+        bg = srgb_to_linear(background_image(params.background, cam.width, cam.height))
+        lin = np.clip(rgb, 0.0, None) + (1.0 - alpha[..., None]) * bg
+        image = (np.round(linear_to_srgb(lin) * 255.0) / 255.0).astype(np.float32)
+        depth = tri = None
+        face_mask = skin_mask = None
+        if maps:
+            uv = cam.project_camera(V)
+            x0, y0 = np.floor(uv.min(0)).astype(int) - 1
+            x1, y1 = np.ceil(uv.max(0)).astype(int) + 2
+            bbox = (max(0, x0), max(0, y0), min(cam.width, x1), min(cam.height, y1))
+            if bbox[2] <= bbox[0] or bbox[3] <= bbox[1]:
+                depth = np.zeros((cam.height, cam.width), np.float32)
+                tri = -np.ones((cam.height, cam.width), np.int32)
+            else:
+                depth, tri = self.pixel_maps(scene, cam, bbox)
+            reg = np.where(tri >= 0, self.region_of_triangle[np.maximum(tri, 0)], -1)
+            face_mask = (reg >= 0) & self.face_regions[np.maximum(reg, 0)]
+            skin_mask = (reg >= 0) & self.skin_regions[np.maximum(reg, 0)]
+        t3 = time.perf_counter()
+        self._last_scene = scene
+        return RenderResult(image, rgb, alpha, depth, tri, face_mask, skin_mask, V,
+                            {"scene": t1 - t0, "render": t2 - t1, "maps": t3 - t2})
