@@ -1,0 +1,257 @@
+"""How good is a transfer: image errors, mesh error, identity and expression similarity, seams.
+
+With ground truth (synthetic pairs): :func:`psnr` / :func:`ssim` over the face region and
+:func:`vertex_error` of the transferred mesh. On real photos (no ground truth):
+:func:`identity_distance` of output to target with dlib's face-recognition ResNet (128-d
+embeddings; dlib's rule of thumb: distance < 0.6 is the same person), :func:`expression_distance`
+of output to source (68 detected landmarks after similarity Procrustes alignment, in % of the
+inter-ocular distance), :func:`background_psnr` outside the dilated face mask (``inf``: untouched)
+and :func:`seam_score` along the mask boundary. :func:`transfer_report` gathers them and
+:func:`write_report` writes a Markdown report with the images.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..core.errors import InvalidInputError
+
+
+def _pair(a, b):
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    if a.shape != b.shape:
+        raise InvalidInputError(f"images differ in shape: {a.shape} vs {b.shape}")
+    return a, b
+
+
+def psnr(image, reference, mask=None, *, peak=1.0):
+    """Peak signal-to-noise ratio (dB) over a region (``inf`` for identical pixels).
+
+    Parameters
+    ----------
+    image, reference : (H, W[, C]) float in [0, peak].
+    mask : (H, W) bool region, or None for all pixels.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = np.zeros((4, 4, 3)); b = a + 0.1
+    >>> round(psnr(a, b), 3)
+    20.0
+    """
+    a, b = _pair(image, reference)
+    d = (a - b) ** 2
+    if mask is not None:
+        m = np.asarray(mask, bool)
+        if not m.any():
+            return float("nan")
+        d = d[m]
+    mse = float(d.mean())
+    return float("inf") if mse == 0 else 10.0 * math.log10(peak * peak / mse)
+
+
+def ssim(image, reference, mask=None):
+    """Mean structural similarity (scikit-image, 7x7 window, per channel) over a region."""
+    from skimage.metrics import structural_similarity
+    a, b = _pair(image, reference)
+    _, full = structural_similarity(a, b, data_range=1.0, channel_axis=-1 if a.ndim == 3 else None,
+                                    full=True)
+    if full.ndim == 3:
+        full = full.mean(-1)
+    if mask is None:
+        return float(full.mean())
+    m = np.asarray(mask, bool)
+    return float(full[m].mean()) if m.any() else float("nan")
+
+
+def vertex_error(vertices, reference, vertex_ids=None):
+    """Per-vertex distance (mm) between two meshes with the same topology.
+
+    Returns
+    -------
+    dict with ``mean_mm``, ``median_mm``, ``rmse_mm``, ``max_mm`` and ``per_vertex`` ((k,) mm).
+    """
+    v = np.asarray(vertices, np.float64)
+    r = np.asarray(reference, np.float64)
+    if v.shape != r.shape:
+        raise InvalidInputError(f"meshes differ in shape: {v.shape} vs {r.shape}")
+    if vertex_ids is not None:
+        v, r = v[vertex_ids], r[vertex_ids]
+    e = np.linalg.norm(v - r, axis=1)
+    return {"mean_mm": float(e.mean()), "median_mm": float(np.median(e)),
+            "rmse_mm": float(np.sqrt(np.mean(e ** 2))), "max_mm": float(e.max()), "per_vertex": e}
+
+
+def background_psnr(output, photo, face_mask):
+    """PSNR (dB) of the output against the photo outside ``face_mask`` (``inf``: untouched)."""
+    return psnr(output, photo, ~np.asarray(face_mask, bool))
+
+
+def _grad_mag(img):
+    import cv2
+    g = np.asarray(img, np.float32)
+    if g.ndim == 3:
+        g = g.mean(-1)
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    return np.hypot(gx, gy)
+
+
+def seam_score(output, photo, mask, *, band_px=3):
+    """Gradient energy along the mask boundary, output relative to the photo (1 = no added seam).
+
+    The band is the set of pixels within ``band_px`` of the boundary of ``mask`` (on both sides).
+    A visible seam adds gradient there: the score is ``mean |grad output| / mean |grad photo|``
+    over the band (gray, Sobel). Values near 1 mean no seam; a hard paste of a differently
+    coloured face gives clearly more.
+    """
+    import cv2
+    m = np.asarray(mask, np.uint8)
+    if not m.any():
+        return float("nan")
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
+    band = (cv2.dilate(m, k) > 0) & ~(cv2.erode(m, k) > 0)
+    go, gp = _grad_mag(output), _grad_mag(photo)
+    ref = float(gp[band].mean())
+    return float(go[band].mean() / max(ref, 1e-6))
+
+
+def _procrustes(X, Y):
+    """Similarity transform of X (n, 2) onto Y (n, 2); returns the aligned X."""
+    mx, my = X.mean(0), Y.mean(0)
+    A, B = X - mx, Y - my
+    U, S, Vt = np.linalg.svd(A.T @ B)
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.diag([1.0, d])
+    R = U @ D @ Vt
+    s = float((S * np.diag(D)).sum() / max((A ** 2).sum(), 1e-12))
+    return s * A @ R + my
+
+
+#: Landmarks that carry the expression (brows, eyes, nose, mouth: 17-67), used for alignment.
+EXPRESSION_POINTS = np.arange(17, 68)
+
+
+def expression_distance(landmarks, reference, points=EXPRESSION_POINTS):
+    """Landmark distance between two faces' expressions after similarity alignment.
+
+    ``landmarks`` (68, 2) are aligned to ``reference`` (68, 2) by the best rotation, scale and
+    translation (Procrustes) over ``points``; the result is the mean point distance in % of the
+    reference's inter-ocular distance (outer eye corners 36-45). Pose and face size drop out;
+    identity (face proportions) does not entirely.
+    """
+    X = np.asarray(landmarks, np.float64)[points]
+    Y = np.asarray(reference, np.float64)[points]
+    ref = np.asarray(reference, np.float64)
+    iod = np.linalg.norm(ref[36] - ref[45])
+    return float(np.linalg.norm(_procrustes(X, Y) - Y, axis=1).mean() / max(iod, 1e-9) * 100.0)
+
+
+_FACEREC = None
+
+
+def face_embedding(image, landmarks):
+    """dlib's 128-d face descriptor (ResNet, ``face_recognition_models``) of the face at ``landmarks``.
+
+    Parameters
+    ----------
+    image : (H, W, 3) float sRGB [0, 1] or uint8.
+    landmarks : (68, 2) px.
+
+    Returns
+    -------
+    (128,) float64 embedding (unit-free; Euclidean distances < 0.6 mean the same person).
+    """
+    global _FACEREC
+    import dlib
+    import face_recognition_models
+    from ..core.images import to_uint8
+    if _FACEREC is None:
+        _FACEREC = dlib.face_recognition_model_v1(face_recognition_models.face_recognition_model_location())
+    img = np.ascontiguousarray(to_uint8(image))
+    P = np.asarray(landmarks, np.float64)
+    lo, hi = P.min(0), P.max(0)
+    rect = dlib.rectangle(int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
+    shape = dlib.full_object_detection(rect, [dlib.point(int(round(x)), int(round(y))) for x, y in P])
+    return np.asarray(_FACEREC.compute_face_descriptor(img, shape, 1), np.float64)
+
+
+def identity_distance(image_a, landmarks_a, image_b, landmarks_b):
+    """Euclidean distance of dlib face embeddings (0 = same face; < 0.6 = same person)."""
+    return float(np.linalg.norm(face_embedding(image_a, landmarks_a) - face_embedding(image_b, landmarks_b)))
+
+
+def transfer_report(result, *, source_image, target_image, detect=True, landmarks_output=None):
+    """Quality figures of a transfer on real photos (no ground truth).
+
+    Parameters
+    ----------
+    result : TransferResult of :func:`fxlab.transfer.transfer_expression`.
+    source_image, target_image : (H, W, 3) the two input photos.
+    detect : detect landmarks on the output (dlib) for the identity and expression measures.
+    landmarks_output : (68, 2), the output's landmarks if already known.
+
+    Returns
+    -------
+    dict: ``identity_distance_output_target`` (and ``identity_distance_source_target`` as the
+    different-person baseline), ``expression_distance_output_source`` and the baseline
+    ``expression_distance_target_source`` (% IOD; transfer should lower it),
+    ``background_psnr_db`` (inf expected), ``seam_score`` (1 = no seam; the hard-pasted render
+    for comparison in ``seam_score_hard_paste``), ``face_psnr_vs_target_db``.
+    """
+    out = result.image
+    lt = result.landmarks_target
+    ls = result.landmarks_source
+    rep = {"background_psnr_db": background_psnr(out, target_image, result.blend_mask),
+           "seam_score": seam_score(out, target_image, result.face_mask),
+           "seam_score_hard_paste": seam_score(result.render.image, target_image, result.face_mask),
+           "face_psnr_vs_target_db": psnr(out, target_image, result.face_mask)}
+    lo = landmarks_output
+    if lo is None and detect:
+        from ..landmarks import detect_landmarks
+        try:
+            lo = detect_landmarks(out).points
+        except Exception as e:  # noqa: BLE001 - the measure is optional, say why it is missing
+            rep["output_landmarks_error"] = f"{type(e).__name__}: {e}"
+    if lo is not None:
+        rep["identity_distance_output_target"] = identity_distance(out, lo, target_image, lt)
+        rep["identity_distance_source_target"] = identity_distance(source_image, ls, target_image, lt)
+        rep["expression_distance_output_source"] = expression_distance(lo, ls)
+        rep["expression_distance_target_source"] = expression_distance(lt, ls)
+        rep["landmarks_output"] = np.asarray(lo)
+    return rep
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return "inf" if math.isinf(v) else f"{v:.3f}"
+    return str(v)
+
+
+def write_report(out_dir, report, images, *, title="Expression transfer report"):
+    """Write ``report.md`` with a table of ``report`` and the ``images`` (name -> (H, W, 3)) as PNG.
+
+    Written atomically file by file. Returns the path of the Markdown file.
+    """
+    from ..core.images import write_image
+    from ..core.io import atomic_write, write_json
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = [(k, v) for k, v in report.items() if not isinstance(v, np.ndarray)]
+    lines = [f"# {title}", "", "| measure | value |", "|---|---|"]
+    lines += [f"| {k} | {_fmt(v)} |" for k, v in rows]
+    lines += ["", "Identity: dlib ResNet embedding distance (< 0.6 = same person). Expression: mean "
+              "landmark distance after Procrustes alignment, % inter-ocular distance. Seam: boundary "
+              "gradient of the output / of the photo (1 = no seam). Background PSNR outside the "
+              "dilated face mask (inf = untouched).", ""]
+    for name, img in images.items():
+        write_image(out_dir / f"{name}.png", img)
+        lines.append(f"![{name}]({name}.png)")
+    write_json(out_dir / "report.json", dict(rows))
+    path = out_dir / "report.md"
+    with atomic_write(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    return path
