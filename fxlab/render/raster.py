@@ -172,8 +172,13 @@ class Raster:
         bary : ndarray, (M, 3) float32
             Its perspective-correct barycentric coordinates.
         """
-        rows, cols = np.nonzero(self.mask)
-        return rows, cols, self.triangle_id[rows, cols], np.ascontiguousarray(self.bary[rows, cols])
+        count = int(np.count_nonzero(self.mask))
+        rows = np.empty(count, dtype=np.int64)
+        cols = np.empty(count, dtype=np.int64)
+        tri_ids = np.empty(count, dtype=np.int32)
+        bary = np.empty((count, 3), dtype=np.float32)
+        _pixels_kernel(self.triangle_id, self.bary, rows, cols, tri_ids, bary)
+        return rows, cols, tri_ids, bary
 
     def interpolate(self, vertex_attributes, background=0.0) -> np.ndarray:
         """Interpolate per-vertex attributes to every pixel with the barycentric coordinates.
@@ -456,21 +461,39 @@ def vertex_visibility(vertices_cam, triangles, raster: Raster, *, focal_px=None,
     return out
 
 
-def warmup() -> float:
-    """Compile (or load from the disk cache) every numba kernel of this module on a tiny mesh.
+def warmup(backends=("numba",)) -> float:
+    """Compile (or load from the disk cache) the kernels on a tiny mesh, ahead of timed work.
 
-    Call it once before timing per-image work. Returns the seconds it took (about 1 s with a
-    warm cache, a few seconds the very first time).
+    Parameters
+    ----------
+    backends : sequence of str
+        ``"numba"`` compiles every numba kernel of this module (also for the strided arrays the
+        OpenGL backend returns); add ``"opengl"`` to create the OpenGL context and its shaders.
+
+    Returns
+    -------
+    float
+        Seconds it took: about 1 s with a warm numba cache, a few seconds the very first time.
     """
     import time
     t0 = time.perf_counter()
     V = np.array([[-1.0, -1, 5], [1, -1, 5], [1, 1, 5], [-1, 1, 0.5]])
     F = np.array([[0, 3, 2], [0, 2, 1]])
+    names = [_BACKEND_ALIASES.get(str(b).lower(), b) for b in backends]
+    for name in names:
+        if name not in BACKENDS:
+            raise InvalidInputError(f"unknown backend {name!r}; choose from {BACKENDS}.")
     r = rasterize(V, F, focal_px=4.0, cx=3.5, cy=3.5, width=8, height=8)
-    r.interpolate(V)
-    r.interpolate(V.astype(np.float32))
-    vertex_visibility(V, F, r)
+    bz = np.concatenate([r.bary, r.depth[..., None]], axis=-1)
+    strided = Raster(r.triangle_id, bz[..., :3], bz[..., 3], r.triangles, r.focal_px, r.cx, r.cy)
+    for rr in (r, strided):
+        rr.interpolate(V)
+        rr.interpolate(V.astype(np.float32))
+        rr.pixels()
+        vertex_visibility(V, F, rr)
     vertex_visibility(V, F, r, depth_tolerance=0.1, normals=np.tile([0.0, 0, -1], (4, 1)))
+    if "opengl" in names:
+        rasterize(V, F, focal_px=4.0, cx=3.5, cy=3.5, width=8, height=8, backend="opengl")
     return time.perf_counter() - t0
 
 
@@ -583,6 +606,79 @@ def _fill(t, x0, y0, w0, x1, y1, w1, x2, y2, w2, mapped, M, tri_id, bary, depth)
         r0 = B0 * i + C0
         r1 = B1 * i + C1
         r2 = B2 * i + C2
+        for j in range(j0, j1 + 1):
+                    # edge functions = signed areas of the sub-triangles opposite each corner
+                    l0 = ((x[2] - x[1]) * (i - y[1]) - (y[2] - y[1]) * (j - x[1])) / area
+                    l1 = ((x[0] - x[2]) * (i - y[2]) - (y[0] - y[2]) * (j - x[2])) / area
+                    l2 = ((x[1] - x[0]) * (i - y[0]) - (y[1] - y[0]) * (j - x[0])) / area
+                    if l0 < 0 or l1 < 0 or l2 < 0:
+                        continue
+                    winv = l0 * w[0] + l1 * w[1] + l2 * w[2]
+                    z = 1.0 / winv
+                    if not z < depth[i, j]:
+                        continue
+                    m = np.array([l0 * w[0], l1 * w[1], l2 * w[2]]) * z  # perspective-correct
+                    depth[i, j] = z
+                    tri_id[i, j] = t
+                    bary[i, j] = m @ M
+    return Raster(tri_id, bary, depth, F, f, cx, cy, near, "python")
+
+
+# --------------------------------------------------------------------------------------------
+# numba kernels
+# --------------------------------------------------------------------------------------------
+@njit(cache=True, nogil=True, inline="always")
+def _fill(t, x0, y0, w0, x1, y1, w1, x2, y2, w2, mapped, M, tri_id, bary, depth):
+    """Z-buffer one projected triangle (screen x, y and inverse depth w per corner).
+
+    ``mapped``: the corners are sub-triangle corners of a near-clipped triangle and ``M`` (3, 3)
+    maps their barycentrics to the original triangle's.
+    """
+    H, W = tri_id.shape
+    area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+    if not (area != 0.0 and math.isfinite(area)):
+        return
+    xmin = max(math.ceil(min(x0, min(x1, x2))), 0.0)
+    xmax = min(math.floor(max(x0, max(x1, x2))), W - 1.0)
+    ymin = max(math.ceil(min(y0, min(y1, y2))), 0.0)
+    ymax = min(math.floor(max(y0, max(y1, y2))), H - 1.0)
+    if xmin > xmax or ymin > ymax:
+        return
+    inv = 1.0 / area
+    # l_k(j, i) = A_k * j + B_k * i + C_k (edge function opposite corner k, divided by the area)
+    A0 = -(y2 - y1) * inv
+    B0 = (x2 - x1) * inv
+    C0 = -(A0 * x1 + B0 * y1)
+    A1 = -(y0 - y2) * inv
+    B1 = (x0 - x2) * inv
+    C1 = -(A1 * x2 + B1 * y2)
+    A2 = -(y1 - y0) * inv
+    B2 = (x1 - x0) * inv
+    C2 = -(A2 * x0 + B2 * y0)
+    for i in range(int(ymin), int(ymax) + 1):
+        r0 = B0 * i + C0
+        r1 = B1 * i + C1
+        r2 = B2 * i + C2
+        # the row's span where all l_k >= 0, widened by a pixel against rounding: the exact
+        # per-pixel test below decides, the span only skips pixels that are surely outside
+        lo = xmin
+        hi = xmax
+        if A0 > 0.0:
+            lo = max(lo, -r0 / A0)
+        elif A0 < 0.0:
+            hi = min(hi, -r0 / A0)
+        if A1 > 0.0:
+            lo = max(lo, -r1 / A1)
+        elif A1 < 0.0:
+            hi = min(hi, -r1 / A1)
+        if A2 > 0.0:
+            lo = max(lo, -r2 / A2)
+        elif A2 < 0.0:
+            hi = min(hi, -r2 / A2)
+        if not lo <= hi + 2.0:
+            continue
+        j0 = int(max(math.floor(lo) - 1.0, xmin))
+        j1 = int(min(math.ceil(hi) + 1.0, xmax))
         for j in range(j0, j1 + 1):
             l0 = A0 * j + r0
             l1 = A1 * j + r1
@@ -702,6 +798,23 @@ def _interpolate_kernel(tri_id, bary, F, attrs, background, out):
             b2 = bary[i, j, 2]
             for c in range(C):
                 out[i, j, c] = b0 * attrs[a, c] + b1 * attrs[b, c] + b2 * attrs[d, c]
+
+
+@njit(cache=True, nogil=True)
+def _pixels_kernel(tri_id, bary, rows, cols, tri_ids, bary_out):
+    H, W = tri_id.shape
+    m = 0
+    for i in range(H):
+        for j in range(W):
+            t = tri_id[i, j]
+            if t >= 0:
+                rows[m] = i
+                cols[m] = j
+                tri_ids[m] = t
+                bary_out[m, 0] = bary[i, j, 0]
+                bary_out[m, 1] = bary[i, j, 1]
+                bary_out[m, 2] = bary[i, j, 2]
+                m += 1
 
 
 @njit(cache=True, nogil=True)
