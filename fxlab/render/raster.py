@@ -61,9 +61,14 @@ def configure_numba_cache() -> str:
     """
     chosen = os.environ.get("NUMBA_CACHE_DIR")
     if not chosen:
-        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-        candidates = [base / "fxlab" / "numba",
-                      Path(tempfile.gettempdir()) / f"fxlab-numba-{os.getuid()}"]
+        candidates = []
+        try:
+            base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+            candidates.append(base / "fxlab" / "numba")
+        except RuntimeError:  # no home directory
+            pass
+        user = getattr(os, "getuid", lambda: os.environ.get("USERNAME", "user"))()
+        candidates.append(Path(tempfile.gettempdir()) / f"fxlab-numba-{user}")
         for cand in candidates:
             try:
                 cand.mkdir(parents=True, exist_ok=True)
@@ -92,7 +97,7 @@ _BACKEND_ALIASES = {"numba": "numba", "opengl": "opengl", "gl": "opengl", "moder
 # --------------------------------------------------------------------------------------------
 # The result
 # --------------------------------------------------------------------------------------------
-@dataclass
+@dataclass(eq=False)
 class Raster:
     """Per-pixel visibility: which triangle covers each pixel centre, where, and at what depth.
 
