@@ -30,7 +30,7 @@ model colour chains albedo, the SH basis derivative (:func:`fxlab.render.sh.sh_b
 rotation of the normal into the camera frame and -- with ``normals="full"`` -- the derivative of
 the normalised area-weighted vertex normal with respect to all vertices of its 1-ring
 (``d(e1 x e2) = skew(V_{k+2} - V_{k+1}) dV_k`` per corner, then ``(I - n n^T) / |N|``).
-``normals="fixed"`` (the default, faster) treats the model-frame normals as constant within an
+``normals="fixed"`` (faster, but it loses shape from shading and converges far worse) treats the model-frame normals as constant within an
 iteration for the identity/expression part (they are recomputed at every evaluation, and their
 rotation with ``rvec`` is always differentiated). The full derivative is checked against finite
 differences in ``tests/test_dense_photometric.py``.
@@ -79,7 +79,7 @@ class PhotometricSettings:
     min_samples : int (default 400).
     min_size : int (default 48).
     min_cos : float (default 0.2), skip vertices seen at grazing angles (cos(normal, view) <= min_cos).
-    normals : ``"fixed"`` (default) or ``"full"``, see the module docstring.
+    normals : ``"full"`` (default) or ``"fixed"``, see the module docstring.
     seed : int (default 0), vertex sampling.
     """
 
@@ -105,7 +105,7 @@ class PhotometricSettings:
     min_samples: int = 400
     min_size: int = 48
     min_cos: float = 0.2
-    normals: str = "fixed"
+    normals: str = "full"
     seed: int = 0
 
     def validate(self):
@@ -449,6 +449,89 @@ def choose_samples(model, vertices, camera, n, *, min_cos=0.2, rng=None, candida
 
 
 @dataclass
+class LMOutcome:
+    """What :func:`levenberg_marquardt` returns."""
+
+    x: np.ndarray
+    energy: list
+    n_iter: int
+    n_eval: int
+    message: str
+
+
+def levenberg_marquardt(fun, x0, prior_weight, prior_mean, linear, lower, upper, *, max_iter=5,
+                        damping=1e-3, ftol=1e-6, max_tries=8):
+    """Bounded Levenberg-Marquardt for ``E = e(x) + sum p (x - m)^2 + lin . x`` (few, costly steps).
+
+    ``fun(x, jacobian)`` returns ``(r, J, e)``: IRLS-weighted residuals, their Jacobian (``None``
+    when ``jacobian`` is False) and the robust data energy ``e``. The Jacobian is evaluated only at
+    accepted points. Bounds: variables at a bound whose gradient pushes outwards are held for the
+    step (active set); the step is then clipped to the box. Damping is Marquardt's ``mu diag(H)``.
+
+    Returns
+    -------
+    LMOutcome with the energy at the start and after every accepted step.
+    """
+    import scipy.linalg
+
+    p, m, lin = prior_weight, prior_mean, linear
+    lo, hi = lower, upper
+    x = np.clip(np.asarray(x0, np.float64), lo, hi)
+
+    def energy(v, e):
+        d = v - m
+        return e + float(p @ (d * d)) + float(lin @ v)
+
+    r, J, e = fun(x, True)
+    E = energy(x, e)
+    hist = [E]
+    mu = damping
+    n_eval, msg = 1, "max_iter reached"
+    pinned = hi <= lo
+    it = 0
+    for it in range(1, max_iter + 1):
+        H = J.T @ J
+        H[np.diag_indices_from(H)] += p
+        g = J.T @ r + p * (x - m) + 0.5 * lin
+        free = ~(pinned | ((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
+        Hf = H[np.ix_(free, free)]
+        gf = g[free]
+        D = np.maximum(np.diag(Hf), 1e-12 * max(np.max(np.diag(Hf)), 1e-300))
+        accepted = False
+        for _ in range(max_tries):
+            A = Hf + mu * np.diag(D)
+            try:
+                dxf = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(A), gf)
+            except np.linalg.LinAlgError:
+                mu *= 10.0
+                continue
+            xn = x.copy()
+            xn[free] += dxf
+            xn = np.clip(xn, lo, hi)
+            _, _, en = fun(xn, False)
+            n_eval += 1
+            En = energy(xn, en)
+            if En < E:
+                accepted = True
+                mu = max(mu / 3.0, 1e-9)
+                break
+            mu *= 4.0
+        if not accepted:
+            msg = "no further decrease"
+            break
+        dec = E - En
+        x = xn
+        r, J, e = fun(x, True)
+        n_eval += 1
+        E = energy(x, e)
+        hist.append(E)
+        if dec <= ftol * max(E, 1e-300):
+            msg = "relative decrease below ftol"
+            break
+    return LMOutcome(x=x, energy=hist, n_iter=it, n_eval=n_eval, message=msg)
+
+
+@dataclass
 class RefineResult:
     """Output of :func:`refine`: the refined parameters and what happened on the way."""
 
@@ -482,8 +565,6 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
     RefineResult with ``energy_history`` (one dict per accepted LM step: level, scale, E and its
     parts) and per-level timings in ms.
     """
-    from .lm import levenberg_marquardt
-
     t_start = time.perf_counter()
     st = settings_from(settings, **overrides)
     img = np.asarray(image, np.float32) if linear else _colour.linearize(image)
@@ -551,13 +632,9 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
                                   landmark_weights, st)
         t1 = time.perf_counter()
 
-        def fun(v, _prob=prob):
-            return _prob(v)
-
         lo_f = np.where(frozen, x, lo)
         hi_f = np.where(frozen, x, hi)
-        res = levenberg_marquardt(fun, x, prior_weight=p, prior_mean=m, linear=lin, lower=lo_f, upper=hi_f,
-                                  max_iter=n_it, ftol=1e-7, damping=1e-3)
+        res = levenberg_marquardt(prob, x, p, m, lin, lo_f, hi_f, max_iter=n_it)
         x = res.x
         prob(x, jacobian=False)
         info = dict(prob.last)
