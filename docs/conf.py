@@ -1,0 +1,66 @@
+"""Sphinx configuration of the fxlab documentation.
+
+Build (warnings are errors)::
+
+    python3 -m sphinx -W -b html docs docs/_build/html
+    python3 -m sphinx -W -b doctest docs docs/_build/doctest   # run the examples
+"""
+import os
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE / "_ext"))
+os.environ.setdefault("MPLBACKEND", "Agg")
+try:  # the package is normally installed (editable); a plain checkout works too
+    import fxlab
+except ImportError:  # pragma: no cover
+    sys.path.insert(0, str(HERE.parent))
+    import fxlab
+ROOT = Path(fxlab.__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # data_synth
+
+project = "fxlab"
+author = "the fxlab developers"
+copyright = "2026, the fxlab developers"
+release = fxlab.__version__
+version = release
+
+extensions = [
+    "myst_parser",
+    "sphinx.ext.autodoc",
+    "sphinx.ext.napoleon",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.doctest",
+    "sphinx.ext.mathjax",
+    "sphinx.ext.viewcode",
+    "fxlab_errors",
+]
+
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+exclude_patterns = ["_build", "**.ipynb_checkpoints", "_ext", "_templates"]
+templates_path = ["_templates"]
+
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+myst_heading_anchors = 3
+
+autosummary_generate = True
+autosummary_imported_members = False
+autodoc_default_options = {"show-inheritance": True}
+autodoc_member_order = "bysource"
+autodoc_typehints = "none"
+napoleon_numpy_docstring = True
+napoleon_google_docstring = False
+napoleon_use_rtype = False
+
+# Doctests: the docstrings' Examples sections and the doctest blocks of the pages.
+doctest_global_setup = """
+import numpy as np
+import fxlab
+"""
+doctest_default_flags = (__import__("doctest").ELLIPSIS | __import__("doctest").NORMALIZE_WHITESPACE)
+
+html_theme = "alabaster"
+html_static_path = []
+html_title = f"fxlab {release}"

@@ -1,0 +1,82 @@
+"""The documentation builds without a single warning, and every code example in it runs.
+
+* ``sphinx -W -b html``: warnings are errors (broken references, bad docstrings, missing pages);
+* ``sphinx -W -b doctest``: the ``>>>`` examples of every docstring the API pages pull in;
+* the `````python`` blocks of the Markdown pages, executed page by page.
+"""
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+PAGES = sorted(p for p in DOCS.glob("*.md"))
+FENCE = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.S | re.M)
+
+
+def _copy_docs(tmp_path):
+    src = tmp_path / "src"
+    shutil.copytree(DOCS, src, ignore=shutil.ignore_patterns("_build", "generated", "__pycache__"))
+    return src
+
+
+def _sphinx(builder, src, out):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", builder,
+                           str(src), str(out)], capture_output=True, text=True, env=env, timeout=600)
+
+
+def test_html_build_has_no_warnings(tmp_path):
+    src = _copy_docs(tmp_path)
+    r = _sphinx("html", src, tmp_path / "html")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "WARNING" not in r.stderr and "ERROR" not in r.stderr, r.stderr
+    html = tmp_path / "html"
+    for page in ("index", "method", "conventions", "formats", "models", "benchmark", "troubleshooting", "api"):
+        assert (html / f"{page}.html").is_file(), page
+    gen = {p.stem for p in (html / "generated").glob("*.html")}
+    for mod in ("fxlab.core.io", "fxlab.model.morphable", "fxlab.camera.pinhole", "fxlab.landmarks.result",
+                "fxlab.render.sh", "fxlab.bench.parallel", "fxlab.bench.report"):
+        assert mod in gen, f"no API page for {mod}"
+    # autodoc really documented the members (not just the module docstring)
+    assert 'id="fxlab.camera.pinhole.Camera.project"' in (html / "generated" / "fxlab.camera.pinhole.html").read_text()
+    # the troubleshooting page lists the messages read from the source
+    trouble = re.sub(r"<[^>]+>", "", (html / "troubleshooting.html").read_text())
+    assert "unknown scheduler" in trouble and "InvalidInputError" in trouble and "ModelFileError" in trouble
+    assert "E_\\text{photo}" in (html / "method.html").read_text()  # the maths reached MathJax
+
+
+def test_docstring_examples_pass(tmp_path):
+    src = _copy_docs(tmp_path)
+    r = _sphinx("doctest", src, tmp_path / "doctest")
+    report = (tmp_path / "doctest" / "output.txt").read_text() if (tmp_path / "doctest" / "output.txt").is_file() else ""
+    assert r.returncode == 0, r.stdout + r.stderr + report
+    m = re.search(r"^\s*(\d+) tests\s*$", report, re.M)
+    assert m and int(m.group(1)) >= 20, report  # the API pages really pulled docstring examples in
+    assert re.search(r"^\s*0 failures in tests", report, re.M), report
+
+
+def _blocks(page):
+    return FENCE.findall(page.read_text())
+
+
+def test_pages_have_examples():
+    counted = {p.name: len(_blocks(p)) for p in PAGES}
+    assert sum(counted.values()) >= 4, counted
+    assert counted.get("models.md", 0) >= 2 and counted.get("quickstart.md", 0) >= 1, counted
+
+
+@pytest.mark.parametrize("page", [p for p in PAGES if _blocks(p)], ids=lambda p: p.name)
+def test_page_examples_run(page, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    ns = {"__name__": f"docs_{page.stem}"}
+    for i, code in enumerate(_blocks(page)):
+        try:
+            exec(compile(code, f"{page.name}[block {i}]", "exec"), ns)
+        except Exception as e:  # noqa: BLE001 -- report which example broke
+            pytest.fail(f"{page.name}, python block {i} failed: {type(e).__name__}: {e}\n{code}")
