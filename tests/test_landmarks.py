@@ -179,3 +179,12 @@ def test_draw_landmarks_puts_points_at_pixel_centres():
     assert out[60, 80].sum() == 0
     with pytest.raises(InvalidInputError):
         draw_landmarks(img, np.zeros((5, 2)))
+
+
+def test_match_face_picks_the_overlapping_box():
+    from fxlab.landmarks import match_face
+    t = np.column_stack([np.linspace(100, 200, 68), np.linspace(50, 170, 68)])
+    boxes = [[0, 0, 60, 60], [90, 40, 210, 160], [95, 45, 400, 400]]
+    assert match_face(boxes, t) == 1
+    assert match_face([[0, 0, 60, 60]], t) is None
+    assert match_face(np.zeros((0, 4)), t) is None

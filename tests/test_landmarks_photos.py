@@ -9,7 +9,8 @@ import pytest
 
 from fxlab.core import ImageReadError, InvalidInputError, LandmarkFileError, NoFaceError
 from fxlab.core.images import read_image, to_uint8
-from fxlab.landmarks import (MIRROR, LandmarkModelError, detect_faces, detect_landmarks, nme, read_pts)
+from fxlab.landmarks import (MIRROR, LandmarkModelError, detect_faces, detect_landmarks, match_face, nme,
+                             read_pts)
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 ANNOTATED = SHARED / "photos" / "annotated"
@@ -30,20 +31,6 @@ def _box_iou(a, b):
     return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
 
 
-def matching_face(faces, truth):
-    """Index of the detected face that belongs to the annotated one (box overlap), or None."""
-    lo, hi = truth.min(0), truth.max(0)
-    tbox = [lo[0], lo[1], hi[0], hi[1]]
-    centre = (lo + hi) / 2
-    best, best_iou = None, 0.2  # the annotation hull and a detector box overlap well on one face
-    for k, b in enumerate(faces):
-        inside = b[0] <= centre[0] <= b[2] and b[1] <= centre[1] <= b[3]
-        iou = _box_iou(b, tbox)
-        if inside and iou > best_iou:
-            best, best_iou = k, iou
-    return best
-
-
 @pytest.fixture(scope="module")
 def annotated():
     """name -> (LandmarkResult of the matching face or None, truth (68, 2), n_faces)."""
@@ -52,7 +39,7 @@ def annotated():
         path = ANNOTATED / name
         truth = read_pts(path.with_suffix(".pts"))
         res = detect_landmarks(path)
-        k = matching_face(res.faces, truth)
+        k = match_face(res.faces, truth)
         if k is not None and k != res.face_index:
             res = detect_landmarks(path, face_index=k)
         out[name] = (res if k is not None else None, truth, res.n_faces)

@@ -20,10 +20,10 @@ from .result import LandmarkResult, read_landmarks, write_landmarks, read_pts, w
 from .dlib_backend import LandmarkModelError, detect_faces, map_to_full
 from .onnx_backend import OnnxLandmarkModel
 from .detect import detect_landmarks, BACKENDS
-from .quality import nme, point_errors, interocular_distance
+from .quality import nme, point_errors, interocular_distance, match_face
 
 __all__ = ["GROUPS", "CLOSED_GROUPS", "CONTOUR", "INNER", "MIRROR", "N_POINTS", "OUTER_EYE_CORNERS",
            "default_point_weights", "group_of", "LandmarkResult", "read_landmarks", "write_landmarks",
            "read_pts", "write_pts", "LandmarkModelError", "detect_faces", "map_to_full",
            "OnnxLandmarkModel", "detect_landmarks", "BACKENDS", "nme", "point_errors",
-           "interocular_distance"]
+           "interocular_distance", "match_face"]
