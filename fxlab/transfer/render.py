@@ -33,8 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import InvalidInputError
-from ..core.images import as_rgb_float, linear_to_srgb, srgb_to_linear
-from ..model.morphable import vertex_normals
+from ..core.images import as_rgb_float
 from ..render.sh import ambient, shade
 from .params import FaceParams
 
@@ -45,7 +44,7 @@ EYE_REGIONS = ("eyeball_left", "eyeball_right", "eye_socket_left", "eye_socket_r
 #: Kind codes of :func:`render_mesh`.
 SKIN, MOUTH, EYE = 0, 1, 2
 #: Light transport the local SH model ignores inside the mouth: fraction of unoccluded shading.
-MOUTH_OCCLUSION = {"teeth": 0.75, "gums_and_tongue": 0.55, "mouth_socket": 0.4}
+MOUTH_OCCLUSION = {"teeth": 0.7, "gums_and_tongue": 0.4, "mouth_socket": 0.2}
 #: Lip gap (mm, inner lip landmarks) at which the mouth interior gets its full :data:`MOUTH_OCCLUSION`.
 FULL_OPENING_MM = 20.0
 #: The occlusion factor of a barely parted mouth, relative to a fully open one.
@@ -85,7 +84,33 @@ def render_mesh(model):
             occ[np.asarray(model.vertex_regions[nm], np.int64)] = f
     out = (np.ascontiguousarray(model.triangles[keep], np.int64), kind_t[keep].copy(), occ)
     _MESH_CACHE[key] = (model, out)
+    _USED[key] = np.unique(out[0])
     return out
+
+
+_USED = {}
+
+
+def _normals(V, F):
+    """Area-weighted unit vertex normals (N, 3) (as :func:`fxlab.model.vertex_normals`, via bincount)."""
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    idx = F.ravel()
+    n = np.empty_like(V)
+    for c in range(3):
+        n[:, c] = np.bincount(idx, weights=np.repeat(fn[:, c], 3), minlength=len(V))
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.where(ln > 0, ln, 1.0)
+
+
+def _to_linear(c):
+    c = np.asarray(c, np.float32)
+    return np.where(c <= 0.04045, c / np.float32(12.92), ((c + np.float32(0.055)) / np.float32(1.055)) ** np.float32(2.4))
+
+
+def _to_srgb(c):
+    c = np.clip(np.asarray(c, np.float32), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * np.float32(12.92),
+                    np.float32(1.055) * c ** np.float32(1 / 2.4) - np.float32(0.055))
 
 
 def frontal_lighting(level=1.0, directional=0.35):
@@ -249,46 +274,47 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     t1 = time.perf_counter()
     rows, cols, tri, bary = r_new.pixels()
     Fv = F[tri]
-    b = bary.astype(np.float64)[:, :, None]
-    X_old = (b * Vo[Fv]).sum(1)
-    q = _project(cam, X_old)
-    seen, _ = _seen(r_old, cam, X_old, tri, q)
-    lin_photo = srgb_to_linear(sample_bilinear(img, q)[0])
-
-    # shading: per vertex, then barycentric per pixel
-    used = np.unique(F)
+    b = bary.astype(np.float64)
+    used = _USED[id(model)]
     lighting = "fit" if old.sh_coeffs is not None else "frontal"
     L = old.sh_coeffs if old.sh_coeffs is not None else frontal_lighting()
-    n_new = vertex_normals(Vn, F)
     s_new = np.zeros((model.n_vertices, 3))
+    changed = Vn is not Vo
+    n_new = _normals(Vn, F)
     s_new[used] = shade(n_new[used], L)
-    if shading and Vn is not Vo:
-        n_old = vertex_normals(Vo, F)
+    # one gather for everything interpolated per pixel: old position, shading ratio, model colour
+    attrs = np.empty((model.n_vertices, 9))
+    attrs[:, :3] = Vo
+    if shading and changed:
+        n_old = _normals(Vo, F)
         s_old = np.zeros_like(s_new)
         s_old[used] = shade(n_old[used], L)
         ok = s_old > 1e-3
-        ratio_v = np.where(ok, np.clip(s_new / np.where(ok, s_old, 1.0), lo, hi), 1.0)
-        ratio_px = (b * ratio_v[Fv]).sum(1)
+        attrs[:, 3:6] = np.where(ok, np.clip(s_new / np.where(ok, s_old, 1.0), lo, hi), 1.0)
     else:
-        ratio_px = np.ones((len(rows), 3))
-    warped_lin = lin_photo * ratio_px
-
-    # model colour for what the photo does not show
-    kind_px = kind_t[tri]
+        attrs[:, 3:6] = 1.0
     opening = mouth_opening_mm(model, (Vn - tvec) @ R)  # model frame (rotation is orthonormal)
     gate = MIN_OPENING_GATE + (1 - MIN_OPENING_GATE) * min(1.0, opening / FULL_OPENING_MM)
     occ = np.where(occ_v < 1, occ_v * gate, 1.0)
-    col_v = _albedo(model, old) * np.maximum(s_new, 0) * occ[:, None]
-    model_lin = (b * col_v[Fv]).sum(1)
+    attrs[:, 6:9] = _albedo(model, old) * np.maximum(s_new, 0) * occ[:, None]
+    px = np.einsum("mk,mkc->mc", b, attrs[Fv])
+    X_old, ratio_px, model_lin = px[:, :3], px[:, 3:6], px[:, 6:9]
+    q = _project(cam, X_old)
+    seen, _ = _seen(r_old, cam, X_old, tri, q)
+    lin_photo = _to_linear(sample_bilinear(img, q)[0])
+    warped_lin = lin_photo * ratio_px
+
+    # model colour (matched to the photo) for what the photo does not show
+    kind_px = kind_t[tri]
     skin_seen = seen & (kind_px == SKIN)
     gain = np.ones(3)
-    if skin_seen.sum() > 50:
+    if skin_seen.sum() > 50 and changed:
         mp, pp = model_lin[skin_seen], lin_photo[skin_seen]
         gain = np.clip((mp * pp).sum(0) / np.maximum((mp * mp).sum(0), 1e-12), 0.2, 5.0)
     model_lin = model_lin * gain
-    fill_lin = model_lin.copy()
+    fill_lin = model_lin
     if mouth_fill == "source" and source_image is not None and source_fit is not None:
-        fill_lin = _source_mouth(model, fill_lin, source_image, source_fit, tri, b, Fv, kind_px,
+        fill_lin = _source_mouth(model, fill_lin, source_image, source_fit, tri, b[:, :, None], Fv, kind_px,
                                  lin_photo[skin_seen], backend)
     timings["warp_shade"] = (time.perf_counter() - t1) * 1e3
 
@@ -304,9 +330,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     out_lin = (1 - wp) * warped_lin + wp * fill_lin
     # a pixel the old mesh already showed, unchanged, must stay the photo's own value exactly
     same = seen & (np.abs(q[:, 0] - cols) < 2e-3) & (np.abs(q[:, 1] - rows) < 2e-3) & \
-        (np.abs(ratio_px - 1).max(1) < 1e-9) & (wp[:, 0] == 0)
+        (np.abs(ratio_px - 1).max(1) < 1e-5) & (wp[:, 0] == 0)
     out = img.copy()
-    vals = linear_to_srgb(out_lin).astype(np.float32)
+    vals = _to_srgb(out_lin)
     vals[same] = img[rows[same], cols[same]]
     out[rows, cols] = vals
 
@@ -324,7 +350,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     flow = np.zeros((H, W), np.float32)
     flow[rows, cols] = np.hypot(q[:, 0] - cols, q[:, 1] - rows)
     mr = np.zeros((H, W, 3), np.float32)
-    mr[rows, cols] = linear_to_srgb(model_lin)
+    mr[rows, cols] = _to_srgb(model_lin)
     timings["fill_assemble"] = (time.perf_counter() - t2) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3
     return TransferRender(image=out, mask=mask, covered=covered, warped=warped_m, filled=filled,
@@ -357,14 +383,14 @@ def _source_mouth(model, fill_lin, source_image, source_fit, tri, b, Fv, kind_px
     seen, _ = _seen(r, cam, X, tri[m], q)
     if not seen.any():
         return fill_lin
-    vals = srgb_to_linear(sample_bilinear(src, q)[0])
+    vals = _to_linear(sample_bilinear(src, q)[0])
     # colour-match: ratio of the two photos' mean skin colours (visible skin of the source render)
     rows, cols, tri_s, bary_s = r.pixels()
     kind_t = render_mesh(model)[1]
     skin = kind_t[tri_s] == SKIN
     gain = np.ones(3)
     if skin.sum() > 50 and len(target_skin_lin) > 50:
-        src_skin = srgb_to_linear(src[rows[skin], cols[skin]]).mean(0)
+        src_skin = _to_linear(src[rows[skin], cols[skin]]).mean(0)
         gain = np.clip(np.mean(target_skin_lin, 0) / np.maximum(src_skin, 1e-4), 0.2, 5.0)
     out = fill_lin.copy()
     idx = np.nonzero(m)[0][seen]
