@@ -49,7 +49,10 @@ def find_landmark_file(image_path):
 
 
 def _box_arg(box):
-    b = np.asarray(box, dtype=np.float64).reshape(-1) if box is not None else None
+    try:
+        b = np.asarray(box, dtype=np.float64).reshape(-1) if box is not None else None
+    except (TypeError, ValueError):
+        b = None
     if b is None or b.shape != (4,) or not np.all(np.isfinite(b)) or b[2] <= b[0] or b[3] <= b[1]:
         raise InvalidInputError(f"box must be (x0, y0, x1, y1) in pixels with x1 > x0 and y1 > y0, got {box}")
     return b
@@ -140,6 +143,8 @@ def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_pa
         image, name = load_image(a)
         img_u8 = dlib_backend.to_dlib_image(to_uint8(image))
     H, W = img_u8.shape[:2]
+    if H < 2 or W < 2:
+        raise InvalidInputError(f"{name} is empty or too small ({W}x{H} pixels) to hold a face")
     if box is not None:
         faces, scores = _box_arg(box)[None], np.array([1.0])
     else:
