@@ -1,0 +1,261 @@
+"""The dense fit: sparse landmark fit, colour + lighting solve, photometric refinement.
+
+:func:`fit_dense` runs the stages in order and returns a :class:`DenseFit`, which has every field
+of :class:`~fxlab.fitting.result.SparseFit` (so anything that takes a sparse fit takes a dense one)
+plus the albedo coefficients ``gamma``, the SH lighting ``sh_coeffs`` (9 x 3, camera frame), the
+per-pixel residual image, the energy history and per-stage timings.
+
+Stages (``timings_ms`` keys): ``sparse`` (skipped when a SparseFit is given), ``colour``
+(:func:`fxlab.fitting.colour.solve_colour`, or the seed's per-vertex colours with
+``colour="seed"``), ``refine`` (:func:`fxlab.fitting.photometric.refine`, with ``refine=True``),
+``polish`` (a last colour solve at full resolution), ``residual`` (re-rendering for the residual
+image and the face-mask PSNR).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core.errors import FxlabError, InvalidInputError
+from ..core.images import as_rgb_float
+from ..core.io import read_json, write_json
+from . import colour as _colour
+from . import photometric as _photo
+from .result import SparseFit
+
+FORMAT = "fxlab.dense_fit/1"
+
+
+@dataclass
+class DenseFit(SparseFit):
+    """A dense fit: the sparse fit's fields plus colour, lighting and the photometric refinement.
+
+    Attributes (beyond :class:`~fxlab.fitting.result.SparseFit`'s)
+    ----------------------------------------------------------------
+    gamma : (L,) albedo coefficients (prior N(0, 1)).
+    sh_coeffs : (9, 3) SH shading coefficients, camera frame (``fxlab.render.sh.shade``).
+    albedo_kind : str, the model's albedo kind (``"generic"`` for ICT, ``"pca"`` for BFM).
+    colour_variant : ``"sh"`` (albedo + lighting) or ``"seed"`` (per-vertex colour, no lighting).
+    refined : bool, whether the photometric refinement ran.
+    energy_history : list of dicts (level, scale, step, E), one per accepted LM step.
+    levels : list of dicts, per pyramid level (size, samples, energies, timings).
+    psnr_db : float, PSNR (sRGB, peak 1) of the re-rendered face against the photo over the skin
+        mask; photo_rmse : float, RMS sRGB residual there.
+    residual_image : (H, W, 3) float32 or None, ``rendered - photo`` (sRGB) on the skin mask, 0
+        elsewhere (not stored in JSON).
+    skin_mask : (H, W) bool or None, the pixels of ``residual_image`` (not stored in JSON).
+    rendered : (H, W, 3) float32 or None, the re-rendered face over the photo (not stored in JSON).
+    vertex_colours : (N, 3) float or None, linear per-vertex colour (seed variant; not in JSON).
+    sparse : dict, the starting sparse fit's summary (rmse_px, alpha, beta, camera).
+    """
+
+    gamma: np.ndarray = None
+    sh_coeffs: np.ndarray = None
+    albedo_kind: str = ""
+    colour_variant: str = "sh"
+    refined: bool = False
+    energy_history: list = field(default_factory=list)
+    levels: list = field(default_factory=list)
+    psnr_db: float = float("nan")
+    photo_rmse: float = float("nan")
+    residual_image: np.ndarray = None
+    skin_mask: np.ndarray = None
+    rendered: np.ndarray = None
+    vertex_colours: np.ndarray = None
+    sparse: dict = field(default_factory=dict)
+
+    # -- colour ---------------------------------------------------------------------------------
+    def albedo(self, model):
+        """Per-vertex linear albedo (N, 3) of ``gamma`` (unclipped)."""
+        return _colour.albedo_unclipped(model, self.gamma)
+
+    def colours(self, model, vertices=None):
+        """Per-vertex linear colour (N, 3): ``albedo * shading`` with the fitted light and normals
+        (the seed variant: its sampled per-vertex colours)."""
+        if self.colour_variant == "seed" and self.vertex_colours is not None:
+            return self.vertex_colours
+        V = self.geometry(model) if vertices is None else vertices
+        return _colour.shaded_colours(self.albedo(model), _colour.camera_normals(model, V, self.camera),
+                                      self.sh_coeffs)
+
+    def render(self, model, background=None):
+        """The fitted face rendered (sRGB (H, W, 3) float32) over ``background`` and its (H, W) mask."""
+        V = self.geometry(model)
+        return _colour.render_colours(model, V, self.camera, self.colours(model, V), background=background)
+
+    # -- JSON -----------------------------------------------------------------------------------
+    def to_dict(self):
+        """JSON-ready dict: the sparse fit's keys plus ``gamma``, ``sh_coeffs`` and the dense record."""
+        d = super().to_dict()
+        d.update({"format": FORMAT, "gamma": self.gamma, "sh_coeffs": self.sh_coeffs,
+                  "sh_convention": "shading = sh_basis(n_camera) @ sh_coeffs (9x3, bands 0-2, camera frame); "
+                                   "colour_linear = albedo * shading; image = linear_to_srgb(colour)",
+                  "albedo_kind": self.albedo_kind, "colour_variant": self.colour_variant,
+                  "refined": self.refined, "energy_history": self.energy_history, "levels": self.levels,
+                  "psnr_db": self.psnr_db, "photo_rmse": self.photo_rmse, "sparse": self.sparse})
+        return d
+
+    @classmethod
+    def from_dict(cls, d):
+        """Inverse of :meth:`to_dict` (the images are not stored)."""
+        base = SparseFit.from_dict(d)
+        try:
+            return cls(**{k: getattr(base, k) for k in SparseFit.__dataclass_fields__},
+                       gamma=np.asarray(d["gamma"], np.float64),
+                       sh_coeffs=np.asarray(d["sh_coeffs"], np.float64).reshape(9, 3),
+                       albedo_kind=str(d.get("albedo_kind", "")), colour_variant=str(d.get("colour_variant", "sh")),
+                       refined=bool(d.get("refined", False)), energy_history=list(d.get("energy_history", [])),
+                       levels=list(d.get("levels", [])), psnr_db=float(d.get("psnr_db", float("nan"))),
+                       photo_rmse=float(d.get("photo_rmse", float("nan"))), sparse=dict(d.get("sparse", {})))
+        except (KeyError, TypeError, ValueError) as e:
+            raise FxlabError(f"not a dense-fit file ({e!r}); expected the sparse-fit keys plus gamma and "
+                             f"sh_coeffs") from None
+
+    def save(self, path):
+        """Write the fit as JSON, atomically (no half-written file on failure)."""
+        write_json(path, self.to_dict())
+        return Path(path)
+
+    @classmethod
+    def load(cls, path):
+        """Read a fit written by :meth:`save`."""
+        return cls.from_dict(read_json(path, what="dense-fit file"))
+
+    def summary(self):
+        """One line: landmark rmse, PSNR, timings."""
+        t = ", ".join(f"{k} {v:.0f} ms" for k, v in self.timings_ms.items())
+        return (f"DenseFit ({self.colour_variant}{', refined' if self.refined else ''}): landmark rmse "
+                f"{self.rmse_px:.2f} px, face PSNR {self.psnr_db:.1f} dB; {t}")
+
+
+def skin_mask(model, raster):
+    """(H, W) bool: pixels of a raster (of :func:`~fxlab.fitting.colour.render_triangles`) that show
+    skin triangles (all three corners in :func:`~fxlab.fitting.colour.skin_vertex_ids`)."""
+    skin = np.zeros(model.n_vertices, bool)
+    skin[_colour.skin_vertex_ids(model)] = True
+    tri_ok = np.all(skin[model.triangles[_colour.render_triangles(model)]], axis=1)
+    m = raster.triangle_id >= 0
+    out = np.zeros(raster.triangle_id.shape, bool)
+    out[m] = tri_ok[raster.triangle_id[m]]
+    return out
+
+
+def residual_image(model, fit, image):
+    """Re-render a fit and compare with the photo over the skin.
+
+    Returns
+    -------
+    residual : (H, W, 3) float32 sRGB ``rendered - image`` on the skin mask (0 elsewhere);
+    mask : (H, W) bool skin mask; rendered : (H, W, 3) the face drawn over the photo;
+    psnr_db : float (peak 1); rmse : float.
+    """
+    from ..render import rasterize
+
+    img = as_rgb_float(image)
+    V = fit.geometry(model)
+    Vc = fit.camera.to_camera(V)
+    cam = fit.camera
+    r = rasterize(Vc, model.triangles[_colour.render_triangles(model)], focal_px=cam.focal_px, cx=cam.cx,
+                  cy=cam.cy, width=cam.width, height=cam.height)
+    from ..core.images import linear_to_srgb
+    rend = linear_to_srgb(r.interpolate(fit.colours(model, V))).astype(np.float32)
+    mask = skin_mask(model, r)
+    res = np.where(mask[..., None], rend - img, 0.0).astype(np.float32)
+    mse = float(np.mean(res[mask] ** 2)) if mask.any() else float("nan")
+    psnr = 10.0 * np.log10(1.0 / mse) if mse > 0 else float("inf")
+    over = np.where(r.mask[..., None], rend, img)
+    return res, mask, over, psnr, float(np.sqrt(mse))
+
+
+def fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=None, sparse_settings=None,
+              landmark_weights=None, residual=True, colour_kw=None, **overrides):
+    """Dense fit of a face photo: camera, identity, expression, albedo and SH lighting.
+
+    Parameters
+    ----------
+    model : MorphableModel with landmarks and an albedo model (``fxlab.load_model()``).
+    image : (H, W, 3) float in [0, 1], sRGB-encoded (:func:`fxlab.core.images.read_image`).
+    landmarks : (68, 2) px (iBUG order, 0-based) -- the sparse fit runs first -- or a
+        :class:`~fxlab.fitting.result.SparseFit` to start from (its landmarks feed the refinement's
+        landmark term).
+    refine : bool (default True), run the photometric refinement; False gives the linear colour
+        stage only on the sparse geometry.
+    colour : ``"sh"`` (default: albedo + SH lighting) or ``"seed"`` (the seed's per-vertex colour
+        without lighting; implies ``refine=False``).
+    settings : :class:`~fxlab.fitting.photometric.PhotometricSettings` (or dict); ``**overrides``
+        change single fields (``w_photo=..., levels=...``).
+    sparse_settings : dict of :func:`~fxlab.fitting.sparse.fit_landmarks` keywords.
+    landmark_weights : (68,) per-point weights (detector confidences) or None.
+    residual : bool, compute the residual image and PSNR (default True).
+    colour_kw : dict of :func:`~fxlab.fitting.colour.solve_colour` keywords (``w_albedo`` ...).
+
+    Returns
+    -------
+    DenseFit
+
+    Examples
+    --------
+    >>> fit = fit_dense(model, image, landmarks)          # doctest: +SKIP
+    >>> fit.psnr_db > 30, fit.timings_ms["refine"] < 1000  # doctest: +SKIP
+    """
+    t0 = time.perf_counter()
+    if colour not in ("sh", "seed"):
+        raise InvalidInputError(f"colour must be 'sh' or 'seed', got {colour!r}")
+    img = as_rgb_float(image)
+    H, W = img.shape[:2]
+    timings = {}
+    if isinstance(landmarks, SparseFit):
+        sp = landmarks.copy()
+        if (sp.camera.width, sp.camera.height) != (W, H):
+            raise InvalidInputError(f"the sparse fit is for {sp.camera.width}x{sp.camera.height} images, "
+                                    f"the image is {W}x{H}")
+    else:
+        from .sparse import fit_landmarks
+        ts = time.perf_counter()
+        sp = fit_landmarks(model, landmarks, (W, H), weights=landmark_weights, **(sparse_settings or {}))
+        timings["sparse"] = 1e3 * (time.perf_counter() - ts)
+    lin = _colour.linearize(img)
+    tc = time.perf_counter()
+    V = sp.geometry(model)
+    ckw = dict(colour_kw or {})
+    if colour == "seed":
+        cf = _colour.fit_vertex_colours(model, lin, V, sp.camera, linear=True)
+        refine = False
+    else:
+        cf = _colour.solve_colour(model, lin, V, sp.camera, linear=True, **ckw)
+    timings["colour"] = 1e3 * (time.perf_counter() - tc)
+    cam, alpha, beta, gamma, L = sp.camera, sp.alpha, sp.beta, cf.gamma, cf.sh_coeffs
+    history, levels, st = [], [], {}
+    if refine:
+        tr = time.perf_counter()
+        res = _photo.refine(model, lin, cam, alpha, beta, gamma, L, landmarks=sp.landmarks,
+                            landmark_ids=sp.correspondence, landmark_weights=sp.weights, settings=settings,
+                            linear=True, **overrides)
+        cam, alpha, beta, gamma, L = res.camera, res.alpha, res.beta, res.gamma, res.sh_coeffs
+        history, levels, st = res.energy_history, res.levels, res.settings
+        timings["refine"] = 1e3 * (time.perf_counter() - tr)
+        tp = time.perf_counter()
+        cf = _colour.solve_colour(model, lin, model.geometry(alpha, beta), cam, linear=True,
+                                  light_init=L, **ckw)
+        gamma, L = cf.gamma, cf.sh_coeffs
+        timings["polish"] = 1e3 * (time.perf_counter() - tp)
+    lm_fit = cam.project(model.subset_geometry(sp.correspondence, alpha, beta))
+    fit = DenseFit(camera=cam, alpha=alpha, beta=beta, expression_names=list(model.expression_names),
+                   landmarks=sp.landmarks, landmarks_fit=lm_fit, correspondence=sp.correspondence,
+                   weights=sp.weights, energy=dict(sp.energy), iterations=dict(sp.iterations),
+                   timings_ms={}, settings={"sparse": sp.settings, "photometric": st, "colour": ckw},
+                   gamma=gamma, sh_coeffs=L, albedo_kind=model.albedo_kind or "", colour_variant=colour,
+                   refined=bool(refine), energy_history=history, levels=levels,
+                   vertex_colours=cf.vertex_colours if colour == "seed" else None,
+                   sparse={"rmse_px": sp.rmse_px, "alpha": sp.alpha, "beta": sp.beta,
+                           "camera": sp.camera.to_dict(), "timings_ms": dict(sp.timings_ms)})
+    if residual:
+        tq = time.perf_counter()
+        fit.residual_image, fit.skin_mask, fit.rendered, fit.psnr_db, fit.photo_rmse = residual_image(model, fit, img)
+        timings["residual"] = 1e3 * (time.perf_counter() - tq)
+    timings["total"] = 1e3 * (time.perf_counter() - t0)
+    fit.timings_ms = timings
+    return fit
