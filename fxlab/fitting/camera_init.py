@@ -11,7 +11,7 @@ from ..camera import FLIP, Camera, focal_from_fov
 from ..camera.rotation import rotation_to_rvec
 
 #: Fields of view (degrees, horizontal) tried by :func:`pnp_camera`.
-DEFAULT_FOV_CANDIDATES = (10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0, 75.0)
+DEFAULT_FOV_CANDIDATES = (8.0, 12.0, 18.0, 25.0, 35.0, 50.0, 70.0)
 
 #: landmarks used for PnP: the inner points 17-67 (the jaw points slide on turned heads)
 PNP_POINTS = np.arange(17, 68)
@@ -40,13 +40,21 @@ def reprojection_rmse(camera, points3d, points2d):
     return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
 
 
+def _camera(rv, tv, f, cx, cy, w, h):
+    R_cv, _ = cv2.Rodrigues(rv)
+    tv = np.asarray(tv, dtype=np.float64).reshape(3)
+    if not (np.all(np.isfinite(tv)) and tv[2] > 0):
+        return None
+    return Camera(rvec=rotation_to_rvec(FLIP @ R_cv), t=tv, focal_px=f, cx=cx, cy=cy, width=w, height=h)
+
+
 def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CANDIDATES,
                return_all=False):
     """Closed-form camera from 3D-2D correspondences with a search over the field of view.
 
     For every candidate field of view, ``cv2.solvePnP`` (SQPnP, a globally optimal closed form,
-    followed by OpenCV's iterative Levenberg-Marquardt polish) gives rotation and translation;
-    the candidate with the smallest reprojection error wins.
+    a globally optimal closed form) gives rotation and translation; the candidate with the
+    smallest reprojection error wins and is polished by OpenCV's Levenberg-Marquardt.
 
     Parameters
     ----------
@@ -72,18 +80,19 @@ def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CAN
         ok, rv, tv = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_SQPNP)
         if not ok:
             continue
-        rv, tv = cv2.solvePnPRefineLM(obj, img, K, None, rv, tv)
-        R_cv, _ = cv2.Rodrigues(rv)
-        tv = tv.reshape(3)
-        if tv[2] <= 0:
-            continue
-        cam = Camera(rvec=rotation_to_rvec(FLIP @ R_cv), t=tv, focal_px=f, cx=cx, cy=cy, width=w, height=h)
-        if np.any(cam.to_camera(points3d)[:, 2] <= 0):
+        cam = _camera(rv, tv, f, cx, cy, w, h)
+        if cam is None or np.any(cam.to_camera(points3d)[:, 2] <= 0):
             continue
         e = reprojection_rmse(cam, points3d, points2d)
         trials.append((float(fov), e, cam))
         if best is None or e < best[1]:
-            best = (fov, e, cam)
+            best = (fov, e, cam, K, rv, tv)
+    if best is not None:  # polish the winner with OpenCV's Levenberg-Marquardt (pose only)
+        fov, e, cam, K, rv, tv = best
+        rv2, tv2 = cv2.solvePnPRefineLM(obj, img, K, None, rv.copy(), tv.copy())
+        cam2 = _camera(rv2, tv2, K[0, 0], cx, cy, w, h)
+        if cam2 is not None and reprojection_rmse(cam2, points3d, points2d) < e:
+            best = (fov, reprojection_rmse(cam2, points3d, points2d), cam2)
     if best is None:  # degenerate input: fall back to the seed guess
         best = (60.0, np.inf, seed_camera(image_size))
     return (best[2], trials) if return_all else best[2]

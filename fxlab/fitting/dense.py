@@ -143,8 +143,16 @@ def skin_mask(model, raster):
     return out
 
 
-def residual_image(model, fit, image):
+def residual_image(model, fit, image, *, mask=None, erode_px=1):
     """Re-render a fit and compare with the photo over the skin.
+
+    Parameters
+    ----------
+    model, fit (DenseFit), image (H, W, 3) sRGB.
+    mask : (H, W) bool, optional extra mask intersected with the fit's skin mask (e.g. the true
+        skin mask of a synthetic image).
+    erode_px : int, the skin mask is eroded by this many pixels (its border pixels mix skin with
+        whatever lies beyond the skin's edge).
 
     Returns
     -------
@@ -162,7 +170,11 @@ def residual_image(model, fit, image):
                   cy=cam.cy, width=cam.width, height=cam.height)
     from ..core.images import linear_to_srgb
     rend = linear_to_srgb(r.interpolate(fit.colours(model, V))).astype(np.float32)
-    mask = skin_mask(model, r)
+    m = skin_mask(model, r)
+    if erode_px > 0:
+        import cv2
+        m = cv2.erode(m.astype(np.uint8), np.ones((2 * erode_px + 1,) * 2, np.uint8)) > 0
+    mask = m if mask is None else (m & np.asarray(mask, bool))
     res = np.where(mask[..., None], rend - img, 0.0).astype(np.float32)
     mse = float(np.mean(res[mask] ** 2)) if mask.any() else float("nan")
     psnr = 10.0 * np.log10(1.0 / mse) if mse > 0 else float("inf")
@@ -259,3 +271,61 @@ def fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=Non
     timings["total"] = 1e3 * (time.perf_counter() - t0)
     fit.timings_ms = timings
     return fit
+
+
+@dataclass
+class SyntheticPhoto:
+    """A synthetic face photo with exactly the dense fit's image formation (for tests and teaching).
+
+    Attributes
+    ----------
+    image : (H, W, 3) float32 sRGB; face : :class:`~fxlab.fitting.synthetic.SyntheticFace`
+    (alpha, beta, camera, landmarks, noisy landmarks); gamma : (L,); sh_coeffs : (9, 3);
+    vertices : (N, 3) mm; colours : (N, 3) linear per-vertex colour; mask : (H, W) bool coverage;
+    skin_mask : (H, W) bool true skin pixels.
+    """
+
+    image: np.ndarray
+    face: object
+    gamma: np.ndarray
+    sh_coeffs: np.ndarray
+    vertices: np.ndarray
+    colours: np.ndarray
+    mask: np.ndarray
+    skin_mask: np.ndarray
+
+
+def synthetic_photo(model, seed, *, size=256, noise_px=0.0, albedo_scale=0.5, **camera_kw):
+    """Render a random face with the fit's own image formation: per-vertex ``albedo * SH shading``
+    (camera-frame normals), Gouraud-interpolated, sRGB-encoded, no shadows, black background.
+
+    The same image formation as ``data_synth``'s ``exact`` mode; a fit that finds the true
+    parameters reproduces the image up to the pixel grid.
+
+    Parameters
+    ----------
+    model : MorphableModel; seed : int (the only randomness); size : image width = height (px);
+    noise_px : landmark noise (px, per coordinate); albedo_scale : standard deviation of ``gamma``;
+    camera_kw : ranges for :func:`fxlab.fitting.synthetic.random_camera`.
+
+    Returns
+    -------
+    SyntheticPhoto
+    """
+    from ..render import rasterize
+    from ..render import sh as _sh
+    from ..core.images import linear_to_srgb
+    from .synthetic import synthetic_face
+
+    face = synthetic_face(model, seed, noise_px=noise_px, width=size, height=size, **camera_kw)
+    rng = np.random.default_rng([seed, 7])
+    gamma = albedo_scale * rng.standard_normal(model.n_albedo)
+    L = _sh.random_lighting(rng)
+    V = model.geometry(face.alpha, face.beta)
+    cam = face.camera
+    cols = _colour.shaded_colours(_colour.albedo_unclipped(model, gamma), _colour.camera_normals(model, V, cam), L)
+    r = rasterize(cam.to_camera(V), model.triangles[_colour.render_triangles(model)], focal_px=cam.focal_px,
+                  cx=cam.cx, cy=cam.cy, width=cam.width, height=cam.height)
+    img = linear_to_srgb(r.interpolate(cols)).astype(np.float32)
+    return SyntheticPhoto(image=img, face=face, gamma=gamma, sh_coeffs=L, vertices=V, colours=cols,
+                          mask=r.mask, skin_mask=skin_mask(model, r))

@@ -34,7 +34,8 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from ..camera import Camera
+from ..camera import FLIP, Camera
+from ..camera.rotation import rodrigues, rodrigues_jacobian
 from ..core.errors import InvalidInputError, LandmarkFileError
 from . import contour as _contour
 from .camera_init import PNP_POINTS, pnp_camera, seed_camera
@@ -198,10 +199,18 @@ class _Problem:
     def set_correspondence(self, idx):
         c = self.cache
         self.corr = idx
-        self.mu, self.Ei, self.Ee = c.mean[idx], c.E_id[idx], c.E_exp[idx]
+        self.mu, self.Es = c.mean[idx], c.E_shape[idx]
+
+    @property
+    def Ei(self):
+        return self.Es[:, :, :self.K]
+
+    @property
+    def Ee(self):
+        return self.Es[:, :, self.K:]
 
     def points(self, alpha, beta):
-        return self.mu + self.Ei @ alpha + self.Ee @ beta
+        return self.mu + self.Es @ np.concatenate([alpha, beta])
 
     def weights_sqrt(self, uv):
         """Per-point sqrt weights (68,) including 1/sigma and the robust IRLS factor; data energy."""
@@ -253,24 +262,89 @@ def _cam_vector(cam):
                                       np.log(cam.focal_px)]])
 
 
+def _skew(x, y, z):
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def _rodrigues_with_jacobian(rvec):
+    """``(R (3, 3), dR (3, 3, 3))``: the same as :func:`rodrigues` and :func:`rodrigues_jacobian`
+    (Gallego & Yezzi's formula), with fewer small-array calls."""
+    v = np.asarray(rvec, dtype=np.float64)
+    th2 = float(v @ v)
+    if th2 < 1e-16:
+        return rodrigues(v), rodrigues_jacobian(v)
+    th = np.sqrt(th2)
+    K = _skew(*v)
+    K2 = K @ K
+    R = np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th2) * K2
+    I_R = np.eye(3) - R
+    c = np.empty((3, 3))  # c[:, i] = v x (I - R) e_i
+    c[0] = v[1] * I_R[2] - v[2] * I_R[1]
+    c[1] = v[2] * I_R[0] - v[0] * I_R[2]
+    c[2] = v[0] * I_R[1] - v[1] * I_R[0]
+    S = np.zeros((3, 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -c[2], c[1], -c[0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = c[2], -c[1], c[0]
+    S += v[:, None, None] * K[None]
+    return R, (S @ R) / th2
+
+
+def projection_jacobians(camera, X):
+    """Projection of model points and its analytic Jacobians, lean version for the solver loop.
+
+    The same quantities as :meth:`fxlab.camera.Camera.jacobians` (the tests check they agree),
+    computed with fewer temporary arrays.
+
+    Parameters
+    ----------
+    camera : Camera; X : (N, 3) model points, mm.
+
+    Returns
+    -------
+    uv (N, 2) px, d_rvec (N, 2, 3) px/rad, d_t (N, 2, 3) px/mm, d_focal (N, 2), d_points (N, 2, 3) px/mm.
+    """
+    Rh, dRh = _rodrigues_with_jacobian(camera.rvec)
+    R = FLIP @ Rh
+    Xc = X @ R.T + camera.t
+    f = camera.focal_px
+    iz = 1.0 / Xc[:, 2]
+    xn, yn = Xc[:, 0] * iz, Xc[:, 1] * iz
+    uv = np.empty((len(X), 2))
+    uv[:, 0] = f * xn + camera.cx
+    uv[:, 1] = f * yn + camera.cy
+    Jc = np.zeros((len(X), 2, 3))
+    fz = f * iz
+    Jc[:, 0, 0] = fz
+    Jc[:, 1, 1] = fz
+    Jc[:, 0, 2] = -fz * xn
+    Jc[:, 1, 2] = -fz * yn
+    dR = FLIP @ dRh  # (3, 3, 3): [i] = d R / d rvec_i
+    dXc = np.einsum("iab,nb->nai", dR, X)        # (N, 3, 3)
+    d_rvec = Jc @ dXc
+    d_points = Jc @ R
+    d_focal = np.stack([xn, yn], axis=1)
+    return uv, d_rvec, Jc, d_focal, d_points
+
+
 def _data_block(prob, cam, X, want_cam, want_shape):
     """Residuals (136,) and Jacobian blocks at model points X (68, 3)."""
-    jac = cam.jacobians(X)
-    uv = jac["uv"]
+    uv, d_rvec, Dt, d_focal, Dp = projection_jacobians(cam, X)
     sw, e_data, d = prob.weights_sqrt(uv)
     r = (d * sw[:, None]).reshape(-1)
     blocks = []
     if want_cam:
-        Dt, t, tz = jac["d_t"], cam.t, cam.t[2]
+        t, tz = cam.t, cam.t[2]
         Jt = Dt @ t  # (68, 2)
-        Jc = np.concatenate([jac["d_rvec"], (Dt[:, :, 0] * tz)[:, :, None], (Dt[:, :, 1] * tz)[:, :, None],
-                             -Jt[:, :, None], (Jt + jac["d_focal"] * cam.focal_px)[:, :, None]], axis=2)
+        Jc = np.empty((N_LANDMARKS, 2, 7))
+        Jc[:, :, :3] = d_rvec
+        Jc[:, :, 3] = Dt[:, :, 0] * tz
+        Jc[:, :, 4] = Dt[:, :, 1] * tz
+        Jc[:, :, 5] = -Jt
+        Jc[:, :, 6] = Jt + d_focal * cam.focal_px
         blocks.append(Jc)
     if want_shape:
-        Dp = jac["d_points"]  # (68, 2, 3)
-        blocks.append(np.einsum("nac,nck->nak", Dp, prob.Ei))
-        blocks.append(np.einsum("nac,nck->nak", Dp, prob.Ee))
-    J = np.concatenate(blocks, axis=2) * sw[:, None, None]
+        blocks.append(np.einsum("nac,nck->nak", Dp, prob.Es))
+    J = (blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=2)) * sw[:, None, None]
     return r, J.reshape(2 * N_LANDMARKS, -1), e_data
 
 
@@ -339,7 +413,7 @@ def initial_fit(model, landmarks, image_size, *, init="pnp", weights=None, setti
 def _update_contour(prob, cam, alpha, beta):
     if prob.s.jaw != "contour":
         return False
-    new = _contour.choose_contour(prob.cache, cam, alpha, beta, prob.L)
+    new = _contour.choose_contour(prob.cache, cam, alpha, beta)
     changed = not np.array_equal(new, prob.corr)
     if changed:
         prob.set_correspondence(new)
@@ -368,9 +442,9 @@ def _problem_for(model, fit, settings, kw):
     prob = _Problem(model, fit.landmarks, fit.weights, s)
     # keep the correspondences found so far
     if len(fit.correspondence) == N_LANDMARKS:
-        pos = {int(v): i for i, v in enumerate(prob.cache.ids)}
-        idx = np.array([pos.get(int(v), -1) for v in fit.correspondence])
-        if np.all(idx >= 0):
+        ids = prob.cache.ids
+        idx = np.clip(np.searchsorted(ids, fit.correspondence), 0, len(ids) - 1)
+        if np.array_equal(ids[idx], fit.correspondence):
             prob.set_correspondence(idx)
     return prob
 

@@ -1,0 +1,72 @@
+"""The Levenberg-Marquardt solver and the box-constrained QP step (fxlab.fitting.lm)."""
+import numpy as np
+import pytest
+from scipy.optimize import least_squares, lsq_linear
+
+from fxlab.fitting.lm import box_qp, levenberg_marquardt
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_box_qp_matches_bounded_least_squares(seed):
+    rng = np.random.default_rng(seed)
+    n_free, n_box, m = 6, 9, 40
+    A = rng.standard_normal((m, n_free + n_box))
+    b = 3.0 * rng.standard_normal(m)
+    lo = np.r_[np.full(n_free, -np.inf), np.zeros(n_box)]
+    hi = np.r_[np.full(n_free, np.inf), np.ones(n_box)]
+    ref = lsq_linear(A, b, bounds=(lo, hi), tol=1e-12, method="bvls").x
+    x = box_qp(A.T @ A, -A.T @ b, lo, hi)
+    assert np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12)
+    # a strictly convex QP has one minimiser; both solvers reach it to round-off
+    np.testing.assert_allclose(x, ref, atol=1e-7)
+    # some bounds are active, or the test would not test the bounds
+    assert np.any((x[n_free:] < 1e-9) | (x[n_free:] > 1 - 1e-9))
+
+
+def test_box_qp_unbounded_is_the_newton_step():
+    rng = np.random.default_rng(1)
+    A = rng.standard_normal((20, 5))
+    H, g = A.T @ A + np.eye(5), rng.standard_normal(5)
+    np.testing.assert_allclose(box_qp(H, g), -np.linalg.solve(H, g), rtol=1e-10)
+
+
+def _exp_fit_problem(seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 3, 30)
+    y = 2.0 * np.exp(-1.3 * t) + 0.5 + 0.01 * rng.standard_normal(t.size)
+
+    def fun(x):
+        e = np.exp(-x[1] * t)
+        r = x[0] * e + x[2] - y
+        J = np.stack([e, -x[0] * t * e, np.ones_like(t)], axis=1)
+        return r, J
+    return fun, t, y
+
+
+def test_lm_nonlinear_matches_scipy_and_records_energy():
+    fun, t, y = _exp_fit_problem()
+    res = levenberg_marquardt(fun, np.array([1.0, 0.5, 0.0]), ftol=1e-14, xtol=1e-14)
+    ref = least_squares(lambda x: fun(x)[0], [1.0, 0.5, 0.0], jac=lambda x: fun(x)[1], xtol=1e-14, ftol=1e-14)
+    np.testing.assert_allclose(res.x, ref.x, rtol=1e-7)
+    E = np.array(res.energy)
+    assert np.all(np.diff(E) <= 1e-15)  # only accepted (decreasing) steps are recorded
+    assert E[-1] == pytest.approx(2 * ref.cost, rel=1e-9)
+
+
+def test_lm_prior_and_bounds():
+    fun, t, y = _exp_fit_problem()
+    # a prior pulls x towards m; with weight p the optimum solves the augmented problem
+    p = np.array([0.0, 4.0, 0.0]); m = np.array([0.0, 2.0, 0.0])
+    res = levenberg_marquardt(fun, np.array([1.0, 0.5, 0.0]), prior_weight=p, prior_mean=m, ftol=1e-14, xtol=1e-14)
+
+    def aug(x):
+        r, J = fun(x)
+        return np.r_[r, np.sqrt(p) * (x - m)]
+    ref = least_squares(aug, [1.0, 0.5, 0.0], xtol=1e-14, ftol=1e-14)
+    np.testing.assert_allclose(res.x, ref.x, rtol=1e-6)
+    # an upper bound below the free optimum (offset 0.5) is active at the solution
+    res_b = levenberg_marquardt(fun, np.array([1.0, 0.5, 0.0]), upper=np.array([np.inf, np.inf, 0.3]))
+    assert res_b.x[2] == pytest.approx(0.3, abs=1e-12)
+    ref_b = least_squares(lambda x: fun(x)[0], [1.0, 0.5, 0.0], bounds=([-np.inf] * 3, [np.inf, np.inf, 0.3]),
+                          xtol=1e-14, ftol=1e-14)
+    np.testing.assert_allclose(res_b.x, ref_b.x, rtol=1e-5, atol=1e-8)
