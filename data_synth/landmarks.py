@@ -7,9 +7,10 @@
 * **Contour** landmarks (points 0-16): on a turned head a detector marks the visible silhouette of
   the cheek and jaw, not a fixed vertex. For jaw point ``j`` we take the ray in the image from the
   face centre ``c`` (mean projection of the 68 fixed points) through its fixed projection ``p_j``;
-  the contour point is the projection of the *visible* vertex of the model's ``face`` region that
-  lies within ``band_px`` of that ray and farthest from ``c`` along it, i.e. the outermost visible
-  face point in that direction. On a frontal face it lies on the face outline at the same angle,
+  the contour point is the projection of the *visible* vertex of the model's ``narrow_face`` region
+  (the ICT face without the under-chin, neck and ears; it ends at the jaw line) that lies within
+  ``band_px`` (1.5 x the median projected edge length) of that ray and farthest from ``c`` along it,
+  i.e. the outermost visible point of the face proper in that direction. On a frontal face it lies on the face outline at the same angle,
   on a turned head it slides onto the silhouette of the near cheek; it is visible by construction.
 * **Detector-like** 68 points = contour points 0-16 + fixed points 17-67. This is the target the
   sparse fits should use when they model jaw points as silhouettes (fxlab's contour-aware fit,
@@ -22,6 +23,8 @@ import numpy as np
 
 #: Ray-test tolerance (mm) for a landmark vertex to count as visible.
 VISIBILITY_TOL_MM = 1.0
+#: Model region whose visible outline gives the jaw contour points.
+CONTOUR_REGION = "narrow_face"
 
 
 def _band_px(uv, triangles):
@@ -53,8 +56,9 @@ def landmark_ground_truth(renderer, scene, params, vertices_cam, *, tol_mm=VISIB
     inside = (uv[:, 0] >= -0.5) & (uv[:, 0] <= cam.width - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= cam.height - 0.5)
     visible = inside & renderer.point_visibility(scene, P, tol_mm)
 
-    face_v = model.region_vertices("face")
-    face_t = model.triangles[model.region_triangles("face")]
+    region = CONTOUR_REGION if CONTOUR_REGION in model.vertex_regions else "face"
+    face_v = model.region_vertices(region)
+    face_t = model.triangles[model.region_triangles(region)]
     uv_all = cam.project_camera(vertices_cam[face_v])
     vis_face = renderer.point_visibility(scene, vertices_cam[face_v], tol_mm)
     idx = -np.ones(model.n_vertices, np.int64)
