@@ -14,7 +14,9 @@ so :func:`solve_colour` alternates two regularised linear least-squares problems
 1. albedo given light: ``min_gamma  sum_ic (s_ic (abar_ic + A_ic gamma) - I_ic)^2 + w_albedo * n * |gamma|^2``
 2. light given albedo: ``min_L  sum_ic (a_ic Y_i L_c - I_ic)^2 + w_light * n * |L - L_prior|^2``
 
-(``n`` = number of samples, so the weights do not depend on the image size). Albedo and light are
+(``n`` = number of samples, so the weights do not depend on the image size), once, as the start of
+a Gauss-Newton iteration on both together (alternation alone crawls along the albedo-light valley),
+iteratively re-weighted with a Huber weight on each vertex's colour residual. Albedo and light are
 only determined up to a per-channel scale ``k_c`` (``a k_c`` and ``L / k_c`` give the same image);
 the albedo prior ``N(0, 1)`` on ``gamma`` pins it near the model's mean albedo.
 
@@ -136,13 +138,29 @@ def _channel_separable(model):
 # --------------------------------------------------------------------------------------------
 def linearize(image):
     """sRGB image (H, W, 3) in [0, 1] -> linear RGB float32 (H, W, 3)."""
-    img = as_rgb_float(image)
-    return srgb_to_linear(img).astype(np.float32)
+    c = as_rgb_float(image)
+    # float32 throughout (the float64 reference is fxlab.core.images.srgb_to_linear)
+    return np.where(c <= np.float32(0.04045), c / np.float32(12.92),
+                    ((c + np.float32(0.055)) / np.float32(1.055)) ** np.float32(2.4)).astype(np.float32)
+
+
+def fast_vertex_normals(vertices, triangles):
+    """Area-weighted unit vertex normals (N, 3), as :func:`fxlab.model.vertex_normals` (bincount
+    accumulation instead of ``np.add.at``, several times faster)."""
+    v = np.asarray(vertices, np.float64)
+    t = np.asarray(triangles)
+    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    idx = t.reshape(-1)
+    n = np.empty_like(v)
+    for c in range(3):
+        n[:, c] = np.bincount(idx, weights=np.repeat(fn[:, c], 3), minlength=len(v))
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.where(ln > 0, ln, 1.0)
 
 
 def camera_normals(model, vertices, camera):
     """Unit vertex normals (N, 3) of ``vertices`` (model frame, mm) rotated into the camera frame."""
-    return model.vertex_normals(vertices) @ camera.R.T
+    return fast_vertex_normals(vertices, model.triangles) @ camera.R.T
 
 
 def visibility(model, vertices, camera, *, min_cos=0.0):
@@ -342,6 +360,47 @@ def solve_lighting(albedo, Y, samples, *, w_light=W_LIGHT, prior=None, weights=N
     return L
 
 
+def _gauss_newton_step(abar, A, Y, samples, gamma, L, w, w_albedo, w_light, L_prior, separable):
+    """One Gauss-Newton step on ``sum_i w_i |(abar + A gamma) * (Y L) - I|^2 + priors`` for gamma and L."""
+    k, _, Lg = A.shape
+    lam_a = w_albedo * max(float(w.sum()), 1.0)
+    lam_l = w_light * max(float(w.sum()), 1.0)
+    alb = abar + np.einsum("kcl,l->kc", A, gamma)
+    shading = Y @ L
+    res = alb * shading - samples
+    if separable:
+        gamma, L = gamma.copy(), L.copy()
+        for c in range(3):
+            Ac = A[:, c, c::3]
+            J = np.hstack([Ac * shading[:, c:c + 1], Y * alb[:, c:c + 1]])    # (k, Lg/3 + 9)
+            Jw = J * w[:, None]
+            n_a = Ac.shape[1]
+            H = Jw.T @ J
+            H[np.diag_indices(n_a)] += lam_a
+            H[np.arange(n_a, n_a + 9), np.arange(n_a, n_a + 9)] += lam_l
+            g = Jw.T @ res[:, c]
+            g[:n_a] += lam_a * gamma[c::3]
+            g[n_a:] += lam_l * (L[:, c] - L_prior[:, c])
+            d = np.linalg.solve(H, -g)
+            gamma[c::3] += d[:n_a]
+            L[:, c] += d[n_a:]
+        return gamma, L
+    J = np.zeros((k, 3, Lg + 27))
+    J[:, :, :Lg] = A * shading[:, :, None]
+    for c in range(3):
+        J[:, c, Lg + c:Lg + 27:3] = Y * alb[:, c:c + 1]
+    J = J.reshape(3 * k, -1)
+    ww = np.repeat(w, 3)
+    H = (J * ww[:, None]).T @ J
+    H[np.diag_indices(Lg)] += lam_a
+    H[np.arange(Lg, Lg + 27), np.arange(Lg, Lg + 27)] += lam_l
+    g = (J * ww[:, None]).T @ res.reshape(-1)
+    g[:Lg] += lam_a * gamma
+    g[Lg:] += lam_l * (L - L_prior).reshape(-1)
+    d = np.linalg.solve(H, -g)
+    return gamma + d[:Lg], L + d[Lg:].reshape(9, 3)
+
+
 def _check_inputs(model, image, vertices, camera):
     if model.albedo_mean is None:
         raise InvalidInputError(f"model {model.name!r} has no albedo model; load it with "
@@ -392,7 +451,7 @@ def sample_vertices(image_linear, camera, vertices, ids, raster=None, *, depth_t
 
 def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_ALBEDO,
                  w_light=W_LIGHT, n_iter=6, min_cos=0.2, linear=False, light_init=None,
-                 visible=None, normals_cam=None, raster=None, tol=1e-6, huber=0.05):
+                 visible=None, normals_cam=None, raster=None, tol=1e-7, huber=0.05):
     """Fit albedo coefficients and SH lighting to a photo for a fixed mesh and camera.
 
     Parameters
@@ -403,7 +462,8 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
     vertex_ids : vertex ids to use (default :func:`skin_vertex_ids`); only the visible ones are sampled.
     w_albedo : weight of the albedo prior |gamma|^2 per sample (default :data:`W_ALBEDO`).
     w_light : weight of |L - L_prior|^2 per sample (default :data:`W_LIGHT`).
-    n_iter : alternations (albedo | light); stops early when the RMS changes less than ``tol``.
+    n_iter : Gauss-Newton iterations after one alternation; stops early when the RMS changes
+        less than ``tol``.
     min_cos : skip grazing vertices, ``cos(normal, line of sight) <= min_cos`` (their colours mix
         with the background).
     light_init : (9, 3) start lighting (default: ambient at the mean brightness).
@@ -446,21 +506,29 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
     history = []
     prev = np.inf
     it = 0
-    w = None
+    # one alternation (albedo | light) to start, then Gauss-Newton on both jointly (the problem is
+    # bilinear: alternating alone converges slowly along the albedo-light valley)
+    shading = Y @ L
+    gamma = solve_albedo(abar, A, shading, samples, w_albedo=w_albedo, separable=sep)
+    alb = abar + np.einsum("kcl,l->kc", A, gamma)
+    L = solve_lighting(alb, Y, samples, w_light=w_light, prior=L)
+    L_prior = L.copy()
+    w = np.ones(len(ids))
+    history = []
+    prev = np.inf
+    it = 0
     for it in range(1, n_iter + 1):
-        shading = Y @ L
-        gamma = solve_albedo(abar, A, shading, samples, w_albedo=w_albedo, separable=sep, weights=w)
         alb = abar + np.einsum("kcl,l->kc", A, gamma)
-        L = solve_lighting(alb, Y, samples, w_light=w_light, prior=L, weights=w)
         res = alb * (Y @ L) - samples
         rms = float(np.sqrt(np.mean(res ** 2)))
+        history.append(rms)
         if huber is not None:
             rn = np.linalg.norm(res, axis=1)
             w = np.minimum(1.0, huber / np.maximum(rn, 1e-12))
-        history.append(rms)
         if abs(prev - rms) < tol:
             break
         prev = rms
+        gamma, L = _gauss_newton_step(abar, A, Y, samples, gamma, L, w, w_albedo, w_light, L_prior, sep)
     t4 = time.perf_counter()
     alb = abar + np.einsum("kcl,l->kc", A, gamma)
     pred = alb * (Y @ L)
