@@ -25,7 +25,6 @@ _EXPORTS = {
     "REGION_PREFIXES": "params",
     "render_transfer": "render",
     "TransferRender": "render",
-    "composite": "composite",
     "face_blend_mask": "composite",
     "laplacian_blend": "composite",
     "transfer_expression": "pipeline",

@@ -34,19 +34,26 @@ def _odd(k):
     return k + 1 - k % 2
 
 
-def face_blend_mask(mask, *, margin_px=None, feather_px=None):
-    """The soft blend weight and the dilated hard mask around a face mask.
+def face_blend_mask(mask, *, margin_px=None, feather_px=None, inner_px=0.0):
+    """The soft blend weight and the dilated hard mask of a face mask.
+
+    By default the weight is 1 on the whole mask and falls smoothly to 0 outside it. That suits
+    the transfer: its mask is the whole rendered head (new and old outline), on whose boundary the
+    re-rendered face either equals the photo or is the face's own new silhouette, so the change is
+    kept up to the outline and the pyramid only spreads its low frequencies a little beyond.
+    ``inner_px > 0`` also fades the change in over that many pixels *inside* the mask (0 on the
+    boundary), for layers that differ from the photo right at the mask's edge (a pasted patch).
 
     Parameters
     ----------
     mask : (H, W) bool, pixels the new face covers (or may change).
-    margin_px : int, dilation of the hard mask (default: 4 % of the face box diagonal, >= 4 px).
-    feather_px : float, Gaussian sigma of the soft weight's fall-off (default ``margin_px / 3``).
+    margin_px : int, dilation of the hard mask (default: 3 % of the face box diagonal, >= 3 px).
+    feather_px : float, reach of the outer ramp (default ``0.75 margin_px``; at most ``margin_px``).
+    inner_px : float, width of the inner ramp (default 0: none).
 
     Returns
     -------
-    weight : (H, W) float32 in [0, 1]: 1 on the mask, a smoothstep ramp outside it that reaches 0
-        at ``min(3 feather_px, 0.75 margin_px)`` from the mask, 0 outside ``dilated``.
+    weight : (H, W) float32 in [0, 1], 0 outside ``dilated``.
     dilated : (H, W) bool, the only pixels compositing may change.
     box : (y0, y1, x0, x1) int, a box holding ``dilated`` (exclusive ends), or None if empty.
     """
@@ -60,24 +67,26 @@ def face_blend_mask(mask, *, margin_px=None, feather_px=None):
     rr, cc = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
     ymin, ymax, xmin, xmax = rr[0], rr[-1], cc[0], cc[-1]
     diag = math.hypot(ymax - ymin + 1, xmax - xmin + 1)
-    margin = int(max(4, round(0.04 * diag))) if margin_px is None else int(max(1, margin_px))
-    feather = margin / 3.0 if feather_px is None else float(feather_px)
+    margin = int(max(3, round(0.03 * diag))) if margin_px is None else int(max(1, margin_px))
+    reach = 0.75 * margin if feather_px is None else min(float(margin), max(0.5, float(feather_px)))
     y0, y1 = max(0, ymin - margin - 1), min(H, ymax + margin + 2)
     x0, x1 = max(0, xmin - margin - 1), min(W, xmax + margin + 2)
     sub = m[y0:y1, x0:x1]
-    # distance (px) of every pixel to the face mask: cheap, exact dilation and a smooth ramp
-    dist = cv2.distanceTransform((~sub).astype(np.uint8), cv2.DIST_L2, 3)
-    dil = dist <= margin
-    # the weight falls from 1 at the mask to 0 at 3 feather-sigmas (<= 3/4 of the margin) outside
-    reach = max(1.0, min(3.0 * feather, 0.75 * margin))
-    x = np.clip(dist / reach, 0.0, 1.0)
-    w_sub = (1.0 - x * x * (3.0 - 2.0 * x)).astype(np.float32)  # smoothstep
+    # distances (px) to the mask, outside and inside; the image border is no boundary
+    pad = cv2.copyMakeBorder(sub.astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_REPLICATE)
+    d_out = cv2.distanceTransform((1 - pad).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    dil = d_out <= margin
+    x = np.clip(d_out / reach, 0.0, 1.0)
+    w_sub = 1.0 - x * x * (3.0 - 2.0 * x)  # smoothstep, 1 on the mask
+    if inner_px and inner_px > 0:
+        d_in = cv2.distanceTransform(pad, cv2.DIST_L2, 3)[1:-1, 1:-1]
+        xi = np.clip((d_in - 0.5) / float(inner_px), 0.0, 1.0)
+        w_sub = np.where(sub, xi * xi * (3.0 - 2.0 * xi), 0.0)
     weight = np.zeros((H, W), np.float32)
-    weight[y0:y1, x0:x1] = w_sub
+    weight[y0:y1, x0:x1] = w_sub * dil
     dilated = np.zeros((H, W), bool)
     dilated[y0:y1, x0:x1] = dil
-    box = (y0, y1, x0, x1)
-    return weight, dilated, box
+    return weight, dilated, (y0, y1, x0, x1)
 
 
 def laplacian_blend(a, b, weight, levels=5):
@@ -116,7 +125,8 @@ def laplacian_blend(a, b, weight, levels=5):
     return (b + out)[:H, :W]
 
 
-def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, feather_px=None):
+def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, feather_px=None,
+              inner_px=0.0):
     """Blend the re-rendered face into the photo; only pixels inside the dilated mask change.
 
     Parameters
@@ -127,7 +137,7 @@ def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, 
     mask : (H, W) bool, the pixels the face covers (``TransferRender.mask``).
     method : ``"pyramid"`` (default), ``"poisson"`` or ``"alpha"`` (see the module docstring).
     levels : pyramid levels (``"pyramid"``).
-    margin_px, feather_px : see :func:`face_blend_mask`.
+    margin_px, feather_px, inner_px : see :func:`face_blend_mask`.
 
     Returns
     -------
@@ -151,7 +161,8 @@ def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, 
                                 "must be (H, W, 3), (H, W, 3) and (H, W)")
     if method not in METHODS:
         raise InvalidInputError(f"unknown compositing method {method!r}; choose one of {', '.join(METHODS)}")
-    weight, dilated, box = face_blend_mask(mask, margin_px=margin_px, feather_px=feather_px)
+    weight, dilated, box = face_blend_mask(mask, margin_px=margin_px, feather_px=feather_px,
+                                           inner_px=inner_px)
     out = np.array(photo, dtype=np.float32, copy=True)
     if box is None:
         return out, dilated
