@@ -57,11 +57,13 @@ class SparseSettings:
         2 px suits detector landmarks on photos of faces about 200-300 px wide.
     lambda_identity : float (default 1.0)
         Weight of ``||alpha||^2``; 1 is the model's own N(0, I) prior (MAP).
-    lambda_expression : float (default 1.0)
+    lambda_expression : float (default 3.0)
         Weight of ``||beta||^2`` (blendshape weights; for PCA expressions 1 is the N(0, I) prior).
-    expression_l1 : float (default 0.5)
+    expression_l1 : float (default 1.0)
         Weight of ``sum(beta)`` for blendshapes (an L1 penalty, since beta >= 0): favours few active
-        blendshapes. Ignored for PCA expression models.
+        blendshapes. Ignored for PCA expression models. The defaults of both expression weights gave
+        the smallest expression-displacement error of the settings tried on synthetic faces with
+        1 px noise (``tests/test_sparse_fit.py`` holds the figures).
     jaw : ``"contour"`` (default) or ``"fixed"``
         Match jaw landmarks 0-16 to the silhouette on the turned-away side, or keep fixed vertices.
     jaw_weight : float (default 1.0)
@@ -79,8 +81,8 @@ class SparseSettings:
 
     landmark_sigma: float = 2.0
     lambda_identity: float = 1.0
-    lambda_expression: float = 1.0
-    expression_l1: float = 0.5
+    lambda_expression: float = 3.0
+    expression_l1: float = 1.0
     jaw: str = "contour"
     jaw_weight: float = 1.0
     robust: str | None = None
@@ -421,17 +423,27 @@ def _update_contour(prob, cam, alpha, beta):
 
 
 def _rounds(prob, fit, cam, alpha, beta, run_once):
-    """Run ``run_once`` (one LM solve) until the jaw correspondences stop changing."""
+    """Run ``run_once`` (one LM solve) until the jaw correspondences stop changing.
+
+    With ``jaw="contour"`` the correspondences are re-chosen before every round; the energy list
+    runs over all rounds (it jumps where the correspondences change), and the round that ended
+    with the lowest energy is returned (re-choices can cycle between two sets).
+    """
     energy, n_iter = [], 0
     rounds = prob.s.contour_rounds if prob.s.jaw == "contour" else 1
+    best = None
     for k in range(max(rounds, 1)):
         if prob.s.jaw == "contour":
             changed = _update_contour(prob, cam, alpha, beta)
             if k > 0 and not changed:
                 break
         cam, alpha, beta, res = run_once(cam, alpha, beta)
-        energy.extend(res.energy if not energy else res.energy[1:] if res.energy[0] == energy[-1] else res.energy)
+        energy.extend(res.energy)
         n_iter += res.n_iter
+        if best is None or res.energy[-1] < best[0]:
+            best = (res.energy[-1], cam, alpha, beta, prob.corr.copy())
+    _, cam, alpha, beta, corr = best
+    prob.set_correspondence(corr)
     return cam, alpha, beta, energy, n_iter
 
 
