@@ -273,7 +273,7 @@ def screenshot(plotter):
 
 
 def show_mesh(vertices, triangles, *, colors=None, scalars=None, landmarks=None, view="front", zoom=1.0,
-              window_size=(512, 512), interactive=False, cmap="viridis"):
+              window_size=(512, 512), interactive=False, cmap="viridis", clim=None, scalar_bar=None):
     """Render a triangle mesh; a static image by default, an interactive view on request.
 
     Parameters
@@ -283,6 +283,8 @@ def show_mesh(vertices, triangles, *, colors=None, scalars=None, landmarks=None,
     landmarks : (K, 3) mm points drawn as spheres, optional.
     view, zoom : see :func:`view_camera`.
     window_size : (width, height) in pixels.
+    cmap, clim : colour map and (min, max) range for ``scalars`` (default: their range).
+    scalar_bar : str, optional, title of a colour bar for ``scalars`` (None: no bar).
     interactive : bool
         ``False`` (default): return the image. ``True``: open an interactive window (with a
         display) or the Jupyter backend's view (``trame`` interactive, ``static`` image).
@@ -298,7 +300,10 @@ def show_mesh(vertices, triangles, *, colors=None, scalars=None, landmarks=None,
     mesh = polydata(vertices, triangles, colors=colors, scalars=scalars)
     pl = make_plotter(window_size, off_screen=None if interactive else True)
     if scalars is not None and colors is None:
-        pl.add_mesh(mesh, scalars="scalars", cmap=cmap, smooth_shading=True)
+        pl.add_mesh(mesh, scalars="scalars", cmap=cmap, clim=clim, smooth_shading=True,
+                    show_scalar_bar=scalar_bar is not None,
+                    scalar_bar_args={"title": scalar_bar or "", "vertical": False, "n_labels": 3,
+                                     "fmt": "%.3g", "color": "black"})
         lm = None if landmarks is None else landmark_spheres(landmarks)
         if lm is not None:
             pl.add_mesh(lm, color="crimson")
