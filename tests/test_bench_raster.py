@@ -132,6 +132,11 @@ def test_bench_raster():
     print(f"{'step':<28}{'size':>6}{'median ms':>12}{'min ms':>10}{'coverage':>10}")
     for name, size, med, best, cov in rows:
         print(f"{name:<28}{size:>5}²{med:>12.1f}" + (f"{best:>10.1f}{cov:>10.2f}" if best else ""))
+    if have_gl:
+        t = {(n, s): m for n, s, m, _, _ in rows}
+        print("opengl / numba median time: " + ", ".join(
+            f"{t[('opengl', s)] / t[('numba', s)]:.1f}x at {s}²" for s in (512, 2048)))
+    print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
     with tempfile.TemporaryDirectory() as cold:
         first, second, setup = _first_call("numba", cache_dir=cold)
