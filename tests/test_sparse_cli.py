@@ -1,0 +1,83 @@
+"""`fxlab fit-landmarks`: a fit file on good input; a clear error, exit 2 and no file on bad input."""
+import json
+
+import numpy as np
+import pytest
+
+import fxlab
+from fxlab.cli import main
+from fxlab.fitting import SparseFit, check_landmarks, synthetic_face
+from fxlab.core.errors import LandmarkFileError, InvalidInputError
+
+
+@pytest.fixture(scope="module")
+def landmarks():
+    return synthetic_face(fxlab.load_model(), 7, noise_px=1.0)
+
+
+def _write(path, obj):
+    path.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    return str(path)
+
+
+def test_cli_writes_fit(tmp_path, landmarks, capsys):
+    L = _write(tmp_path / "L.json", {"landmarks": landmarks.noisy.tolist()})
+    out = tmp_path / "FIT.json"
+    rc = main(["fit-landmarks", "--landmarks", L, "--image-size", "512", "512", "--out", str(out),
+               "--landmark-sigma", "1.0", "--jaw", "fixed"])
+    assert rc == 0
+    d = json.loads(out.read_text())
+    assert np.asarray(d["camera"]["R"]).shape == (3, 3)
+    assert np.asarray(d["landmarks_fit"]).shape == (68, 2)
+    assert len(d["beta"]) == len(d["expression_names"]) == 57
+    assert d["rmse_px"] < 1.5  # 1 px noise per coordinate
+    assert d["settings"]["landmark_sigma"] == 1.0 and d["settings"]["jaw"] == "fixed"
+    fit = SparseFit.load(out)
+    assert fit.rmse_px == pytest.approx(d["rmse_px"])
+
+
+@pytest.mark.parametrize("content, message", [
+    ("{not json", "not valid JSON"),
+    ({"landmarks": [[1.0, 2.0]] * 67}, "68"),
+    ({"landmarks": [[1.0, float("nan")]] + [[100.0, 100.0]] * 67}, "not finite"),
+    ({"landmarks": [[5000.0, 5000.0]] * 68}, "outside"),
+    ({"points": []}, "landmarks"),
+    ({"landmarks": [[100.0, 100.0]] * 68, "weights": [1.0] * 10}, "weights"),
+])
+def test_cli_bad_input(tmp_path, content, message, capsys, landmarks):
+    if isinstance(content, dict) and "landmarks" in content and len(content["landmarks"]) == 68 \
+            and "weights" in content:
+        content = dict(content, landmarks=landmarks.noisy.tolist())
+    text = content if isinstance(content, str) else json.dumps(content).replace("NaN", "NaN")
+    L = _write(tmp_path / "L.json", text)
+    out = tmp_path / "FIT.json"
+    rc = main(["fit-landmarks", "--landmarks", L, "--image-size", "512", "512", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert message in err
+    assert "Traceback" not in err
+    assert not out.exists()
+
+
+def test_cli_missing_file_and_bad_size(tmp_path, capsys, landmarks):
+    out = tmp_path / "FIT.json"
+    assert main(["fit-landmarks", "--landmarks", str(tmp_path / "none.json"), "--image-size", "512", "512",
+                 "--out", str(out)]) == 2
+    assert "not found" in capsys.readouterr().err
+    L = _write(tmp_path / "L.json", {"landmarks": landmarks.noisy.tolist()})
+    assert main(["fit-landmarks", "--landmarks", L, "--image-size", "0", "512", "--out", str(out)]) == 2
+    assert main(["fit-landmarks", "--landmarks", L, "--image-size", "512", "512", "--out", str(out),
+                 "--landmark-sigma", "-1"]) == 2
+    assert not out.exists()
+
+
+def test_check_landmarks_api_errors():
+    good = np.random.default_rng(0).uniform(100, 400, size=(68, 2))
+    L, w = check_landmarks(good, (512, 512))
+    assert L.shape == (68, 2) and np.all(w == 1)
+    with pytest.raises(LandmarkFileError):
+        check_landmarks(good[:60], (512, 512))
+    with pytest.raises(LandmarkFileError):
+        check_landmarks(good / 512.0, (512, 512))  # normalised coordinates
+    with pytest.raises(InvalidInputError):
+        check_landmarks(good, (512, 512), weights=-np.ones(68))
