@@ -302,7 +302,9 @@ class PhotometricProblem:
         from ..render import image_gradients
 
         self.model, self.lay, self.cam0, self.scale, self.s = model, layout, camera0, scale, settings
-        self.img = np.ascontiguousarray(image_level, np.float32)
+        im = np.asarray(image_level)
+        # float32 keeps sampling cheap; a float64 image stays float64 (exact derivative checks)
+        self.img = np.ascontiguousarray(im, np.float64 if im.dtype == np.float64 else np.float32)
         gx, gy = image_gradients(self.img)
         self.grad = np.ascontiguousarray(np.concatenate([gx, gy], axis=2))  # (h, w, 6)
         self.samples = _SampleSet(model, sample_ids, np.r_[np.arange(layout.K), model.n_identity + np.arange(layout.M)])
