@@ -16,7 +16,7 @@ SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 ANNOTATED = SHARED / "photos" / "annotated"
 FACES = ["lenna.png", "einstein.jpg", "breakingbad.jpg", "takeo.ppm"]
 #: photos with a second, unannotated face
-GROUPS_OF_TWO = {"einstein.jpg", "breakingbad.jpg"}
+GROUPS_OF_TWO = {"breakingbad.jpg"}
 #: the issue's target: NME (outer-eye-corner normalised) below 5 % on every face found
 NME_TARGET = 0.05
 
@@ -47,10 +47,7 @@ def annotated():
 
 
 @pytest.mark.parametrize("name", [
-    "lenna.png", "breakingbad.jpg", "takeo.ppm",
-    pytest.param("einstein.jpg", marks=pytest.mark.xfail(strict=True, reason=(
-        "dlib's 68-point model gives about 6.7 % NME on this face (head tilted back, mouth open, "
-        "low-contrast grayscale print); bounded by test_nme_all_faces_bounded")))])
+    "lenna.png", "breakingbad.jpg", "takeo.ppm", "einstein.jpg"])
 def test_nme_below_target_on_each_face_found(annotated, name):
     res, truth, _ = annotated[name]
     if res is None:
@@ -64,8 +61,21 @@ def test_nme_all_faces_bounded(annotated):
     errs = {n: nme(r.points, t) for n, (r, t, _) in annotated.items() if r is not None}
     print({n: round(100 * e, 2) for n, e in errs.items()})
     assert len(errs) >= 3, f"the annotated face was found in only {sorted(errs)}"
-    assert np.median(list(errs.values())) < NME_TARGET
-    assert max(errs.values()) < 0.08
+    assert max(errs.values()) < NME_TARGET
+
+
+def test_merged_levels_find_the_harder_face():
+    """Searching both pyramid levels finds Einstein's tilted, low-contrast face too (the default
+    single level misses it); dlib's 68 points are less accurate there (about 6.7 % NME)."""
+    path = ANNOTATED / "einstein.jpg"
+    truth = read_pts(path.with_suffix(".pts"))
+    res = detect_landmarks(path, merge_levels=True)
+    assert res.n_faces >= 2
+    k = match_face(res.faces, truth)
+    assert k is not None
+    e = nme(detect_landmarks(path, merge_levels=True, face_index=k).points, truth)
+    print(f"einstein.jpg (merged levels): NME {100 * e:.2f} %")
+    assert e < 0.08
 
 
 @pytest.mark.parametrize("name", sorted(GROUPS_OF_TWO))

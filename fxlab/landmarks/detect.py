@@ -59,7 +59,8 @@ def _box_arg(box):
 
 
 def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_path=None, upsample=1,
-                     max_side=1600, box=None, landmarks_file=None, onnx_options=None, jaw_weight=0.5):
+                     max_side=1600, box=None, landmarks_file=None, onnx_options=None, jaw_weight=0.5,
+                     merge_levels=False):
     """Find a face and its 68 landmarks.
 
     Parameters
@@ -94,6 +95,9 @@ def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_pa
         ``crop_scale``, ``mean``, ``std``, ``channel_order``, ``output_range``).
     jaw_weight : float
         Weight of the contour points 0-16 in ``result.weights`` (:func:`default_point_weights`).
+    merge_levels : bool
+        ``dlib``: also search the lower upsampling levels and merge the boxes (finds faces that
+        fall between pyramid scales, about 25 % slower; see :func:`fxlab.landmarks.detect_faces`).
 
     Returns
     -------
@@ -148,7 +152,8 @@ def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_pa
     if box is not None:
         faces, scores = _box_arg(box)[None], np.array([1.0])
     else:
-        faces, scores = dlib_backend.detect_faces(img_u8, upsample=upsample, max_side=max_side, name=name)
+        faces, scores = dlib_backend.detect_faces(img_u8, upsample=upsample, max_side=max_side,
+                                                    merge_levels=merge_levels, name=name)
         if len(faces) == 0:
             raise NoFaceError(f"no face found in {name} (dlib's HOG detector, image searched at up to "
                               f"{2 ** (int(upsample) + 1)}x its size); use a photo with a frontal face larger than about 40 pixels, or give "

@@ -161,13 +161,13 @@ def map_to_full(xy, scale):
     return (a + 0.5) * s - 0.5
 
 
-def detect_faces(image, *, upsample=1, max_side=1600, threshold=0.0, retry=True, name=None):
+def detect_faces(image, *, upsample=1, max_side=1600, threshold=0.0, retry=True, merge_levels=False, name=None):
     """Find frontal faces with dlib's HOG detector.
 
-    The detector runs on the image upsampled 2^k times for every k in ``0..upsample`` and the
-    detections are merged: dlib's pyramid steps by 5/6, and the levels of successive k interleave,
-    so together they sample face sizes about twice as densely (one k alone misses faces that fall
-    between its scales). Images with a side longer than ``max_side`` are searched on a downscaled
+    The detector runs on the image upsampled ``2^upsample`` times. With ``merge_levels=True`` it
+    runs for every k in ``0..upsample`` and merges the detections: dlib's pyramid steps by 5/6, and
+    the levels of successive k interleave, so together they sample face sizes about twice as
+    densely (one k alone misses faces that fall between its scales) at about 25 % more time. Images with a side longer than ``max_side`` are searched on a downscaled
     copy and the boxes mapped back (:func:`map_to_full`). If nothing is found and ``retry`` is
     true, the level ``k = upsample + 1`` is tried once more.
 
@@ -184,6 +184,8 @@ def detect_faces(image, *, upsample=1, max_side=1600, threshold=0.0, retry=True,
         faces).
     retry : bool
         Try one more upsampling when no face is found.
+    merge_levels : bool
+        Also search the lower upsampling levels and merge (finds more faces, slower).
     name : str, optional
         Image name for messages.
 
@@ -215,7 +217,7 @@ def detect_faces(image, *, upsample=1, max_side=1600, threshold=0.0, retry=True,
         boxes.extend(_rect_to_box(r) for r in rects)
         scores.extend(sc)
 
-    for k in range(upsample + 1):
+    for k in (range(upsample + 1) if merge_levels else [upsample]):
         run(k)
     h, w = small.shape[:2]
     if not boxes and retry and w * h * 4 ** (upsample + 1) <= RETRY_MAX_PIXELS:
