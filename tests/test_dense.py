@@ -1,0 +1,102 @@
+"""Dense fit accuracy on exact-formation synthetic photos (fxlab.fitting.dense).
+
+The photos (:func:`fxlab.fitting.dense.synthetic_photo`) use the dense fit's own image formation,
+so on noise-free data the re-rendered face must match the photo up to the pixel grid, and with
+1 px landmark noise the photometric term must recover the geometry and expression that 68
+landmarks leave undetermined.
+
+Margins (256 px, seeds 0-3, measured while writing this test): noise-free face PSNR 44-47 dB
+(threshold 36 dB); with 1 px landmark noise the dense/sparse ratio of the per-vertex geometry
+error was 0.28-0.63 and of the expression-displacement error 0.18-0.56, so we require both ratios
+below 0.8 for every seed and below 0.65 on average.
+"""
+import numpy as np
+import pytest
+
+import fxlab
+from fxlab.core.errors import InvalidInputError
+from fxlab.fitting.dense import DenseFit, fit_dense, residual_image, synthetic_photo
+from fxlab.fitting.sparse import fit_landmarks
+
+
+@pytest.fixture(scope="module")
+def model():
+    return fxlab.load_model()
+
+
+def errors(model, ph, alpha, beta):
+    """RMS per-vertex geometry error and expression-displacement error (mm) over the narrow face."""
+    ids = model.vertex_regions["narrow_face"]
+    V = model.geometry(alpha, beta)
+    g = np.sqrt(np.mean(np.sum((V[ids] - ph.vertices[ids]) ** 2, axis=1)))
+    d = model.expression_displacement(beta) - model.expression_displacement(ph.face.beta)
+    e = np.sqrt(np.mean(np.sum(d[ids] ** 2, axis=1)))
+    return g, e
+
+
+def test_noise_free_psnr(model):
+    ph = synthetic_photo(model, 0, size=256)
+    sp = fit_landmarks(model, ph.face.landmarks, (256, 256))
+    fit = fit_dense(model, ph.image, sp)
+    _, _, _, psnr_true_mask, _ = residual_image(model, fit, ph.image, mask=ph.skin_mask)
+    start = fit_dense(model, ph.image, sp, refine=False)
+    print(f"noise-free: PSNR {fit.psnr_db:.1f} dB (true skin mask {psnr_true_mask:.1f}); colour-only on "
+          f"the sparse geometry {start.psnr_db:.1f} dB; timings {fit.timings_ms}")
+    assert fit.psnr_db > 36.0 and psnr_true_mask > 36.0
+    assert fit.psnr_db > start.psnr_db + 5.0
+    assert fit.refined and len(fit.energy_history) > 5
+    # the energy decreases within each pyramid level
+    for lev in fit.levels:
+        assert lev["E_end"] <= lev["E_start"]
+    assert fit.residual_image.shape == (256, 256, 3) and fit.skin_mask.sum() > 3000
+
+
+def test_dense_beats_sparse_with_landmark_noise(model):
+    ratios = []
+    for seed in (0, 1, 2):
+        ph = synthetic_photo(model, seed, size=256, noise_px=1.0)
+        sp = fit_landmarks(model, ph.face.noisy, (256, 256))
+        dense = fit_dense(model, ph.image, sp)
+        seed_variant = fit_dense(model, ph.image, sp, colour="seed")
+        gs, es = errors(model, ph, sp.alpha, sp.beta)
+        gd, ed = errors(model, ph, dense.alpha, dense.beta)
+        print(f"seed {seed}: geometry sparse {gs:.2f} dense {gd:.2f} mm; expression sparse {es:.2f} "
+              f"dense {ed:.2f} mm; PSNR dense {dense.psnr_db:.1f} dB, seed variant {seed_variant.psnr_db:.1f} dB; "
+              f"refine {dense.timings_ms['refine']:.0f} ms")
+        ratios.append((gd / gs, ed / es))
+        assert gd / gs < 0.8 and ed / es < 0.8
+        assert dense.psnr_db > seed_variant.psnr_db - 3.0
+    r = np.mean(ratios, axis=0)
+    assert r[0] < 0.65 and r[1] < 0.65, ratios
+
+
+def test_save_load_roundtrip(model, tmp_path):
+    ph = synthetic_photo(model, 3, size=128)
+    fit = fit_dense(model, ph.image, ph.face.landmarks, iterations=(2, 2, 1))
+    assert isinstance(fit, DenseFit)
+    p = fit.save(tmp_path / "fit.json")
+    back = DenseFit.load(p)
+    np.testing.assert_allclose(back.gamma, fit.gamma)
+    np.testing.assert_allclose(back.sh_coeffs, fit.sh_coeffs)
+    np.testing.assert_allclose(back.alpha, fit.alpha)
+    np.testing.assert_allclose(back.camera.t, fit.camera.t)
+    assert back.rmse_px == pytest.approx(fit.rmse_px)
+    assert back.psnr_db == pytest.approx(fit.psnr_db)
+    assert back.energy_history == fit.energy_history
+    # the sparse fit's loader reads a dense file too (same fields)
+    from fxlab.fitting.result import SparseFit
+    sp = SparseFit.load(p)
+    np.testing.assert_allclose(sp.beta, fit.beta)
+    img, mask = back.render(model)
+    assert img.shape == (128, 128, 3) and mask.any()
+
+
+def test_bad_input(model):
+    ph = synthetic_photo(model, 0, size=64)
+    with pytest.raises(InvalidInputError, match="colour must be"):
+        fit_dense(model, ph.image, ph.face.landmarks, colour="rainbow")
+    sp = fit_landmarks(model, ph.face.landmarks, (64, 64))
+    with pytest.raises(InvalidInputError, match="sparse fit is for"):
+        fit_dense(model, np.zeros((32, 32, 3), np.float32), sp)
+    with pytest.raises(InvalidInputError, match="unknown photometric"):
+        fit_dense(model, ph.image, sp, w_fhoto=3)
