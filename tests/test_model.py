@@ -407,3 +407,32 @@ def test_vertex_normals_simple():
     t = np.array([[0, 1, 2], [0, 2, 3]])
     np.testing.assert_allclose(fxlab.model.vertex_normals(sq, t), np.tile([0, 0, 1.0], (4, 1)), atol=1e-12)
     np.testing.assert_allclose(fxlab.model.vertex_normals(sq, t[:, ::-1]), np.tile([0, 0, -1.0], (4, 1)), atol=1e-12)
+
+
+@needs_ict
+def test_generic_albedo_skin_colours(ict):
+    from fxlab.model import with_generic_albedo
+    from fxlab.model.albedo import skin_colour_axes
+    ms = with_generic_albedo(ict, colour="skin")
+    U, scale = skin_colour_axes()
+    np.testing.assert_allclose(U @ U.T, np.eye(3), atol=1e-12)
+    skin = ict.region_vertices("face", "head_and_neck")
+    B = ms.albedo_basis.reshape(ict.n_vertices, 3, -1)
+    Bc = ict.albedo_basis.reshape(ict.n_vertices, 3, -1)
+    # mode k, direction j = (channel-separable mode k, channel 0) magnitude along U[j] * scale[j]
+    for k in (0, 3, 17):
+        for j in range(3):
+            np.testing.assert_allclose(B[skin, :, 3 * k + j],
+                                       Bc[skin, 0, 3 * k][:, None] * (scale[j] * U[j])[None], atol=1e-6)
+    # samples keep skin hues: red > green > blue on nearly all skin vertices
+    # (the per-channel default gets this right far less often: its hues wander)
+    rng = np.random.default_rng(5)
+    ok, ok_channels = [], []
+    for _ in range(10):
+        g = rng.standard_normal(ms.n_albedo).astype(np.float32)
+        for m, out in ((ms, ok), (ict, ok_channels)):
+            s = (m.albedo_mean + (m.albedo_basis @ g).reshape(-1, 3))[skin]
+            out.append(np.mean((s[:, 0] > s[:, 1]) & (s[:, 1] > s[:, 2])))
+    assert np.mean(ok) > 0.9 and np.mean(ok) > np.mean(ok_channels) + 0.1, (np.mean(ok), np.mean(ok_channels))
+    with pytest.raises(InvalidInputError):
+        with_generic_albedo(ict, colour="rainbow")

@@ -72,8 +72,22 @@ def _cache_dir():
         return None
 
 
+#: Colour directions (linear RGB, orthonormal rows) and their relative stddevs for
+#: ``colour="skin"``: lightness along the mean skin colour, then redness (blood), then a small
+#: remainder; real skin varies mostly along the first two (melanin and haemoglobin).
+def skin_colour_axes():
+    """(3, 3) orthonormal colour directions (rows) and (3,) relative scales for ``colour="skin"``."""
+    u0 = np.asarray(REGION_COLOURS["skin"], np.float64)
+    u0 /= np.linalg.norm(u0)
+    red = np.array([1.0, -0.45, -0.25])
+    u1 = red - (red @ u0) * u0
+    u1 /= np.linalg.norm(u1)
+    u2 = np.cross(u0, u1)
+    return np.stack([u0, u1, u2]), np.array([1.0, 0.35, 0.1])
+
+
 def generic_albedo(model, *, n_modes=30, sigma_tone=0.10, sigma_detail=0.05, decay=6.0,
-                   skin_regions=("face", "head_and_neck"), cache=True):
+                   skin_regions=("face", "head_and_neck"), cache=True, colour="channels"):
     """Build a generic albedo model ``(albedo_mean (N, 3), albedo_basis (3N, 3 n_modes))`` for ``model``.
 
     Parameters
@@ -89,6 +103,12 @@ def generic_albedo(model, *, n_modes=30, sigma_tone=0.10, sigma_detail=0.05, dec
         all vertices when none is).
     cache : bool
         Keep the eigenvectors in ``$FXLAB_CACHE`` (default ``~/.cache/fxlab``) keyed by the mesh.
+    colour : ``"channels"`` (default) or ``"skin"``
+        ``"channels"``: column ``3 k + c`` changes channel ``c`` only (independent R, G, B; the
+        colour fit solves the three channels separately, which is fast). Samples from this prior
+        can have implausible hues (greenish or magenta skin). ``"skin"``: column ``3 k + j``
+        changes the colour along direction ``j`` of :func:`skin_colour_axes` (lightness, redness,
+        remainder), so that samples look like skin; the basis is then not channel-separable.
 
     Returns
     -------
@@ -120,12 +140,21 @@ def generic_albedo(model, *, n_modes=30, sigma_tone=0.10, sigma_detail=0.05, dec
             except OSError:
                 pass
     mean = np.tile(np.asarray(REGION_COLOURS["skin"], np.float32), (n, 1))
-    for ids, colour in region_colours(model):
-        mean[ids] = colour
+    for ids, rgb in region_colours(model):
+        mean[ids] = rgb
     sig = np.array([sigma_tone] + [sigma_detail / (1.0 + k / decay) for k in range(1, n_modes)], np.float32)
     basis = np.zeros((3 * n, 3 * n_modes), np.float32)
-    for c in range(3):
-        basis[3 * skin + c, c::3] = vecs * sig
+    if colour == "channels":
+        for c in range(3):
+            basis[3 * skin + c, c::3] = vecs * sig
+    elif colour == "skin":
+        U, scale = skin_colour_axes()
+        for j in range(3):
+            for c in range(3):
+                basis[3 * skin + c, j::3] = vecs * sig * np.float32(scale[j] * U[j, c])
+    else:
+        from ..core.errors import InvalidInputError
+        raise InvalidInputError(f"colour must be 'channels' or 'skin', got {colour!r}")
     return mean, basis
 
 
