@@ -50,6 +50,8 @@ METRICS = {
     "transfer_rmse": ("Transfer error", "sRGB [0,1]",
                       "transferred image vs the true render of the target with the source's "
                       "expression, RMSE over the face"),
+    "transfer_rmse_unchanged": ("Transfer error of doing nothing", "sRGB [0,1]",
+                                "the untouched target photo vs the same truth (the baseline to beat)"),
 }
 
 #: Seed figures of Table 1, seconds (None: not given in the seed report).
