@@ -7,17 +7,16 @@ blendshape named like Apple's ARKit shapes (``browDown_L.obj``, ``jawOpen.obj``,
 same vertex order, in centimetres. :func:`convert_ict` writes the layout that
 ``../shared/models/ict-facekit/README.md`` documents and :func:`fxlab.load_model` reads:
 
-===============================================  ================================================
-``mesh/vertices`` (N, 3) float32                 neutral mesh, cm
-``mesh/polygons`` (P, 4) int32                   quads and triangles, 0-based, -1 pads a triangle
-``mesh/uv``, ``mesh/polygon_uv``                 texture coordinates and per-corner ids
-``mesh/polygon_material``, ``material_names``    ``usemtl`` of each polygon (names sorted)
-``identity/deltas`` (K, N, 3), ``names``         ``identityNNN.obj - neutral``
-``expression/deltas`` (M, N, 3), ``names``       ``<name>.obj - neutral`` (names sorted)
-``expression/arkit_fitting_set``                 from ``vertex_indices.json`` when present
-``landmarks/*``, ``vertex_sets/*``               see below
-``regions/<name>`` (4,)                          ``[v0, v1, p0, p1)`` vertex and polygon ranges
-===============================================  ================================================
+* ``mesh/vertices`` (N, 3) float32: the neutral mesh, cm;
+* ``mesh/polygons`` (P, 4) int32: quads and triangles, 0-based, -1 pads a triangle;
+* ``mesh/uv`` (U, 2), ``mesh/polygon_uv`` (P, 4): texture coordinates and per-corner ids;
+* ``mesh/polygon_material`` (P,), ``mesh/material_names``: the ``usemtl`` of each polygon (names
+  sorted);
+* ``identity/deltas`` (K, N, 3), ``identity/names``: ``identityNNN.obj - neutral``;
+* ``expression/deltas`` (M, N, 3), ``expression/names``: ``<name>.obj - neutral`` (names sorted);
+* ``expression/arkit_fitting_set``: from ``vertex_indices.json`` when present;
+* ``landmarks/*``, ``vertex_sets/*``: see below;
+* ``regions/<name>`` (4,): ``[v0, v1, p0, p1)`` vertex and polygon ranges.
 
 Index tables: ``vertex_indices.json`` of the same checkout gives the 68 landmark vertex ids
 (``idx_to_landmark_verts``), the rigid landmarks and the fitting vertex sets (``idx_to_*_verts``).

@@ -13,7 +13,7 @@ Examples
 >>> from fxlab.viz.model_explorer import ModelExplorer
 >>> ex = ModelExplorer(fxlab.load_model())          # doctest: +SKIP
 >>> ex.set(jawOpen=0.6, identity={0: 2.0})           # doctest: +SKIP
->>> ex                                                # doctest: +SKIP  (shows sliders and the view)
+>>> ex                                                # doctest: +SKIP
 """
 from __future__ import annotations
 
