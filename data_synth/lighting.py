@@ -58,3 +58,45 @@ def envmap_emitter(sh_coeffs, width=ENVMAP_WIDTH):
     """
     import mitsuba as mi
     return {"type": "envmap", "bitmap": mi.Bitmap(sh_envmap(sh_coeffs, width)), "scale": 1.0}
+
+
+def render_sphere(sh_coeffs, size=96, spp=64, *, albedo=1.0, fov_deg=30.0, variant=None, seed=0):
+    """A diffuse sphere lit by the baked envmap, rendered by Mitsuba, beside fxlab's analytic shading.
+
+    The sphere (radius 70 mm, 300 mm in front of the camera) fills most of the view; the analytic
+    image is ``albedo * sh.shade(n, L)`` at pixel centres with the sphere's camera-frame normals.
+
+    Returns
+    -------
+    mitsuba_linear : (size, size, 3) float32 linear RGB (0 outside the sphere).
+    analytic_linear : (size, size, 3) float32 linear RGB (0 outside).
+    mask : (size, size) bool, pixel centres on the sphere.
+    """
+    from fxlab.camera import Camera
+    from fxlab.render.mitsuba_setup import init_mitsuba
+    from fxlab.render.sh import shade
+    init_mitsuba(variant)
+    import mitsuba as mi
+    cam = Camera.from_fov(fov_deg, size, size, t=(0, 0, 0))
+    centre, radius = np.array([0.0, 0.0, 300.0]), 70.0
+    sensor = {"type": "perspective", "fov": cam.fov_deg, "fov_axis": "x",
+              "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[0, 0, 1], up=[0, -1, 0]),
+              "film": {"type": "hdrfilm", "width": size, "height": size, "pixel_format": "rgba",
+                       "rfilter": {"type": "box"}},
+              "sampler": {"type": "independent", "sample_count": int(spp)}}
+    scene = mi.load_dict({"type": "scene", "integrator": {"type": "path", "max_depth": 2, "hide_emitters": True},
+                          "sensor": sensor, "sky": envmap_emitter(sh_coeffs),
+                          "ball": {"type": "sphere", "center": centre.tolist(), "radius": radius,
+                                   "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [albedo] * 3}}}})
+    img = np.array(mi.render(scene, seed=seed), dtype=np.float32)[..., :3]
+    ys, xs = np.mgrid[0:size, 0:size]
+    d = np.stack([(xs - cam.cx) / cam.focal_px, (ys - cam.cy) / cam.focal_px, np.ones(xs.shape)], -1)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    b = d @ centre
+    disc = b ** 2 - (centre @ centre - radius ** 2)
+    mask = disc > 0
+    t = b - np.sqrt(np.maximum(disc, 0))
+    n = (d * t[..., None] - centre) / radius
+    ref = np.zeros_like(img)
+    ref[mask] = albedo * shade(n[mask], sh_coeffs)
+    return img, ref, mask

@@ -30,7 +30,7 @@ Two image-formation modes:
     interpolation) on a black BSDF, and the ``path`` integrator with ``max_depth=1`` returns only
     that emission: no shadows, no inter-reflection, no specular.
 
-In both modes the pixel value is the box-filtered mean over ``spp`` random positions inside the
+In both modes the pixel value is the box-filtered mean over ``spp`` (multi-jittered) positions inside the
 pixel of the linear radiance, composited over the background with Mitsuba's coverage alpha
 (``rgb + (1 - alpha) * background``, linear), then sRGB-encoded and quantised to 8 bits.
 
@@ -72,6 +72,14 @@ FACE_MASK_REGIONS = ("face", "mouth_socket", "gums_and_tongue", "teeth", "sclera
 NON_OCCLUDING_REGIONS = ("eyelashes_left", "eyelashes_right", "sclera_left", "sclera_right", "iris_left", "iris_right")
 #: Regions whose pixels form the skin mask (the facial skin, lips included).
 SKIN_MASK_REGIONS = ("face",)
+
+
+def sampler_type(spp):
+    """Mitsuba sampler for ``spp`` samples per pixel: ``multijitter`` (about 3x less noise than
+    independent samples at 16 spp) when it takes ``spp`` exactly (``spp = a * b`` with
+    ``a = floor(sqrt(spp))``), else ``independent``."""
+    a = int(np.sqrt(spp))
+    return "multijitter" if a * int(np.ceil(spp / a)) == spp else "independent"
 
 
 def _bsdf(material, mi):
@@ -122,7 +130,7 @@ class RenderSettings:
     def to_dict(self):
         return {"mode": self.mode, "spp": int(self.spp), "max_depth": int(self.max_depth) if self.mode == "realistic" else 1,
                 "envmap_width": int(self.envmap_width), "integrator": "path", "rfilter": "box",
-                "sampler": "independent"}
+                "sampler": sampler_type(self.spp)}
 
 
 @dataclass
@@ -223,7 +231,7 @@ class FaceRenderer:
                 "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 0], target=[0, 0, 1], up=[0, -1, 0]),
                 "film": {"type": "hdrfilm", "width": W, "height": H, "pixel_format": "rgba",
                          "rfilter": {"type": "box"}},
-                "sampler": {"type": "independent", "sample_count": int(self.settings.spp)}}
+                "sampler": {"type": sampler_type(self.settings.spp), "sample_count": int(self.settings.spp)}}
 
     def geometry(self, params):
         """Posed vertices and unit normals in the camera frame, ``(V (N, 3) mm, N (N, 3))``."""

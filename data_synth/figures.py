@@ -1,0 +1,51 @@
+"""Matplotlib figures of synthetic faces (used by notebook 02): landmark grids and transfer pairs."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def draw_landmarks(ax, sample, *, fixed=True, contour=True, size=10):
+    """Draw a sample's landmarks on a matplotlib axis.
+
+    Visible fixed points are green, hidden (self-occluded) ones red crosses, the jaw contour
+    (detector-like points 0-16) cyan.
+    """
+    f, vis = sample.landmarks_fixed, sample.visible
+    if fixed:
+        ax.scatter(f[vis, 0], f[vis, 1], s=size, c="lime", linewidths=0)
+        ax.scatter(f[~vis, 0], f[~vis, 1], s=size, c="red", marker="x", linewidths=1)
+    if contour:
+        c = sample.landmarks_contour
+        ax.plot(c[:, 0], c[:, 1], "-", c="cyan", lw=1)
+        ax.scatter(c[:, 0], c[:, 1], s=size, c="cyan", linewidths=0)
+
+
+def landmark_grid(samples, cols=3, size=3.0):
+    """A figure with each sample's image and its landmarks (title: expression and head pose)."""
+    import matplotlib.pyplot as plt
+    rows = int(np.ceil(len(samples) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(cols * size, rows * size), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, s in zip(axes.ravel(), samples):
+        ax.imshow(s.image)
+        draw_landmarks(ax, s)
+        yaw, pitch, roll = s.camera.pose_angles()
+        ax.set_title(f"{s.expression}\nyaw {yaw:+.0f}  pitch {pitch:+.0f}  roll {roll:+.0f}", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def pair_figure(pair, size=3.2):
+    """Source, target and the ground-truth transfer of a :class:`fxlab.data.Pair`, plus |target - truth|."""
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 4, figsize=(4 * size, size))
+    diff = np.abs(pair.transfer.image - pair.target.image).mean(-1)
+    for a, img, title in zip(ax, [pair.source.image, pair.target.image, pair.transfer.image, diff],
+                             [f"source ({pair.source.expression})", f"target ({pair.target.expression})",
+                              "truth: target with source expression", "|truth - target|"]):
+        a.imshow(img, cmap="magma" if img.ndim == 2 else None)
+        a.set_title(title, fontsize=8)
+        a.axis("off")
+    fig.tight_layout()
+    return fig
