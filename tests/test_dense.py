@@ -5,10 +5,11 @@ so on noise-free data the re-rendered face must match the photo up to the pixel 
 1 px landmark noise the photometric term must recover the geometry and expression that 68
 landmarks leave undetermined.
 
-Margins (256 px, seeds 0-3, measured while writing this test): noise-free face PSNR 44-47 dB
-(threshold 36 dB); with 1 px landmark noise the dense/sparse ratio of the per-vertex geometry
-error was 0.28-0.63 and of the expression-displacement error 0.18-0.56, so we require both ratios
-below 0.8 for every seed and below 0.65 on average.
+Margins (256 px, measured while writing this test): noise-free face PSNR 45-47 dB (threshold
+36 dB); with 1 px landmark noise, over seeds 0-8, the dense/sparse ratio of the per-vertex
+geometry error was 0.34-0.60 (mean 0.43) and of the expression-displacement error 0.29-0.67
+(mean 0.45), so we require both ratios below 0.8 for every seed and below 0.6 on the mean of the
+three seeds tested here.
 """
 import numpy as np
 import pytest
@@ -67,12 +68,12 @@ def test_dense_beats_sparse_with_landmark_noise(model):
         assert gd / gs < 0.8 and ed / es < 0.8
         assert dense.psnr_db > seed_variant.psnr_db - 3.0
     r = np.mean(ratios, axis=0)
-    assert r[0] < 0.65 and r[1] < 0.65, ratios
+    assert r[0] < 0.6 and r[1] < 0.6, ratios
 
 
 def test_save_load_roundtrip(model, tmp_path):
     ph = synthetic_photo(model, 3, size=128)
-    fit = fit_dense(model, ph.image, ph.face.landmarks, iterations=(2, 2, 1))
+    fit = fit_dense(model, ph.image, ph.face.landmarks, iterations=(2, 1))
     assert isinstance(fit, DenseFit)
     p = fit.save(tmp_path / "fit.json")
     back = DenseFit.load(p)

@@ -64,6 +64,11 @@ class PhotometricSettings:
         Assumed colour noise / model error per vertex.
     huber : float (default 2.0)
         Huber threshold in units of ``sigma_photo`` on the per-vertex colour distance.
+    adaptive_sigma : bool (default True)
+        At the start of each level, raise ``sigma_photo`` to a robust estimate of the actual
+        residual level (median per-vertex distance / 1.538) when that is larger: on real photos
+        (hair, make-up, specular skin, a model that cannot fit exactly) the photometric term then
+        weighs what it can really explain, instead of overriding the priors and the landmarks.
     w_landmarks : float (default 1.0) and landmark_sigma : float px (default 2.0, as the sparse fit).
     lambda_identity, lambda_expression, expression_l1 : float (default 1, 1, 0.5, as the sparse fit).
     lambda_albedo : float (default 1.0), weight of ``|gamma|^2`` (the albedo model's N(0, 1) prior).
@@ -71,9 +76,10 @@ class PhotometricSettings:
     lambda_focal : float (default 100), weight of the relative focal change squared.
     refine_camera, refine_focal, refine_identity, refine_expression, refine_colour : bool
         Which blocks are optimised (all True by default).
-    levels : tuple of float (default (0.25, 0.5, 1.0)), image scales coarse to fine; scales giving
-        an image smaller than ``min_size`` px are skipped.
-    iterations : tuple of int (default (5, 4, 3)), LM iterations per level.
+    levels : tuple of float (default (0.5, 1.0)), image scales coarse to fine; scales giving
+        an image smaller than ``min_size`` px are skipped. (A quarter-scale level made the
+        expression worse on 256 px test faces: vertex samples of a 64 px image mix too much.)
+    iterations : tuple of int (default (6, 6)), LM iterations per level.
     n_samples : int (default 2000), sampled skin vertices at full resolution (scaled with the level,
         at least ``min_samples``).
     min_samples : int (default 400).
@@ -86,6 +92,7 @@ class PhotometricSettings:
     w_photo: float = 2000.0
     sigma_photo: float = 0.02
     huber: float = 2.0
+    adaptive_sigma: bool = True
     w_landmarks: float = 1.0
     landmark_sigma: float = 2.0
     lambda_identity: float = 1.0
@@ -99,8 +106,8 @@ class PhotometricSettings:
     refine_identity: bool = True
     refine_expression: bool = True
     refine_colour: bool = True
-    levels: tuple = (0.25, 0.5, 1.0)
-    iterations: tuple = (5, 4, 3)
+    levels: tuple = (0.5, 1.0)
+    iterations: tuple = (6, 6)
     n_samples: int = 2000
     min_samples: int = 400
     min_size: int = 48
@@ -314,7 +321,14 @@ class PhotometricProblem:
             self.lmk = (np.asarray(landmarks, np.float64), mu,
                         np.concatenate([Ei[:, :, :layout.K], Ee[:, :, :layout.M]], axis=2),
                         np.sqrt(np.asarray(landmark_weights, np.float64)))
+        self.sigma = float(settings.sigma_photo)
         self.last = {}
+
+    def robust_sigma(self, x):
+        """Robust estimate of the per-channel colour noise at ``x``: median per-vertex residual
+        distance / 1.538 (the median of a 3-D Gaussian's norm is 1.538 sigma)."""
+        self(x, jacobian=False)
+        return self.last["median_residual"] / 1.538
 
     def level_camera(self, cam):
         return cam.scaled(self.scale) if self.scale != 1.0 else cam
@@ -347,11 +361,12 @@ class PhotometricProblem:
         r = np.where(ok[:, None], pred - Ival, 0.0)
         n_ok = max(int(ok.sum()), 1)
         # Huber on the per-vertex colour distance (IRLS weights)
-        delta = st.huber * st.sigma_photo
+        sigma = self.sigma
+        delta = st.huber * sigma
         e = np.linalg.norm(r, axis=1)
         w = np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-30))
         rho = np.where(e <= delta, e * e, 2.0 * delta * e - delta * delta)
-        c_photo = st.w_photo / (n_ok * st.sigma_photo ** 2)
+        c_photo = st.w_photo / (n_ok * sigma ** 2)
         sw = np.sqrt(c_photo * w) * ok
         r_photo = (r * sw[:, None]).reshape(-1)
         E_photo = c_photo * float(rho[ok].sum())
@@ -367,7 +382,8 @@ class PhotometricProblem:
             E_lmk = float(r_l @ r_l)
         self.last = {"E_photo": E_photo, "E_landmarks": E_lmk, "n_samples": n_ok,
                      "rms_photo": float(np.sqrt(np.mean(r[ok] ** 2))) if ok.any() else float("nan"),
-                     "outlier_fraction": float(np.mean(e[ok] > delta)) if ok.any() else 0.0}
+                     "outlier_fraction": float(np.mean(e[ok] > delta)) if ok.any() else 0.0,
+                     "median_residual": float(np.median(e[ok])) if ok.any() else 0.0, "sigma": sigma}
         rr = np.concatenate([r_photo, r_l])
         if not jacobian:
             return rr, None, E_photo + E_lmk
@@ -632,6 +648,8 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
                                     "is the start pose right?")
         prob = PhotometricProblem(model, lay, camera, im_l, s, ids, landmarks, landmark_ids,
                                   landmark_weights, st)
+        if st.adaptive_sigma:
+            prob.sigma = max(st.sigma_photo, prob.robust_sigma(x))
         t1 = time.perf_counter()
 
         lo_f = np.where(frozen, x, lo)
