@@ -102,6 +102,10 @@ def test_ict_file_contents(ict):
     for name in ("jawOpen", "mouthSmile_L", "eyeBlink_L", "browInnerUp_L"):
         assert name in ict.expression_names
     assert set(ict.contour_ids) == {"left", "right"} and all(len(c) >= 8 for c in ict.contour_ids.values())
+    # contour order follows landmarks 0-16: right side top -> chin (y falls), left side chin -> top
+    yr, yl = ict.mean[ict.contour_ids["right"], 1], ict.mean[ict.contour_ids["left"], 1]
+    assert np.all(np.diff(yr) < 0) and np.all(np.diff(yl) > 0)
+    assert np.all(ict.mean[ict.contour_ids["right"], 0] < 0) and np.all(ict.mean[ict.contour_ids["left"], 0] > 0)
     assert ict.uv is not None and ict.triangle_uv.shape == ict.triangles.shape
     assert ict.triangle_uv.max() < len(ict.uv)
     assert len(ict.triangle_material) == ict.n_triangles and "M_Face" in ict.material_names

@@ -60,8 +60,9 @@ class MorphableModel:
     expression_names : list of M str.
     triangles : (T, 3) int32, counter-clockwise seen from outside.
     landmark_ids : (68,) int64 vertex ids of the iBUG 68 points, or None.
-    contour_ids : dict ``{"left": ids, "right": ids}`` jaw-contour candidate vertices (ordered
-        from the top of the jaw to the chin), possibly empty.
+    contour_ids : dict ``{"left": ids, "right": ids}`` jaw-contour candidate vertices, possibly
+        empty. Ordered like the landmarks 0-16: ``"right"`` (the subject's right, -x, landmarks 0-8)
+        from the top of the jaw down to the chin, ``"left"`` (+x, landmarks 8-16) from the chin up.
     vertex_regions : dict name -> vertex ids; triangle_regions : dict name -> triangle ids.
     uv : (U, 2) float32 texture coordinates or None; triangle_uv : (T, 3) int32 or None.
     triangle_material : (T,) int16 or None, indices into ``material_names``.
