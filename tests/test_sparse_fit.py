@@ -109,8 +109,8 @@ def test_contour_matching_beats_fixed_jaw_on_silhouette_landmarks(model):
             jerr.append(landmark_rmse(fit.landmarks_fit[:17], L[:17]))
     print(f"\nsilhouette jaw, median pose error: fixed {np.median(fixed):.2f}, contour {np.median(contour):.2f} deg; "
           f"jaw rmse fixed {np.median(jaw_f):.2f}, contour {np.median(jaw_c):.2f} px")
-    # measured: median pose 3.5 (fixed) vs 1.7 deg (contour); jaw rmse 1.5 vs 1.0 px
-    assert np.median(contour) < 0.75 * np.median(fixed)
+    # measured: median pose 4.4 (fixed) vs 0.54 deg (contour); jaw rmse 2.0 vs 0.12 px
+    assert np.median(contour) < 0.5 * np.median(fixed)
     assert np.median(jaw_c) < np.median(jaw_f)
 
 

@@ -6,8 +6,9 @@ in eos and 3DDFA, the sparse fit re-chooses their vertices between solver rounds
 landmark ``j`` owns a *row* of candidate vertices, the dense face-region vertices of the lower
 cheek (plus the model's ``contour_ids``) within a thin slab through its vertex, perpendicular to
 the jaw line. On the turned-away side the landmark takes the camera-facing row vertex
-that projects furthest outwards (along the image normal of the projected jaw line): where the
-visible part of that cross-section ends, i.e. on the occluding contour. One vertex per row, so the correspondence cannot slide along the jaw.
+that projects furthest outwards (along the landmark's outward direction in the face plane,
+rotated into the image): where the visible part of that cross-section ends, i.e. on the occluding
+contour. One vertex per row, so the correspondence cannot slide along the jaw.
 
 :func:`silhouette_landmarks` makes ground truth for tests: the same rule applied to the true mesh
 and camera.
@@ -37,24 +38,28 @@ class CandidateCache:
     ids : (C,) vertex ids; mean (C, 3) mm; E_shape (C, 3, K + M) identity and expression bases
     side by side; landmark_index (68,) positions of the model's landmark ids in ``ids``;
     rows : dict landmark j -> positions (into ``ids``) of its candidate row;
-    normals : (C, 3) unit vertex normals of the mean face.
+    normals : (C, 3) unit vertex normals of the mean face;
+    outward : (17, 3) model-frame outward directions of the jaw landmarks (in the frontal plane,
+    away from the point between the top jaw landmarks 0 and 16).
     """
 
     ids: np.ndarray
     mean: np.ndarray
     E_shape: np.ndarray
     normals: np.ndarray
+    outward: np.ndarray
     landmark_index: np.ndarray
     rows: dict
 
 
-def jaw_rows(model, *, slab_mm=2.0, band_mm=6.0, reach_mm=30.0):
+def jaw_rows(model, *, slab_mm=2.0, band_mm=6.0, reach_mm=40.0, drop_mm=4.0):
     """Candidate rows for the jaw landmarks 0-7 and 9-16: ``{j: vertex ids}``.
 
     Row ``j`` holds the face-region vertices on landmark j's side of the lower face (between the
     chin height minus ``band_mm`` and the top jaw landmark plus ``band_mm``) that lie within
-    ``slab_mm`` of the plane through the landmark vertex perpendicular to the jaw line there, and
-    within ``reach_mm`` of the vertex, plus the landmark vertex itself and the nearest of the
+    ``slab_mm`` of the plane through the landmark vertex perpendicular to the jaw line there,
+    within ``reach_mm`` of the vertex, and neither lower nor further forward than the vertex by
+    more than ``drop_mm`` (the row runs back over the cheek, not down the neck), plus the landmark vertex itself and the nearest of the
     model's ``contour_ids`` to that plane.
     """
     mean = model.mean.astype(np.float64)
@@ -72,12 +77,20 @@ def jaw_rows(model, *, slab_mm=2.0, band_mm=6.0, reach_mm=30.0):
             tan = P[min(j + 1, 16)] - P[max(j - 1, 0)]
             tan /= np.linalg.norm(tan)
             dist = (vb - P[j]) @ tan
-            near = np.linalg.norm(vb - P[j], axis=1) < reach_mm
+            near = ((np.linalg.norm(vb - P[j], axis=1) < reach_mm) & (vb[:, 1] >= P[j, 1] - drop_mm)
+                    & (vb[:, 2] <= P[j, 2] + drop_mm))
             row = [ids_band[(np.abs(dist) < slab_mm) & near], [lmk[j]]]
             if len(contour):
                 row.append([contour[np.argmin(np.abs((mean[contour] - P[j]) @ tan))]])
             rows[int(j)] = np.unique(np.concatenate(row)).astype(np.int64)
     return rows
+
+
+def _outward(model):
+    P = model.mean[np.asarray(model.landmark_ids)[:17]].astype(np.float64)
+    y_c = 0.5 * (P[0, 1] + P[16, 1])
+    o = np.stack([P[:, 0], P[:, 1] - y_c, np.zeros(17)], axis=1)
+    return o / np.maximum(np.linalg.norm(o, axis=1, keepdims=True), 1e-12)
 
 
 def candidate_cache(model):
@@ -91,7 +104,8 @@ def candidate_cache(model):
     ids = np.unique(np.concatenate([lmk] + list(rows.values())))
     mean, E_id, E_exp = model.subset(ids)
     cache = CandidateCache(ids=ids, mean=mean, E_shape=np.ascontiguousarray(np.concatenate([E_id, E_exp], axis=2)),
-                           normals=model.vertex_normals()[ids], landmark_index=np.searchsorted(ids, lmk),
+                           normals=model.vertex_normals()[ids], outward=_outward(model),
+                           landmark_index=np.searchsorted(ids, lmk),
                            rows={j: np.searchsorted(ids, r) for j, r in rows.items()})
     model._fxlab_contour_cache = cache
     return cache
@@ -114,20 +128,15 @@ def _choose(cache, camera, shape, min_yaw_deg):
     if side is None:
         return idx
     jaw = LEFT_JAW if side == "left" else RIGHT_JAW
-    lm = cache.landmark_index
-    sel = np.concatenate([lm[:17], lm[30:31]])
-    uvl = camera.project(cache.mean[sel] + cache.E_shape[sel] @ shape)
-    centre = uvl[17]
+    R = camera.R
     for j in jaw:
-        tan = uvl[min(j + 1, 16)] - uvl[max(j - 1, 0)]
-        nrm = np.array([-tan[1], tan[0]])
-        if nrm @ (uvl[j] - centre) < 0:
-            nrm = -nrm
+        nrm = (R @ cache.outward[j])[:2]
         row = cache.rows[int(j)]
         Xc = camera.to_camera(cache.mean[row] + cache.E_shape[row] @ shape)
         cos = np.sum(camera.normals_to_camera(cache.normals[row]) * Xc, axis=1) / np.linalg.norm(Xc, axis=1)
         front = cos < FRONT_COS
-        if not np.any(front):
+        if not np.any(front):  # the whole row turned away: its most camera-facing vertex
+            idx[j] = row[int(np.argmin(cos))]
             continue
         uv = camera.project_camera(Xc[front])
         idx[j] = row[front][int(np.argmax(uv @ nrm))]

@@ -73,6 +73,13 @@ class SparseSettings:
     huber_k : float (default 2.0).
     init : ``"pnp"`` (default) or ``"seed"``.
     fix_focal : bool (default False), keep the initial focal length in every stage.
+    fov_prior_deg : float or None (default 30.0)
+        Centre of a weak log-normal prior on the focal length, as a horizontal field of view in
+        degrees: ``((log f - log f0) / fov_prior_sigma)^2`` joins the energy. Landmarks alone
+        hardly tell a long lens far away from a wide one close by (photos gave 1-80 degrees
+        without it); None switches it off.
+    fov_prior_sigma : float (default 0.7), its standard deviation in log focal length
+        (0.7: a factor of 2 either way).
     focal_px : float or None: a known focal length (px); implies a fixed focal.
     max_iter_camera, max_iter_shape, max_iter_joint : int (default 30, 10, 30).
     contour_rounds : int (default 4), re-choice rounds of the jaw correspondences per stage.
@@ -89,6 +96,8 @@ class SparseSettings:
     huber_k: float = 2.0
     init: str = "pnp"
     fix_focal: bool = False
+    fov_prior_deg: float | None = 30.0
+    fov_prior_sigma: float = 0.7
     focal_px: float | None = None
     max_iter_camera: int = 30
     max_iter_shape: int = 10
@@ -109,6 +118,10 @@ class SparseSettings:
             raise InvalidInputError(f"robust must be None or 'huber', got {self.robust!r}")
         if self.init not in ("pnp", "seed"):
             raise InvalidInputError(f"init must be 'pnp' or 'seed', got {self.init!r}")
+        if self.fov_prior_deg is not None and not 0 < self.fov_prior_deg < 180:
+            raise InvalidInputError(f"fov_prior_deg must be in (0, 180) degrees or None, got {self.fov_prior_deg}")
+        if not (np.isfinite(self.fov_prior_sigma) and self.fov_prior_sigma > 0):
+            raise InvalidInputError(f"fov_prior_sigma must be positive, got {self.fov_prior_sigma}")
         if self.focal_px is not None and not (np.isfinite(self.focal_px) and self.focal_px > 0):
             raise InvalidInputError(f"focal_px must be positive, got {self.focal_px}")
         return self
@@ -461,6 +474,16 @@ def _problem_for(model, fit, settings, kw):
     return prob
 
 
+def _focal_prior(s, cam):
+    """Prior weight and mean (7,) over the camera vector: only on log f, when enabled."""
+    pw, pm = np.zeros(7), np.zeros(7)
+    if s.fov_prior_deg is not None and not s.fix_focal and s.focal_px is None:
+        from ..camera import focal_from_fov
+        pw[6] = 1.0 / s.fov_prior_sigma ** 2
+        pm[6] = np.log(focal_from_fov(s.fov_prior_deg, cam.width))
+    return pw, pm
+
+
 def fit_camera(model, fit, *, settings=None, **kw):
     """Stage 1: camera (rotation, translation, focal length) with the shape of ``fit`` held fixed.
 
@@ -495,7 +518,9 @@ def fit_camera(model, fit, *, settings=None, **kw):
                                       ftol=prob.s.ftol)
             x = np.r_[res.x, x0[6]]
         else:
-            res = levenberg_marquardt(fun, x0, max_iter=prob.s.max_iter_camera, ftol=prob.s.ftol)
+            pw, pm = _focal_prior(prob.s, cam0)
+            res = levenberg_marquardt(fun, x0, prior_weight=pw, prior_mean=pm, max_iter=prob.s.max_iter_camera,
+                                      ftol=prob.s.ftol)
             x = res.x
         return _camera_from(cam0, x), alpha, beta, res
 
@@ -543,7 +568,9 @@ def fit_joint(model, fit, *, settings=None, **kw):
     p_s, lin_s, lo_s, hi_s = prob.shape_priors()
     fix_f = prob.s.fix_focal or prob.s.focal_px is not None
     nc = 6 if fix_f else 7
-    p = np.r_[np.zeros(nc), p_s]
+    pw, pm = _focal_prior(prob.s, fit.camera)
+    p = np.r_[pw[:nc], p_s]
+    m0 = np.r_[pm[:nc], np.zeros(len(p_s))]
     lin = np.r_[np.zeros(nc), lin_s]
     lo = np.r_[np.full(nc, -np.inf), lo_s]
     hi = np.r_[np.full(nc, np.inf), hi_s]
@@ -565,7 +592,7 @@ def fit_joint(model, fit, *, settings=None, **kw):
             return r, J, e
 
         x0 = np.r_[_cam_vector(cam)[:nc], alpha, beta]
-        res = levenberg_marquardt(fun, x0, prior_weight=p, linear=lin, lower=lo, upper=hi,
+        res = levenberg_marquardt(fun, x0, prior_weight=p, prior_mean=m0, linear=lin, lower=lo, upper=hi,
                                   max_iter=prob.s.max_iter_joint, ftol=prob.s.ftol)
         c, a, b = unpack(res.x)
         return c, a.copy(), b.copy(), res
