@@ -440,3 +440,15 @@ def test_generic_albedo_skin_colours(ict):
     assert np.mean(ok) > 0.9 and np.mean(ok) > np.mean(ok_channels) + 0.1, (np.mean(ok), np.mean(ok_channels))
     with pytest.raises(InvalidInputError):
         with_generic_albedo(ict, colour="rainbow")
+
+
+def test_copies_and_crops_do_not_share_caches(bfm2009):
+    m = fxlab.load_model(bfm2009[0], cache=False)
+    m.meta["_fxlab_cache"] = {"albedo_separable": True}
+    m.meta["note"] = "kept"
+    c = m.copy_with(albedo_basis=m.albedo_basis * 2)
+    assert "_fxlab_cache" not in c.meta and c.meta["note"] == "kept"
+    c.meta["x"] = 1
+    assert "x" not in m.meta
+    k = m.crop(vertex_ids=np.arange(10))
+    assert "_fxlab_cache" not in k.meta and k.meta["parent_vertices"] == m.n_vertices

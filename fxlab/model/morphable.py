@@ -29,6 +29,14 @@ def _coeffs(x, n, what):
     return a
 
 
+def _fresh_meta(meta, **extra):
+    """A new meta dict without the transient per-model caches (keys starting with "_"), which
+    belong to one model and must not leak into a copy or a crop with other arrays."""
+    out = {k: v for k, v in meta.items() if not str(k).startswith("_")}
+    out.update(extra)
+    return out
+
+
 def vertex_normals(vertices, triangles):
     """Area-weighted unit vertex normals (N, 3) of a triangle mesh (outward for CCW triangles).
 
@@ -291,10 +299,14 @@ class MorphableModel:
             albedo_mean=None if self.albedo_mean is None else np.ascontiguousarray(self.albedo_mean[keep]),
             albedo_basis=None if self.albedo_basis is None else np.ascontiguousarray(self.albedo_basis[rows]),
             albedo_kind=self.albedo_kind, name=f"{self.name}[{'+'.join(regions) or 'subset'}]",
-            source=self.source, meta=dict(self.meta, crop_vertex_ids=keep, parent_vertices=self.n_vertices),
+            source=self.source, meta=_fresh_meta(self.meta, crop_vertex_ids=keep, parent_vertices=self.n_vertices),
             units=self.units)
         return m
 
     def copy_with(self, **changes):
-        """A shallow copy with some attributes replaced (arrays are shared, not copied)."""
+        """A shallow copy with some attributes replaced (arrays are shared, not copied).
+
+        ``meta`` is a new dict (without the ``"_"``-prefixed caches that other modules keep there),
+        so caches computed for one model never apply to the copy."""
+        changes.setdefault("meta", _fresh_meta(self.meta))
         return replace(self, **changes)
