@@ -31,8 +31,8 @@ def add_arguments(p):
     p.add_argument("--sparse-only", action="store_true", help="skip the colour/lighting fit")
     p.add_argument("--composite", choices=["pyramid", "poisson", "alpha"], default="pyramid",
                    help="blending method (default: Laplacian pyramid)")
-    p.add_argument("--mouth-fill", choices=["model", "source"], default="model",
-                   help="fill a newly opened mouth from the model (default) or the source photo")
+    p.add_argument("--mouth-fill", choices=["model", "source"], default="source",
+                   help="fill a newly opened mouth from the source photo (default) or the model")
     p.add_argument("--landmarks-source", metavar="L.json", help="landmarks of the source (JSON or .pts)")
     p.add_argument("--landmarks-target", metavar="L.json", help="landmarks of the target (JSON or .pts)")
     p.add_argument("--model", metavar="PATH", help="face model file (default: ICT-FaceKit light)")

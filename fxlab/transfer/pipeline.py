@@ -227,7 +227,7 @@ def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0,
 def transfer_expression(source_image, target_image, *, model=None, landmarks_source=None,
                         landmarks_target=None, intensity=1.0, regions=None, mode="replace",
                         source_neutral=None, refine=False, dense=True, composite_method="pyramid",
-                        shading=True, mouth_fill="model", fit_max_side=FIT_MAX_SIDE, progress=None):
+                        shading=True, mouth_fill="source", fit_max_side=FIT_MAX_SIDE, progress=None):
     """Put the source photo's facial expression on the face in the target photo.
 
     Parameters
@@ -242,7 +242,9 @@ def transfer_expression(source_image, target_image, *, model=None, landmarks_sou
         for the shading change.
     composite_method : ``"pyramid"``, ``"poisson"`` or ``"alpha"`` (:func:`composite`).
     shading : apply the change of shading (default True).
-    mouth_fill : ``"model"`` or ``"source"`` (see :func:`fxlab.transfer.render_transfer`).
+    mouth_fill : ``"source"`` (default: a newly visible mouth interior comes from the source photo
+        where it shows it, from the model elsewhere) or ``"model"`` (see
+        :func:`fxlab.transfer.render.render_transfer`).
     fit_max_side : longest side (px) the fits run at (output stays at full resolution).
     progress : callable ``progress(stage, ms)`` called after each stage (stage keys of
         :data:`STAGE_LABELS` plus ``"source"``/``"target"`` qualifiers in ``stage``).

@@ -8,13 +8,16 @@ pixels with the mesh's change of shape and keeps their full detail (no texture r
 vertices). Then:
 
 * **shading change**: the warped colour (linear RGB) is multiplied by the ratio of SH shading with
-  the new and the old normals, ``s(n_new) / s(n_old)`` per vertex, interpolated per pixel and
+  the new and the old normals, ``Y(s(n_new)) / Y(s(n_old))`` per vertex (``Y``: luminance, so a
+  coloured light does not tint the skin), interpolated per pixel and
   clamped to ``ratio_range``, so that creases and folds appear and flattened areas lose theirs.
   The target fit's ``sh_coeffs`` are used; a fit without lighting (sparse only) gets
   :func:`frontal_lighting`.
-* **uncovered regions**: a surface point that the old view does not show (it is occluded in the
-  old render -- mouth interior behind closed lips, eyeball under a lid -- or falls outside the
-  photo) has no photo colour. It is filled from the model: albedo (``gamma``) x shading with the
+* **uncovered regions**: a surface point of the mouth interior or the eyes that the old view does
+  not show (it is occluded in the old render -- mouth interior behind closed lips, eyeball under
+  a lid -- or falls outside the photo) has no photo colour. (Hidden *skin* -- under the jaw,
+  behind a cheek -- takes the photo's colour where it projects: skin occludes skin.) It is filled
+  from the model: albedo (``gamma``) x shading with the
   target's lighting, times an occlusion factor for the mouth interior that grows with how far the
   lips part, colour-matched to the photo by a per-channel gain fitted on the visible skin. With
   ``mouth_fill="source"`` the mouth interior is taken instead from the *source* photo through the
@@ -51,6 +54,7 @@ FULL_OPENING_MM = 20.0
 MIN_OPENING_GATE = 0.35
 
 _MESH_CACHE = {}
+_LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
 def render_mesh(model):
@@ -212,7 +216,7 @@ def _blur(a, sigma):
 
 def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio_range=(0.5, 2.0),
                     mouth_fill="model", source_image=None, source_fit=None, fill_softness_px=1.0,
-                    backend="numba"):
+                    stretch_skin=True, backend="numba"):
     """Render the target photo's face with a new expression (backward warp + shading change + fill).
 
     Parameters
@@ -227,6 +231,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     mouth_fill : ``"model"`` (default) or ``"source"``: how to fill a newly visible mouth interior.
     source_image, source_fit : the source photo and its fit, for ``mouth_fill="source"``.
     fill_softness_px : Gaussian sigma (pixels) of the transition between warped and filled pixels.
+    stretch_skin : skin (face, head, neck) hidden in the old view takes the photo's colour where it
+        projects (default) instead of the model's; mouth interior and eyes are always filled.
     backend : rasteriser backend (see :func:`fxlab.render.rasterize`).
 
     Returns
@@ -289,8 +295,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         n_old = _normals(Vo, F)
         s_old = np.zeros_like(s_new)
         s_old[used] = shade(n_old[used], L)
-        ok = s_old > 1e-3
-        attrs[:, 3:6] = np.where(ok, np.clip(s_new / np.where(ok, s_old, 1.0), lo, hi), 1.0)
+        # a grey ratio (of the luminance of the shading): coloured light must not tint the skin
+        yn, yo = s_new @ _LUMA, s_old @ _LUMA
+        ok = yo > 1e-3
+        attrs[:, 3:6] = np.where(ok, np.clip(yn / np.where(ok, yo, 1.0), lo, hi), 1.0)[:, None]
     else:
         attrs[:, 3:6] = 1.0
     opening = mouth_opening_mm(model, (Vn - tvec) @ R)  # model frame (rotation is orthonormal)
@@ -300,12 +308,17 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     px = np.einsum("mk,mkc->mc", b, attrs[Fv])
     X_old, ratio_px, model_lin = px[:, :3], px[:, 3:6], px[:, 6:9]
     q = _project(cam, X_old)
-    seen, _ = _seen(r_old, cam, X_old, tri, q)
+    seen, inside = _seen(r_old, cam, X_old, tri, q)
+    # skin the old view hides (under the jaw, behind a cheek) takes the photo's colour where the
+    # point projects, i.e. the texture is stretched over it: skin occludes skin, and that matches
+    # the surroundings far better than the model's albedo does
+    kind_px = kind_t[tri]
+    if stretch_skin:
+        seen = seen | (inside & (kind_px == SKIN))
     lin_photo = _to_linear(sample_bilinear(img, q)[0])
     warped_lin = lin_photo * ratio_px
 
     # model colour (matched to the photo) for what the photo does not show
-    kind_px = kind_t[tri]
     skin_seen = seen & (kind_px == SKIN)
     gain = np.ones(3)
     if skin_seen.sum() > 50 and changed:
