@@ -452,3 +452,33 @@ def test_copies_and_crops_do_not_share_caches(bfm2009):
     assert "x" not in m.meta
     k = m.crop(vertex_ids=np.arange(10))
     assert "_fxlab_cache" not in k.meta and k.meta["parent_vertices"] == m.n_vertices
+
+
+@pytest.mark.slow
+@needs_ict
+def test_bench_model_evaluation(ict, tmp_path):
+    """Prints median timings of the model's hot paths (run with -m slow -s)."""
+    import time
+    from fxlab.model.export import export_face
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal(100), rng.uniform(0, 1, 57)
+    ict.landmark_geometry()
+
+    def med(f, n=15):
+        ts = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t0)
+        return float(np.median(ts))
+
+    t_full = med(lambda: ict.geometry(a, b))
+    t_lmk = med(lambda: ict.landmark_geometry(a, b))
+    t_norm = med(lambda: ict.vertex_normals(), 5)
+    t_crop = med(lambda: ict.crop("face"), 3)
+    t_ply = med(lambda: export_face(tmp_path / "f.ply", ict, a, b), 3)
+    t_obj = med(lambda: export_face(tmp_path / "f.obj", ict, a, b), 3)
+    print(f"\nmodel evaluation (median): full geometry {t_full * 1e3:.1f} ms, 68 landmarks {t_lmk * 1e3:.3f} ms "
+          f"(ratio {t_full / t_lmk:.0f}x), normals {t_norm * 1e3:.1f} ms, crop('face') {t_crop * 1e3:.0f} ms, "
+          f"export PLY {t_ply * 1e3:.0f} ms, OBJ {t_obj * 1e3:.0f} ms")
+    assert t_lmk * 10 < t_full
