@@ -1,0 +1,85 @@
+"""Benchmark: the dense fit's stages at 512 x 512 (printed table; no timing asserts).
+
+Run with ``python3 -m pytest -m slow -s tests/test_bench_dense.py``. Medians over a few
+synthetic exact-formation photos (different poses, expressions, albedo, light), after warm-up
+(numba kernels compiled, model loaded). Targets from issue 5: colour + lighting solve < 50 ms,
+photometric refinement a few hundred ms at most (the seed took 132 s for the colour alone).
+
+The machine is shared: BLAS threads fighting other processes can make small dense solves 10-40x
+slower; run with ``OPENBLAS_NUM_THREADS=1`` (the figures printed say which setting was used).
+Accuracy figures for the same photos (sparse vs dense vs the seed's variant) are printed too.
+"""
+import os
+import time
+
+import numpy as np
+import pytest
+
+import fxlab
+from fxlab.fitting import colour as C
+from fxlab.fitting import photometric as P
+from fxlab.fitting.dense import fit_dense, synthetic_photo
+from fxlab.fitting.sparse import fit_landmarks
+
+
+def _errors(model, ph, alpha, beta):
+    ids = model.vertex_regions["narrow_face"]
+    V = model.geometry(alpha, beta)
+    g = np.sqrt(np.mean(np.sum((V[ids] - ph.vertices[ids]) ** 2, axis=1)))
+    d = model.expression_displacement(beta) - model.expression_displacement(ph.face.beta)
+    return g, np.sqrt(np.mean(np.sum(d[ids] ** 2, axis=1)))
+
+
+@pytest.mark.slow
+def test_bench_dense_stages():
+    from fxlab.render import warmup
+    model = fxlab.load_model()
+    warmup()
+    seeds = [0, 1, 2, 3, 4]
+    size = int(os.environ.get("FXLAB_BENCH_SIZE", "512"))
+    rows = {k: [] for k in ("sparse", "visibility", "colour solve (total)", "colour: GN solve only",
+                            "seed variant colour", "refine (full normals)", "refine (fixed normals)",
+                            "polish", "residual image")}
+    acc = []
+    ph0 = synthetic_photo(model, 99, size=size, noise_px=1.0)
+    fit_dense(model, ph0.image, ph0.face.noisy)  # warm-up
+    for seed in seeds:
+        ph = synthetic_photo(model, seed, size=size, noise_px=1.0 * size / 256)
+        t = time.perf_counter()
+        sp = fit_landmarks(model, ph.face.noisy, (size, size))
+        rows["sparse"].append(1e3 * (time.perf_counter() - t))
+        V = sp.geometry(model)
+        t = time.perf_counter()
+        C.visibility(model, V, sp.camera)
+        rows["visibility"].append(1e3 * (time.perf_counter() - t))
+        cf = C.solve_colour(model, ph.image, V, sp.camera)
+        rows["colour solve (total)"].append(cf.timings_ms["total"])
+        rows["colour: GN solve only"].append(cf.timings_ms["solve"])
+        t = time.perf_counter()
+        seed_fit = fit_dense(model, ph.image, sp, colour="seed", residual=False)
+        rows["seed variant colour"].append(seed_fit.timings_ms["colour"])
+        dense = fit_dense(model, ph.image, sp)
+        rows["refine (full normals)"].append(dense.timings_ms["refine"])
+        rows["polish"].append(dense.timings_ms["polish"])
+        rows["residual image"].append(dense.timings_ms["residual"])
+        fixed = fit_dense(model, ph.image, sp, normals="fixed", residual=False)
+        rows["refine (fixed normals)"].append(fixed.timings_ms["refine"])
+        gs, es = _errors(model, ph, sp.alpha, sp.beta)
+        gd, ed = _errors(model, ph, dense.alpha, dense.beta)
+        gf, ef = _errors(model, ph, fixed.alpha, fixed.beta)
+        seed_psnr = fit_dense(model, ph.image, sp, colour="seed").psnr_db
+        acc.append((seed, gs, gd, gf, es, ed, ef, seed_psnr, dense.psnr_db))
+    print(f"\n\ndense fit stages at {size}x{size}, medians over {len(seeds)} photos "
+          f"(OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}, {os.cpu_count()} CPUs)")
+    print(f"{'stage':28s} {'median ms':>10s} {'min':>8s} {'max':>8s}")
+    for k, v in rows.items():
+        print(f"{k:28s} {np.median(v):10.1f} {np.min(v):8.1f} {np.max(v):8.1f}")
+    print("targets: colour + lighting < 50 ms; refinement a few hundred ms; seed: 132 000 ms for colour")
+    print(f"\naccuracy (1 px landmark noise at 256 px, scaled), RMS over the narrow face, mm")
+    print(f"{'seed':>4s} {'geo sparse':>10s} {'dense':>7s} {'fixedN':>7s} {'exp sparse':>10s} {'dense':>7s} "
+          f"{'fixedN':>7s} {'PSNR seed':>9s} {'dense':>6s}")
+    for r in acc:
+        print(f"{r[0]:4d} {r[1]:10.2f} {r[2]:7.2f} {r[3]:7.2f} {r[4]:10.2f} {r[5]:7.2f} {r[6]:7.2f} {r[7]:9.1f} {r[8]:6.1f}")
+    a = np.array(acc)
+    print(f"mean ratio dense/sparse: geometry {np.mean(a[:, 2] / a[:, 1]):.2f}, expression {np.mean(a[:, 5] / a[:, 4]):.2f}")
+    assert np.all(np.isfinite(a))
