@@ -37,7 +37,7 @@ def landmark_grid(samples, cols=3, size=3.0):
 
 
 def pair_figure(pair, size=3.2):
-    """Source, target and the ground-truth transfer of a :class:`fxlab.data.Pair`, plus |target - truth|."""
+    """Source, target and the ground-truth transfer of a :class:`fxlab.data.Pair`, plus ``|target - truth|``."""
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 4, figsize=(4 * size, size))
     diff = np.abs(pair.transfer.image - pair.target.image).mean(-1)

@@ -61,8 +61,8 @@ class FaceParams:
     alpha : (K,) identity coefficients (prior N(0, 1)); beta : (M,) blendshape weights in [0, 1];
     expression : preset name; gamma : (L,) albedo coefficients (prior N(0, 1));
     camera : :class:`fxlab.camera.Camera`; lighting : (9, 3) SH shading coefficients, camera frame;
-    directional : None or ``{"direction": (3,) unit, camera frame, light travel direction,
-    "irradiance": (3,) linear RGB}``; background : dict (``kind``, colours, ``seed``);
+    directional : None or a dict with ``"direction"`` ((3,) unit, camera frame, light travel
+    direction) and ``"irradiance"`` ((3,) linear RGB); background : dict (``kind``, colours, ``seed``);
     seed : int entropy the face was drawn from (for the record); render_seed : int for Mitsuba.
     """
 

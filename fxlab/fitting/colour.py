@@ -460,8 +460,8 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
     image : (H, W, 3) float in [0, 1], sRGB-encoded (``linear=True``: already linear RGB).
     vertices : (N, 3) fitted vertices (model frame, mm); camera : its Camera (image size = image's).
     vertex_ids : vertex ids to use (default :func:`skin_vertex_ids`); only the visible ones are sampled.
-    w_albedo : weight of the albedo prior |gamma|^2 per sample (default :data:`W_ALBEDO`).
-    w_light : weight of |L - L_prior|^2 per sample (default :data:`W_LIGHT`).
+    w_albedo : weight of the albedo prior ``|gamma|^2`` per sample (default :data:`W_ALBEDO`).
+    w_light : weight of ``|L - L_prior|^2`` per sample (default :data:`W_LIGHT`).
     n_iter : Gauss-Newton iterations after one alternation; stops early when the RMS changes
         less than ``tol``.
     min_cos : skip grazing vertices, ``cos(normal, line of sight) <= min_cos`` (their colours mix

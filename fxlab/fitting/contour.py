@@ -25,7 +25,7 @@ LEFT_JAW = np.arange(9, 17)
 
 #: a row vertex counts as facing the camera when cos(normal, view ray) is below this
 FRONT_COS = 0.0
-#: below this |yaw| (degrees) the fixed jaw vertices are kept on both sides
+#: below this ``|yaw|`` (degrees) the fixed jaw vertices are kept on both sides
 MIN_YAW_DEG = 5.0
 
 
@@ -150,7 +150,7 @@ def choose_contour(cache, camera, alpha, beta, landmarks=None, *, min_yaw_deg=MI
     ----------
     cache : CandidateCache; camera : Camera; alpha (K,), beta (M,) the current shape.
     landmarks : unused (kept for API symmetry; the choice depends on the model and camera only).
-    min_yaw_deg : float, below this |yaw| all jaw points keep their fixed vertices.
+    min_yaw_deg : float, below this ``|yaw|`` all jaw points keep their fixed vertices.
 
     Returns
     -------

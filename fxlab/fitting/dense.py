@@ -33,8 +33,10 @@ FORMAT = "fxlab.dense_fit/1"
 class DenseFit(SparseFit):
     """A dense fit: the sparse fit's fields plus colour, lighting and the photometric refinement.
 
-    Attributes (beyond :class:`~fxlab.fitting.result.SparseFit`'s)
-    ----------------------------------------------------------------
+    Besides every attribute of :class:`~fxlab.fitting.result.SparseFit`:
+
+    Attributes
+    ----------
     gamma : (L,) albedo coefficients (prior N(0, 1)).
     sh_coeffs : (9, 3) SH shading coefficients, camera frame (``fxlab.render.sh.shade``).
     albedo_kind : str, the model's albedo kind (``"generic"`` for ICT, ``"pca"`` for BFM).
