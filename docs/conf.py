@@ -53,6 +53,13 @@ autodoc_typehints = "none"
 napoleon_numpy_docstring = True
 napoleon_google_docstring = False
 napoleon_use_rtype = False
+# "Attributes" sections as :ivar: fields: a class's attributes are described once, and a
+# property documented by autodoc is not described a second time.
+napoleon_use_ivar = True
+# Type fields in free text ("vertices : (N, 3) mm") make implicit, fuzzy cross-references by
+# word; where several classes have an attribute of that name Sphinx warns that the link is
+# ambiguous. Those links are decoration, not content: do not fail the build on them.
+suppress_warnings = ["ref.python"]
 
 # Doctests: the docstrings' Examples sections and the doctest blocks of the pages.
 doctest_global_setup = """
