@@ -165,6 +165,8 @@ def generate(out, n=200, seed=0, size=512, *, spp=None, mode="realistic", pairs=
             params = tgt.with_expression(src.beta, f"{src.expression} (from face_{2 * i:04d})")
             seed_info = {"dataset_seed": int(seed), "index": 2 * i + 1, "stream": 0,
                          "expression_from_index": 2 * i}
+        if mode == "exact" and params.directional is not None:
+            params.directional = None  # exact mode has SH light only; keep the ground truth truthful
         res = renderer.render(params)
         gt = ground_truth(renderer, params, res, sample_id=sid, seed_info=seed_info, model_path=path)
         entry = _write_sample(out, sid, params, res, gt)

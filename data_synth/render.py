@@ -361,9 +361,11 @@ class FaceRenderer:
             raise InvalidInputError("part of the head is behind the camera (z <= 1 mm); move the camera back")
         scene = self.build_scene(params, mode, (V, N))
         t1 = time.perf_counter()
+        c1 = time.process_time()
         raw = np.array(mi.render(scene, seed=int(params.render_seed) % (2 ** 32), spp=int(self.settings.spp)),
                        dtype=np.float32)
         t2 = time.perf_counter()
+        c2 = time.process_time()
         rgb, alpha = raw[..., :3], np.clip(raw[..., 3], 0.0, 1.0)
         bg = srgb_to_linear(background_image(params.background, cam.width, cam.height))
         lin = np.clip(rgb, 0.0, None) + (1.0 - alpha[..., None]) * bg
@@ -386,4 +388,4 @@ class FaceRenderer:
         t3 = time.perf_counter()
         self._last_scene = scene
         return RenderResult(image, rgb, alpha, depth, tri, face_mask, skin_mask, V,
-                            {"scene": t1 - t0, "render": t2 - t1, "maps": t3 - t2})
+                            {"scene": t1 - t0, "render": t2 - t1, "render_cpu": c2 - c1, "maps": t3 - t2})

@@ -232,3 +232,16 @@ def test_api_refusals(tmp_path):
     with pytest.raises(FxlabError, match="not found"):
         generate(tmp_path, 1, size=32, model_path=tmp_path / "missing.h5", progress=False)
     assert not any(tmp_path.iterdir())
+
+
+def test_directional_light_adds_light(model):
+    from data_synth.render import FaceRenderer, RenderSettings
+    p = sample_face(model, face_rng(2, 0), 48, settings=SamplerSettings(directional_prob=1.0))
+    assert p.directional is not None and p.directional["direction"][2] > 0
+    r = FaceRenderer(model, RenderSettings(spp=4))
+    with_sun = r.render(p)
+    p.directional = None
+    without = r.render(p)
+    m = with_sun.face_mask
+    gain = with_sun.linear[m].mean() - without.linear[m].mean()
+    assert gain > 0.02, gain
