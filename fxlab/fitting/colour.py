@@ -360,18 +360,25 @@ def solve_lighting(albedo, Y, samples, *, w_light=W_LIGHT, prior=None, weights=N
     return L
 
 
+def _albedo_at(abar, A, gamma, separable):
+    """``abar + A gamma`` (k, 3); with per-channel blocks (a list) only their columns are used."""
+    if isinstance(separable, (list, tuple)):
+        return abar + np.stack([separable[c] @ gamma[c::3] for c in range(3)], axis=1)
+    return abar + np.einsum("kcl,l->kc", A, gamma)
+
+
 def _gauss_newton_step(abar, A, Y, samples, gamma, L, w, w_albedo, w_light, L_prior, separable):
     """One Gauss-Newton step on ``sum_i w_i |(abar + A gamma) * (Y L) - I|^2 + priors`` for gamma and L."""
     k, _, Lg = A.shape
     lam_a = w_albedo * max(float(w.sum()), 1.0)
     lam_l = w_light * max(float(w.sum()), 1.0)
-    alb = abar + np.einsum("kcl,l->kc", A, gamma)
+    alb = _albedo_at(abar, A, gamma, separable)
     shading = Y @ L
     res = alb * shading - samples
     if separable:
         gamma, L = gamma.copy(), L.copy()
         for c in range(3):
-            Ac = A[:, c, c::3]
+            Ac = separable[c] if isinstance(separable, (list, tuple)) else A[:, c, c::3]
             J = np.hstack([Ac * shading[:, c:c + 1], Y * alb[:, c:c + 1]])    # (k, Lg/3 + 9)
             Jw = J * w[:, None]
             n_a = Ac.shape[1]
@@ -499,6 +506,8 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
     abar, A = _albedo_rows(model, ids)
     Y = _sh.sh_basis(normals_cam[ids])
     sep = _channel_separable(model)
+    if sep and model.n_albedo:
+        sep = [np.ascontiguousarray(A[:, c, c::3]) for c in range(3)]  # per-channel blocks, gathered once
     t3 = time.perf_counter()
     L = _sh.ambient(float(np.mean(samples / np.maximum(abar, 1e-3)))) if light_init is None \
         else np.asarray(light_init, np.float64)
@@ -509,8 +518,8 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
     # one alternation (albedo | light) to start, then Gauss-Newton on both jointly (the problem is
     # bilinear: alternating alone converges slowly along the albedo-light valley)
     shading = Y @ L
-    gamma = solve_albedo(abar, A, shading, samples, w_albedo=w_albedo, separable=sep)
-    alb = abar + np.einsum("kcl,l->kc", A, gamma)
+    gamma = solve_albedo(abar, A, shading, samples, w_albedo=w_albedo, separable=bool(sep))
+    alb = _albedo_at(abar, A, gamma, sep)
     L = solve_lighting(alb, Y, samples, w_light=w_light, prior=L)
     L_prior = L.copy()
     w = np.ones(len(ids))
@@ -518,7 +527,7 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
     prev = np.inf
     it = 0
     for it in range(1, n_iter + 1):
-        alb = abar + np.einsum("kcl,l->kc", A, gamma)
+        alb = _albedo_at(abar, A, gamma, sep)
         res = alb * (Y @ L) - samples
         rms = float(np.sqrt(np.mean(res ** 2)))
         history.append(rms)
@@ -530,7 +539,7 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
         prev = rms
         gamma, L = _gauss_newton_step(abar, A, Y, samples, gamma, L, w, w_albedo, w_light, L_prior, sep)
     t4 = time.perf_counter()
-    alb = abar + np.einsum("kcl,l->kc", A, gamma)
+    alb = _albedo_at(abar, A, gamma, sep)
     pred = alb * (Y @ L)
     full = shaded_colours(albedo_unclipped(model, gamma), normals_cam, L)
     t5 = time.perf_counter()

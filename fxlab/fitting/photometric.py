@@ -226,27 +226,42 @@ class _SampleSet:
         fn = np.vstack([fn, np.zeros((1, 3))])
         return fn[self.adj].sum(axis=1)
 
-    def normal_jacobian(self, V_ring):
-        """d N_s / d theta_geo (S, 3, Pg) of the unnormalised normals (the full derivative)."""
-        S = len(self.ids)
+    def _normal_pattern(self):
+        """The fixed sparsity pattern of d N_s / d V_ring (built once per sample set)."""
         t = self.tri
-        rows, cols, vals = [], [], []
-        # pairs (sample s, face f) -> for each corner k: block skew(V_{k+2} - V_{k+1}) at (s, vertex)
         s_idx, d_idx = np.nonzero(self.adj < len(t))
         f_idx = self.adj[s_idx, d_idx]
+        rows, cols = [], []
         for k in range(3):
             vk = t[f_idx, k]
-            e = V_ring[t[f_idx, (k + 2) % 3]] - V_ring[t[f_idx, (k + 1) % 3]]  # skew(e) dV_k
-            Sk = _skew(e)  # (P, 3, 3)
-            r = (3 * s_idx[:, None, None] + np.arange(3)[None, :, None]) * np.ones((1, 1, 3), np.int64)
-            c = (3 * vk[:, None, None] + np.arange(3)[None, None, :]) * np.ones((1, 3, 1), np.int64)
-            rows.append(r.reshape(-1))
-            cols.append(c.reshape(-1))
-            vals.append(Sk.reshape(-1))
-        C = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(3 * S, 3 * len(self.ring)))
-        C.sum_duplicates()
-        return (C @ self.E_ring.reshape(3 * len(self.ring), -1)).reshape(S, 3, -1)
+            rows.append(np.repeat(3 * s_idx[:, None] + np.arange(3), 3, axis=1).reshape(-1))
+            cols.append(np.tile(3 * vk[:, None] + np.arange(3), (1, 3)).reshape(-1))
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        ncol = 3 * len(self.ring)
+        keys = rows * ncol + cols
+        uniq, inv = np.unique(keys, return_inverse=True)   # sorted by row, then column: CSR order
+        r_u = uniq // ncol
+        indptr = np.zeros(3 * len(self.ids) + 1, np.int64)
+        np.add.at(indptr, r_u + 1, 1)
+        self._pattern = (f_idx, inv, len(uniq), (uniq % ncol).astype(np.int32), np.cumsum(indptr))
+
+    def normal_jacobian(self, V_ring):
+        """d N_s / d theta_geo (S, 3, Pg) of the unnormalised normals (the full derivative).
+
+        For each face around a sample and each corner k, ``d(e1 x e2) = skew(V_{k+2} - V_{k+1}) dV_k``;
+        the blocks form a sparse (3S, 3R) matrix (pattern cached) applied to the ring's bases.
+        """
+        if getattr(self, "_pattern", None) is None:
+            self._normal_pattern()
+        f_idx, inv, nnz, indices, indptr = self._pattern
+        t = self.tri
+        vals = []
+        for k in range(3):
+            e = V_ring[t[f_idx, (k + 2) % 3]] - V_ring[t[f_idx, (k + 1) % 3]]
+            vals.append(_skew(e).reshape(-1))
+        data = np.bincount(inv, weights=np.concatenate(vals), minlength=nnz)
+        C = sp.csr_matrix((data, indices, indptr), shape=(3 * len(self.ids), 3 * len(self.ring)))
+        return (C @ self.E_ring.reshape(3 * len(self.ring), -1)).reshape(len(self.ids), 3, -1)
 
 
 def _skew(e):
@@ -404,13 +419,14 @@ class PhotometricProblem:
             if st.refine_focal:
                 J[:, :, lay.focal] = -self.scale * np.einsum("sca,sa->sc", G, jac["d_focal"])[:, :, None]
         if st.refine_identity or st.refine_expression:
-            dI_dp = np.einsum("sca,sab->scb", G, jac["d_points"])   # (S, 3, 3)
-            Jg = -np.einsum("scb,sbp->scp", dI_dp, S.E)
+            dI_dp = np.matmul(G, jac["d_points"])                   # (S, 3, 3)
             if st.normals == "full":
                 dN = S.normal_jacobian(V_ring)                       # (S, 3, Pg)
                 P = (np.eye(3)[None] - nm[:, :, None] * nm[:, None, :]) / np.maximum(nN, 1e-12)[:, :, None]
-                dnm = np.einsum("sab,sbp->sap", P, dN)
-                Jg += np.einsum("scj,jk,skp->scp", dpred_dnc, R, dnm)
+                # d pred / d theta = dpred/dn_c R (I - n n^T)/|N| dN  -  dI/dp E
+                Jg = np.matmul(np.matmul(np.matmul(dpred_dnc, R), P), dN) - np.matmul(dI_dp, S.E)
+            else:
+                Jg = -np.matmul(dI_dp, S.E)
             if not st.refine_identity:
                 Jg[:, :, :lay.K] = 0.0
             if not st.refine_expression:
@@ -432,7 +448,7 @@ class PhotometricProblem:
                 Jl_[:, :, lay.t] = jl["d_t"]
                 if st.refine_focal:
                     Jl_[:, :, lay.focal] = jl["d_focal"][:, :, None]
-            Jg_l = np.einsum("sab,sbp->sap", jl["d_points"], E_l)
+            Jg_l = np.matmul(jl["d_points"], E_l)
             if not st.refine_identity:
                 Jg_l[:, :, :lay.K] = 0.0
             if not st.refine_expression:
