@@ -81,3 +81,13 @@ def test_check_landmarks_api_errors():
         check_landmarks(good / 512.0, (512, 512))  # normalised coordinates
     with pytest.raises(InvalidInputError):
         check_landmarks(good, (512, 512), weights=-np.ones(68))
+
+
+def test_cli_reads_pts(tmp_path, landmarks):
+    from fxlab.landmarks import write_pts
+    write_pts(tmp_path / "L.pts", landmarks.noisy)
+    out = tmp_path / "FIT.json"
+    assert main(["fit-landmarks", "--landmarks", str(tmp_path / "L.pts"), "--image-size", "512", "512",
+                 "--out", str(out), "--jaw", "fixed", "--landmark-sigma", "1"]) == 0
+    d = json.loads(out.read_text())
+    np.testing.assert_allclose(d["landmarks"], landmarks.noisy, atol=1e-5)  # 1-based in the file, 0-based here

@@ -19,7 +19,8 @@ from ..core.io import read_json
 
 
 def add_arguments(p):
-    p.add_argument("--landmarks", required=True, metavar="L.json", help="68 landmarks in pixels (JSON)")
+    p.add_argument("--landmarks", required=True, metavar="L.json",
+                   help="68 landmarks in pixels (fxlab JSON; an iBUG .pts file also works)")
     p.add_argument("--image-size", required=True, type=int, nargs=2, metavar=("W", "H"),
                    help="width and height of the image the landmarks belong to (pixels)")
     p.add_argument("--model", metavar="PATH", help="face model file (default: the ICT-FaceKit file in ../shared)")
@@ -37,7 +38,13 @@ def add_arguments(p):
 
 
 def read_landmark_json(path):
-    """``(landmarks (68, 2), weights (68,) or None, image_size or None)`` from fxlab's landmark JSON."""
+    """``(landmarks (68, 2), weights (68,) or None, image_size or None)`` from fxlab's landmark JSON.
+
+    An iBUG ``.pts`` file (1-based coordinates) is accepted too and converted to 0-based pixels.
+    """
+    if str(path).lower().endswith(".pts"):
+        from ..landmarks import read_pts
+        return read_pts(path), None, None
     d = read_json(path, what="landmark file")
     if isinstance(d, list):
         d = {"landmarks": d}
