@@ -49,3 +49,31 @@ def pair_figure(pair, size=3.2):
         a.axis("off")
     fig.tight_layout()
     return fig
+
+
+def mesh_view(model, sample, *, window_size=None, same_view=True):
+    """PyVista screenshot (H, W, 3) uint8 of a sample's posed mesh with its albedo colours.
+
+    ``same_view=True`` places the PyVista camera where ``sample.camera`` is (centre ``-R^T t``,
+    looking along ``R^T (0, 0, 1)``, up ``R^T (0, -1, 0)``, the same vertical field of view), so the
+    image lines up with the render up to the principal-point jitter (a few pixels) and the shading.
+    ``same_view=False`` shows a three-quarter view instead.
+    """
+    from fxlab.viz import mesh3d
+    cam = sample.camera
+    V = sample.geometry(model)
+    W, H = (cam.width, cam.height) if window_size is None else window_size
+    mesh = mesh3d.model_polydata(model, V, color_by="albedo", gamma=sample.gamma)
+    pl = mesh3d.make_plotter((W, H), off_screen=True)
+    mesh3d.add_model(pl, mesh, landmarks=V[model.landmark_ids])
+    if same_view:
+        R, t = cam.R, cam.t
+        c = -R.T @ t
+        pl.camera_position = [tuple(c), tuple(c + R.T @ np.array([0, 0, 500.0])), tuple(R.T @ np.array([0, -1.0, 0]))]
+        pl.camera.view_angle = float(np.degrees(2 * np.arctan(0.5 * cam.height / cam.focal_px)))
+        pl.reset_camera_clipping_range()
+    else:
+        mesh3d.view_camera(pl, V, "three_quarter")
+    img = mesh3d.screenshot(pl)
+    pl.close()
+    return img
