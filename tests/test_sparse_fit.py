@@ -184,3 +184,10 @@ def test_save_load_round_trip(model, tmp_path):
     for k in ("R", "t", "focal_px", "principal_point", "units"):
         assert k in d["camera"]
     assert d["camera"]["units"] == "mm"
+
+
+def test_init_setting_reaches_the_initial_camera(model):
+    face = synthetic_face(model, 8, noise_px=1.0)
+    fit = fit_landmarks(model, face.noisy, SIZE, init="seed", max_iter_camera=0, max_iter_shape=0, max_iter_joint=0)
+    assert fit.settings["init"] == "seed"
+    assert fit.camera.fov_deg == pytest.approx(60.0) and fit.camera.t[2] == pytest.approx(400.0)

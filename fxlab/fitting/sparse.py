@@ -387,7 +387,7 @@ def _finish(prob, fit, cam, alpha, beta, stage, energy, n_iter, t0):
     return out
 
 
-def initial_fit(model, landmarks, image_size, *, init="pnp", weights=None, settings=None, **kw):
+def initial_fit(model, landmarks, image_size, *, init=None, weights=None, settings=None, **kw):
     """Stage 0: the starting camera (mean face, ``alpha = beta = 0``) as a :class:`SparseFit`.
 
     Parameters
@@ -395,8 +395,8 @@ def initial_fit(model, landmarks, image_size, *, init="pnp", weights=None, setti
     model : MorphableModel with 68 landmark ids.
     landmarks : (68, 2) pixels.
     image_size : (W, H) pixels.
-    init : ``"pnp"`` (SQPnP on the mean face's inner landmarks with a field-of-view search) or
-        ``"seed"`` (frontal, 40 cm, 60 degrees).
+    init : ``"pnp"`` (SQPnP on the mean face's landmarks with a field-of-view search) or
+        ``"seed"`` (frontal, 40 cm, 60 degrees); default: ``settings.init`` (``"pnp"``).
     weights : (68,) per-point weights or None.
     settings : SparseSettings or None; ``**kw`` override its fields.
 
@@ -405,7 +405,9 @@ def initial_fit(model, landmarks, image_size, *, init="pnp", weights=None, setti
     SparseFit (stage ``"init"`` in ``timings_ms``).
     """
     t0 = time.perf_counter()
-    s = _settings(settings, init=init, **kw)
+    if init is not None:
+        kw["init"] = init
+    s = _settings(settings, **kw)
     L, w = check_landmarks(landmarks, image_size, weights=weights)
     W, H = int(image_size[0]), int(image_size[1])
     if s.init == "seed":
