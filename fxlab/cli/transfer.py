@@ -86,32 +86,11 @@ def run(args):
     return 0
 
 
-def _fit_overlay(model, image, params, colour=(0.3, 0.9, 0.4)):
-    """The photo with the fitted mesh drawn over it, shaded (sRGB)."""
-    import numpy as np
-    from ..render import rasterize
-    from ..render.sh import shade
-    from ..transfer.render import render_mesh, _normals
-
-    cam = params.camera
-    F, kind, _ = render_mesh(model)
-    F = F[kind == 0]
-    V = cam.to_camera(model.geometry(params.alpha, params.beta))
-    r = rasterize(V, F, focal_px=cam.focal_px, cx=cam.cx, cy=cam.cy, width=cam.width, height=cam.height)
-    L = np.zeros((9, 3))
-    L[0], L[2] = 0.7 / 0.2820948, -0.5 / 0.4886025
-    s = np.clip(shade(_normals(V, F), L), 0, 1).astype(np.float32)
-    g = r.interpolate(s)
-    out = image.copy()
-    m = r.mask
-    out[m] = 0.35 * image[m] + 0.65 * g[m] * np.asarray(colour, np.float32)
-    return out
-
-
 def transfer_figure(model, source, target, result, height=384):
     """One row: source with its fit, target with its fit, output, output mesh (sRGB float32)."""
     import cv2
     import numpy as np
+    from ..transfer.render import draw_fit as _fit_overlay
 
     panels = [_fit_overlay(model, source, result.fit_source), _fit_overlay(model, target, result.fit_target),
               result.image, _fit_overlay(model, result.image, result.params, colour=(0.9, 0.6, 0.3))]

@@ -180,8 +180,14 @@ def _dense_fit(model, img, sparse, pts, weights, refine, raw, timings):
     except ImportError:
         fit_dense = None
     if fit_dense is not None:
-        d = fit_dense(model, img, sparse, refine=refine)
+        try:
+            d = fit_dense(model, img, sparse, refine=refine, residual=False)
+        except TypeError:  # an older signature
+            d = fit_dense(model, img, sparse, refine=refine)
         raw.append(d)
+        tt = getattr(d, "timings_ms", {}) or {}
+        if refine and "refine" in tt:
+            timings["photometric"] = float(tt["refine"])
         return FaceParams.from_fit(d, model)
     from ..fitting.colour import solve_colour
     V = model.geometry(sparse.alpha, sparse.beta)

@@ -409,3 +409,32 @@ def _source_mouth(model, fill_lin, source_image, source_fit, tri, b, Fv, kind_px
     idx = np.nonzero(m)[0][seen]
     out[idx] = vals[seen] * gain
     return out
+
+
+def draw_fit(model, image, params, colour=(0.3, 0.9, 0.4), opacity=0.65):
+    """The photo with a fitted face mesh drawn over it, shaded by a head light (for figures).
+
+    Parameters
+    ----------
+    model : MorphableModel; image : (H, W, 3) sRGB float; params : a fit of ``image``.
+    colour : RGB of the mesh; opacity : in [0, 1].
+
+    Returns
+    -------
+    (H, W, 3) float32 sRGB.
+    """
+    from ..render import rasterize
+
+    p = FaceParams.from_fit(params, model)
+    cam = p.camera
+    img = as_rgb_float(image)
+    F, kind, _ = render_mesh(model)
+    F = F[kind == SKIN]
+    V = cam.to_camera(model.geometry(p.alpha, p.beta))
+    r = rasterize(V, F, focal_px=cam.focal_px, cx=cam.cx, cy=cam.cy, width=cam.width, height=cam.height)
+    s = np.clip(shade(_normals(V, F), frontal_lighting(0.7, 0.5)), 0, 1).astype(np.float32)
+    g = r.interpolate(s)
+    out = img.copy()
+    m = r.mask
+    out[m] = (1 - opacity) * img[m] + opacity * g[m] * np.asarray(colour, np.float32)
+    return out
