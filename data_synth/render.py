@@ -23,7 +23,8 @@ Two image-formation modes:
     highlights and the mouth interior are what the fitting meets on photos.
 ``exact``
     The image formation the fitting models, rendered by Mitsuba: every vertex gets the linear colour
-    ``c_i = albedo_i * sh_basis(n_i) @ L`` (``n_i`` the unit vertex normal of
+    ``c_i = albedo_i * sh_basis(n_i) @ L`` (``albedo_i`` from ``albedo_mean + E_alb gamma`` without
+    clipping to [0, 1]; ``n_i`` the unit vertex normal of
     :func:`fxlab.model.vertex_normals` on the full posed mesh, rotated into the camera frame,
     ``c_i`` clipped at 0); each mesh is an ``area`` emitter whose radiance is the
     ``mesh_attribute`` texture of ``c`` (perspective-correct barycentric, i.e. Gouraud,
@@ -240,9 +241,21 @@ class FaceRenderer:
         Nm = self.model.vertex_normals(Vm)
         return cam.to_camera(Vm), cam.normals_to_camera(Nm)
 
+    def albedo_unclipped(self, gamma):
+        """``albedo_mean + E_alb gamma`` (N, 3) linear RGB, not clipped to [0, 1] (what a fit models)."""
+        m = self.model
+        a = m.albedo_mean.astype(np.float64)
+        if m.n_albedo:
+            a = a + (m.albedo_basis @ np.asarray(gamma, np.float32)).reshape(-1, 3)
+        return a
+
     def vertex_radiance(self, params, normals_cam):
-        """The exact mode's per-vertex linear colour (N, 3): ``albedo * sh shade(n)``, clipped at 0."""
-        return np.clip(self.model.albedo(params.gamma) * shade(normals_cam, params.lighting), 0.0, None)
+        """The exact mode's per-vertex linear colour (N, 3): ``albedo * sh shade(n)``, clipped at 0.
+
+        The albedo is the *unclipped* linear model ``albedo_mean + E_alb gamma`` (the realistic mode
+        clips it to [0, 1], as a reflectance must be), so the exact image is the fit's model.
+        """
+        return np.clip(self.albedo_unclipped(params.gamma) * shade(normals_cam, params.lighting), 0.0, None)
 
     def build_scene(self, params, mode=None, geometry=None):
         """The Mitsuba scene (``mi.Scene``) of a face, in the camera frame."""

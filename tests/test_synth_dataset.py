@@ -245,3 +245,13 @@ def test_directional_light_adds_light(model):
     m = with_sun.face_mask
     gain = with_sun.linear[m].mean() - without.linear[m].mean()
     assert gain > 0.02, gain
+
+
+def test_cli_generates(tmp_path):
+    r = _cli("generate", "--n", "2", "--size", "32", "--spp", "1", "--seed", "4", "--mode", "exact",
+             "--out", str(tmp_path / "ds"))
+    assert r.returncode == 0, r.stderr
+    assert "rendering faces" in r.stderr and "2/2" in r.stderr  # tqdm progress bar
+    ds = load_dataset(tmp_path / "ds")
+    assert len(ds) == 2 and ds.mode == "exact" and ds[0].image.shape == (32, 32, 3)
+    assert ds.manifest["seed"] == 4 and ds.manifest["render"]["spp"] == 1

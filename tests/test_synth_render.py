@@ -194,7 +194,8 @@ def test_exact_mode_matches_analytic_shading(model, exact_render):
     cam = p.camera
     V = out.vertices_cam
     N = cam.normals_to_camera(model.vertex_normals(model.geometry(p.alpha, p.beta)))
-    colour = np.clip(model.albedo(p.gamma) * shade(N, p.lighting), 0, None)
+    albedo = model.albedo_mean + (model.albedo_basis @ p.gamma.astype(np.float32)).reshape(-1, 3)
+    colour = np.clip(albedo * shade(N, p.lighting), 0, None)
     tid = out.triangle_id
     # interior pixels: the 3x3 neighbourhood is covered and on the same region (no edges)
     reg = np.where(tid >= 0, r.region_of_triangle[np.maximum(tid, 0)], -1)
