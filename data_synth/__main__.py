@@ -57,6 +57,10 @@ def build_parser():
     g.add_argument("--fov-max", type=_fov, default=40.0, help="largest horizontal field of view, degrees")
     g.add_argument("--directional", type=float, default=0.0, metavar="P",
                    help="probability of an extra directional light per face (realistic mode)")
+    g.add_argument("--albedo-scale", type=float, default=1.0, metavar="S",
+                   help="standard deviation of the albedo coefficients (default 1: the model's prior)")
+    g.add_argument("--eyelashes", action="store_true", default=None,
+                   help="draw ICT's (opaque) eyelash cards in realistic mode too")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -71,9 +75,10 @@ def main(argv=None):
     try:
         from .dataset import generate
         from .sampler import SamplerSettings
-        st = SamplerSettings(fov=(args.fov_min, args.fov_max), directional_prob=args.directional)
+        st = SamplerSettings(fov=(args.fov_min, args.fov_max), directional_prob=args.directional,
+                             albedo_scale=args.albedo_scale)
         m = generate(args.out, args.n, args.seed, args.size, spp=args.spp, mode=args.mode, pairs=args.pairs,
-                     model_path=args.model, sampler_settings=st, variant=args.variant,
+                     model_path=args.model, sampler_settings=st, variant=args.variant, eyelashes=args.eyelashes,
                      progress=not args.no_progress)
     except FxlabError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -82,7 +82,7 @@ def ground_truth(renderer, params, result, *, sample_id, seed_info, model_path):
     ``conventions`` (text).
     """
     lm = landmark_ground_truth(renderer, renderer._last_scene, params, result.vertices_cam)
-    mode = renderer.settings.mode if getattr(result, "mode", None) is None else result.mode
+    mode = renderer.settings.mode
     return {
         "id": sample_id, "format_version": FORMAT_VERSION, "seed": seed_info, "variant": renderer.variant,
         "render": dict(renderer.settings.to_dict(), mode=mode, size=[params.camera.width, params.camera.height]),
@@ -116,7 +116,7 @@ def _write_sample(out, sid, params, res, gt):
 
 
 def generate(out, n=200, seed=0, size=512, *, spp=None, mode="realistic", pairs=False, model_path=None,
-             sampler_settings=None, variant=None, progress=True):
+             sampler_settings=None, variant=None, eyelashes=None, progress=True):
     """Generate a dataset of ``n`` synthetic faces (and transfer pairs) into folder ``out``.
 
     Parameters
@@ -130,6 +130,7 @@ def generate(out, n=200, seed=0, size=512, *, spp=None, mode="realistic", pairs=
     model_path : model file (default: fxlab's default ICT file).
     sampler_settings : :class:`~data_synth.sampler.SamplerSettings`.
     variant : Mitsuba variant (default: automatic).
+    eyelashes : draw the eyelash cards (default: only in exact mode, see :class:`RenderSettings`).
     progress : show a tqdm progress bar.
 
     Returns
@@ -142,7 +143,7 @@ def generate(out, n=200, seed=0, size=512, *, spp=None, mode="realistic", pairs=
     check_settings(n, size, spp, seed, st.fov)
     path = resolve_model_path(model_path)
     model = fxlab.load_model(path)
-    renderer = FaceRenderer(model, RenderSettings(mode=mode, spp=int(spp), variant=variant))
+    renderer = FaceRenderer(model, RenderSettings(mode=mode, spp=int(spp), variant=variant, eyelashes=eyelashes))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     n_pairs = n // 2 if pairs else 0

@@ -15,8 +15,9 @@ Two image-formation modes:
 
 ``realistic``
     Per-region meshes and materials (skin: ``diffuse`` with per-vertex albedo; sclera, iris,
-    teeth, gums and tongue: ``principled`` with a glossy specular lobe; mouth socket, eye sockets,
-    eyelashes: two-sided ``diffuse``), lit by the SH lighting baked into an ``envmap``
+    teeth, gums and tongue: ``principled`` with a glossy specular lobe; mouth socket, eye sockets
+    (and eyelashes when asked for): two-sided ``diffuse``; the cornea cap of ICT's sclera mesh,
+    transparent in the original asset, is left out so the iris shows, see :func:`cornea_triangles`), lit by the SH lighting baked into an ``envmap``
     (:mod:`data_synth.lighting`), optionally plus a ``directional`` light, with the ``path``
     integrator (``max_depth=3``: direct light with shadows, plus one indirect bounce) and the
     envmap hidden from camera rays (``hide_emitters``). Shadows, inter-reflections, specular
@@ -29,7 +30,8 @@ Two image-formation modes:
     ``c_i`` clipped at 0); each mesh is an ``area`` emitter whose radiance is the
     ``mesh_attribute`` texture of ``c`` (perspective-correct barycentric, i.e. Gouraud,
     interpolation) on a black BSDF, and the ``path`` integrator with ``max_depth=1`` returns only
-    that emission: no shadows, no inter-reflection, no specular.
+    that emission: no shadows, no inter-reflection, no specular. It draws every non-overlay
+    triangle (cornea cap and eyelashes included), as fxlab's rasteriser does.
 
 In both modes the pixel value is the box-filtered mean over ``spp`` (multi-jittered) positions inside the
 pixel of the linear radiance, composited over the background with Mitsuba's coverage alpha
@@ -75,6 +77,32 @@ NON_OCCLUDING_REGIONS = ("eyelashes_left", "eyelashes_right", "sclera_left", "sc
 SKIN_MASK_REGIONS = ("face",)
 
 
+#: Half-angle (degrees, from the eyeball centre about the gaze axis) of the cornea cap of ICT's
+#: sclera mesh. ICT draws that cap transparent over the iris; the realistic mode leaves it out.
+CORNEA_HALF_ANGLE_DEG = 28.0
+
+
+def cornea_triangles(model, side, half_angle_deg=CORNEA_HALF_ANGLE_DEG):
+    """Triangle ids of the cornea cap in region ``sclera_<side>`` (on the mean shape).
+
+    The eyeball centre is a least-squares sphere fit to the sclera vertices; the gaze axis points
+    from it to the mean of the frontmost 30 % of the iris vertices; the cap is every sclera triangle
+    whose three corners lie within ``half_angle_deg`` of that axis.
+    """
+    V = model.mean.astype(np.float64)
+    S = V[model.region_vertices(f"sclera_{side}")]
+    I = V[model.region_vertices(f"iris_{side}")]
+    x = np.linalg.lstsq(np.c_[2 * S, np.ones(len(S))], (S ** 2).sum(1), rcond=None)[0]
+    c = x[:3]
+    front = I[(I - c)[:, 2] > np.percentile((I - c)[:, 2], 70)]
+    axis = front.mean(0) - c
+    axis /= np.linalg.norm(axis)
+    tids = np.asarray(model.triangle_regions[f"sclera_{side}"])
+    d = V[model.triangles[tids]] - c
+    cosang = (d @ axis) / np.linalg.norm(d, axis=2)
+    return tids[np.all(cosang > np.cos(np.radians(half_angle_deg)), axis=1)]
+
+
 def sampler_type(spp):
     """Mitsuba sampler for ``spp`` samples per pixel: ``multijitter`` (about 3x less noise than
     independent samples at 16 spp) when it takes ``spp`` exactly (``spp = a * b`` with
@@ -109,6 +137,9 @@ class RenderSettings:
     max_depth : path length of the realistic mode (3 = direct light + one bounce).
     envmap_width : texels of the baked SH envmap around the equator.
     variant : Mitsuba variant, or None for :func:`fxlab.render.mitsuba_setup.init_mitsuba`'s choice.
+    eyelashes : draw ICT's eyelash cards (None: only in ``exact`` mode, which draws every triangle
+        the fit's rasteriser draws; opaque, the cards look like a thick black eyeliner, so the
+        realistic mode leaves them out by default).
     """
 
     mode: str = "realistic"
@@ -116,6 +147,11 @@ class RenderSettings:
     max_depth: int = 3
     envmap_width: int = ENVMAP_WIDTH
     variant: str = None
+    eyelashes: bool = None
+
+    @property
+    def draw_eyelashes(self):
+        return (self.mode == "exact") if self.eyelashes is None else bool(self.eyelashes)
 
     def validate(self):
         if self.mode not in MODES:
@@ -131,7 +167,8 @@ class RenderSettings:
     def to_dict(self):
         return {"mode": self.mode, "spp": int(self.spp), "max_depth": int(self.max_depth) if self.mode == "realistic" else 1,
                 "envmap_width": int(self.envmap_width), "integrator": "path", "rfilter": "box",
-                "sampler": sampler_type(self.spp)}
+                "sampler": sampler_type(self.spp), "eyelashes": self.draw_eyelashes,
+                "cornea": "drawn (opaque sclera)" if self.mode == "exact" else "left out (ICT's cap is transparent)"}
 
 
 @dataclass
@@ -186,8 +223,16 @@ class FaceRenderer:
             raise InvalidInputError(f"model {model.name!r} lacks the regions {missing} the synthetic "
                                     "renderer needs (use the ICT-FaceKit model)")
         self.regions = []
+        self._cornea = np.concatenate([cornea_triangles(model, side) for side in ("left", "right")])
+        if self.settings.mode == "realistic":  # ICT's transparent cornea cap would hide the iris
+            drop = np.zeros(model.n_triangles, bool)
+            drop[self._cornea] = True
         for name, material in RENDER_REGIONS:
+            if material == "lashes" and not self.settings.draw_eyelashes:
+                continue
             tids = np.asarray(model.triangle_regions[name], np.int64)
+            if self.settings.mode == "realistic":
+                tids = tids[~drop[tids]]
             tri = model.triangles[tids]
             vids, local = np.unique(tri, return_inverse=True)
             self.regions.append({"name": name, "material": material, "tids": tids, "vids": vids,
@@ -257,10 +302,10 @@ class FaceRenderer:
         """
         return np.clip(self.albedo_unclipped(params.gamma) * shade(normals_cam, params.lighting), 0.0, None)
 
-    def build_scene(self, params, mode=None, geometry=None):
-        """The Mitsuba scene (``mi.Scene``) of a face, in the camera frame."""
+    def build_scene(self, params, geometry=None):
+        """The Mitsuba scene (``mi.Scene``) of a face, in the camera frame (mode: ``settings.mode``)."""
         mi = self.mi
-        mode = mode or self.settings.mode
+        mode = self.settings.mode
         V, N = self.geometry(params) if geometry is None else geometry
         emissive = mode == "exact"
         colour = self.vertex_radiance(params, N) if emissive else self.model.albedo(params.gamma)
@@ -359,7 +404,7 @@ class FaceRenderer:
         return depth, tri
 
     # -- rendering ------------------------------------------------------------------------------
-    def render(self, params, mode=None, *, maps=True):
+    def render(self, params, *, maps=True):
         """Render a face: image, coverage, and (``maps=True``) depth, triangle ids and masks.
 
         Returns
@@ -372,7 +417,7 @@ class FaceRenderer:
         V, N = self.geometry(params)
         if np.any(V[:, 2] <= 1.0):
             raise InvalidInputError("part of the head is behind the camera (z <= 1 mm); move the camera back")
-        scene = self.build_scene(params, mode, (V, N))
+        scene = self.build_scene(params, (V, N))
         t1 = time.perf_counter()
         c1 = time.process_time()
         raw = np.array(mi.render(scene, seed=int(params.render_seed) % (2 ** 32), spp=int(self.settings.spp)),

@@ -35,6 +35,7 @@ class SamplerSettings:
     centre_jitter: float = 0.06       # landmark-box centre offset, fraction of the image size
     principal_jitter_px: float = 3.0  # principal point jitter (pixels at 512 px; scales with size)
     identity_scale: tuple = (0.8, 1.0)
+    albedo_scale: float = 1.0         # gamma ~ N(0, albedo_scale^2 I)
     directional_prob: float = 0.0     # chance of an extra directional light (realistic mode only)
     backgrounds: tuple = BACKGROUND_KINDS
 
@@ -46,6 +47,8 @@ class SamplerSettings:
             raise InvalidInputError(f"directional_prob must be in [0, 1], got {self.directional_prob}")
         if not (0.05 <= self.face_fraction[0] <= self.face_fraction[1] <= 1.5):
             raise InvalidInputError(f"face_fraction must be a range inside [0.05, 1.5], got {self.face_fraction}")
+        if not (0.0 <= self.albedo_scale <= 3.0):
+            raise InvalidInputError(f"albedo_scale must be in [0, 3], got {self.albedo_scale}")
         bad = [b for b in self.backgrounds if b not in BACKGROUND_KINDS]
         if bad or not self.backgrounds:
             raise InvalidInputError(f"unknown background kind(s) {bad}; choose from {BACKGROUND_KINDS}")
@@ -186,8 +189,8 @@ def sample_face(model, rng, width=512, height=None, settings=None):
     model : MorphableModel (ICT-FaceKit, with albedo).
     rng : numpy.random.Generator (e.g. :func:`face_rng`).
     width, height : image size in pixels (height defaults to width).
-    settings : :class:`SamplerSettings` (default ranges from the issue: yaw +-45, pitch +-15,
-        roll +-10 degrees, fov 15-40 degrees).
+    settings : :class:`SamplerSettings` (default ranges: yaw +-45, pitch +-15, roll +-10 degrees,
+        fov 15-40 degrees, identity N(0, s^2) with s in [0.8, 1], albedo N(0, 1)).
 
     Returns
     -------
@@ -199,7 +202,7 @@ def sample_face(model, rng, width=512, height=None, settings=None):
         raise InvalidInputError(f"image size must be positive, got {width}x{height}")
     alpha = rng.standard_normal(model.n_identity) * rng.uniform(*st.identity_scale)
     beta, name = sample_expression(model, rng)
-    gamma = rng.standard_normal(model.n_albedo)
+    gamma = rng.standard_normal(model.n_albedo) * st.albedo_scale
     yaw, pitch, roll = (rng.uniform(*st.yaw), rng.uniform(*st.pitch), rng.uniform(*st.roll))
     fov = rng.uniform(*st.fov)
     frac = rng.uniform(*st.face_fraction)

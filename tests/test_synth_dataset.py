@@ -14,7 +14,7 @@ from fxlab.data.synthetic import DatasetError
 
 from data_synth.dataset import generate
 from data_synth.expressions import PRESETS, sample_expression
-from data_synth.render import NON_OCCLUDING_REGIONS, RENDER_REGIONS
+from data_synth.render import NON_OCCLUDING_REGIONS
 from data_synth.sampler import SamplerSettings, face_rng, sample_face
 
 REPO = Path(__file__).resolve().parents[1]
@@ -151,7 +151,7 @@ def turned_faces(model):
 def test_visibility_agrees_with_depth(turned_faces):
     agree = total = occluded = 0
     for p, res, lm, r in turned_faces:
-        skip = {k for k, (name, _) in enumerate(RENDER_REGIONS) if name in NON_OCCLUDING_REGIONS}
+        skip = {k for k, reg in enumerate(r.regions) if reg["name"] in NON_OCCLUDING_REGIONS}
         for j in range(68):
             x, y = np.rint(lm["fixed"][j]).astype(int)
             if not (1 <= x < 159 and 1 <= y < 159):

@@ -219,3 +219,23 @@ def test_exact_mode_matches_analytic_shading(model, exact_render):
     assert np.percentile(diff, 95) < 0.02
     # and the realistic renderer would not pass: shading is not what exact mode draws
     assert np.mean(np.abs(model.albedo(p.gamma)[tri].mean(1) - ref)) > 0.02
+
+
+def test_iris_shows_in_realistic_mode_only(model):
+    """ICT's transparent cornea cap is left out in realistic mode (the iris shows), kept in exact mode."""
+    from data_synth.sampler import place_camera
+    from data_synth.sampler import FaceParams
+    cam = place_camera(model, None, None, 0, 0, 0, 20, 128, 128, 0.8)
+    p = FaceParams(np.zeros(model.n_identity), np.zeros(model.n_expression), "neutral", np.zeros(model.n_albedo),
+                   cam, random_lighting(np.random.default_rng(0)), None, {"kind": "solid", "colour": [0.5] * 3}, 1)
+    counts = {}
+    for mode in ("realistic", "exact"):
+        r = FaceRenderer(model, RenderSettings(mode=mode, spp=1))
+        out = r.render(p)
+        names = np.array([reg["name"] for reg in r.regions])
+        hit = out.triangle_id >= 0
+        reg = names[r.region_of_triangle[out.triangle_id[hit]]]
+        counts[mode] = {n: int((reg == n).sum()) for n in ("iris_left", "iris_right", "eyelashes_left")}
+        assert ("eyelashes_left" in names) == (mode == "exact")
+    assert counts["realistic"]["iris_left"] > 10 and counts["realistic"]["iris_right"] > 10
+    assert counts["exact"]["iris_left"] == 0 and counts["exact"]["iris_right"] == 0
