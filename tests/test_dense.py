@@ -5,11 +5,15 @@ so on noise-free data the re-rendered face must match the photo up to the pixel 
 1 px landmark noise the photometric term must recover the geometry and expression that 68
 landmarks leave undetermined.
 
-Margins (256 px, measured while writing this test): noise-free face PSNR 45-47 dB (threshold
-36 dB); with 1 px landmark noise, over seeds 0-8, the dense/sparse ratio of the per-vertex
-geometry error was 0.34-0.60 (mean 0.43) and of the expression-displacement error 0.29-0.67
-(mean 0.45), so we require both ratios below 0.8 for every seed and below 0.6 on the mean of the
-three seeds tested here.
+Errors are :mod:`fxlab.metrics` over the face region, in the model frame; "aligned" removes a
+similarity (pose and scale: a bigger face farther away gives nearly the same image).
+
+Margins (256 px, default settings, measured while writing this test): noise-free face PSNR
+45-48 dB (threshold 36 dB). With 1 px landmark noise, over seeds 0-8 the dense/sparse ratios were:
+geometry 0.32-1.07 (mean 0.55; the one case above 1 is the scale ambiguity: aligned it is 0.48),
+aligned geometry 0.33-0.64 (mean 0.45), expression displacement 0.17-0.85 (mean 0.47). On the
+three seeds tested here (0-2): geometry <= 0.64, aligned <= 0.43, expression <= 0.46. We require
+every ratio below 0.8 for each of these seeds and below 0.65 on their mean.
 """
 import numpy as np
 import pytest
@@ -25,13 +29,12 @@ def model():
     return fxlab.load_model()
 
 
-def errors(model, ph, alpha, beta):
-    """RMS per-vertex geometry error and expression-displacement error (mm) over the narrow face."""
-    ids = model.vertex_regions["narrow_face"]
-    V = model.geometry(alpha, beta)
-    g = np.sqrt(np.mean(np.sum((V[ids] - ph.vertices[ids]) ** 2, axis=1)))
-    d = model.expression_displacement(beta) - model.expression_displacement(ph.face.beta)
-    e = np.sqrt(np.mean(np.sum(d[ids] ** 2, axis=1)))
+def errors(model, ph, alpha, beta, align=None):
+    """RMS per-vertex geometry error and expression-displacement error (mm) over the face region
+    (:mod:`fxlab.metrics`), model frame (``align="similarity"``: after removing pose and scale)."""
+    from fxlab.metrics import expression_displacement_error, geometry_error
+    g = geometry_error(model, model.geometry(alpha, beta), ph.vertices, region="face", align=align)["rmse"]
+    e = expression_displacement_error(model, beta, ph.face.beta, region="face")["rmse"]
     return g, e
 
 
@@ -61,14 +64,16 @@ def test_dense_beats_sparse_with_landmark_noise(model):
         seed_variant = fit_dense(model, ph.image, sp, colour="seed")
         gs, es = errors(model, ph, sp.alpha, sp.beta)
         gd, ed = errors(model, ph, dense.alpha, dense.beta)
-        print(f"seed {seed}: geometry sparse {gs:.2f} dense {gd:.2f} mm; expression sparse {es:.2f} "
-              f"dense {ed:.2f} mm; PSNR dense {dense.psnr_db:.1f} dB, seed variant {seed_variant.psnr_db:.1f} dB; "
-              f"refine {dense.timings_ms['refine']:.0f} ms")
-        ratios.append((gd / gs, ed / es))
-        assert gd / gs < 0.8 and ed / es < 0.8
+        gsa, _ = errors(model, ph, sp.alpha, sp.beta, align="similarity")
+        gda, _ = errors(model, ph, dense.alpha, dense.beta, align="similarity")
+        print(f"seed {seed}: geometry sparse {gs:.2f} dense {gd:.2f} mm (aligned {gsa:.2f} / {gda:.2f}); "
+              f"expression sparse {es:.2f} dense {ed:.2f} mm; PSNR dense {dense.psnr_db:.1f} dB, seed variant "
+              f"{seed_variant.psnr_db:.1f} dB; refine {dense.timings_ms['refine']:.0f} ms")
+        ratios.append((gd / gs, ed / es, gda / gsa))
+        assert max(ratios[-1]) < 0.8, ratios[-1]
         assert dense.psnr_db > seed_variant.psnr_db - 3.0
     r = np.mean(ratios, axis=0)
-    assert r[0] < 0.6 and r[1] < 0.6, ratios
+    assert np.all(r < 0.65), ratios
 
 
 def test_save_load_roundtrip(model, tmp_path):

@@ -22,7 +22,7 @@ Energy (``x`` = rotation ``rvec``, translation ``t``, focal ``f``, identity ``al
   :meth:`fxlab.camera.Camera.scaled`), a few LM iterations per level; visibility and the vertex
   sample are recomputed at each level.
 * Bounded blendshape weights ``0 <= beta <= 1`` are honoured exactly by the solver's box-constrained
-  steps (:func:`fxlab.fitting.lm.levenberg_marquardt`).
+  steps (:func:`bounded_lm`: active set at the bounds, then clipping).
 
 Jacobians, all analytic: the image term chains the image gradient (central differences, sampled
 bilinearly) through the projection (:meth:`~fxlab.camera.Camera.jacobians`) and the bases; the
@@ -79,9 +79,10 @@ class PhotometricSettings:
     levels : tuple of float (default (0.5, 1.0)), image scales coarse to fine; scales giving
         an image smaller than ``min_size`` px are skipped. (A quarter-scale level made the
         expression worse on 256 px test faces: vertex samples of a 64 px image mix too much.)
-    iterations : tuple of int (default (6, 6)), LM iterations per level.
-    n_samples : int (default 2000), sampled skin vertices at full resolution (scaled with the level,
-        at least ``min_samples``).
+    iterations : tuple of int (default (5, 4)), LM iterations per level.
+    n_samples : int (default 1500), sampled skin vertices at full resolution (scaled with the level,
+        at least ``min_samples``). (On nine 256 px test faces, 1500 samples and (5, 4) iterations
+        were as accurate as 2000 and (6, 6), at less than half the time.)
     min_samples : int (default 400).
     min_size : int (default 48).
     min_cos : float (default 0.2), skip vertices seen at grazing angles (cos(normal, view) <= min_cos).
@@ -107,8 +108,8 @@ class PhotometricSettings:
     refine_expression: bool = True
     refine_colour: bool = True
     levels: tuple = (0.5, 1.0)
-    iterations: tuple = (6, 6)
-    n_samples: int = 2000
+    iterations: tuple = (5, 4)
+    n_samples: int = 1500
     min_samples: int = 400
     min_size: int = 48
     min_cos: float = 0.2
@@ -484,7 +485,7 @@ def choose_samples(model, vertices, camera, n, *, min_cos=0.2, rng=None, candida
 
 @dataclass
 class LMOutcome:
-    """What :func:`levenberg_marquardt` returns."""
+    """What :func:`bounded_lm` returns."""
 
     x: np.ndarray
     energy: list
@@ -493,13 +494,13 @@ class LMOutcome:
     message: str
 
 
-def levenberg_marquardt(fun, x0, prior_weight, prior_mean, linear, lower, upper, *, max_iter=5,
+def bounded_lm(fun, x0, prior_weight, prior_mean, linear, lower, upper, *, max_iter=5,
                         damping=1e-3, ftol=1e-6, max_tries=8):
     """Bounded Levenberg-Marquardt for ``E = e(x) + sum p (x - m)^2 + lin . x`` (few, costly steps).
 
     ``fun(x, jacobian)`` returns ``(r, J, e)``: IRLS-weighted residuals, their Jacobian (``None``
-    when ``jacobian`` is False) and the robust data energy ``e``. The Jacobian is evaluated only at
-    accepted points. Bounds: variables at a bound whose gradient pushes outwards are held for the
+    when ``jacobian`` is False) and the robust data energy ``e``. A trial point is evaluated with
+    its Jacobian (most trials are accepted, and the Jacobian is then ready for the next step). Bounds: variables at a bound whose gradient pushes outwards are held for the
     step (active set); the step is then clipped to the box. Damping is Marquardt's ``mu diag(H)``.
 
     Returns
@@ -542,7 +543,7 @@ def levenberg_marquardt(fun, x0, prior_weight, prior_mean, linear, lower, upper,
             xn = x.copy()
             xn[free] += dxf
             xn = np.clip(xn, lo, hi)
-            _, _, en = fun(xn, False)
+            rn, Jn, en = fun(xn, True)
             n_eval += 1
             En = energy(xn, en)
             if En < E:
@@ -554,10 +555,7 @@ def levenberg_marquardt(fun, x0, prior_weight, prior_mean, linear, lower, upper,
             msg = "no further decrease"
             break
         dec = E - En
-        x = xn
-        r, J, e = fun(x, True)
-        n_eval += 1
-        E = energy(x, e)
+        x, r, J, E = xn, rn, Jn, En
         hist.append(E)
         if dec <= ftol * max(E, 1e-300):
             msg = "relative decrease below ftol"
@@ -670,7 +668,7 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
 
         lo_f = np.where(frozen, x, lo)
         hi_f = np.where(frozen, x, hi)
-        res = levenberg_marquardt(prob, x, p, m, lin, lo_f, hi_f, max_iter=n_it)
+        res = bounded_lm(prob, x, p, m, lin, lo_f, hi_f, max_iter=n_it)
         x = res.x
         prob(x, jacobian=False)
         info = dict(prob.last)
