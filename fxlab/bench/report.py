@@ -197,12 +197,8 @@ def _save_figure(fig, path):
 
 
 def _plt():
-    import matplotlib
-    if matplotlib.get_backend().lower() not in ("agg",) and not os.environ.get("DISPLAY"):
-        try:
-            matplotlib.use("Agg", force=False)
-        except Exception:  # noqa: BLE001 -- inside a notebook keep the inline backend
-            pass
+    # No backend switching here: matplotlib itself falls back to Agg without a display, and a
+    # notebook keeps its inline backend (so the figures returned here show up there).
     import matplotlib.pyplot as plt
     return plt
 
