@@ -405,7 +405,9 @@ class PhotometricProblem:
             return rr, None, E_photo + E_lmk
         # ---- Jacobian of the photometric rows (S, 3, n) ----
         n = lay.n
-        J = np.zeros((len(Vs), 3, n))
+        n_l = 136 if self.lmk is not None else 0
+        J_all = np.zeros((3 * len(Vs) + n_l, n))       # photometric rows, then landmark rows
+        J = J_all[:3 * len(Vs)].reshape(len(Vs), 3, n)
         G = np.stack([sample_bilinear(self.grad[..., :3], uv)[0],
                       sample_bilinear(self.grad[..., 3:], uv)[0]], axis=2).astype(np.float64)  # (S,3,2)
         Jsh = _sh.sh_basis_jacobian(nc)                         # (S, 9, 3)
@@ -441,9 +443,8 @@ class PhotometricProblem:
                 Jl[:, c, :, c] = alb[:, c:c + 1] * Y
             J[:, :, lay.light] = Jl.reshape(len(Vs), 3, 27)
         J *= sw[:, None, None]
-        J = J.reshape(-1, n)
         if self.lmk is not None:
-            Jl_ = np.zeros((68, 2, n))
+            Jl_ = J_all[3 * len(Vs):].reshape(68, 2, n)
             if st.refine_camera:
                 Jl_[:, :, lay.rvec] = jl["d_rvec"]
                 Jl_[:, :, lay.t] = jl["d_t"]
@@ -455,8 +456,8 @@ class PhotometricProblem:
             if not st.refine_expression:
                 Jg_l[:, :, lay.K:] = 0.0
             Jl_[:, :, lay.geo] = Jg_l
-            J = np.vstack([J, (Jl_ * cl[:, None, None]).reshape(-1, n)])
-        return rr, J, E_photo + E_lmk
+            Jl_ *= cl[:, None, None]
+        return rr, J_all, E_photo + E_lmk
 
 
 def choose_samples(model, vertices, camera, n, *, min_cos=0.2, rng=None, candidates=None):
