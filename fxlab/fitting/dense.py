@@ -184,9 +184,37 @@ def residual_image(model, fit, image, *, mask=None, erode_px=1):
     return res, mask, over, psnr, float(np.sqrt(mse))
 
 
-def fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=None, sparse_settings=None,
-              landmark_weights=None, residual=True, colour_kw=None, **overrides):
+def _blas_limit(n):
+    """A context limiting BLAS threads (``fxlab.fitting.blas`` when available; else a no-op)."""
+    import contextlib
+    try:
+        from .blas import blas_threads
+    except ImportError:
+        return contextlib.nullcontext()
+    return blas_threads(n)
+
+
+def fit_dense(model, image, landmarks, *, blas_threads=1, **kwargs):
     """Dense fit of a face photo: camera, identity, expression, albedo and SH lighting.
+
+    Parameters are those of :func:`_fit_dense` (documented there: ``landmarks`` (68, 2) px or a
+    SparseFit, ``refine``, ``colour``, ``settings``, ``sparse_settings``, ``landmark_weights``,
+    ``residual``, ``colour_kw``, photometric setting overrides) plus ``blas_threads``.
+
+    Returns
+    -------
+    DenseFit
+
+    ``blas_threads`` (default 1) limits BLAS threads during the fit: its linear systems are small,
+    and on a busy machine multi-threaded BLAS made them 10-40x slower; None leaves BLAS alone.
+    """
+    with _blas_limit(blas_threads):
+        return _fit_dense(model, image, landmarks, **kwargs)
+
+
+def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=None, sparse_settings=None,
+               landmark_weights=None, residual=True, colour_kw=None, **overrides):
+    """The dense fit (called by :func:`fit_dense`, which limits the BLAS threads).
 
     Parameters
     ----------
@@ -205,6 +233,8 @@ def fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=Non
     landmark_weights : (68,) per-point weights (detector confidences) or None.
     residual : bool, compute the residual image and PSNR (default True).
     colour_kw : dict of :func:`~fxlab.fitting.colour.solve_colour` keywords (``w_albedo`` ...).
+
+    blas_threads : int or None (default 1), see :func:`fit_dense`.
 
     Returns
     -------
