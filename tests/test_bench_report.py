@@ -16,6 +16,8 @@ TIMINGS = [{"landmarks": 0.30, "camera": 0.010, "shape_expression": 0.020, "colo
 METRICS = [{"item": f"s{i}", "yaw_deg": y, "vertex_rmse_mm": v, "landmark_nme": n}
            for i, (y, v, n) in enumerate([(-30, 2.0, 3.0), (0, 1.0, 2.0), (30, 3.0, 4.0), (10, 5.0, 1.0)])]
 METRICS.append({"item": "s9", "error": "NoFaceError: no face"})
+METRICS[0]["detected"] = False
+METRICS[1]["detected"] = True
 
 
 def test_speed_table_medians_and_speedups():
@@ -38,6 +40,7 @@ def test_accuracy_table_statistics_skip_failures():
     assert float(r[5]) == pytest.approx(np.percentile(v, 90), rel=1e-2) and float(r[6]) == 5.0
     assert "Transfer error" not in rows  # no face reports it
     assert "1 of 5 faces failed" in t["caption"]
+    assert "found no face in 1 of 2 images" in t["caption"]
 
 
 def test_markdown_and_text():

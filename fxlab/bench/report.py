@@ -145,6 +145,10 @@ def accuracy_table(metrics):
     caption = f"Accuracy over {len(metrics)} synthetic face(s) with ground truth."
     if failed:
         caption += f" {failed} of {len(metrics)} faces failed and are not in the statistics."
+    missed = sum(1 for m in metrics if m.get("detected") is False)
+    if missed:
+        tried = sum(1 for m in metrics if "detected" in m)
+        caption += f" The landmark detector found no face in {missed} of {tried} images."
     return {"columns": ["Metric", "Unit", "Faces", "Median", "Mean", "90th pct", "Max"],
             "rows": rows, "caption": caption}
 
