@@ -70,3 +70,20 @@ def test_lm_prior_and_bounds():
     ref_b = least_squares(lambda x: fun(x)[0], [1.0, 0.5, 0.0], bounds=([-np.inf] * 3, [np.inf, np.inf, 0.3]),
                           xtol=1e-14, ftol=1e-14)
     np.testing.assert_allclose(res_b.x, ref_b.x, rtol=1e-5, atol=1e-8)
+
+
+def test_blas_threads_sets_and_restores():
+    from fxlab.fitting.blas import _openblas_libs, blas_threads
+
+    fns = _openblas_libs()
+    if not fns:
+        pytest.skip("no OpenBLAS found among the loaded libraries")
+    fset, fget = fns[0]
+    before = fget()
+    fset(2)
+    try:
+        with blas_threads(1):
+            assert all(g() == 1 for _, g in fns)
+        assert fget() == 2
+    finally:
+        fset(before)

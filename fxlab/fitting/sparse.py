@@ -39,6 +39,7 @@ from ..camera.rotation import rodrigues, rodrigues_jacobian
 from ..core.errors import InvalidInputError, LandmarkFileError
 from . import contour as _contour
 from .camera_init import PNP_POINTS, pnp_camera, seed_camera
+from .blas import with_blas_threads
 from .lm import levenberg_marquardt
 from .result import SparseFit
 
@@ -84,6 +85,8 @@ class SparseSettings:
     max_iter_camera, max_iter_shape, max_iter_joint : int (default 30, 10, 30).
     contour_rounds : int (default 4), re-choice rounds of the jaw correspondences per stage.
     ftol : float (default 1e-6), relative energy decrease at which a stage stops.
+    blas_threads : int or None (default 1), BLAS threads while fitting (:mod:`fxlab.fitting.blas`;
+        more threads only slow these small solves down); None leaves the process setting.
     """
 
     landmark_sigma: float = 2.0
@@ -104,6 +107,7 @@ class SparseSettings:
     max_iter_joint: int = 30
     contour_rounds: int = 4
     ftol: float = 1e-6
+    blas_threads: int | None = 1
 
     def validate(self):
         if not (np.isfinite(self.landmark_sigma) and self.landmark_sigma > 0):
@@ -387,6 +391,7 @@ def _finish(prob, fit, cam, alpha, beta, stage, energy, n_iter, t0):
     return out
 
 
+@with_blas_threads
 def initial_fit(model, landmarks, image_size, *, init=None, weights=None, settings=None, **kw):
     """Stage 0: the starting camera (mean face, ``alpha = beta = 0``) as a :class:`SparseFit`.
 
@@ -486,6 +491,7 @@ def _focal_prior(s, cam):
     return pw, pm
 
 
+@with_blas_threads
 def fit_camera(model, fit, *, settings=None, **kw):
     """Stage 1: camera (rotation, translation, focal length) with the shape of ``fit`` held fixed.
 
@@ -530,6 +536,7 @@ def fit_camera(model, fit, *, settings=None, **kw):
     return _finish(prob, fit, cam, alpha, beta, "camera", energy, n_iter, t0)
 
 
+@with_blas_threads
 def fit_shape(model, fit, *, settings=None, **kw):
     """Stage 2: identity and expression with the camera of ``fit`` held fixed.
 
@@ -558,6 +565,7 @@ def fit_shape(model, fit, *, settings=None, **kw):
     return _finish(prob, fit, cam, alpha, beta, "shape", energy, n_iter, t0)
 
 
+@with_blas_threads
 def fit_joint(model, fit, *, settings=None, **kw):
     """Stage 3: camera, identity and expression refined together (bounded Levenberg-Marquardt).
 
@@ -603,6 +611,7 @@ def fit_joint(model, fit, *, settings=None, **kw):
     return _finish(prob, fit, cam, alpha, beta, "joint", energy, n_iter, t0)
 
 
+@with_blas_threads
 def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None, robust=None, init=None,
                   weights=None, settings=None, **kw):
     """The whole sparse fit: initial camera, camera, shape, joint refinement.
