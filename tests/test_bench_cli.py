@@ -42,3 +42,15 @@ def test_bench_end_to_end(tmp_path, capsys):
     assert len(faces) == 4 and len(pairs) == 2, res["metrics"]
     assert all(m["rotation_err_deg"] < 15 for m in faces)
     assert "Shape + expression fit" in printed and "Transfer error" in printed
+
+
+def test_speed_arguments(tmp_path):
+    from fxlab.bench import speed
+    from fxlab.core import InvalidInputError
+    with pytest.raises(InvalidInputError, match="default benchmark photos not found"):
+        speed.default_pair(tmp_path)
+    with pytest.raises(InvalidInputError, match="runs must be at least 1"):
+        speed.benchmark_speed("a.jpg", "b.jpg", runs=0)
+    if speed.PHOTOS_DIR.is_dir():
+        src, tgt = speed.default_pair()
+        assert src.is_file() and tgt.is_file() and src != tgt
