@@ -24,7 +24,7 @@ def test_notebook_00_runs():
     text = "".join(o.get("text", "") for c in code for o in c.outputs if o.output_type == "stream")
     assert "pixels changed outside the blend mask: 0" in text  # compositing leaves the background alone
     assert "Shape + expression fit" in text and "transfer RMSE over the face" in text
-    # it links to every per-stage notebook, and they exist
+    # it links to every per-stage notebook
     links = "".join(c.source for c in nb.cells if c.cell_type == "markdown")
     for name in ("01_face_model", "02_synthetic_faces", "03_landmarks", "04_sparse_fit", "05_dense_fit",
                  "06_transfer", "07_evaluation"):
