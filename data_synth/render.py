@@ -151,6 +151,7 @@ class RenderSettings:
 
     @property
     def draw_eyelashes(self):
+        """Whether the eyelash cards are drawn (see ``eyelashes``)."""
         return (self.mode == "exact") if self.eyelashes is None else bool(self.eyelashes)
 
     def validate(self):
@@ -165,6 +166,7 @@ class RenderSettings:
         return self
 
     def to_dict(self):
+        """The settings as recorded in the ground truth and the manifest (``render`` block)."""
         return {"mode": self.mode, "spp": int(self.spp), "max_depth": int(self.max_depth) if self.mode == "realistic" else 1,
                 "envmap_width": int(self.envmap_width), "integrator": "path", "rfilter": "box",
                 "sampler": sampler_type(self.spp), "eyelashes": self.draw_eyelashes,

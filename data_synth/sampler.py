@@ -86,6 +86,8 @@ class FaceParams:
                           self.render_seed)
 
     def to_dict(self, model=None):
+        """JSON-ready dict (arrays as lists via :func:`fxlab.core.io.write_json`); with ``model`` also
+        ``beta_names`` and ``beta_nonzero`` (name -> weight of the non-zero blendshapes)."""
         d = {"alpha": self.alpha, "beta": self.beta, "expression": self.expression, "gamma": self.gamma,
              "camera": self.camera.to_dict(), "lighting": self.lighting, "directional": self.directional,
              "background": self.background, "render_seed": self.render_seed}
@@ -96,6 +98,7 @@ class FaceParams:
 
     @classmethod
     def from_dict(cls, d):
+        """Inverse of :meth:`to_dict` (e.g. ``FaceParams.from_dict(gt["params"])``)."""
         return cls(np.asarray(d["alpha"], float), np.asarray(d["beta"], float), d.get("expression", ""),
                    np.asarray(d["gamma"], float), Camera.from_dict(d["camera"]),
                    np.asarray(d["lighting"], float).reshape(9, 3), d.get("directional"),

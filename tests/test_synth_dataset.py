@@ -255,3 +255,17 @@ def test_cli_generates(tmp_path):
     ds = load_dataset(tmp_path / "ds")
     assert len(ds) == 2 and ds.mode == "exact" and ds[0].image.shape == (32, 32, 3)
     assert ds.manifest["seed"] == 4 and ds.manifest["render"]["spp"] == 1
+
+
+def test_rerender_from_ground_truth(datasets, model):
+    """A face re-rendered alone from its ground-truth JSON gives the stored image, byte for byte."""
+    from fxlab.core.images import to_uint8
+    from data_synth.render import FaceRenderer, RenderSettings
+    from data_synth.sampler import FaceParams
+    a, _ = datasets
+    s = load_dataset(a)["face_0002"]
+    p = FaceParams.from_dict(s.gt["params"])
+    r = FaceRenderer(model, RenderSettings(mode=s.mode, spp=s.gt["render"]["spp"]))
+    out = r.render(p)
+    assert np.array_equal(to_uint8(out.image), to_uint8(s.image))
+    assert np.array_equal(out.triangle_id, s.triangle_id)
