@@ -36,6 +36,7 @@ extensions = [
     "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",
     "fxlab_errors",
+    "fxlab_settings",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}

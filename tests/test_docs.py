@@ -47,7 +47,12 @@ def test_html_build_has_no_warnings(tmp_path):
     # the troubleshooting page lists the messages read from the source
     trouble = re.sub(r"<[^>]+>", "", (html / "troubleshooting.html").read_text())
     assert "unknown scheduler" in trouble and "InvalidInputError" in trouble and "ModelFileError" in trouble
-    assert "E_\\text{photo}" in (html / "method.html").read_text()  # the maths reached MathJax
+    method = (html / "method.html").read_text()
+    assert "E_\\text{photo}" in method  # the maths reached MathJax
+    # the weight tables are read from the settings dataclasses
+    from fxlab.fitting.photometric import PhotometricSettings
+    text = re.sub(r"<[^>]+>", "", method)
+    assert f"w_photo{PhotometricSettings().w_photo!r}" in re.sub(r"\s+", "", text)
 
 
 def test_docstring_examples_pass(tmp_path):
