@@ -36,7 +36,10 @@ def test_reconstruct_outputs(photo, capsys):
                 "energy_history"):
         assert key in d_json
     fig = read_image(out / "figure.png")
-    assert fig.shape == (160, 4 * 160, 3)
+    from fxlab.cli.reconstruct import face_box
+    y0, y1, x0, x1 = face_box(fit.landmarks, (160, 160))
+    assert fig.shape == (y1 - y0, 4 * (x1 - x0), 3)
+    assert read_image(out / "blend.png").shape == (160, 160, 3)
     from fxlab.model.export import read_obj, read_ply
     obj = read_obj(out / "face.obj")
     assert obj.uv is not None and obj.texture is not None and obj.texture.exists()

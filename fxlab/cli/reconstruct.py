@@ -10,7 +10,7 @@ timings), face.obj (+ face.mtl, face_texture.png: the photo as texture, UVs = th
 projections), face.ply (vertex colours: the photo where the vertex is seen, the fitted
 albedo x shading elsewhere), and the overlays of the seed's figure 2: landmarks.png,
 blend.png (the rendered face over the photo), geometry.png (shaded grey), colour.png (albedo
-alone), figure.png (the four side by side) and residual.png (rendered - photo on the skin, x4 + 0.5).
+alone), figure.png (the four side by side, cropped around the face) and residual.png (rendered - photo on the skin, x4 + 0.5).
 """
 from __future__ import annotations
 
@@ -54,13 +54,26 @@ def draw_landmarks(image, given, fitted=None, radius=2):
     import cv2
 
     img = (np.clip(image, 0, 1) * 255).astype(np.uint8).copy()
-    r = max(1, int(round(radius * max(image.shape[:2]) / 512)))
+    g = np.asarray(given, np.float64)
+    r = max(1, int(round(radius * float(np.max(g.max(0) - g.min(0))) / 200.0)))  # ~2 px on a 200 px face
     for pts, col in ((given, (40, 220, 40)), (fitted, (230, 40, 40))):
         if pts is None:
             continue
         for x, y in np.asarray(pts):
             cv2.circle(img, (int(round(x)), int(round(y))), r, col, -1, lineType=cv2.LINE_AA)
     return img.astype(np.float32) / 255.0
+
+
+def face_box(landmarks, shape, margin=0.6):
+    """Rows/cols ``(y0, y1, x0, x1)`` of a square crop around the landmarks, grown by ``margin``
+    of their extent on each side and clipped to the image of ``shape`` (H, W)."""
+    pts = np.asarray(landmarks, np.float64)
+    c = 0.5 * (pts.min(0) + pts.max(0))
+    half = 0.5 * float(np.max(pts.max(0) - pts.min(0))) * (1.0 + 2.0 * margin)
+    H, W = shape
+    x0, x1 = int(max(0, np.floor(c[0] - half))), int(min(W, np.ceil(c[0] + half) + 1))
+    y0, y1 = int(max(0, np.floor(c[1] - half))), int(min(H, np.ceil(c[1] + half) + 1))
+    return y0, y1, x0, x1
 
 
 def render_views(model, fit, image):
@@ -154,8 +167,9 @@ def run(args):
     views = render_views(model, fit, image)
     for name, img in views.items():
         write_image(out / f"{name}.png", img)
-    write_image(out / "figure.png", np.concatenate([views[k] for k in ("landmarks", "blend", "geometry", "colour")],
-                                                   axis=1))
+    y0, y1, x0, x1 = face_box(fit.landmarks, image.shape[:2])
+    write_image(out / "figure.png", np.concatenate([views[k][y0:y1, x0:x1] for k in
+                                                    ("landmarks", "blend", "geometry", "colour")], axis=1))
     write_image(out / "residual.png", np.clip(0.5 + 4.0 * residual, 0, 1))
     obj, ply = write_meshes(out, model, fit, image)
     fit.timings_ms["command_total"] = 1e3 * (time.perf_counter() - t0)

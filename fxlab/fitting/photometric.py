@@ -69,6 +69,12 @@ class PhotometricSettings:
         residual level (median per-vertex distance / 1.538) when that is larger: on real photos
         (hair, make-up, specular skin, a model that cannot fit exactly) the photometric term then
         weighs what it can really explain, instead of overriding the priors and the landmarks.
+    adaptive_weight : bool (default True)
+        With ``adaptive_sigma``, also scale ``w_photo`` by ``(sigma_photo / sigma_hat)^2`` when the
+        residual level ``sigma_hat`` exceeds ``sigma_photo``: residuals the model cannot explain
+        are spatially correlated (hair, shadows, make-up), so they are worth fewer independent
+        measurements. On real photos without it the identity drifted to |alpha| ~ 20-25 (the
+        prior expects about 10) and away from the landmarks.
     w_landmarks : float (default 1.0) and landmark_sigma : float px (default 2.0, as the sparse fit).
     lambda_identity, lambda_expression, expression_l1 : float (default 1, 1, 0.5, as the sparse fit).
     lambda_albedo : float (default 1.0), weight of ``|gamma|^2`` (the albedo model's N(0, 1) prior).
@@ -94,6 +100,7 @@ class PhotometricSettings:
     sigma_photo: float = 0.02
     huber: float = 2.0
     adaptive_sigma: bool = True
+    adaptive_weight: bool = True
     w_landmarks: float = 1.0
     landmark_sigma: float = 2.0
     lambda_identity: float = 1.0
@@ -338,6 +345,7 @@ class PhotometricProblem:
                         np.concatenate([Ei[:, :, :layout.K], Ee[:, :, :layout.M]], axis=2),
                         np.sqrt(np.asarray(landmark_weights, np.float64)))
         self.sigma = float(settings.sigma_photo)
+        self.w_photo = float(settings.w_photo)
         self.last = {}
 
     def robust_sigma(self, x):
@@ -382,7 +390,7 @@ class PhotometricProblem:
         e = np.linalg.norm(r, axis=1)
         w = np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-30))
         rho = np.where(e <= delta, e * e, 2.0 * delta * e - delta * delta)
-        c_photo = st.w_photo / (n_ok * sigma ** 2)
+        c_photo = self.w_photo / (n_ok * sigma ** 2)
         sw = np.sqrt(c_photo * w) * ok
         r_photo = (r * sw[:, None]).reshape(-1)
         E_photo = c_photo * float(rho[ok].sum())
@@ -399,7 +407,8 @@ class PhotometricProblem:
         self.last = {"E_photo": E_photo, "E_landmarks": E_lmk, "n_samples": n_ok,
                      "rms_photo": float(np.sqrt(np.mean(r[ok] ** 2))) if ok.any() else float("nan"),
                      "outlier_fraction": float(np.mean(e[ok] > delta)) if ok.any() else 0.0,
-                     "median_residual": float(np.median(e[ok])) if ok.any() else 0.0, "sigma": sigma}
+                     "median_residual": float(np.median(e[ok])) if ok.any() else 0.0, "sigma": sigma,
+                     "w_photo": self.w_photo}
         rr = np.concatenate([r_photo, r_l])
         if not jacobian:
             return rr, None, E_photo + E_lmk
@@ -664,7 +673,10 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
         prob = PhotometricProblem(model, lay, camera, im_l, s, ids, landmarks, landmark_ids,
                                   landmark_weights, st)
         if st.adaptive_sigma:
-            prob.sigma = max(st.sigma_photo, prob.robust_sigma(x))
+            sig = prob.robust_sigma(x)
+            prob.sigma = max(st.sigma_photo, sig)
+            if st.adaptive_weight and sig > st.sigma_photo:
+                prob.w_photo = st.w_photo * (st.sigma_photo / sig) ** 2
         t1 = time.perf_counter()
 
         lo_f = np.where(frozen, x, lo)
