@@ -23,11 +23,12 @@ from fxlab.fitting.sparse import fit_landmarks
 
 
 def _errors(model, ph, alpha, beta):
-    ids = model.vertex_regions["narrow_face"]
+    """(geometry, similarity-aligned geometry, expression displacement) RMS errors, face region, mm."""
+    from fxlab.metrics import expression_displacement_error, geometry_error
     V = model.geometry(alpha, beta)
-    g = np.sqrt(np.mean(np.sum((V[ids] - ph.vertices[ids]) ** 2, axis=1)))
-    d = model.expression_displacement(beta) - model.expression_displacement(ph.face.beta)
-    return g, np.sqrt(np.mean(np.sum(d[ids] ** 2, axis=1)))
+    return (geometry_error(model, V, ph.vertices, region="face")["rmse"],
+            geometry_error(model, V, ph.vertices, region="face", align="similarity")["rmse"],
+            expression_displacement_error(model, beta, ph.face.beta, region="face")["rmse"])
 
 
 @pytest.mark.slow
@@ -64,22 +65,23 @@ def test_bench_dense_stages():
         rows["residual image"].append(dense.timings_ms["residual"])
         fixed = fit_dense(model, ph.image, sp, normals="fixed", residual=False)
         rows["refine (fixed normals)"].append(fixed.timings_ms["refine"])
-        gs, es = _errors(model, ph, sp.alpha, sp.beta)
-        gd, ed = _errors(model, ph, dense.alpha, dense.beta)
-        gf, ef = _errors(model, ph, fixed.alpha, fixed.beta)
+        es_, ed_, ef_ = (_errors(model, ph, f.alpha, f.beta) for f in (sp, dense, fixed))
         seed_psnr = fit_dense(model, ph.image, sp, colour="seed").psnr_db
-        acc.append((seed, gs, gd, gf, es, ed, ef, seed_psnr, dense.psnr_db))
+        acc.append((seed, es_[0], ed_[0], ef_[0], es_[1], ed_[1], ef_[1], es_[2], ed_[2], ef_[2], seed_psnr,
+                    dense.psnr_db))
     print(f"\n\ndense fit stages at {size}x{size}, medians over {len(seeds)} photos "
           f"(OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}, {os.cpu_count()} CPUs)")
     print(f"{'stage':28s} {'median ms':>10s} {'min':>8s} {'max':>8s}")
     for k, v in rows.items():
         print(f"{k:28s} {np.median(v):10.1f} {np.min(v):8.1f} {np.max(v):8.1f}")
     print("targets: colour + lighting < 50 ms; refinement a few hundred ms; seed: 132 000 ms for colour")
-    print(f"\naccuracy (1 px landmark noise at 256 px, scaled), RMS over the narrow face, mm")
-    print(f"{'seed':>4s} {'geo sparse':>10s} {'dense':>7s} {'fixedN':>7s} {'exp sparse':>10s} {'dense':>7s} "
-          f"{'fixedN':>7s} {'PSNR seed':>9s} {'dense':>6s}")
+    print(f"\naccuracy (landmark noise 1 px per 256 px), RMS over the face region (fxlab.metrics), mm; "
+          f"sparse / dense / dense with fixed normals; PSNR of the seed variant and of the dense fit")
+    print(f"{'seed':>4s} {'geometry':>20s} {'aligned geometry':>20s} {'expression':>20s} {'PSNR seed':>9s} {'dense':>6s}")
     for r in acc:
-        print(f"{r[0]:4d} {r[1]:10.2f} {r[2]:7.2f} {r[3]:7.2f} {r[4]:10.2f} {r[5]:7.2f} {r[6]:7.2f} {r[7]:9.1f} {r[8]:6.1f}")
+        print(f"{r[0]:4d} " + " ".join(f"{r[i]:6.2f}/{r[i + 1]:5.2f}/{r[i + 2]:5.2f}" for i in (1, 4, 7))
+              + f" {r[10]:9.1f} {r[11]:6.1f}")
     a = np.array(acc)
-    print(f"mean ratio dense/sparse: geometry {np.mean(a[:, 2] / a[:, 1]):.2f}, expression {np.mean(a[:, 5] / a[:, 4]):.2f}")
+    print(f"mean ratio dense/sparse: geometry {np.mean(a[:, 2] / a[:, 1]):.2f}, aligned {np.mean(a[:, 5] / a[:, 4]):.2f}, "
+          f"expression {np.mean(a[:, 8] / a[:, 7]):.2f}")
     assert np.all(np.isfinite(a))
