@@ -58,3 +58,17 @@ def test_dask_unreachable_address():
     with pytest.raises(InvalidInputError, match="Dask scheduler"):
         map_samples(_example_square, [1], {}, address="tcp://127.0.0.1:1", progress=False,
                     connect_timeout="1s")
+
+
+def _thread_env(x, settings):
+    return {"x": x, "omp": os.environ.get("OMP_NUM_THREADS"), "blas": os.environ.get("OPENBLAS_NUM_THREADS")}
+
+
+def test_workers_run_single_threaded_blas_and_parent_env_is_restored(monkeypatch):
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "7")
+    out = map_samples(_thread_env, [1, 2], None, jobs=2, progress=False)
+    assert [(o["omp"], o["blas"]) for o in out] == [("1", "1"), ("1", "1")]
+    assert "OMP_NUM_THREADS" not in os.environ and os.environ["OPENBLAS_NUM_THREADS"] == "7"
+    out = map_samples(_thread_env, [1, 2], None, jobs=2, progress=False, threads_per_worker=None)
+    assert [o["blas"] for o in out] == ["7", "7"]

@@ -22,7 +22,8 @@ Start a Dask scheduler and workers on machines that have fxlab installed and see
 folder (shared file system), then point the benchmark at the scheduler::
 
     dask scheduler                           # on the head node, prints tcp://HOST:8786
-    dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1    # on every compute node
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 \\
+        dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1  # on every compute node
     fxlab bench --synthetic /shared/synth --scheduler dask --dask-address tcp://HOST:8786
 
 or from Python::
@@ -38,6 +39,8 @@ evaluation raises does not stop the run when ``catch_errors`` is true: its resul
 """
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
 import os
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -46,6 +49,32 @@ from ..core.errors import InvalidInputError
 
 #: Names accepted by :func:`map_samples`'s ``scheduler``.
 SCHEDULERS = ("serial", "process", "dask")
+#: Environment variables that fix the thread count of the numerical libraries in worker processes.
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def worker_threads(n):
+    """Set :data:`THREAD_VARS` to ``n`` for processes started inside the block (``None``: unchanged).
+
+    One worker per core, each with one BLAS/OpenMP thread: the fits solve many small systems, where
+    several workers each spinning several BLAS threads on the same cores only slow each other down.
+    Worker processes are started with the ``spawn`` method, so they read these variables when their
+    NumPy loads (a forked child would inherit the parent's thread pools instead).
+    """
+    if n is None:
+        yield
+        return
+    old = {k: os.environ.get(k) for k in THREAD_VARS}
+    os.environ.update({k: str(int(n)) for k in THREAD_VARS})
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def default_jobs():
@@ -85,7 +114,7 @@ def _progress(total, desc, enabled):
 
 def map_samples(fn, items, settings=None, *, scheduler="process", jobs=None, client=None,
                 address=None, progress=True, desc="evaluating", catch_errors=True,
-                connect_timeout="10s"):
+                connect_timeout="10s", threads_per_worker=1):
     """Evaluate ``fn(item, settings)`` for every item, in parallel, results in input order.
 
     Parameters
@@ -115,6 +144,10 @@ def map_samples(fn, items, settings=None, *, scheduler="process", jobs=None, cli
         stopping the run.
     connect_timeout : str
         How long to wait for the Dask scheduler at ``address`` (Dask time string).
+    threads_per_worker : int or None
+        BLAS / OpenMP threads of each worker process that this call starts (process pool, local
+        Dask cluster), see :func:`worker_threads`; ``None`` leaves the environment alone. Workers of
+        an existing cluster keep their own setting (start them with ``OMP_NUM_THREADS=1``).
 
     Returns
     -------
@@ -146,9 +179,10 @@ def map_samples(fn, items, settings=None, *, scheduler="process", jobs=None, cli
         scheduler = "serial"
     if scheduler == "serial":
         return _run_serial(call, fn, items, settings, progress, desc)
-    if scheduler == "process":
-        return _run_processes(call, fn, items, settings, jobs or default_jobs(), progress, desc)
-    return _run_dask(call, fn, items, settings, client, address, jobs, progress, desc, connect_timeout)
+    with worker_threads(threads_per_worker):
+        if scheduler == "process":
+            return _run_processes(call, fn, items, settings, jobs or default_jobs(), progress, desc)
+        return _run_dask(call, fn, items, settings, client, address, jobs, progress, desc, connect_timeout)
 
 
 def _call(fn, item, settings):
@@ -170,7 +204,8 @@ def _run_serial(call, fn, items, settings, progress, desc):
 def _run_processes(call, fn, items, settings, jobs, progress, desc):
     out = [None] * len(items)
     bar = _progress(len(items), desc, progress)
-    with ProcessPoolExecutor(max_workers=min(jobs, len(items))) as ex:
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=ctx) as ex:
         futs = {ex.submit(call, fn, it, settings): i for i, it in enumerate(items)}
         try:
             for f in as_completed(futs):
