@@ -14,6 +14,7 @@ same path (see the docs' benchmark page).
 """
 from __future__ import annotations
 
+import argparse
 import os
 import tempfile
 from pathlib import Path
@@ -22,6 +23,8 @@ from ..core.errors import InvalidInputError
 
 
 def add_arguments(p):
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = __doc__.split("\n", 2)[2].strip()
     g = p.add_argument_group("speed (Table 1, on a real photo pair)")
     g.add_argument("--source", metavar="PHOTO", help="photo whose expression is transferred "
                    "(default ../shared/photos/deca_exp_6.jpg)")
