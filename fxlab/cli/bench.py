@@ -119,7 +119,9 @@ def run(args):
             else:
                 tmp = tempfile.TemporaryDirectory(prefix="fxlab-bench-")
                 root = tmp.name
-            if not (Path(root) / "manifest.json").is_file():
+            if (Path(root) / "manifest.json").is_file():
+                print(f"using the synthetic set already in {root} (delete it to generate a new one)")
+            else:
                 make_synthetic(root, args.n_synthetic, args.size, args.seed, model=args.model, progress=progress)
         try:
             settings = {"model": args.model, "refine": bool(args.refine), "landmarks": args.landmarks}
