@@ -74,6 +74,7 @@ def test_face_metrics_vanish_for_the_true_parameters(synth, truth_fit):
     assert m["vertex_rmse_mm"] == pytest.approx(0.0, abs=1e-3)
     assert m["expression_mae"] == pytest.approx(0.0, abs=1e-9)
     assert m["rotation_err_deg"] == pytest.approx(0.0, abs=1e-4)
+    assert m["identity_rmse"] == pytest.approx(0.0, abs=1e-12) and m["fov_err_deg"] == pytest.approx(0.0, abs=1e-9)
     assert m["albedo_rmse"] == pytest.approx(0.0, abs=1e-6)
     # the true camera reprojects the model's landmark vertices onto the data set's fixed landmarks
     assert m["fit_landmark_px"] < 0.05

@@ -13,7 +13,8 @@ Metrics (keys of :data:`fxlab.bench.report.METRICS`; lower is better):
 face samples
     ``landmark_nme`` (% of the outer-eye-corner distance, dlib detector vs the true 68 points),
     ``fit_landmark_px`` (sparse fit's reprojection RMSE), ``vertex_rmse_mm`` (face region, after a
-    rigid alignment), ``expression_mae`` (blendshape weights), ``rotation_err_deg``,
+    rigid alignment), ``expression_mae`` (blendshape weights), ``identity_rmse`` (identity
+    coefficients, prior standard deviations), ``rotation_err_deg``, ``fov_err_deg``,
     ``photometric_rmse`` (render of the fit vs the photo over the skin, sRGB),
     ``albedo_rmse`` (linear RGB over the face vertices);
 pair samples
@@ -154,9 +155,11 @@ def _evaluate_face(sample, model, s, out):
     V_fit = model.geometry(params.alpha, params.beta)
     V_true = sample.geometry(model)
     out["vertex_rmse_mm"] = geometry_error(model, V_fit, V_true, region="face", align="rigid")["rmse"]
-    if len(params.beta) == len(sample.beta):
-        out["expression_mae"] = coefficient_errors(params.alpha, sample.alpha_id, params.beta, sample.beta)["beta_mae"]
+    if len(params.beta) == len(sample.beta) and len(params.alpha) == len(sample.alpha_id):
+        ce = coefficient_errors(params.alpha, sample.alpha_id, params.beta, sample.beta)
+        out["expression_mae"], out["identity_rmse"] = ce["beta_mae"], ce["alpha_rmse"]
     out["rotation_err_deg"] = pose_error_deg(params.camera.R, sample.camera.R)
+    out["fov_err_deg"] = abs(float(params.camera.fov_deg) - float(sample.camera.fov_deg))
     if params.gamma is not None and model.albedo_mean is not None and len(params.gamma) == len(sample.gamma):
         ids = model.region_vertices("face") if "face" in model.vertex_regions else np.arange(model.n_vertices)
         a, b = model.albedo(params.gamma)[ids], model.albedo(sample.gamma)[ids]

@@ -45,7 +45,10 @@ METRICS = {
                        "fitted vs true geometry after removing the pose, RMSE over face vertices"),
     "expression_mae": ("Expression recovery", "weight",
                        "fitted vs true blendshape weights, mean absolute error"),
+    "identity_rmse": ("Identity coefficients", "prior std",
+                      "fitted vs true identity coefficients alpha, RMS (units of the N(0, 1) prior)"),
     "rotation_err_deg": ("Head rotation error", "deg", "angle between fitted and true head rotation"),
+    "fov_err_deg": ("Field-of-view error", "deg", "fitted vs true horizontal field of view, absolute"),
     "albedo_rmse": ("Albedo recovery", "linear RGB", "fitted vs true albedo, RMSE over face vertices"),
     "transfer_rmse": ("Transfer error", "sRGB [0,1]",
                       "transferred image vs the true render of the target with the source's "
