@@ -233,12 +233,15 @@ def test_generic_albedo(ict):
         raw = ict.albedo_mean + (ict.albedo_basis @ rng.standard_normal(L).astype(np.float32)).reshape(-1, 3)
         frac.append(np.mean((raw[skin] >= 0) & (raw[skin] <= 1)))
     assert np.mean(frac) > 0.97 and np.min(frac) > 0.8
-    # the first mode per channel is constant over the skin (overall skin tone), zero elsewhere
+    # the first mode per colour direction is constant over the skin (overall skin tone), zero
+    # elsewhere, and changes the colour along that direction only
+    from fxlab.model.albedo import skin_colour_axes
+    U, _ = skin_colour_axes()
     B = ict.albedo_basis.reshape(ict.n_vertices, 3, L)
-    for c in range(3):
-        m0 = B[skin, c, c]
-        assert np.ptp(m0) < 1e-4 * np.abs(m0).max() and m0.min() > 0
-        assert np.abs(B[:, (c + 1) % 3, c]).max() == 0           # channels independent
+    for j in range(3):
+        m0 = B[skin, :, j] @ U[j]
+        assert np.ptp(m0) < 1e-4 * np.abs(m0).max() and abs(m0.min()) > 0
+        np.testing.assert_allclose(B[skin, :, j], m0[:, None] * U[j][None], atol=1e-6)
     non_skin = np.setdiff1d(np.arange(ict.n_vertices), skin)
     assert np.abs(B[non_skin]).max() == 0
     # smooth modes: Laplacian energy v^T L v / v^T v increases with the mode index
@@ -246,7 +249,7 @@ def test_generic_albedo(ict):
     idx[skin] = np.arange(len(skin))
     t = idx[ict.triangles]
     Lap = mesh_laplacian(len(skin), t[np.all(t >= 0, axis=1)])
-    modes = B[skin, 0, 0::3].astype(np.float64)
+    modes = (B[skin, :, 0::3].astype(np.float64) * U[0][None, :, None]).sum(1)
     energy = np.array([m @ (Lap @ m) / (m @ m) for m in modes.T])
     assert energy[0] < 1e-6
     assert np.all(np.diff(energy) > -1e-6 * energy.max())
@@ -418,11 +421,12 @@ def test_generic_albedo_skin_colours(ict):
     from fxlab.model import with_generic_albedo
     from fxlab.model.albedo import skin_colour_axes
     ms = with_generic_albedo(ict, colour="skin")
+    mc = with_generic_albedo(ict, colour="channels")
     U, scale = skin_colour_axes()
     np.testing.assert_allclose(U @ U.T, np.eye(3), atol=1e-12)
     skin = ict.region_vertices("face", "head_and_neck")
     B = ms.albedo_basis.reshape(ict.n_vertices, 3, -1)
-    Bc = ict.albedo_basis.reshape(ict.n_vertices, 3, -1)
+    Bc = mc.albedo_basis.reshape(ict.n_vertices, 3, -1)
     # mode k, direction j = (channel-separable mode k, channel 0) magnitude along U[j] * scale[j]
     for k in (0, 3, 17):
         for j in range(3):
@@ -434,7 +438,7 @@ def test_generic_albedo_skin_colours(ict):
     ok, ok_channels = [], []
     for _ in range(10):
         g = rng.standard_normal(ms.n_albedo).astype(np.float32)
-        for m, out in ((ms, ok), (ict, ok_channels)):
+        for m, out in ((ms, ok), (mc, ok_channels)):
             s = (m.albedo_mean + (m.albedo_basis @ g).reshape(-1, 3))[skin]
             out.append(np.mean((s[:, 0] > s[:, 1]) & (s[:, 1] > s[:, 2])))
     assert np.mean(ok) > 0.9 and np.mean(ok) > np.mean(ok_channels) + 0.1, (np.mean(ok), np.mean(ok_channels))

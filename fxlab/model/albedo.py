@@ -87,7 +87,7 @@ def skin_colour_axes():
 
 
 def generic_albedo(model, *, n_modes=30, sigma_tone=0.10, sigma_detail=0.05, decay=6.0,
-                   skin_regions=("face", "head_and_neck"), cache=True, colour="channels"):
+                   skin_regions=("face", "head_and_neck"), cache=True, colour="skin"):
     """Build a generic albedo model ``(albedo_mean (N, 3), albedo_basis (3N, 3 n_modes))`` for ``model``.
 
     Parameters
@@ -103,12 +103,12 @@ def generic_albedo(model, *, n_modes=30, sigma_tone=0.10, sigma_detail=0.05, dec
         all vertices when none is).
     cache : bool
         Keep the eigenvectors in ``$FXLAB_CACHE`` (default ``~/.cache/fxlab``) keyed by the mesh.
-    colour : ``"channels"`` (default) or ``"skin"``
+    colour : ``"skin"`` (default) or ``"channels"``
+        ``"skin"``: column ``3 k + j`` changes the colour along direction ``j`` of
+        :func:`skin_colour_axes` (lightness, redness, remainder), so that samples look like skin.
         ``"channels"``: column ``3 k + c`` changes channel ``c`` only (independent R, G, B; the
-        colour fit solves the three channels separately, which is fast). Samples from this prior
-        can have implausible hues (greenish or magenta skin). ``"skin"``: column ``3 k + j``
-        changes the colour along direction ``j`` of :func:`skin_colour_axes` (lightness, redness,
-        remainder), so that samples look like skin; the basis is then not channel-separable.
+        colour fit can then solve the three channels separately, which is faster), but samples
+        from that prior have implausible hues (green or magenta patches).
 
     Returns
     -------
