@@ -61,9 +61,22 @@ def _settings(settings):
 
 
 @functools.lru_cache(maxsize=8)
-def _dataset(root):
+def _dataset_cached(root, stamp):
     from ..data import load_dataset
     return load_dataset(root)
+
+
+def _dataset(root):
+    """The dataset at ``root``, opened once per process (again if its manifest changes)."""
+    try:
+        st = (Path(root) / "manifest.json").stat()
+        stamp = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        stamp = None  # load_dataset raises the DatasetError that explains it
+    return _dataset_cached(str(root), stamp)
+
+
+_dataset.cache_clear = _dataset_cached.cache_clear
 
 
 def _model(path):
