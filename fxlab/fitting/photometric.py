@@ -73,7 +73,7 @@ class PhotometricSettings:
         With ``adaptive_sigma``, also scale ``w_photo`` by ``(sigma_photo / sigma_hat)^2`` when the
         residual level ``sigma_hat`` exceeds ``sigma_photo``: residuals the model cannot explain
         are spatially correlated (hair, shadows, make-up), so they are worth fewer independent
-        measurements. On real photos without it the identity drifted to |alpha| ~ 20-25 (the
+        measurements. On real photos without it the identity drifted to ``|alpha|`` ~ 20-25 (the
         prior expects about 10) and away from the landmarks.
     w_landmarks : float (default 1.0) and landmark_sigma : float px (default 2.0, as the sparse fit).
     lambda_identity, lambda_expression, expression_l1 : float (default 1, 1, 0.5, as the sparse fit).
