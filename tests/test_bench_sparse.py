@@ -4,7 +4,8 @@ Median milliseconds per fit and per stage over many random synthetic faces (1 px
 512 x 512), and the seed's initial camera against the PnP one: iterations, failures (pose error
 above 5 degrees or landmark RMSE above 3 px) and time. Runs once in this process and once in a
 child process with single-threaded BLAS (OpenBLAS threads hurt these small matrices on a busy
-2-core machine). Target: under 10 ms per face. A second set of hard poses (yaw up to 70 degrees,
+2-core machine). Target: under 10 ms per face. Besides wall-clock stage times it prints the
+median CPU time per fit (``time.process_time``), which a busy machine inflates less. A second set of hard poses (yaw up to 70 degrees,
 large roll and off-centre faces) compares the initialisations where the seed's guess is far off.
 """
 import json
@@ -35,10 +36,12 @@ def run_benchmark(n_faces=N_FACES, jaws=("fixed", "contour"), inits=("pnp", "see
         for init in inits:
             stages = {k: [] for k in ("init", "camera", "shape", "joint", "total")}
             iters = {k: [] for k in ("camera", "shape", "joint")}
-            fails, pose = 0, []
+            fails, pose, cpu = 0, [], []
             t0 = time.perf_counter()
             for f in faces:
+                c0 = time.process_time()
                 fit = fit_landmarks(model, f.noisy, (512, 512), jaw=jaw, init=init)
+                cpu.append(1e3 * (time.process_time() - c0))
                 for k in stages:
                     stages[k].append(fit.timings_ms[k])
                 for k in iters:
@@ -50,19 +53,19 @@ def run_benchmark(n_faces=N_FACES, jaws=("fixed", "contour"), inits=("pnp", "see
             out[f"{jaw}/{init}"] = {"median_ms": {k: float(np.median(v)) for k, v in stages.items()},
                                    "median_iterations": {k: float(np.median(v)) for k, v in iters.items()},
                                    "failures": fails, "n": n_faces, "median_pose_deg": float(np.median(pose)),
-                                   "wall_ms_per_face": wall}
+                                   "wall_ms_per_face": wall, "median_cpu_ms": float(np.median(cpu))}
     return out
 
 
 def _print(title, res):
     print(f"\n{title}")
     print(f"  {'jaw/init':14s} {'init':>6s} {'camera':>7s} {'shape':>6s} {'joint':>6s} {'total':>6s} ms | "
-          f"iterations cam/shape/joint | failures | median pose deg")
+          f"iterations cam/shape/joint | failures | median pose deg | CPU ms")
     for k, r in res.items():
         m, it = r["median_ms"], r["median_iterations"]
         print(f"  {k:14s} {m['init']:6.2f} {m['camera']:7.2f} {m['shape']:6.2f} {m['joint']:6.2f} {m['total']:6.2f}    | "
               f"{it['camera']:4.0f} {it['shape']:4.0f} {it['joint']:4.0f}            | {r['failures']:3d}/{r['n']}   | "
-              f"{r['median_pose_deg']:.2f}")
+              f"{r['median_pose_deg']:.2f}            | {r['median_cpu_ms']:.1f}")
 
 
 def run_all():
