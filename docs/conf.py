@@ -37,6 +37,7 @@ extensions = [
     "sphinx.ext.viewcode",
     "fxlab_errors",
     "fxlab_settings",
+    "fxlab_docstrings",
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}

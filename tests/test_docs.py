@@ -85,3 +85,23 @@ def test_page_examples_run(page, tmp_path, monkeypatch):
             exec(compile(code, f"{page.name}[block {i}]", "exec"), ns)
         except Exception as e:  # noqa: BLE001 -- report which example broke
             pytest.fail(f"{page.name}, python block {i} failed: {type(e).__name__}: {e}\n{code}")
+
+
+def test_plain_text_norms_in_docstrings_are_not_substitutions():
+    import io
+    from docutils.core import publish_doctree
+    sys.path.insert(0, str(DOCS / "_ext"))
+    try:
+        from fxlab_docstrings import escape_bars
+    finally:
+        sys.path.pop(0)
+    for line, want in [("weight of |gamma|^2, and ``|kept|``", "weight of ``|gamma|^2``, and ``|kept|``"),
+                       ("threshold / |r| (the |L - L_0|).", "threshold / ``|r|`` (the ``|L - L_0|``)."),
+                       ("| a | b |", "| a | b |"), ("int | None", "int | None")]:
+        assert escape_bars(line) == want
+        err = io.StringIO()
+        publish_doctree(escape_bars(line), settings_overrides={"warning_stream": err, "report_level": 2})
+        assert err.getvalue() == "", (line, err.getvalue())
+    err = io.StringIO()
+    publish_doctree("weight of |gamma|^2", settings_overrides={"warning_stream": err, "report_level": 2})
+    assert "substitution" in err.getvalue()  # what the hook prevents
