@@ -36,7 +36,8 @@ def test_html_build_has_no_warnings(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "WARNING" not in r.stderr and "ERROR" not in r.stderr, r.stderr
     html = tmp_path / "html"
-    for page in ("index", "method", "conventions", "formats", "models", "benchmark", "troubleshooting", "api"):
+    for page in ("index", "quickstart", "notebooks", "method", "conventions", "formats", "models", "benchmark",
+                 "troubleshooting", "api"):
         assert (html / f"{page}.html").is_file(), page
     gen = {p.stem for p in (html / "generated").glob("*.html")}
     for mod in ("fxlab.core.io", "fxlab.model.morphable", "fxlab.camera.pinhole", "fxlab.landmarks.result",
