@@ -32,7 +32,7 @@ def test_bench_end_to_end(tmp_path, capsys):
         print("\n" + printed)
     assert rc == 0
     for name in ("report.md", "speed.csv", "accuracy.csv", "results.json", "speed_per_stage.png",
-                 "error_histograms.png", "error_vs_yaw.png", "transfer_result.png"):
+                 "error_histograms.png", "error_vs_yaw.png", "transfer_result.png", "transfer_figure.png"):
         assert (out / name).is_file(), name
     res = json.loads((out / "results.json").read_text())
     assert len(res["timings"]) == 3 and res["cores"] >= 1

@@ -99,3 +99,9 @@ def test_save_figure_leaves_nothing_on_error(tmp_path):
     with pytest.raises(OSError):
         report._save_figure(fig, tmp_path / "a.png")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_transfer_figure(tmp_path):
+    a, b, c = np.zeros((40, 30, 3)), np.ones((50, 50, 3)), np.full((50, 50, 3), 0.5)
+    report.plot_transfer(a, b, c, tmp_path / "t.png")
+    assert (tmp_path / "t.png").read_bytes()[:4] == b"\x89PNG" and len(list(tmp_path.iterdir())) == 1

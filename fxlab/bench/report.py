@@ -239,6 +239,28 @@ def plot_speed(timings, path=None):
     return fig
 
 
+def plot_transfer(source, target, result, path=None, *, titles=("source S", "target T", "T with the expression of S")):
+    """Source, target and transferred photo side by side (the README's front-page figure).
+
+    Parameters
+    ----------
+    source, target, result : (H, W, 3) float sRGB images in [0, 1] (any sizes).
+    path : str or Path, optional, PNG output (atomic; the figure is closed after writing).
+    """
+    plt = _plt()
+    ims = [np.clip(np.asarray(x, np.float32), 0, 1) for x in (source, target, result)]
+    widths = [im.shape[1] / im.shape[0] for im in ims]
+    fig, axes = plt.subplots(1, 3, figsize=(3.2 * sum(widths), 3.6), gridspec_kw={"width_ratios": widths})
+    for ax, im, t in zip(axes, ims, titles):
+        ax.imshow(im)
+        ax.set_title(t, fontsize=10)
+        ax.axis("off")
+    fig.tight_layout()
+    if path is not None:
+        _save_figure(fig, path)
+    return fig
+
+
 def _present(metrics):
     return [k for k in METRICS if _metric_values(metrics, k).size]
 

@@ -108,8 +108,10 @@ def run(args):
         print(report.to_text(report.speed_table(timings)))
         print()
         if out is not None:
-            from ..core.images import write_image
+            from ..core.images import read_image, write_image
             write_image(out / "transfer_result.png", sp["result"].image)
+            report.plot_transfer(read_image(sp["source"]), read_image(sp["target"]), sp["result"].image,
+                                 out / "transfer_figure.png")
     if not args.no_accuracy:
         tmp = None
         root = args.synthetic
