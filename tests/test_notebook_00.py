@@ -20,7 +20,7 @@ def test_notebook_00_runs():
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert not [o for c in code for o in c.outputs if o.output_type == "error"]
     images = sum("image/png" in o.get("data", {}) for c in code for o in c.outputs)
-    assert images >= 9  # an image after every step (all code cells but the imports)
+    assert images >= 10  # an image after every step (all code cells but the imports)
     text = "".join(o.get("text", "") for c in code for o in c.outputs if o.output_type == "stream")
     assert "pixels changed outside the blend mask: 0" in text  # compositing leaves the background alone
     assert "Shape + expression fit" in text and "transfer RMSE over the face" in text
