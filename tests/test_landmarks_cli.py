@@ -40,7 +40,8 @@ def test_writes_json_and_drawing(tmp_path, capsys):
 @needs_photos
 def test_face_index_and_pts_output(tmp_path, capsys):
     out = tmp_path / "second.pts"
-    assert main(["landmarks", str(ANNOTATED / "einstein.jpg"), "--face-index", "1", "-o", str(out)]) == 0
+    assert main(["landmarks", str(ANNOTATED / "einstein.jpg"), "--merge-levels", "--face-index", "1",
+                 "-o", str(out)]) == 0
     text = capsys.readouterr().out
     assert "2 faces found; using face 1 (chosen with --face-index)" in text
     p = read_pts(out)

@@ -28,6 +28,8 @@ def add_arguments(p):
     p.add_argument("--box", type=float, nargs=4, metavar=("X0", "Y0", "X1", "Y1"),
                    help="use this face box (pixel edges) instead of the detector")
     p.add_argument("--upsample", type=int, default=1, help="detector upsampling 0-3 (default 1: faces from ~40 px)")
+    p.add_argument("--merge-levels", action="store_true",
+                   help="also search the lower upsampling level and merge (finds more faces, ~25%% slower)")
     p.add_argument("--max-side", type=int, default=1600,
                    help="search larger images for faces on a copy downscaled to this many pixels (default 1600)")
     p.add_argument("--jaw-weight", type=float, default=0.5, help="fit weight of the jaw contour points 0-16 (default 0.5)")
@@ -58,6 +60,7 @@ def run(args):
     model = args.onnx_model if args.backend == "onnx" else args.dlib_model
     res = detect_landmarks(args.image, backend=args.backend, face_index=args.face_index, model_path=model,
                            upsample=args.upsample, max_side=args.max_side, box=args.box,
+                           merge_levels=args.merge_levels,
                            landmarks_file=args.landmarks_file, jaw_weight=args.jaw_weight)
     name = Path(args.image).name
     if args.backend == "file":
