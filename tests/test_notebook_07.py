@@ -28,4 +28,5 @@ def test_notebook_07_runs():
     # the same pure function gives the same numbers on Dask and in the process pool
     for key in ("vertex_rmse_mm", "expression_mae", "rotation_err_deg"):
         m = re.search(rf"{key}\s+dask ([0-9.]+)\s+process pool ([0-9.]+)", text)
-        assert m and float(m.group(1)) == pytest.approx(float(m.group(2)), abs=1e-6), key
+        # (1e-4: the two run with different BLAS thread counts, so sums may round differently)
+        assert m and float(m.group(1)) == pytest.approx(float(m.group(2)), abs=1e-4), key
