@@ -268,3 +268,26 @@ def test_quality_measures():
     v = rng.normal(size=(10, 3))
     e = vertex_error(v + [3.0, 4.0, 0.0], v)
     assert abs(e["mean_mm"] - 5.0) < 1e-12 and abs(e["max_mm"] - 5.0) < 1e-12
+
+
+def test_outline_bounds_the_change(model, pair):
+    """With the target's landmarks, skin outside the moved face outline keeps the photo's pixels."""
+    from fxlab.transfer.render import SKIN, _fill_polygon, face_outline
+    t = pair.target_params
+    L = t.camera.project(model.landmark_geometry(t.alpha, t.beta))
+    same = render_transfer(model, pair.target, t, t, outline=L)
+    assert np.array_equal(same.image, pair.target)
+    new = transfer_parameters(model, t, pair.source_params)
+    r = render_transfer(model, pair.target, t, new, outline=L)
+    moved = new.camera.project(model.landmark_geometry(new.alpha, new.beta))
+    inside = _fill_polygon(face_outline(moved), *pair.target.shape[:2])
+    import cv2
+    near = cv2.dilate(inside.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+    skin_out = (r.kind == SKIN) & ~near
+    assert skin_out.sum() > 1000
+    assert np.array_equal(r.image[skin_out], pair.target[skin_out])
+    # and the transfer still does its job inside the outline (measured, seed 0: 25.8 vs 24.6 dB,
+    # and 36.7 vs 27.6 dB away from the filled mouth; without the outline 26.5 and 37.1 dB)
+    out, _ = comp.composite(pair.target, r.image, r.mask)
+    ch = changed_region(pair) & inside
+    assert psnr(out, pair.truth, ch) > psnr(pair.target, pair.truth, ch) + 0.7

@@ -208,8 +208,10 @@ def _dense_fit(model, img, sparse, pts, weights, refine, raw, timings):
 
 def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0, regions=None,
                   mode="replace", source_neutral=None, composite_method="pyramid", shading=True,
-                  mouth_fill="model", source_image=None, timings=None):
+                  mouth_fill="model", source_image=None, outline=None, timings=None):
     """Transfer and composite for given fits (the last two stages of :func:`transfer_expression`).
+
+    ``outline``: the target's (68, 2) landmarks, see :func:`fxlab.transfer.render.render_transfer`.
 
     Returns
     -------
@@ -222,7 +224,7 @@ def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0,
                                  mode=mode, source_neutral=source_neutral)
     t1 = time.perf_counter()
     rend = render_transfer(model, target_image, target_fit, params, shading=shading, mouth_fill=mouth_fill,
-                           source_image=source_image, source_fit=source_fit)
+                           source_image=source_image, source_fit=source_fit, outline=outline)
     t2 = time.perf_counter()
     out, dil = composite(target_image, rend.image, rend.mask, method=composite_method)
     t3 = time.perf_counter()
@@ -233,7 +235,8 @@ def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0,
 def transfer_expression(source_image, target_image, *, model=None, landmarks_source=None,
                         landmarks_target=None, intensity=1.0, regions=None, mode="replace",
                         source_neutral=None, refine=False, dense=True, composite_method="pyramid",
-                        shading=True, mouth_fill="source", fit_max_side=FIT_MAX_SIDE, progress=None):
+                        shading=True, mouth_fill="source", use_outline=False, fit_max_side=FIT_MAX_SIDE,
+                        progress=None):
     """Put the source photo's facial expression on the face in the target photo.
 
     Parameters
@@ -251,6 +254,10 @@ def transfer_expression(source_image, target_image, *, model=None, landmarks_sou
     mouth_fill : ``"source"`` (default: a newly visible mouth interior comes from the source photo
         where it shows it, from the model elsewhere) or ``"model"`` (see
         :func:`fxlab.transfer.render.render_transfer`).
+    use_outline : let the target's landmarks bound the face (see ``outline`` of
+        :func:`fxlab.transfer.render.render_transfer`). Off by default: on synthetic pairs it
+        costs 1.6 dB (the cheeks' outline changes beyond the landmark contour are lost); it helps
+        where a fitted mesh much wider than the face would drag background along.
     fit_max_side : longest side (px) the fits run at (output stays at full resolution).
     progress : callable ``progress(stage, ms)`` called after each stage (stage keys of
         :data:`STAGE_LABELS` plus ``"source"``/``"target"`` qualifiers in ``stage``).
@@ -295,14 +302,14 @@ def transfer_expression(source_image, target_image, *, model=None, landmarks_sou
     out, rend, dil, params, tt = transfer_fits(
         model, tgt, fits["target"], fits["source"], intensity=intensity, regions=regions, mode=mode,
         source_neutral=source_neutral, composite_method=composite_method, shading=shading,
-        mouth_fill=mouth_fill, source_image=src)
+        mouth_fill=mouth_fill, source_image=src, outline=lms["target"][0] if use_outline else None)
     T.update(tt)
     T["render_composite"] = tt["transfer"] + tt["render"] + tt["composite"]
     say("render_composite", T["render_composite"])
     T["total"] = (time.perf_counter() - t_start) * 1e3
     settings = dict(intensity=float(intensity), regions=regions, mode=mode, refine=bool(refine),
                     dense=bool(dense), composite_method=composite_method, shading=bool(shading),
-                    mouth_fill=mouth_fill)
+                    mouth_fill=mouth_fill, use_outline=bool(use_outline))
     return TransferResult(image=out, face_mask=rend.mask, blend_mask=dil, render=rend, params=params,
                           fit_source=fits["source"], fit_target=fits["target"],
                           landmarks_source=lms["source"][0], landmarks_target=lms["target"][0],

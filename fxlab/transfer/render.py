@@ -216,7 +216,7 @@ def _blur(a, sigma):
 
 def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio_range=(0.5, 2.0),
                     mouth_fill="model", source_image=None, source_fit=None, fill_softness_px=1.0,
-                    stretch_skin=True, backend="numba"):
+                    stretch_skin=True, outline=None, backend="numba"):
     """Render the target photo's face with a new expression (backward warp + shading change + fill).
 
     Parameters
@@ -233,6 +233,11 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     fill_softness_px : Gaussian sigma (pixels) of the transition between warped and filled pixels.
     stretch_skin : skin (face, head, neck) hidden in the old view takes the photo's colour where it
         projects (default) instead of the model's; mouth interior and eyes are always filled.
+    outline : (68, 2) px, optional: the target's detected landmarks. They mark where the face
+        really is (a fitted mesh is often wider than the face, and would drag background along):
+        samples that fall outside the target's face outline (jaw contour, closed above the brows)
+        are moved to the nearest point inside it, and outside the *moved* outline (the same
+        points displaced by the mesh's landmark motion) the photo stays as it is.
     backend : rasteriser backend (see :func:`fxlab.render.rasterize`).
 
     Returns
@@ -315,6 +320,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     kind_px = kind_t[tri]
     if stretch_skin:
         seen = seen | (inside & (kind_px == SKIN))
+    keep = None
+    if outline is not None and model.landmark_ids is not None:
+        q, keep = _outline_limits(model, cam, Vo, Vn, outline, q, rows, cols, H, W, fill_softness_px)
     lin_photo = _to_linear(sample_bilinear(img, q)[0])
     warped_lin = lin_photo * ratio_px
 
@@ -341,9 +349,14 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         wp = w[rows, cols]
     wp = wp.astype(np.float64)[:, None]
     out_lin = (1 - wp) * warped_lin + wp * fill_lin
+    if keep is not None:  # outside the moved face outline the photo stays
+        k = np.where(kind_px == SKIN, keep, 1.0)[:, None]
+        out_lin = k * out_lin + (1 - k) * _to_linear(img[rows, cols])
     # a pixel the old mesh already showed, unchanged, must stay the photo's own value exactly
     same = seen & (np.abs(q[:, 0] - cols) < 2e-3) & (np.abs(q[:, 1] - rows) < 2e-3) & \
         (np.abs(ratio_px - 1).max(1) < 1e-5) & (wp[:, 0] == 0)
+    if keep is not None:
+        same |= (keep == 0) & (kind_px == SKIN)
     out = img.copy()
     vals = _to_srgb(out_lin)
     vals[same] = img[rows[same], cols[same]]
@@ -371,6 +384,55 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                           model_render=mr, colour_gain=gain, vertices_old=Vo, vertices_new=Vn,
                           raster_old=r_old, raster_new=r_new, opening_mm=opening, lighting=lighting,
                           timings_ms=timings)
+
+
+def face_outline(landmarks, forehead=0.9):
+    """Polygon (K, 2) px of a face from 68 landmarks: the jaw contour 0-16, closed above the brows.
+
+    The brow points 26..17 are pushed away from the nose tip (30) by ``forehead`` times their
+    distance to it, so the polygon holds the forehead too.
+    """
+    L = np.asarray(landmarks, np.float64)
+    c = L[30]
+    top = L[26:16:-1] + forehead * (L[26:16:-1] - c)
+    return np.concatenate([L[0:17], top])
+
+
+def _fill_polygon(poly, H, W):
+    import cv2
+    m = np.zeros((H, W), np.uint8)
+    cv2.fillPoly(m, [np.round(poly * 4).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=2)
+    return m.astype(bool)
+
+
+def _outline_limits(model, cam, Vo, Vn, landmarks, q, rows, cols, H, W, soft):
+    """Clamp samples into the target's face outline; weight (M,) of the change inside the moved outline."""
+    import cv2
+    L = np.asarray(landmarks, np.float64)
+    if L.shape != (68, 2) or not np.all(np.isfinite(L)):
+        raise InvalidInputError(f"outline must be 68 finite landmarks (x, y), got shape {L.shape}")
+    ids = model.landmark_ids
+    moved = _project(cam, Vn[ids]) - _project(cam, Vo[ids])
+    inside_t = _fill_polygon(face_outline(L), H, W)
+    inside_n = _fill_polygon(face_outline(L + moved), H, W)
+    qi = np.rint(q).astype(np.int64)
+    qx, qy = np.clip(qi[:, 0], 0, W - 1), np.clip(qi[:, 1], 0, H - 1)
+    out_t = ~inside_t[qy, qx]
+    if out_t.any() and inside_t.any():
+        # nearest inside pixel of every outside pixel (labels count the zero pixels in scan order)
+        src = (~inside_t).astype(np.uint8)
+        _, lab = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+        zy, zx = np.nonzero(src == 0)
+        k = lab[qy[out_t], qx[out_t]] - 1
+        ok = (k >= 0) & (k < len(zx))
+        idx = np.nonzero(out_t)[0][ok]
+        q = q.copy()
+        q[idx, 0], q[idx, 1] = zx[k[ok]], zy[k[ok]]
+    w = inside_n.astype(np.float32)
+    if soft > 0:
+        w = np.clip(_blur(w, max(1.0, soft)), 0, 1)
+        w[~inside_n & (w < 0.5)] = 0.0  # outside the outline (beyond the ramp) exactly the photo
+    return q, w[rows, cols].astype(np.float64)
 
 
 def _source_mouth(model, fill_lin, source_image, source_fit, tri, b, Fv, kind_px, target_skin_lin,
