@@ -8,6 +8,12 @@ Targets: < 0.5 s default, < 2 s refined. The machine is shared and noisy: the fi
 reported (with whether the target was met), and the assertion only guards the transfer's own
 stages (parameter transfer, rendering, compositing) against gross regressions; the fitting
 stages belong to :mod:`fxlab.fitting` and its benchmarks.
+
+Measured (2-core CPU, quiet machine, medians): default path 0.40 s (camera 9 ms, shape +
+expression 39 ms, colour 230 ms, rendering and compositing 113 ms: render 106, composite 7);
+with photometric refinement 1.58 s (refinement 976 ms). Compositing a 512^2 face into a 1024^2
+photo: pyramid 13 ms, alpha 8 ms, Poisson 115 ms. Under heavy load from other jobs the same
+runs took 3-4x longer.
 """
 import time
 
