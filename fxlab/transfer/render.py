@@ -19,7 +19,7 @@ vertices). Then:
   behind a cheek -- takes the photo's colour where it projects: skin occludes skin.) It is filled
   from the model: albedo (``gamma``) x shading with the
   target's lighting, times an occlusion factor for the mouth interior that grows with how far the
-  lips part, colour-matched to the photo by a per-channel gain fitted on the visible skin. With
+  lips part (and a constant one for the eyeballs, shadowed by lids and lashes), colour-matched to the photo by a per-channel gain fitted on the visible skin. With
   ``mouth_fill="source"`` the mouth interior is taken instead from the *source* photo through the
   source fit (where the source shows it), colour-matched by the ratio of the two photos' skin
   colours.
@@ -52,6 +52,8 @@ MOUTH_OCCLUSION = {"teeth": 0.7, "gums_and_tongue": 0.4, "mouth_socket": 0.2}
 FULL_OPENING_MM = 20.0
 #: The occlusion factor of a barely parted mouth, relative to a fully open one.
 MIN_OPENING_GATE = 0.35
+#: Fraction of the unoccluded shading a newly visible eyeball gets (the lids and lashes shadow it).
+EYE_OCCLUSION = {"eyeball_left": 0.65, "eyeball_right": 0.65, "eye_socket_left": 0.3, "eye_socket_right": 0.3}
 
 _MESH_CACHE = {}
 _LUMA = np.array([0.2126, 0.7152, 0.0722])
@@ -86,13 +88,19 @@ def render_mesh(model):
     for nm, f in MOUTH_OCCLUSION.items():
         if nm in model.vertex_regions:
             occ[np.asarray(model.vertex_regions[nm], np.int64)] = f
+    eye = np.ones(model.n_vertices)
+    for nm, f in EYE_OCCLUSION.items():
+        if nm in model.vertex_regions:
+            eye[np.asarray(model.vertex_regions[nm], np.int64)] = f
     out = (np.ascontiguousarray(model.triangles[keep], np.int64), kind_t[keep].copy(), occ)
     _MESH_CACHE[key] = (model, out)
+    _EYE_OCC[key] = eye
     _USED[key] = np.unique(out[0])
     return out
 
 
 _USED = {}
+_EYE_OCC = {}
 
 
 def _normals(V, F):
@@ -308,7 +316,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         attrs[:, 3:6] = 1.0
     opening = mouth_opening_mm(model, (Vn - tvec) @ R)  # model frame (rotation is orthonormal)
     gate = MIN_OPENING_GATE + (1 - MIN_OPENING_GATE) * min(1.0, opening / FULL_OPENING_MM)
-    occ = np.where(occ_v < 1, occ_v * gate, 1.0)
+    occ = np.where(occ_v < 1, occ_v * gate, 1.0) * _EYE_OCC[id(model)]
     attrs[:, 6:9] = _albedo(model, old) * np.maximum(s_new, 0) * occ[:, None]
     px = np.einsum("mk,mkc->mc", b, attrs[Fv])
     X_old, ratio_px, model_lin = px[:, :3], px[:, 3:6], px[:, 6:9]
