@@ -23,8 +23,10 @@ With the true parameters the transfer is 5-10 dB closer to the truth than the in
 0.98-0.99 vs 0.93-0.96): the renderer and compositor are sound. With fitted parameters (sparse
 fit to detector-like landmarks: 1.5-4.4 mm mean error of the expression displacement), it wins
 on two pairs and loses on the two whose *target* already has an expression: the fits' expression
-errors move pixels that should stay. Better fits (landmarks, photometric refinement) are what
-closes that gap.
+errors move pixels that should stay. Bounding the change by the target's landmark outline
+(``outline=``, the default of :func:`~fxlab.transfer.transfer_expression`) gains 0.1-2.3 dB on
+each pair with sparse fits (24.5, 27.6, 18.2, 17.6 dB: +0.2, +2.3, +0.1, +0.4 dB). Better fits (landmarks, photometric
+refinement) are what closes the rest of the gap.
 """
 import subprocess
 import sys
@@ -62,7 +64,7 @@ def _truth_params(s):
 
 def test_mitsuba_pairs(dataset):
     model = fxlab.load_model()
-    gains = {"oracle": [], "sparse": [], "dense": []}
+    gains = {"oracle": [], "sparse": [], "dense": [], "sparse+outline": []}
     for pr in dataset.pairs:
         S, T, G = pr.source, pr.target, pr.transfer
         Tb, Gb = _blur(T.image), _blur(G.image)
@@ -73,7 +75,9 @@ def test_mitsuba_pairs(dataset):
             else:
                 fs, _, _ = fit_photo(model, S.image, S.landmarks, dense=kind == "dense")
                 ft, _, _ = fit_photo(model, T.image, T.landmarks, dense=kind == "dense")
-            out, rend, dil, par, _ = transfer_fits(model, T.image, ft, fs, mouth_fill="source", source_image=S.image)
+            outline = T.landmarks if kind.endswith("outline") else None
+            out, rend, dil, par, _ = transfer_fits(model, T.image, ft, fs, mouth_fill="source", source_image=S.image,
+                                                   outline=outline)
             assert np.array_equal(out[~dil], T.image[~dil])
             ob = _blur(out)
             p_out, p_in = psnr(ob, Gb, ch), psnr(Tb, Gb, ch)
@@ -87,3 +91,5 @@ def test_mitsuba_pairs(dataset):
                 assert p_out > p_in + 3.0 and s_out > s_in
     print({k: np.round(v, 2).tolist() for k, v in gains.items()})
     assert np.median(gains["sparse"]) > -1.0  # fitted: no worse than the input photo on typical pairs
+    # the landmark outline (transfer_expression's default) keeps fitted meshes from dragging background
+    assert np.mean(gains["sparse+outline"]) > np.mean(gains["sparse"])

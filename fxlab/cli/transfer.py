@@ -33,8 +33,8 @@ def add_arguments(p):
                    help="blending method (default: Laplacian pyramid)")
     p.add_argument("--mouth-fill", choices=["model", "source"], default="source",
                    help="fill a newly opened mouth from the source photo (default) or the model")
-    p.add_argument("--outline", action="store_true",
-                   help="keep the change inside the target's landmark face outline")
+    p.add_argument("--no-outline", action="store_true",
+                   help="do not bound the change by the target's landmark face outline")
     p.add_argument("--landmarks-source", metavar="L.json", help="landmarks of the source (JSON or .pts)")
     p.add_argument("--landmarks-target", metavar="L.json", help="landmarks of the target (JSON or .pts)")
     p.add_argument("--model", metavar="PATH", help="face model file (default: ICT-FaceKit light)")
@@ -77,7 +77,7 @@ def run(args):
                               intensity=args.intensity, regions=args.regions, mode=args.mode,
                               refine=args.refine, dense=not args.sparse_only,
                               composite_method=args.composite, mouth_fill=args.mouth_fill,
-                              use_outline=args.outline, progress=progress)
+                              use_outline=not args.no_outline, progress=progress)
     write_image(out, res.image)
     log(f"wrote {out} ({res.image.shape[1]}x{res.image.shape[0]})")
     if args.figure:

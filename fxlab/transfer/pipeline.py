@@ -235,7 +235,7 @@ def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0,
 def transfer_expression(source_image, target_image, *, model=None, landmarks_source=None,
                         landmarks_target=None, intensity=1.0, regions=None, mode="replace",
                         source_neutral=None, refine=False, dense=True, composite_method="pyramid",
-                        shading=True, mouth_fill="source", use_outline=False, fit_max_side=FIT_MAX_SIDE,
+                        shading=True, mouth_fill="source", use_outline=True, fit_max_side=FIT_MAX_SIDE,
                         progress=None):
     """Put the source photo's facial expression on the face in the target photo.
 
@@ -254,10 +254,11 @@ def transfer_expression(source_image, target_image, *, model=None, landmarks_sou
     mouth_fill : ``"source"`` (default: a newly visible mouth interior comes from the source photo
         where it shows it, from the model elsewhere) or ``"model"`` (see
         :func:`fxlab.transfer.render.render_transfer`).
-    use_outline : let the target's landmarks bound the face (see ``outline`` of
-        :func:`fxlab.transfer.render.render_transfer`). Off by default: on synthetic pairs it
-        costs 1.6 dB (the cheeks' outline changes beyond the landmark contour are lost); it helps
-        where a fitted mesh much wider than the face would drag background along.
+    use_outline : let the target's landmarks bound the face (default True; see ``outline`` of
+        :func:`fxlab.transfer.render.render_transfer`). With *fitted* meshes it helps: on four
+        data_synth Mitsuba pairs +0.1 to +2.3 dB over the changed region (the fitted outline is
+        not the face's); with the *true* mesh (oracle) it costs 1.6 dB (outline changes beyond
+        the landmark contour are lost).
     fit_max_side : longest side (px) the fits run at (output stays at full resolution).
     progress : callable ``progress(stage, ms)`` called after each stage (stage keys of
         :data:`STAGE_LABELS` plus ``"source"``/``"target"`` qualifiers in ``stage``).
