@@ -6,8 +6,10 @@ output to source (landmarks after Procrustes, % IOD) against the target's own di
 PSNR (inf) and the seam score (1 = no added edge). A Markdown report with the images is written
 (to ``$FXLAB_REPORT_DIR/transfer`` when set, else the test's temporary folder) and its path printed.
 
-Measured (deca_exp_6 -> d3d_000055): identity 0.42 (source vs target: 0.96), expression 4.9 %
-vs 12.4 % before, background inf, seam 1.06.
+Measured (deca_exp_6 -> d3d_000055, default settings): identity 0.42 (source vs target: 0.96),
+expression 5.4 % vs 12.4 % before, background inf, seam 1.06; whole run 1.9 s (landmarks 0.9 s).
+Other pairs measured the same way: image02673 -> IMG_0392 identity 0.27, expression 3.6 % vs
+8.8 %; d3d_000002 -> JianzhuGuo 0.32, 4.7 % vs 6.5 %; exp_4 -> d3d_015259 0.36, 5.5 % vs 6.1 %.
 """
 import os
 from pathlib import Path
