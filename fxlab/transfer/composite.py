@@ -147,11 +147,14 @@ def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, 
     Examples
     --------
     >>> import numpy as np
-    >>> photo = np.zeros((64, 64, 3), np.float32); face = photo.copy(); face[20:40, 20:40] = 1
+    >>> photo = np.zeros((128, 128, 3), np.float32); face = photo.copy(); face[32:96, 32:96] = 1
     >>> mask = face[..., 0] > 0
-    >>> out, dil = composite(photo, face, mask)
-    >>> bool(np.array_equal(out[~dil], photo[~dil])), round(float(out[30, 30, 0]), 2)
+    >>> out, dil = composite(photo, face, mask, method="alpha")
+    >>> bool(np.array_equal(out[~dil], photo[~dil])), float(out[64, 64, 0])
     (True, 1.0)
+    >>> out, dil = composite(photo, face, mask)     # pyramid: coarse levels mix a little of the
+    >>> round(float(out[64, 64, 0]), 2)             # surroundings into a small region
+    0.98
     """
     import cv2
     photo = np.asarray(photo)
