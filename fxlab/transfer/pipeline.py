@@ -34,6 +34,8 @@ SEED_SECONDS = {"landmarks": 17.2, "camera": 57.0, "shape_expression": 1.3, "col
 #: Longest image side (px) the fits run at; larger photos are fitted on a downscaled copy and
 #: rendered and composited at full resolution.
 FIT_MAX_SIDE = 1024
+#: Longest side (px) of the copy searched for a face when the detector finds none at full size.
+DETECT_MAX_SIDE = 512
 
 
 @dataclass
@@ -99,8 +101,21 @@ def _landmarks(image, given, what, progress_t):
     from ..landmarks import LandmarkResult, detect_landmarks, read_landmarks
     t0 = time.perf_counter()
     if given is None:
+        # the HOG detector misses faces much larger than it was trained on: on a large photo,
+        # find the face box on a copy with a DETECT_MAX_SIDE longest side, then place the 68
+        # points at full resolution inside that box
+        H, W = image.shape[:2]
+        s = min(1.0, DETECT_MAX_SIDE / max(H, W))
         try:
-            res = detect_landmarks(image)
+            try:
+                res = detect_landmarks(image)
+            except NoFaceError:
+                if s == 1.0:
+                    raise
+                import cv2
+                small = cv2.resize(image, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
+                box = detect_landmarks(small).box / s
+                res = detect_landmarks(image, box=tuple(box))
         except NoFaceError as e:
             raise NoFaceError(f"{what} photo: {e}") from None
         return res.points, res.weights, (time.perf_counter() - t0) * 1e3
