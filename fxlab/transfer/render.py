@@ -301,9 +301,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     changed = Vn is not Vo
     n_new = _normals(Vn, F)
     s_new[used] = shade(n_new[used], L)
-    # one gather for everything interpolated per pixel: old position, shading ratio, model colour
-    attrs = np.empty((model.n_vertices, 9))
-    attrs[:, :3] = Vo
+    # per-pixel interpolation: old positions in float64 (sub-pixel exact projection), the grey
+    # shading ratio and the model colour in float32 (one gather)
+    attrs = np.empty((model.n_vertices, 4), np.float32)
     if shading and changed:
         n_old = _normals(Vo, F)
         s_old = np.zeros_like(s_new)
@@ -311,15 +311,16 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         # a grey ratio (of the luminance of the shading): coloured light must not tint the skin
         yn, yo = s_new @ _LUMA, s_old @ _LUMA
         ok = yo > 1e-3
-        attrs[:, 3:6] = np.where(ok, np.clip(yn / np.where(ok, yo, 1.0), lo, hi), 1.0)[:, None]
+        attrs[:, 0] = np.where(ok, np.clip(yn / np.where(ok, yo, 1.0), lo, hi), 1.0)
     else:
-        attrs[:, 3:6] = 1.0
+        attrs[:, 0] = 1.0
     opening = mouth_opening_mm(model, (Vn - tvec) @ R)  # model frame (rotation is orthonormal)
     gate = MIN_OPENING_GATE + (1 - MIN_OPENING_GATE) * min(1.0, opening / FULL_OPENING_MM)
     occ = np.where(occ_v < 1, occ_v * gate, 1.0) * _EYE_OCC[id(model)]
-    attrs[:, 6:9] = _albedo(model, old) * np.maximum(s_new, 0) * occ[:, None]
-    px = np.einsum("mk,mkc->mc", b, attrs[Fv])
-    X_old, ratio_px, model_lin = px[:, :3], px[:, 3:6], px[:, 6:9]
+    attrs[:, 1:4] = _albedo(model, old) * np.maximum(s_new, 0) * occ[:, None]
+    X_old = np.einsum("mk,mkc->mc", b, Vo[Fv])
+    px = np.einsum("mk,mkc->mc", bary, attrs[Fv])
+    ratio_px, model_lin = px[:, :1], px[:, 1:4]
     q = _project(cam, X_old)
     seen, inside = _seen(r_old, cam, X_old, tri, q)
     # skin the old view hides (under the jaw, behind a cheek) takes the photo's colour where the
@@ -339,8 +340,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     gain = np.ones(3)
     if skin_seen.sum() > 50 and changed:
         mp, pp = model_lin[skin_seen], lin_photo[skin_seen]
-        gain = np.clip((mp * pp).sum(0) / np.maximum((mp * mp).sum(0), 1e-12), 0.2, 5.0)
-    model_lin = model_lin * gain
+        gain = np.clip((mp * pp).sum(0, dtype=np.float64) / np.maximum((mp * mp).sum(0, dtype=np.float64), 1e-12),
+                       0.2, 5.0)
+    model_lin = model_lin * gain.astype(np.float32)
     fill_lin = model_lin
     if mouth_fill == "source" and source_image is not None and source_fit is not None:
         fill_lin = _source_mouth(model, fill_lin, source_image, source_fit, tri, b[:, :, None], Fv, kind_px,
@@ -355,14 +357,14 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         wp = np.maximum(w[rows, cols], (~seen).astype(np.float32))
     else:
         wp = w[rows, cols]
-    wp = wp.astype(np.float64)[:, None]
+    wp = wp.astype(np.float32)[:, None]
     out_lin = (1 - wp) * warped_lin + wp * fill_lin
     if keep is not None:  # outside the moved face outline the photo stays
-        k = np.where(kind_px == SKIN, keep, 1.0)[:, None]
+        k = np.where(kind_px == SKIN, keep, 1.0).astype(np.float32)[:, None]
         out_lin = k * out_lin + (1 - k) * _to_linear(img[rows, cols])
     # a pixel the old mesh already showed, unchanged, must stay the photo's own value exactly
     same = seen & (np.abs(q[:, 0] - cols) < 2e-3) & (np.abs(q[:, 1] - rows) < 2e-3) & \
-        (np.abs(ratio_px - 1).max(1) < 1e-5) & (wp[:, 0] == 0)
+        (np.abs(ratio_px[:, 0] - 1) < 1e-5) & (wp[:, 0] == 0)
     if keep is not None:
         same |= (keep == 0) & (kind_px == SKIN)
     out = img.copy()
@@ -380,7 +382,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     sxy = np.full((H, W, 2), np.nan, np.float32)
     sxy[rows, cols] = q
     ratio_img = np.ones((H, W, 3), np.float32)
-    ratio_img[rows, cols] = ratio_px
+    ratio_img[rows, cols] = ratio_px  # grey: the same in the three channels
     flow = np.zeros((H, W), np.float32)
     flow[rows, cols] = np.hypot(q[:, 0] - cols, q[:, 1] - rows)
     mr = np.zeros((H, W, 3), np.float32)
@@ -477,7 +479,7 @@ def _source_mouth(model, fill_lin, source_image, source_fit, tri, b, Fv, kind_px
         gain = np.clip(np.mean(target_skin_lin, 0) / np.maximum(src_skin, 1e-4), 0.2, 5.0)
     out = fill_lin.copy()
     idx = np.nonzero(m)[0][seen]
-    out[idx] = vals[seen] * gain
+    out[idx] = vals[seen] * gain.astype(np.float32)
     return out
 
 
