@@ -10,23 +10,28 @@ truth differs from the target (> 0.03 after blurring, dilated 2 px), SSIM over t
 
 Measured (seed 3, 320 px, 4 pairs), output vs unchanged target:
 
-====================  =================  =====================  ==========================
-pair                  oracle fits        sparse fits            dense fits
-====================  =================  =====================  ==========================
-sneer_r -> jaw_r      30.9 vs 21.6 dB    24.2 vs 21.6 dB        24.5 vs 21.6 dB
-blink -> open_smile   30.7 vs 20.4 dB    25.4 vs 20.4 dB        25.5 vs 20.4 dB
-open_smile -> smirk   24.8 vs 20.2 dB    18.2 vs 20.2 dB        17.8 vs 20.2 dB
-surprise -> sadness   26.1 vs 17.0 dB    17.2 vs 17.0 dB        16.9 vs 17.0 dB
-====================  =================  =====================  ==========================
+====================  ===============  ===============  ===============  ===============
+pair                  oracle fits      sparse fits      dense fits       refined fits
+====================  ===============  ===============  ===============  ===============
+sneer_r -> jaw_r      30.9 vs 21.6 dB  24.2 vs 21.6 dB  24.5 vs 21.6 dB  24.5 vs 21.6 dB
+blink -> open_smile   30.8 vs 20.4 dB  25.4 vs 20.4 dB  25.5 vs 20.4 dB  25.5 vs 20.4 dB
+open_smile -> smirk   24.8 vs 20.2 dB  18.2 vs 20.2 dB  17.8 vs 20.2 dB  19.3 vs 20.2 dB
+surprise -> sadness   26.1 vs 17.0 dB  17.2 vs 17.0 dB  16.9 vs 17.0 dB  21.8 vs 17.0 dB
+====================  ===============  ===============  ===============  ===============
+
+("dense" = colour and lighting on the sparse geometry, as in the default path; "refined" adds
+the photometric refinement, which changes the geometry.)
 
 With the true parameters the transfer is 5-10 dB closer to the truth than the input photo (SSIM
 0.98-0.99 vs 0.93-0.96): the renderer and compositor are sound. With fitted parameters (sparse
 fit to detector-like landmarks: 1.5-4.4 mm mean error of the expression displacement), it wins
 on two pairs and loses on the two whose *target* already has an expression: the fits' expression
-errors move pixels that should stay. Bounding the change by the target's landmark outline
+errors move pixels that should stay; the photometric refinement recovers most of it (+4.8 dB
+on surprise -> sadness). Bounding the change by the target's landmark outline
 (``outline=``, the default of :func:`~fxlab.transfer.transfer_expression`) gains 0.1-2.3 dB on
 each pair with sparse fits (24.5, 27.6, 18.2, 17.6 dB: +0.2, +2.3, +0.1, +0.4 dB). Better fits (landmarks, photometric
 refinement) are what closes the rest of the gap.
+(No outline in the first four columns.)
 """
 import subprocess
 import sys
@@ -64,7 +69,7 @@ def _truth_params(s):
 
 def test_mitsuba_pairs(dataset):
     model = fxlab.load_model()
-    gains = {"oracle": [], "sparse": [], "dense": [], "sparse+outline": []}
+    gains = {"oracle": [], "sparse": [], "dense": [], "refined": [], "sparse+outline": []}
     for pr in dataset.pairs:
         S, T, G = pr.source, pr.target, pr.transfer
         Tb, Gb = _blur(T.image), _blur(G.image)
@@ -73,8 +78,9 @@ def test_mitsuba_pairs(dataset):
             if kind == "oracle":
                 ft, fs = _truth_params(T), _truth_params(S)
             else:
-                fs, _, _ = fit_photo(model, S.image, S.landmarks, dense=kind == "dense")
-                ft, _, _ = fit_photo(model, T.image, T.landmarks, dense=kind == "dense")
+                dense, refine = kind in ("dense", "refined"), kind == "refined"
+                fs, _, _ = fit_photo(model, S.image, S.landmarks, dense=dense, refine=refine)
+                ft, _, _ = fit_photo(model, T.image, T.landmarks, dense=dense, refine=refine)
             outline = T.landmarks if kind.endswith("outline") else None
             out, rend, dil, par, _ = transfer_fits(model, T.image, ft, fs, mouth_fill="source", source_image=S.image,
                                                    outline=outline)
