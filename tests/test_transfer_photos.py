@@ -7,7 +7,8 @@ PSNR (inf) and the seam score (1 = no added edge). A Markdown report with the im
 (to ``$FXLAB_REPORT_DIR/transfer`` when set, else the test's temporary folder) and its path printed.
 
 Measured (deca_exp_6 -> d3d_000055, default settings): identity 0.42 (source vs target: 0.96),
-expression 5.4 % vs 12.4 % before, background inf, seam 1.06; whole run 1.9 s (landmarks 0.9 s).
+expression 5.4 % vs 12.4 % before (blendshape weights refitted on the output: mean |diff| to
+the source's 0.126 vs 0.187 before), background inf, seam 1.06; whole run 1.9 s (landmarks 0.9 s).
 Other pairs measured the same way: image02673 -> IMG_0392 identity 0.27, expression 3.6 % vs
 8.8 %; d3d_000002 -> JianzhuGuo 0.32, 4.7 % vs 6.5 %; exp_4 -> d3d_015259 0.36, 5.5 % vs 6.1 %.
 """
@@ -33,7 +34,7 @@ def test_real_photo_transfer_report(tmp_path):
     model = fxlab.load_model()
     src, tgt = read_image(SOURCE), read_image(TARGET)
     res = transfer_expression(src, tgt, model=model)
-    rep = transfer_report(res, source_image=src, target_image=tgt)
+    rep = transfer_report(res, source_image=src, target_image=tgt, model=model)
     out_dir = Path(os.environ.get("FXLAB_REPORT_DIR", tmp_path)) / "transfer"
     from fxlab.cli.transfer import transfer_figure
     path = write_report(out_dir, {**rep, "source": SOURCE.name, "target": TARGET.name,
@@ -53,3 +54,4 @@ def test_real_photo_transfer_report(tmp_path):
     assert "identity_distance_output_target" in rep, rep.get("output_landmarks_error")
     assert rep["identity_distance_output_target"] < 0.6 < rep["identity_distance_source_target"]
     assert rep["expression_distance_output_source"] < 0.7 * rep["expression_distance_target_source"]
+    assert rep["blendshape_distance_output_source"] < rep["blendshape_distance_target_source"]

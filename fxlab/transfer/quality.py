@@ -184,7 +184,8 @@ def identity_distance(image_a, landmarks_a, image_b, landmarks_b):
     return float(np.linalg.norm(face_embedding(image_a, landmarks_a) - face_embedding(image_b, landmarks_b)))
 
 
-def transfer_report(result, *, source_image, target_image, detect=True, landmarks_output=None):
+def transfer_report(result, *, source_image, target_image, detect=True, landmarks_output=None, model=None,
+                    blendshapes=True):
     """Quality figures of a transfer on real photos (no ground truth).
 
     Parameters
@@ -193,13 +194,16 @@ def transfer_report(result, *, source_image, target_image, detect=True, landmark
     source_image, target_image : (H, W, 3) the two input photos.
     detect : detect landmarks on the output (dlib) for the identity and expression measures.
     landmarks_output : (68, 2), the output's landmarks if already known.
+    model, blendshapes : with a model, the output is also fitted (sparse fit to its landmarks, a
+        blendshape estimator) and its weights compared with the source fit's.
 
     Returns
     -------
     dict: ``identity_distance_output_target`` (and ``identity_distance_source_target`` as the
     different-person baseline), ``expression_distance_output_source`` and the baseline
     ``expression_distance_target_source`` (% IOD; transfer should lower it),
-    ``background_psnr_db`` (inf expected), ``seam_score`` (1 = no seam; the hard-pasted render
+    ``blendshape_distance_output_source`` / ``..._target_source`` (mean absolute blendshape
+    weight difference, with ``model``), ``background_psnr_db`` (inf expected), ``seam_score`` (1 = no seam; the hard-pasted render
     for comparison in ``seam_score_hard_paste``), ``face_psnr_vs_target_db``.
     """
     out = result.image
@@ -222,6 +226,14 @@ def transfer_report(result, *, source_image, target_image, detect=True, landmark
         rep["expression_distance_output_source"] = expression_distance(lo, ls)
         rep["expression_distance_target_source"] = expression_distance(lt, ls)
         rep["landmarks_output"] = np.asarray(lo)
+        if blendshapes and model is not None:
+            # blendshape-based: the sparse fit as a blendshape estimator on the output photo
+            from ..fitting import fit_landmarks
+            h, w = out.shape[:2]
+            b_out = np.asarray(fit_landmarks(model, lo, (w, h)).beta, np.float64)
+            b_src, b_tgt = result.fit_source.beta, result.fit_target.beta
+            rep["blendshape_distance_output_source"] = float(np.mean(np.abs(b_out - b_src)))
+            rep["blendshape_distance_target_source"] = float(np.mean(np.abs(b_tgt - b_src)))
     return rep
 
 
