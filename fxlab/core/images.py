@@ -30,7 +30,9 @@ def _srgb_float(arr):
         return np.clip(arr.astype(np.float32) / 65535.0, 0, 1)
     if np.issubdtype(arr.dtype, np.floating):
         a = arr.astype(np.float32)
-        if np.nanmax(a) > 1.0 + 1e-6:  # float images stored as 0..255
+        # Float images are taken as [0, 1] and clipped (a resampling overshoot such as 1.02 stays
+        # an overshoot); only data clearly on a 0..255 scale (maximum above 1.5) is divided by 255.
+        if np.nanmax(a) > 1.5:
             a = a / 255.0
         return np.clip(np.nan_to_num(a), 0, 1)
     if arr.dtype == bool:
