@@ -121,25 +121,48 @@ def turned_away_side(camera, *, min_yaw_deg=MIN_YAW_DEG):
     return None
 
 
+def _side_rows(cache, jaw):
+    """Padded candidate rows of one side, gathered once per cache: ``(pos (J, L), valid (J, L),
+    mean (J, L, 3), E (J * L, 3, K + M), normals (J, L, 3))``."""
+    store = cache.__dict__.setdefault("_side_rows", {})
+    key = int(jaw[0])
+    if key not in store:
+        rows = [cache.rows[int(j)] for j in jaw]
+        Lmax = max(len(r) for r in rows)
+        pos = np.empty((len(rows), Lmax), np.int64)
+        valid = np.zeros((len(rows), Lmax), bool)
+        for i, r in enumerate(rows):
+            pos[i, :len(r)] = r
+            pos[i, len(r):] = r[0]
+            valid[i, :len(r)] = True
+        flat = pos.reshape(-1)
+        store[key] = (pos, valid, cache.mean[flat].reshape(pos.shape + (3,)),
+                      np.ascontiguousarray(cache.E_shape[flat]), cache.normals[flat].reshape(pos.shape + (3,)))
+    return store[key]
+
+
 def _choose(cache, camera, shape, min_yaw_deg):
-    """Positions (68,) into cache.ids: landmark vertices, turned-away jaw rows at their outermost."""
+    """Positions (68,) into cache.ids: landmark vertices, turned-away jaw rows at their outermost.
+
+    All rows of the turned-away side at once (padded to the longest row): per row, the
+    camera-facing vertex that projects furthest along the landmark's outward direction, or, if
+    the whole row faces away, its most camera-facing vertex.
+    """
     idx = cache.landmark_index.copy()
     side = turned_away_side(camera, min_yaw_deg=min_yaw_deg)
     if side is None:
         return idx
     jaw = LEFT_JAW if side == "left" else RIGHT_JAW
+    pos, valid, mean, E, normals = _side_rows(cache, jaw)
     R = camera.R
-    for j in jaw:
-        nrm = (R @ cache.outward[j])[:2]
-        row = cache.rows[int(j)]
-        Xc = camera.to_camera(cache.mean[row] + cache.E_shape[row] @ shape)
-        cos = np.sum(camera.normals_to_camera(cache.normals[row]) * Xc, axis=1) / np.linalg.norm(Xc, axis=1)
-        front = cos < FRONT_COS
-        if not np.any(front):  # the whole row turned away: its most camera-facing vertex
-            idx[j] = row[int(np.argmin(cos))]
-            continue
-        uv = camera.project_camera(Xc[front])
-        idx[j] = row[front][int(np.argmax(uv @ nrm))]
+    Xc = (mean + (E @ shape).reshape(mean.shape)) @ R.T + camera.t
+    cos = np.sum((normals @ R.T) * Xc, axis=2) / np.sqrt(np.sum(Xc * Xc, axis=2))
+    front = (cos < FRONT_COS) & valid
+    nrm = (cache.outward[jaw] @ R.T)[:, :2]
+    uv = camera.focal_px * Xc[:, :, :2] / Xc[:, :, 2:3] + np.array([camera.cx, camera.cy])
+    score = np.where(front, np.sum(uv * nrm[:, None, :], axis=2), -np.inf)
+    pick = np.where(front.any(axis=1), np.argmax(score, axis=1), np.argmin(np.where(valid, cos, np.inf), axis=1))
+    idx[jaw] = pos[np.arange(len(jaw)), pick]
     return idx
 
 

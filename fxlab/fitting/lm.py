@@ -19,11 +19,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
+from scipy.linalg.lapack import dpotrf as _potrf, dpotrs as _potrs
 
 
 def _chol_solve(H, b):
-    c = scipy.linalg.cho_factor(H, check_finite=False)
-    return scipy.linalg.cho_solve(c, b, check_finite=False)
+    c, info = _potrf(H, lower=False, clean=False)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK potrf info {info})")
+    x, info = _potrs(c, b, lower=False)
+    return x
 
 
 def box_qp(H, g, lower=None, upper=None, x0=None, *, max_iter=50, tol=1e-10):
@@ -63,55 +67,168 @@ def box_qp(H, g, lower=None, upper=None, x0=None, *, max_iter=50, tol=1e-10):
         return -_chol_solve(H, g)
     if np.all(bnd):
         return _box_qp_bounded(H, g, lo, hi, x0, max_iter, tol)
-    u = ~bnd
-    Huu = H[np.ix_(u, u)]
-    Hub = H[np.ix_(u, bnd)]
-    c = scipy.linalg.cho_factor(Huu, check_finite=False)
-    Z = scipy.linalg.cho_solve(c, np.column_stack([Hub, g[u]]), check_finite=False)
-    Hr = H[np.ix_(bnd, bnd)] - Hub.T @ Z[:, :-1]
-    gr = g[bnd] - Hub.T @ Z[:, -1]
-    xb = _box_qp_bounded(0.5 * (Hr + Hr.T), gr, lo[bnd], hi[bnd], None if x0 is None else
-                         np.asarray(x0)[bnd], max_iter, tol)
+    nb = int(np.count_nonzero(bnd))
+    k = n - nb
+    if np.all(bnd[k:]):  # unbounded variables first (as in the sparse fit): slices, no gathers
+        Huu, Hub, Hbb, gu, gb = H[:k, :k], H[:k, k:], H[k:, k:], g[:k], g[k:]
+        lob, hib = lo[k:], hi[k:]
+        x0b = None if x0 is None else np.asarray(x0)[k:]
+    else:
+        u = ~bnd
+        Huu, Hub, Hbb = H[np.ix_(u, u)], H[np.ix_(u, bnd)], H[np.ix_(bnd, bnd)]
+        gu, gb, lob, hib = g[u], g[bnd], lo[bnd], hi[bnd]
+        x0b = None if x0 is None else np.asarray(x0)[bnd]
+    rhs = np.empty((k, nb + 1))
+    rhs[:, :nb] = Hub
+    rhs[:, nb] = gu
+    Z = _chol_solve(Huu, rhs)
+    Hr = Hbb - Hub.T @ Z[:, :nb]
+    gr = gb - Hub.T @ Z[:, nb]
+    xb = _box_qp_bounded(0.5 * (Hr + Hr.T), gr, lob, hib, x0b, max_iter, tol)
     x = np.empty(n)
-    x[bnd] = xb
-    x[u] = -(Z[:, -1] + Z[:, :-1] @ xb)
+    xu = -(Z[:, nb] + Z[:, :nb] @ xb)
+    if np.all(bnd[k:]):
+        x[:k], x[k:] = xu, xb
+    else:
+        x[bnd], x[~bnd] = xb, xu
     return x
 
 
 def _box_qp_bounded(H, g, lo, hi, x0, max_iter, tol):
     n = g.shape[0]
-    x = np.clip(np.zeros(n) if x0 is None else np.asarray(x0, dtype=np.float64), lo, hi)
-    scale = tol * (1.0 + np.max(np.abs(g)))
-    span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
-    fx = 0.5 * x @ (H @ x) + g @ x
-    for _ in range(max_iter):
-        grad = H @ x + g
-        eps = 1e-9 * span
-        at_lo = (x <= lo + eps) & (grad > 0)
-        at_hi = (x >= hi - eps) & (grad < 0)
-        free = ~(at_lo | at_hi)
-        pg = np.where(free, grad, 0.0)
-        if np.max(np.abs(pg), initial=0.0) <= scale:
+    x = np.zeros(n) if x0 is None else np.asarray(x0, dtype=np.float64)
+    return _pn_kernel(np.ascontiguousarray(H, dtype=np.float64), np.ascontiguousarray(g, dtype=np.float64),
+                      np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64),
+                      np.ascontiguousarray(x, dtype=np.float64), int(max_iter), float(tol))
+
+
+def _pn_python(H, g, lo, hi, x0, max_iter, tol):
+    """Bertsekas' projected Newton method on ``0.5 x^T H x + g^T x`` in a box (all bounds present).
+
+    Written as plain loops so that numba compiles it (:data:`_pn_kernel`); the systems are small
+    (tens of unknowns) and the per-call overhead of NumPy's small operations dominated before.
+    """
+    n = g.shape[0]
+    x = np.empty(n)
+    for i in range(n):
+        x[i] = min(max(x0[i], lo[i]), hi[i])
+    gmax = 0.0
+    for i in range(n):
+        gmax = max(gmax, abs(g[i]))
+    scale = tol * (1.0 + gmax)
+    eps = np.empty(n)
+    for i in range(n):
+        s = hi[i] - lo[i]
+        eps[i] = 1e-9 * (s if np.isfinite(s) else 1.0)
+    Hx = H @ x
+    fx = 0.0
+    for i in range(n):
+        fx += 0.5 * x[i] * Hx[i] + g[i] * x[i]
+    grad = np.empty(n)
+    free = np.empty(n, dtype=np.bool_)
+    d = np.empty(n)
+    xn = np.empty(n)
+    L = np.empty((n, n))
+    fidx = np.empty(n, dtype=np.int64)
+    for _it in range(max_iter):
+        pgmax = 0.0
+        nf = 0
+        for i in range(n):
+            gi = Hx[i] + g[i]
+            grad[i] = gi
+            fr = not (((x[i] <= lo[i] + eps[i]) and gi > 0.0) or ((x[i] >= hi[i] - eps[i]) and gi < 0.0))
+            free[i] = fr
+            if fr:
+                fidx[nf] = i
+                nf += 1
+                pgmax = max(pgmax, abs(gi))
+        if pgmax <= scale:
             break
-        d = np.zeros(n)
-        try:
-            d[free] = -_chol_solve(H[np.ix_(free, free)], grad[free])
-        except np.linalg.LinAlgError:
-            d[free] = -grad[free] / np.maximum(np.diag(H)[free], 1e-12)
+        # Newton step in the free variables: Cholesky of H[free, free] (lower, in L[:nf, :nf])
+        pd = True
+        for a in range(nf):
+            ia = fidx[a]
+            for b in range(a + 1):
+                s = H[ia, fidx[b]]
+                for k in range(b):
+                    s -= L[a, k] * L[b, k]
+                if a == b:
+                    if not s > 0.0:
+                        pd = False
+                        break
+                    L[a, a] = np.sqrt(s)
+                else:
+                    L[a, b] = s / L[b, b]
+            if not pd:
+                break
+        for i in range(n):
+            d[i] = 0.0
+        if pd:
+            y = np.empty(nf)
+            for a in range(nf):
+                s = -grad[fidx[a]]
+                for k in range(a):
+                    s -= L[a, k] * y[k]
+                y[a] = s / L[a, a]
+            for a in range(nf - 1, -1, -1):
+                s = y[a]
+                for k in range(a + 1, nf):
+                    s -= L[k, a] * y[k]
+                y[a] = s / L[a, a]
+            for a in range(nf):
+                d[fidx[a]] = y[a]
+        else:
+            for a in range(nf):
+                i = fidx[a]
+                d[i] = -grad[i] / max(H[i, i], 1e-12)
+        # projected Armijo line search
         step = 1.0
+        ok = False
+        fn = fx
+        Hxn = Hx
         for _ls in range(40):
-            xn = np.clip(x + step * d, lo, hi)
-            fn = 0.5 * xn @ (H @ xn) + g @ xn
-            if fn <= fx + 1e-4 * grad @ (xn - x):
+            for i in range(n):
+                xn[i] = min(max(x[i] + step * d[i], lo[i]), hi[i])
+            Hxn = H @ xn
+            fn = 0.0
+            dec = 0.0
+            for i in range(n):
+                fn += 0.5 * xn[i] * Hxn[i] + g[i] * xn[i]
+                dec += grad[i] * (xn[i] - x[i])
+            if fn <= fx + 1e-4 * dec:
+                ok = True
                 break
             step *= 0.5
-        else:
+        if not ok:
             break
-        done = np.max(np.abs(xn - x)) <= 1e-14 * (1.0 + np.max(np.abs(x)))
-        x, fx = xn, fn
+        dmax = 0.0
+        xmax = 0.0
+        for i in range(n):
+            dmax = max(dmax, abs(xn[i] - x[i]))
+            xmax = max(xmax, abs(x[i]))
+        done = dmax <= 1e-14 * (1.0 + xmax)
+        x[:] = xn
+        fx = fn
+        Hx = Hxn
         if done:
             break
     return x
+
+
+try:
+    from ..render.raster import configure_numba_cache as _configure_numba_cache
+
+    _configure_numba_cache()
+    import numba as _numba
+
+    _pn_kernel = _numba.njit(cache=True, nogil=True)(_pn_python)
+except ImportError:  # numba missing: the same loops in Python (slow, still exact)
+    _pn_kernel = _pn_python
+
+
+def warmup():
+    """Compile (or load from numba's disk cache) the solver's kernel, so timings leave the JIT out."""
+    _box_qp_bounded(np.eye(2), np.array([-2.0, 1.0]), np.zeros(2), np.ones(2), None, 50, 1e-10)
 
 
 @dataclass

@@ -345,7 +345,151 @@ def projection_jacobians(camera, X):
     return uv, d_rvec, Jc, d_focal, d_points
 
 
+def _data_python(rvec, t, f, cx, cy, X, L, w, sigma, huber, Es, want_cam, want_shape):
+    """Residuals, Jacobian and data energy of :func:`_data_block` as plain loops (numba compiles
+    them: the NumPy version spent most of its time in the overhead of small array operations).
+
+    ``huber`` > 0 is the Huber threshold in px (0: squared loss). Same formulas as
+    :func:`projection_jacobians` and :meth:`_Problem.weights_sqrt`.
+    """
+    N = X.shape[0]
+    KM = Es.shape[2]
+    nc = 7 if want_cam else 0
+    ncol = nc + (KM if want_shape else 0)
+    # rotation and its derivatives (Gallego & Yezzi), with the FLIP = diag(1, -1, -1)
+    th2 = rvec[0] * rvec[0] + rvec[1] * rvec[1] + rvec[2] * rvec[2]
+    Kx = np.zeros((3, 3))
+    Kx[0, 1], Kx[0, 2], Kx[1, 0] = -rvec[2], rvec[1], rvec[2]
+    Kx[1, 2], Kx[2, 0], Kx[2, 1] = -rvec[0], -rvec[1], rvec[0]
+    K2 = Kx @ Kx
+    Rh = np.eye(3)
+    dRh = np.zeros((3, 3, 3))
+    if th2 < 1e-16:
+        th = np.sqrt(th2)
+        if th < 1e-8:
+            Rh += Kx + 0.5 * K2
+        else:
+            Rh += (np.sin(th) / th) * Kx + ((1.0 - np.cos(th)) / th2) * K2
+        for i in range(3):  # [e_i]_x
+            a, b = (i + 1) % 3, (i + 2) % 3
+            dRh[i, b, a] = 1.0
+            dRh[i, a, b] = -1.0
+    else:
+        th = np.sqrt(th2)
+        Rh += (np.sin(th) / th) * Kx + ((1.0 - np.cos(th)) / th2) * K2
+        I_R = np.eye(3) - Rh
+        for i in range(3):
+            c0 = rvec[1] * I_R[2, i] - rvec[2] * I_R[1, i]
+            c1 = rvec[2] * I_R[0, i] - rvec[0] * I_R[2, i]
+            c2 = rvec[0] * I_R[1, i] - rvec[1] * I_R[0, i]
+            S = rvec[i] * Kx
+            S[0, 1] -= c2
+            S[0, 2] += c1
+            S[1, 2] -= c0
+            S[1, 0] += c2
+            S[2, 0] -= c1
+            S[2, 1] += c0
+            dRh[i] = (S @ Rh) / th2
+    R = Rh.copy()
+    R[1] = -Rh[1]
+    R[2] = -Rh[2]
+    dR = dRh.copy()
+    dR[:, 1] = -dRh[:, 1]
+    dR[:, 2] = -dRh[:, 2]
+    r = np.empty(2 * N)
+    J = np.empty((2 * N, ncol))
+    e_data = 0.0
+    Dp = np.empty((2, 3))
+    for n in range(N):
+        x0, x1, x2 = X[n, 0], X[n, 1], X[n, 2]
+        X0 = R[0, 0] * x0 + R[0, 1] * x1 + R[0, 2] * x2 + t[0]
+        X1 = R[1, 0] * x0 + R[1, 1] * x1 + R[1, 2] * x2 + t[1]
+        X2 = R[2, 0] * x0 + R[2, 1] * x1 + R[2, 2] * x2 + t[2]
+        iz = 1.0 / X2
+        xn, yn = X0 * iz, X1 * iz
+        du = f * xn + cx - L[n, 0]
+        dv = f * yn + cy - L[n, 1]
+        e2 = du * du + dv * dv
+        if huber > 0.0:
+            e = np.sqrt(e2)
+            if e <= huber:
+                h, rho = 1.0, e2
+            else:
+                h, rho = huber / max(e, 1e-300), 2.0 * huber * e - huber * huber
+        else:
+            h, rho = 1.0, e2
+        e_data += w[n] * rho
+        sw = np.sqrt(w[n] * h) / sigma
+        r[2 * n] = du * sw
+        r[2 * n + 1] = dv * sw
+        fz = f * iz
+        # Jc = [[fz, 0, -fz xn], [0, fz, -fz yn]]
+        for k in range(3):
+            Dp[0, k] = fz * R[0, k] - fz * xn * R[2, k]
+            Dp[1, k] = fz * R[1, k] - fz * yn * R[2, k]
+        if want_cam:
+            for i in range(3):
+                d0 = dR[i, 0, 0] * x0 + dR[i, 0, 1] * x1 + dR[i, 0, 2] * x2
+                d1 = dR[i, 1, 0] * x0 + dR[i, 1, 1] * x1 + dR[i, 1, 2] * x2
+                d2 = dR[i, 2, 0] * x0 + dR[i, 2, 1] * x1 + dR[i, 2, 2] * x2
+                J[2 * n, i] = (fz * d0 - fz * xn * d2) * sw
+                J[2 * n + 1, i] = (fz * d1 - fz * yn * d2) * sw
+            tz = t[2]
+            Jt0 = fz * t[0] - fz * xn * t[2]
+            Jt1 = fz * t[1] - fz * yn * t[2]
+            J[2 * n, 3] = fz * tz * sw
+            J[2 * n + 1, 3] = 0.0
+            J[2 * n, 4] = 0.0
+            J[2 * n + 1, 4] = fz * tz * sw
+            J[2 * n, 5] = -Jt0 * sw
+            J[2 * n + 1, 5] = -Jt1 * sw
+            J[2 * n, 6] = (Jt0 + xn * f) * sw
+            J[2 * n + 1, 6] = (Jt1 + yn * f) * sw
+        if want_shape:
+            a0, a1, a2 = Dp[0, 0] * sw, Dp[0, 1] * sw, Dp[0, 2] * sw
+            b0, b1, b2 = Dp[1, 0] * sw, Dp[1, 1] * sw, Dp[1, 2] * sw
+            for k in range(KM):
+                e0, e1_, e2_ = Es[n, 0, k], Es[n, 1, k], Es[n, 2, k]
+                J[2 * n, nc + k] = a0 * e0 + a1 * e1_ + a2 * e2_
+                J[2 * n + 1, nc + k] = b0 * e0 + b1 * e1_ + b2 * e2_
+    return r, J, e_data / (sigma * sigma)
+
+
+try:
+    from ..render.raster import configure_numba_cache as _configure_numba_cache
+
+    _configure_numba_cache()
+    import numba as _numba
+
+    _data_kernel = _numba.njit(cache=True, nogil=True)(_data_python)
+except ImportError:  # numba missing: the NumPy formulation below
+    _data_kernel = None
+
+
 def _data_block(prob, cam, X, want_cam, want_shape):
+    """Residuals (136,), Jacobian (136, n) (camera block, then shape block) and data energy at
+    model points X (68, 3)."""
+    if _data_kernel is not None:
+        huber = prob.s.huber_k * prob.s.landmark_sigma if prob.s.robust == "huber" else 0.0
+        return _data_kernel(cam.rvec, cam.t, cam.focal_px, cam.cx, cam.cy, np.ascontiguousarray(X), prob.L,
+                            prob.w, float(prob.s.landmark_sigma), float(huber), prob.Es, bool(want_cam),
+                            bool(want_shape))
+    return _data_block_numpy(prob, cam, X, want_cam, want_shape)
+
+
+def warmup():
+    """Compile (or load from numba's disk cache) the sparse fit's kernels, so that timings leave
+    the JIT out. Called by the benchmark; a first fit does the same implicitly."""
+    from .lm import warmup as _lm_warmup
+
+    _lm_warmup()
+    if _data_kernel is not None:
+        X = np.zeros((1, 3))
+        _data_kernel(np.full(3, 0.1), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.zeros((1, 2)), np.ones(1),
+                     1.0, 0.0, np.zeros((1, 3, 2)), True, True)
+
+
+def _data_block_numpy(prob, cam, X, want_cam, want_shape):
     """Residuals (136,) and Jacobian blocks at model points X (68, 3)."""
     uv, d_rvec, Dt, d_focal, Dp = projection_jacobians(cam, X)
     sw, e_data, d = prob.weights_sqrt(uv)
