@@ -53,6 +53,21 @@ def _openblas_libs():
     return libs
 
 
+_TPL = []
+
+
+def _threadpool_limits():
+    """``threadpoolctl.threadpool_limits`` or None, looked up once (a failing import on every
+    call cost about 0.1 ms, a tenth of a sparse fit's budget)."""
+    if not _TPL:
+        try:
+            from threadpoolctl import threadpool_limits
+        except ImportError:
+            threadpool_limits = None
+        _TPL.append(threadpool_limits)
+    return _TPL[0]
+
+
 @contextlib.contextmanager
 def blas_threads(n=1):
     """Context manager: at most ``n`` BLAS threads inside the block, the old count restored after it.
@@ -68,10 +83,7 @@ def blas_threads(n=1):
     if n is None:
         yield
         return
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        threadpool_limits = None
+    threadpool_limits = _threadpool_limits()
     if threadpool_limits is not None:
         with threadpool_limits(limits=int(n), user_api="blas"):
             yield

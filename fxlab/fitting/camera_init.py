@@ -50,12 +50,27 @@ def _camera(rv, tv, f, cx, cy, w, h):
     return Camera(rvec=rotation_to_rvec(FLIP @ R_cv), t=tv, focal_px=f, cx=cx, cy=cy, width=w, height=h)
 
 
+def _reprojection_rmse_cv(rv, tv, f, cx, cy, P, Q):
+    """RMS reprojection error (px) of an OpenCV pose ``(rv, tv)``, or None when the pose puts the
+    model origin or any point behind the camera (the same test and value as building the
+    :class:`Camera` and calling :func:`reprojection_rmse`, without building it)."""
+    tv = np.asarray(tv, dtype=np.float64).reshape(3)
+    if not (np.all(np.isfinite(tv)) and tv[2] > 0):
+        return None
+    Xc = P @ cv2.Rodrigues(rv)[0].T + tv
+    if np.any(Xc[:, 2] <= 0):
+        return None
+    du = f * Xc[:, 0] / Xc[:, 2] + cx - Q[:, 0]
+    dv = f * Xc[:, 1] / Xc[:, 2] + cy - Q[:, 1]
+    return float(np.sqrt(np.mean(du * du + dv * dv)))
+
+
 def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CANDIDATES,
                return_all=False):
     """Closed-form camera from 3D-2D correspondences with a search over the field of view.
 
-    For every candidate field of view, ``cv2.solvePnP`` (SQPnP, a globally optimal closed form,
-    a globally optimal closed form) gives rotation and translation; the candidate with the
+    For every candidate field of view, ``cv2.solvePnP`` (SQPnP, a globally optimal closed form)
+    gives rotation and translation; the candidate with the
     smallest reprojection error wins and is polished by OpenCV's Levenberg-Marquardt.
 
     Parameters
@@ -74,6 +89,8 @@ def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CAN
     obj = np.ascontiguousarray(points3d, dtype=np.float64).reshape(-1, 1, 3)
     img = np.ascontiguousarray(points2d, dtype=np.float64).reshape(-1, 1, 2)
     cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    P = np.asarray(points3d, dtype=np.float64).reshape(-1, 3)
+    Q = np.asarray(points2d, dtype=np.float64).reshape(-1, 2)
     trials = []
     best = None
     for fov in fov_candidates:
@@ -82,19 +99,22 @@ def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CAN
         ok, rv, tv = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_SQPNP)
         if not ok:
             continue
-        cam = _camera(rv, tv, f, cx, cy, w, h)
-        if cam is None or np.any(cam.to_camera(points3d)[:, 2] <= 0):
+        e = _reprojection_rmse_cv(rv, tv, f, cx, cy, P, Q)
+        if e is None:
             continue
-        e = reprojection_rmse(cam, points3d, points2d)
-        trials.append((float(fov), e, cam))
+        if return_all:
+            trials.append((float(fov), e, _camera(rv, tv, f, cx, cy, w, h)))
         if best is None or e < best[1]:
-            best = (fov, e, cam, K, rv, tv)
+            best = (fov, e, None, K, rv, tv)
     if best is not None:  # polish the winner with OpenCV's Levenberg-Marquardt (pose only)
-        fov, e, cam, K, rv, tv = best
+        fov, e, _, K, rv, tv = best
+        best = (fov, e, _camera(rv, tv, K[0, 0], cx, cy, w, h))
         rv2, tv2 = cv2.solvePnPRefineLM(obj, img, K, None, rv.copy(), tv.copy())
-        cam2 = _camera(rv2, tv2, K[0, 0], cx, cy, w, h)
-        if cam2 is not None and reprojection_rmse(cam2, points3d, points2d) < e:
-            best = (fov, reprojection_rmse(cam2, points3d, points2d), cam2)
+        e2 = _reprojection_rmse_cv(rv2, tv2, K[0, 0], cx, cy, P, Q)
+        if e2 is not None and e2 < e:
+            cam2 = _camera(rv2, tv2, K[0, 0], cx, cy, w, h)
+            if cam2 is not None:
+                best = (fov, reprojection_rmse(cam2, points3d, points2d), cam2)
     if best is None:  # degenerate input: fall back to the seed guess
         best = (60.0, np.inf, seed_camera(image_size))
     return (best[2], trials) if return_all else best[2]

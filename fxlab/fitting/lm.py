@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
-from scipy.linalg.lapack import dpotrf as _potrf, dpotrs as _potrs
+from scipy.linalg.blas import dtrsm as _trsm
+from scipy.linalg.lapack import dpotrf as _potrf, dpotrs as _potrs, dtrtrs as _trtrs
 
 
 def _chol_solve(H, b):
@@ -78,15 +79,22 @@ def box_qp(H, g, lower=None, upper=None, x0=None, *, max_iter=50, tol=1e-10):
         Huu, Hub, Hbb = H[np.ix_(u, u)], H[np.ix_(u, bnd)], H[np.ix_(bnd, bnd)]
         gu, gb, lob, hib = g[u], g[bnd], lo[bnd], hi[bnd]
         x0b = None if x0 is None else np.asarray(x0)[bnd]
-    rhs = np.empty((k, nb + 1))
+    # Huu = U^T U; with [W, w] = U^-T [Hub, gu]: Hr = Hbb - W^T W, gr = gb - W^T w,
+    # and xu = -U^-1 (w + W xb)
+    U, info = _potrf(Huu, lower=False, clean=False)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK potrf info {info})")
+    rhs = np.empty((k, nb + 1), order="F")
     rhs[:, :nb] = Hub
     rhs[:, nb] = gu
-    Z = _chol_solve(Huu, rhs)
-    Hr = Hbb - Hub.T @ Z[:, :nb]
-    gr = gb - Hub.T @ Z[:, nb]
+    Ww = _trsm(1.0, U, rhs, side=0, lower=0, trans_a=1, diag=0, overwrite_b=1)
+    W, w = Ww[:, :nb], Ww[:, nb]
+    Hr = Hbb - W.T @ W
+    gr = gb - W.T @ w
     xb = _box_qp_bounded(0.5 * (Hr + Hr.T), gr, lob, hib, x0b, max_iter, tol)
     x = np.empty(n)
-    xu = -(Z[:, nb] + Z[:, :nb] @ xb)
+    xu, info = _trtrs(U, w + W @ xb, lower=0, trans=0)
+    xu = -xu
     if np.all(bnd[k:]):
         x[:k], x[k:] = xu, xb
     else:
@@ -311,20 +319,23 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
     nu = 2.0
     for it in range(max_iter):
         res.n_iter = it + 1
-        JtJ = J.T @ J
-        H = JtJ + np.diag(p)
+        H = J.T @ J
+        H.flat[::n + 1] += p
         g = J.T @ r + p * (x - m) + 0.5 * lin  # half the gradient of E
         # projected gradient (zero where a bound blocks the descent)
         pg = np.where(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)), 0.0, g)
         if np.max(np.abs(pg)) <= gtol:
             res.converged, res.message = True, "gradient below gtol"
             break
-        D = np.maximum(np.diag(H), 1e-12 * max(np.max(np.diag(H)), 1e-300))
+        dH = H.diagonal()
+        D = np.maximum(dH, 1e-12 * max(dH.max(), 1e-300))
         if mu is None:
             mu = damping
         accepted = False
         while not accepted:
-            dx = box_qp(H + mu * np.diag(D), g, lo - x, hi - x)
+            Hmu = H.copy()
+            Hmu.flat[::n + 1] += mu * D
+            dx = box_qp(Hmu, g, lo - x, hi - x)
             pred = -(2.0 * g @ dx + dx @ (H @ dx))
             xn = x + dx
             rn, Jn, En = evaluate(xn)

@@ -30,7 +30,7 @@ down-weights outlying landmarks (iteratively re-weighted).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -129,6 +129,9 @@ class SparseSettings:
         if self.focal_px is not None and not (np.isfinite(self.focal_px) and self.focal_px > 0):
             raise InvalidInputError(f"focal_px must be positive, got {self.focal_px}")
         return self
+
+
+_FIELDS = tuple(SparseSettings.__dataclass_fields__)
 
 
 def _settings(settings=None, **overrides):
@@ -520,7 +523,8 @@ def _new_fit(model, L, w, cam, alpha, beta, s, corr):
 
 
 def _settings_dict(s):
-    return {k: v for k, v in asdict(s).items()}
+    # the fields are scalars, strings or None: a shallow copy equals dataclasses.asdict, faster
+    return {k: getattr(s, k) for k in _FIELDS}
 
 
 def _finish(prob, fit, cam, alpha, beta, stage, energy, n_iter, t0):
