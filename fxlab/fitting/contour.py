@@ -123,7 +123,7 @@ def turned_away_side(camera, *, min_yaw_deg=MIN_YAW_DEG):
 
 def _side_rows(cache, jaw):
     """Padded candidate rows of one side, gathered once per cache: ``(pos (J, L), valid (J, L),
-    mean (J, L, 3), E (J * L, 3, K + M), normals (J, L, 3))``."""
+    mean (J, L, 3), E (J * L * 3, K + M), normals (J, L, 3))``."""
     store = cache.__dict__.setdefault("_side_rows", {})
     key = int(jaw[0])
     if key not in store:
@@ -137,7 +137,8 @@ def _side_rows(cache, jaw):
             valid[i, :len(r)] = True
         flat = pos.reshape(-1)
         store[key] = (pos, valid, cache.mean[flat].reshape(pos.shape + (3,)),
-                      np.ascontiguousarray(cache.E_shape[flat]), cache.normals[flat].reshape(pos.shape + (3,)))
+                      np.ascontiguousarray(cache.E_shape[flat]).reshape(3 * flat.size, -1),
+                      cache.normals[flat].reshape(pos.shape + (3,)))
     return store[key]
 
 
@@ -149,12 +150,13 @@ def _choose(cache, camera, shape, min_yaw_deg):
     the whole row faces away, its most camera-facing vertex.
     """
     idx = cache.landmark_index.copy()
-    side = turned_away_side(camera, min_yaw_deg=min_yaw_deg)
-    if side is None:
-        return idx
-    jaw = LEFT_JAW if side == "left" else RIGHT_JAW
-    pos, valid, mean, E, normals = _side_rows(cache, jaw)
     R = camera.R
+    # the yaw of turned_away_side, from R = FLIP @ head rotation without a second Rodrigues
+    yaw = np.degrees(np.arctan2(R[0, 2], -R[2, 2]))
+    if abs(yaw) <= min_yaw_deg:
+        return idx
+    jaw = LEFT_JAW if yaw > 0 else RIGHT_JAW
+    pos, valid, mean, E, normals = _side_rows(cache, jaw)
     Xc = (mean + (E @ shape).reshape(mean.shape)) @ R.T + camera.t
     cos = np.sum((normals @ R.T) * Xc, axis=2) / np.sqrt(np.sum(Xc * Xc, axis=2))
     front = (cos < FRONT_COS) & valid

@@ -106,7 +106,7 @@ class SparseSettings:
     max_iter_shape: int = 10
     max_iter_joint: int = 30
     contour_rounds: int = 4
-    ftol: float = 1e-6
+    ftol: float = 1e-4
     blas_threads: int | None = 1
 
     def validate(self):
@@ -232,7 +232,9 @@ class _Problem:
         return self.Es[:, :, self.K:]
 
     def points(self, alpha, beta):
-        return self.mu + self.Es @ np.concatenate([alpha, beta])
+        n = self.Es.shape[0]
+        x = np.concatenate([alpha, beta])
+        return self.mu + (self.Es.reshape(3 * n, -1) @ x).reshape(n, 3)
 
     def weights_sqrt(self, uv):
         """Per-point sqrt weights (68,) including 1/sigma and the robust IRLS factor; data energy."""
@@ -276,6 +278,21 @@ def _camera_from(cam0, x):
     tz = float(np.exp(x[6] - x[5]))
     return Camera(rvec=x[:3], t=(x[3] * tz, x[4] * tz, tz), focal_px=f, cx=cam0.cx, cy=cam0.cy,
                   width=cam0.width, height=cam0.height)
+
+
+class _CamParams:
+    """The projection parameters :func:`_data_block` reads, without building a validated
+    :class:`Camera` at every solver evaluation (a non-finite trial step gives a non-finite
+    energy, which the solver rejects, instead of an error)."""
+
+    __slots__ = ("rvec", "t", "focal_px", "cx", "cy")
+
+    def __init__(self, cam0, x):
+        f = np.exp(x[6])
+        tz = np.exp(x[6] - x[5])
+        self.rvec = np.ascontiguousarray(x[:3], dtype=np.float64)
+        self.t = np.array([x[3] * tz, x[4] * tz, tz])
+        self.focal_px, self.cx, self.cy = float(f), cam0.cx, cam0.cy
 
 
 def _cam_vector(cam):
@@ -665,7 +682,7 @@ def fit_camera(model, fit, *, settings=None, **kw):
         cam0 = cam
 
         def fun(x):
-            r, J, e = _data_block(prob, _camera_from(cam0, x), X, True, False)
+            r, J, e = _data_block(prob, _CamParams(cam0, x), X, True, False)
             return r, (J[:, :6] if fix_f else J), e
 
         x0 = _cam_vector(cam)
@@ -743,8 +760,8 @@ def fit_joint(model, fit, *, settings=None, **kw):
             return _camera_from(cam0, xc), x[nc:nc + K], x[nc + K:]
 
         def fun(x):
-            c, a, b = unpack(x)
-            r, J, e = _data_block(prob, c, prob.points(a, b), True, True)
+            xc = np.r_[x[:6], logf] if fix_f else x[:7]
+            r, J, e = _data_block(prob, _CamParams(cam0, xc), prob.points(x[nc:nc + K], x[nc + K:]), True, True)
             if fix_f:
                 J = np.delete(J, 6, axis=1)
             return r, J, e
