@@ -140,10 +140,102 @@ def test_warp_moves_texture_with_the_surface(model, pair):
 
 def test_shading_ratio_is_clamped_and_neutral_without_change(model, pair):
     new = transfer_parameters(model, pair.target_params, pair.source_params)
+    raw = render_transfer(model, pair.target, pair.target_params, new, ratio_range=(0.8, 1.25),
+                          ratio_smooth_mm=0)
+    assert np.abs(raw.shading_ratio[raw.covered] - 1).max() > 0.05  # the expression changed the shading
     rend = render_transfer(model, pair.target, pair.target_params, new, ratio_range=(0.8, 1.25))
     r = rend.shading_ratio[rend.covered]
-    assert r.min() >= 0.8 - 1e-5 and r.max() <= 1.25 + 1e-5
-    assert np.abs(r - 1).max() > 0.05  # the expression changed the shading somewhere
+    assert r.min() >= 0.8 - 1e-5 and r.max() <= 1.25 + 1e-5  # smoothing in the log domain keeps the clamp
+    assert np.abs(r - 1).max() > 0.01
+
+
+def _max_log_gradient(rend):
+    import cv2
+    from fxlab.transfer.render import SKIN
+    lr = np.log(rend.shading_ratio[..., 0].astype(np.float64))
+    skin = cv2.erode((rend.kind == SKIN).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    gx = np.abs(np.diff(lr, axis=1))[skin[:, 1:] & skin[:, :-1]]
+    gy = np.abs(np.diff(lr, axis=0))[skin[1:] & skin[:-1]]
+    return max(gx.max(), gy.max())
+
+
+def test_shading_ratio_is_smooth(model, pair):
+    """The ratio is smoothed over the skin with a Gaussian of sigma = ratio_smooth_mm on the face.
+
+    A Gaussian-smoothed field with values in [log lo, log hi] changes by at most
+    (log hi - log lo) / (sigma sqrt(2 pi)) per pixel (the steepest case: a step). Measured (seed 0):
+    0.0065 per px smoothed, 0.067 raw (per-vertex, faceted).
+    """
+    import math
+    from fxlab.transfer.render import RATIO_SMOOTH_MM
+    new = transfer_parameters(model, pair.target_params, pair.source_params)
+    lo, hi = 0.67, 1.5
+    raw = render_transfer(model, pair.target, pair.target_params, new, ratio_range=(lo, hi), ratio_smooth_mm=0)
+    sm = render_transfer(model, pair.target, pair.target_params, new, ratio_range=(lo, hi))
+    px_mm = pair.target_params.camera.focal_px / np.median(sm.vertices_new[:, 2])
+    sigma = RATIO_SMOOTH_MM * px_mm
+    g_raw, g_sm = _max_log_gradient(raw), _max_log_gradient(sm)
+    assert g_sm <= math.log(hi / lo) / (sigma * math.sqrt(2 * math.pi)), g_sm
+    assert g_sm < 0.25 * g_raw, (g_sm, g_raw)
+
+
+def test_newly_visible_eye_takes_the_photos_sclera(model):
+    """Eyes that open wider are filled with the colour of the sclera the photo shows, never brighter."""
+    from fxlab.transfer.render import EYE, _LUMA, _to_linear, render_mesh
+    from fxlab.transfer.synthetic import render_face
+    p = synthetic_pair(model, 0)
+    names = list(model.expression_names)
+    t = FaceParams.from_fit(p.target_params, model)
+    bt = np.array(t.beta, float)
+    for side in ("L", "R"):
+        bt[names.index(f"eyeBlink_{side}")] = 0.55  # a squinting target
+    t = FaceParams(t.camera, t.alpha, bt, t.gamma, t.sh_coeffs, t.albedo, t.meta)
+    photo, _ = render_face(model, t, background=p.background)
+    bn = bt.copy()
+    for side in ("L", "R"):
+        bn[names.index(f"eyeBlink_{side}")] = 0.0
+        bn[names.index(f"eyeWide_{side}")] = 0.8
+    new = FaceParams(t.camera, t.alpha, bn, t.gamma, t.sh_coeffs, t.albedo, t.meta)
+    r = render_transfer(model, photo, t, new)
+    eye_new = r.filled & (r.kind == EYE)
+    assert eye_new.sum() > 30 and r.sclera is not None
+    # the photo's eye pixels (the old render's eye triangles)
+    kind_t = render_mesh(model)[1]
+    tid = r.raster_old.triangle_id
+    shown = tid >= 0
+    shown[shown] = kind_t[tid[shown]] == EYE
+    y_photo = _to_linear(photo[shown]).astype(np.float64) @ _LUMA
+    y_fill = _to_linear(r.image[eye_new]).astype(np.float64) @ _LUMA
+    # (the fill is blended with the warped pixels over fill_softness_px, so only the cores count)
+    assert y_fill.max() <= y_photo.max() + 2e-3, (y_fill.max(), y_photo.max())
+    import cv2
+    core = eye_new & (cv2.erode(eye_new.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
+    core = core if core.sum() > 10 else eye_new
+    mean_fill = _to_linear(r.image[core]).astype(np.float64).mean(0)
+    assert np.abs(mean_fill - r.sclera["mean"]).max() < 0.25 * r.sclera["mean"].max() + 0.02, \
+        (mean_fill, r.sclera["mean"])
+
+
+def test_lip_shadow_darkens_narrow_gaps_only():
+    """A wedge-shaped mouth gap: dark where it is narrower than the reach, untouched where wide."""
+    from fxlab.transfer.render import LIP_SHADOW_FLOOR, _lip_shadow
+    H, W = 60, 200
+    yy, xx = np.mgrid[0:H, 0:W]
+    half = 0.1 * xx  # half-width grows from 0 (a corner at x = 0) to 20 px
+    m = np.abs(yy - 30) <= half
+    rows, cols = np.nonzero(m)
+    fill = np.ones((len(rows), 3), np.float32)
+    reach = 6.0
+    out = _lip_shadow(fill, np.ones(len(rows), bool), rows, cols, H, W, reach)[:, 0]
+    # half-width < 1 px (its local half-width, the distance transform's largest value within two
+    # reaches, is < 3.2 px: smoothstep(0.53) = 0.55; measured at most 0.44 of the way) and > 10 px
+    narrow, wide = cols < 10, cols > 100
+    assert out[narrow].max() < LIP_SHADOW_FLOOR + 0.55 * (1 - LIP_SHADOW_FLOOR)
+    assert out[narrow].min() >= LIP_SHADOW_FLOOR - 1e-6
+    assert np.allclose(out[wide], 1.0)
+    # darkness falls monotonically with the gap's width (the local half-width grows with x)
+    means = [out[(cols >= a) & (cols < a + 10)].mean() for a in range(0, 100, 10)]
+    assert all(b >= a - 1e-6 for a, b in zip(means, means[1:]))
 
 
 def test_intensity_zero_changes_nothing(model, pair):

@@ -55,6 +55,23 @@ MIN_OPENING_GATE = 0.35
 #: Fraction of the unoccluded shading a newly visible eyeball gets (the lids and lashes shadow it).
 EYE_OCCLUSION = {"eyeball_left": 0.65, "eyeball_right": 0.65, "eye_socket_left": 0.3, "eye_socket_right": 0.3}
 
+#: Floor of the shading in the shading ratio, as a fraction of the median old shading.
+RATIO_FLOOR = 0.25
+#: Gaussian sigma (mm on the face, converted with the face's depth) of the image-space smoothing
+#: of the shading ratio: per-vertex normals of a coarse mesh give faceted ratios, and a ratio that
+#: changes within a few pixels reads as paint, not as a fold.
+RATIO_SMOOTH_MM = 2.5
+
+#: Inset (fraction of the outer-eye-corner distance) of the jaw contour that bounds the samples.
+OUTLINE_INSET = 0.08
+#: Its profile along the jaw contour 0..16: full on the sides, none at the chin (points 7-9).
+_INSET_PROFILE = np.clip(np.abs(np.arange(17) - 8.0) - 1.0, 0.0, 3.0) / 3.0
+#: Half-width (mm) of a mouth gap below which the lips shadow it, and the darkest factor.
+LIP_SHADOW_MM = 2.0
+LIP_SHADOW_FLOOR = 0.2
+#: Visible-sclera reference: the brightest, least saturated fraction of the old render's eye pixels.
+SCLERA_FRACTION = 0.3
+
 _MESH_CACHE = {}
 _LUMA = np.array([0.2126, 0.7152, 0.0722])
 
@@ -96,11 +113,15 @@ def render_mesh(model):
     _MESH_CACHE[key] = (model, out)
     _EYE_OCC[key] = eye
     _USED[key] = np.unique(out[0])
+    skin_v = np.zeros(model.n_vertices, bool)
+    skin_v[np.unique(out[0][out[1] == SKIN])] = True
+    _NONSKIN_V[key] = ~skin_v
     return out
 
 
 _USED = {}
 _EYE_OCC = {}
+_NONSKIN_V = {}
 
 
 def _normals(V, F):
@@ -165,6 +186,8 @@ class TransferRender:
     vertices_old, vertices_new : (N, 3) camera-frame vertices (mm).
     raster_old, raster_new : the two :class:`fxlab.render.Raster`.
     opening_mm : inner-lip gap of the new mesh.
+    sclera : the visible-sclera reference of the eye fill (dict ``mean`` (3,) linear RGB,
+        ``max_luma``, ``n`` pixels), None when no eye was newly uncovered.
     timings_ms : dict of step timings.
     """
 
@@ -185,6 +208,7 @@ class TransferRender:
     raster_new: object = None
     opening_mm: float = 0.0
     lighting: str = "fit"
+    sclera: dict = None
     timings_ms: dict = field(default_factory=dict)
 
 
@@ -222,9 +246,83 @@ def _blur(a, sigma):
     return cv2.GaussianBlur(a, (k, k), sigma, borderType=cv2.BORDER_REPLICATE)
 
 
-def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio_range=(0.5, 2.0),
+def _smooth_ratio(ratio_px, rows, cols, skin, H, W, sigma):
+    """Gaussian-smoothed log shading ratio over the skin pixels (normalised convolution), (M, 1)."""
+    if sigma < 0.5 or not skin.any():
+        return ratio_px
+    y0, y1, x0, x1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    pad = int(math.ceil(3 * sigma))
+    h, w = y1 - y0 + 2 * pad, x1 - x0 + 2 * pad
+    num = np.zeros((h, w), np.float32)
+    den = np.zeros((h, w), np.float32)
+    rr, cc = rows[skin] - y0 + pad, cols[skin] - x0 + pad
+    num[rr, cc] = np.log(np.maximum(ratio_px[skin, 0], 1e-6))
+    den[rr, cc] = 1.0
+    num, den = _blur(num, sigma), _blur(den, sigma)
+    out = ratio_px.copy()
+    out[skin, 0] = np.exp(num[rr, cc] / np.maximum(den[rr, cc], 1e-6))
+    return out
+
+
+def _eye_fill(fill_lin, model_lin, new_eye, img, r_old, kind_t):
+    """Colour of newly visible eyeball pixels from the photo's visible sclera.
+
+    The reference is the brightest, least saturated :data:`SCLERA_FRACTION` of the photo's pixels
+    that the old render shows as eye; a filled pixel gets its mean colour modulated by the model's
+    relative shading, and no filled pixel is brighter (luminance) than the brightest reference.
+
+    Returns
+    -------
+    fill_lin (M, 3) float32; sclera : dict ``mean`` (3,), ``max_luma``, ``n`` (linear RGB), or None.
+    """
+    if not new_eye.any():
+        return fill_lin, None
+    tid = r_old.triangle_id
+    em = tid >= 0
+    em[em] = kind_t[tid[em]] == EYE
+    ref = _to_linear(img[em]).astype(np.float64)
+    if len(ref) < 10:
+        return fill_lin, None
+    y = ref @ _LUMA
+    score = y - 0.5 * (ref.max(1) - ref.min(1))  # sclera: bright and grey
+    k = max(5, int(round(SCLERA_FRACTION * len(ref))))
+    top = ref[np.argsort(score)[-k:]]
+    mean = top.mean(0)
+    ymax = float((top @ _LUMA).max())
+    ym = model_lin[new_eye].astype(np.float64) @ _LUMA
+    g = np.clip(ym / max(float(np.mean(ym)), 1e-6), 0.5, 1.25)[:, None]
+    col = g * mean
+    yc = col @ _LUMA
+    col *= np.minimum(1.0, ymax / np.maximum(yc, 1e-9))[:, None]
+    out = fill_lin.copy()
+    out[new_eye] = col.astype(np.float32)
+    return out, {"mean": mean, "max_luma": ymax, "n": int(k)}
+
+
+def _lip_shadow(fill_lin, mouth_new, rows, cols, H, W, reach_px):
+    """Darken newly visible mouth-interior pixels near the lips (see ``lip_shadow_mm``)."""
+    import cv2
+    if reach_px < 0.5:
+        return fill_lin
+    r, c = rows[mouth_new], cols[mouth_new]
+    y0, x0 = r.min() - 1, c.min() - 1
+    m = np.zeros((r.max() - y0 + 2, c.max() - x0 + 2), np.uint8)
+    m[r - y0, c - x0] = 1
+    dist = cv2.distanceTransform(m, cv2.DIST_L2, 3)
+    # the local half-width of the gap: the largest distance within 2 reaches
+    k = 2 * int(math.ceil(2 * reach_px)) + 1
+    d = cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))[r - y0, c - x0]
+    x = np.clip(d / reach_px, 0.0, 1.0)
+    f = LIP_SHADOW_FLOOR + (1 - LIP_SHADOW_FLOOR) * x * x * (3 - 2 * x)
+    out = fill_lin.copy()
+    out[mouth_new] *= f[:, None].astype(np.float32)
+    return out
+
+
+def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio_range=(0.67, 1.5),
                     mouth_fill="model", source_image=None, source_fit=None, fill_softness_px=1.0,
-                    stretch_skin=True, outline=None, backend="numba"):
+                    stretch_skin=True, outline=None, ratio_smooth_mm=RATIO_SMOOTH_MM,
+                    lip_shadow_mm=LIP_SHADOW_MM, backend="numba"):
     """Render the target photo's face with a new expression (backward warp + shading change + fill).
 
     Parameters
@@ -235,7 +333,11 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     new_params : fit-like with the new ``beta`` (e.g. :func:`fxlab.transfer.transfer_parameters`);
         its camera, alpha and lighting should be the target's.
     shading : bool, apply the shading ratio (default True).
-    ratio_range : (lo, hi), clamp of the per-vertex shading ratio (unitless).
+    ratio_range : (lo, hi), clamp of the per-vertex shading ratio (unitless). A fitted SH lighting
+        is only a low-order guess of the real light, so strong ratios are not trusted.
+    ratio_smooth_mm : Gaussian sigma (mm, converted to pixels with the face's depth) of the
+        smoothing of the shading ratio over the skin (in the log domain, so the clamp still holds);
+        0: the raw interpolated per-vertex ratio.
     mouth_fill : ``"model"`` (default) or ``"source"``: how to fill a newly visible mouth interior.
     source_image, source_fit : the source photo and its fit, for ``mouth_fill="source"``.
     fill_softness_px : Gaussian sigma (pixels) of the transition between warped and filled pixels.
@@ -246,6 +348,11 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         samples that fall outside the target's face outline (jaw contour, closed above the brows)
         are moved to the nearest point inside it, and outside the *moved* outline (the same
         points displaced by the mesh's landmark motion) the photo stays as it is.
+    lip_shadow_mm : half-width (mm) below which a newly visible mouth gap is in the lips' shadow:
+        a filled mouth pixel whose gap's local half-width (the largest distance to a non-filled
+        pixel within two reaches) is ``d`` gets the factor
+        ``LIP_SHADOW_FLOOR + (1 - LIP_SHADOW_FLOOR) * smoothstep(d / reach)``, so a narrow gap (a
+        barely parted mouth, its corners) stays dark and a wide open mouth is unchanged; 0: off.
     backend : rasteriser backend (see :func:`fxlab.render.rasterize`).
 
     Returns
@@ -309,9 +416,15 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         s_old = np.zeros_like(s_new)
         s_old[used] = shade(n_old[used], L)
         # a grey ratio (of the luminance of the shading): coloured light must not tint the skin
-        yn, yo = s_new @ _LUMA, s_old @ _LUMA
-        ok = yo > 1e-3
-        attrs[:, 0] = np.where(ok, np.clip(yn / np.where(ok, yo, 1.0), lo, hi), 1.0)
+        yn, yo = np.maximum(s_new @ _LUMA, 0), np.maximum(s_old @ _LUMA, 0)
+        # a floor on the shading (a fraction of the typical skin shading): near grazing normals
+        # both are small and their ratio is noise that would blow the photo out or black it
+        eps = RATIO_FLOOR * max(float(np.median(yo[used])), 1e-3)
+        r_v = np.clip((yn + eps) / (yo + eps), lo, hi)
+        # eyeballs are rigid (their shading does not change with the lids), and a newly visible
+        # mouth interior has its own shading: the ratio is for skin only
+        r_v[_NONSKIN_V[id(model)]] = 1.0
+        attrs[:, 0] = r_v
     else:
         attrs[:, 0] = 1.0
     opening = mouth_opening_mm(model, (Vn - tvec) @ R)  # model frame (rotation is orthonormal)
@@ -321,6 +434,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     X_old = np.einsum("mk,mkc->mc", b, Vo[Fv])
     px = np.einsum("mk,mkc->mc", bary, attrs[Fv])
     ratio_px, model_lin = px[:, :1], px[:, 1:4]
+    px_per_mm = cam.focal_px / max(float(np.median(Vn[used, 2])), 1e-6)
+    if shading and changed and ratio_smooth_mm > 0:
+        ratio_px = _smooth_ratio(ratio_px, rows, cols, kind_t[tri] == SKIN, H, W, ratio_smooth_mm * px_per_mm)
     q = _project(cam, X_old)
     seen, inside = _seen(r_old, cam, X_old, tri, q)
     # skin the old view hides (under the jaw, behind a cheek) takes the photo's colour where the
@@ -347,6 +463,13 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     if mouth_fill == "source" and source_image is not None and source_fit is not None:
         fill_lin = _source_mouth(model, fill_lin, source_image, source_fit, tri, b[:, :, None], Fv, kind_px,
                                  lin_photo[skin_seen], backend)
+    # newly visible eyeball: the photo's own visible sclera colour (the model's albedo, matched on
+    # the skin, is far too bright for an eye in the shadow of brows and lids); and a newly visible
+    # mouth interior darkens towards the lips, more so where they barely part
+    fill_lin, sclera = _eye_fill(fill_lin, model_lin, ~seen & (kind_px == EYE), img, r_old, kind_t)
+    mouth_new = ~seen & (kind_px == MOUTH)
+    if mouth_new.any() and lip_shadow_mm > 0:
+        fill_lin = _lip_shadow(fill_lin, mouth_new, rows, cols, H, W, lip_shadow_mm * px_per_mm)
     timings["warp_shade"] = (time.perf_counter() - t1) * 1e3
 
     t2 = time.perf_counter()
@@ -393,7 +516,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                           kind=kind_img, source_xy=sxy, shading_ratio=ratio_img, flow_px=flow,
                           model_render=mr, colour_gain=gain, vertices_old=Vo, vertices_new=Vn,
                           raster_old=r_old, raster_new=r_new, opening_mm=opening, lighting=lighting,
-                          timings_ms=timings)
+                          sclera=sclera, timings_ms=timings)
 
 
 def face_outline(landmarks, forehead=0.9):
@@ -423,11 +546,23 @@ def _outline_limits(model, cam, Vo, Vn, landmarks, q, rows, cols, H, W, soft):
         raise InvalidInputError(f"outline must be 68 finite landmarks (x, y), got shape {L.shape}")
     ids = model.landmark_ids
     moved = _project(cam, Vn[ids]) - _project(cam, Vo[ids])
-    inside_t = _fill_polygon(face_outline(L), H, W)
     inside_n = _fill_polygon(face_outline(L + moved), H, W)
+    # samples are kept off the sides of the outline: there the landmark contour is the face's
+    # silhouette, whose pixels mix skin with hair or background (at the chin it is the chin's own
+    # edge, whose shadow should move with it)
+    c = L[30]
+    inset = OUTLINE_INSET * float(np.linalg.norm(L[45] - L[36])) * _INSET_PROFILE[:, None]
+    Lin = L.copy()
+    Lin[:17] = L[:17] - inset * (L[:17] - c) / np.maximum(np.linalg.norm(L[:17] - c, axis=1, keepdims=True), 1e-9)
+    inside_t = _fill_polygon(face_outline(Lin), H, W)
     qi = np.rint(q).astype(np.int64)
     qx, qy = np.clip(qi[:, 0], 0, W - 1), np.clip(qi[:, 1], 0, H - 1)
     out_t = ~inside_t[qy, qx]
+    # samples in the band between the inset and the outline move as far as they were warped
+    # (a sample that stays where it is keeps its pixel: a self-transfer stays exact)
+    band = out_t & _fill_polygon(face_outline(L), H, W)[qy, qx]
+    x = np.clip(np.hypot(q[:, 0] - cols, q[:, 1] - rows) / 2.0, 0.0, 1.0)
+    wt = np.where(band, x * x * (3 - 2 * x), 1.0)
     if out_t.any() and inside_t.any():
         # nearest inside pixel of every outside pixel (labels count the zero pixels in scan order)
         src = (~inside_t).astype(np.uint8)
@@ -437,7 +572,15 @@ def _outline_limits(model, cam, Vo, Vn, landmarks, q, rows, cols, H, W, soft):
         ok = (k >= 0) & (k < len(zx))
         idx = np.nonzero(out_t)[0][ok]
         q = q.copy()
-        q[idx, 0], q[idx, 1] = zx[k[ok]], zy[k[ok]]
+        # reflect into the outline about the nearest inside point: the nearest point alone maps a
+        # whole band onto one contour pixel (streaks along the jaw); the mirror keeps the texture
+        px_, py_ = zx[k[ok]].astype(np.float64), zy[k[ok]].astype(np.float64)
+        rx, ry = 2 * px_ - q[idx, 0], 2 * py_ - q[idx, 1]
+        rxi, ryi = np.clip(np.rint(rx).astype(np.int64), 0, W - 1), np.clip(np.rint(ry).astype(np.int64), 0, H - 1)
+        good = inside_t[ryi, rxi]
+        a = wt[idx]
+        q[idx, 0] = (1 - a) * q[idx, 0] + a * np.where(good, rx, px_)
+        q[idx, 1] = (1 - a) * q[idx, 1] + a * np.where(good, ry, py_)
     w = inside_n.astype(np.float32)
     if soft > 0:
         w = np.clip(_blur(w, max(1.0, soft)), 0, 1)
