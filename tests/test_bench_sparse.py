@@ -28,8 +28,11 @@ def run_benchmark(n_faces=N_FACES, jaws=("fixed", "contour"), inits=("pnp", "see
     from fxlab.fitting import fit_landmarks, synthetic_face
     from fxlab.metrics import pose_error_deg
 
+    from fxlab.fitting.sparse import warmup
+
     model = fxlab.load_model()
     faces = [synthetic_face(model, 1000 + s, noise_px=1.0, **pose) for s in range(n_faces)]
+    warmup()  # compile (or load from numba's cache) the solver kernels: no JIT in the timings
     fit_landmarks(model, faces[0].noisy, (512, 512))  # warm the caches
     out = {}
     for jaw in jaws:

@@ -77,3 +77,26 @@ def test_camera_vector_round_trip():
     np.testing.assert_allclose(back.t, cam.t, rtol=1e-12)
     np.testing.assert_allclose(back.rvec, cam.rvec)
     assert back.focal_px == pytest.approx(cam.focal_px)
+
+
+@pytest.mark.parametrize("robust", [None, "huber"])
+@pytest.mark.parametrize("rvec", [(0.3, -0.5, 0.1), (0.0, 0.0, 0.0), (1e-9, 0.0, 0.0)])
+def test_compiled_data_block_matches_numpy(model, robust, rvec):
+    """The numba kernel of the solver loop computes the same residuals, Jacobian and energy as the
+    NumPy formulation (projection_jacobians and _Problem.weights_sqrt), to round-off."""
+    from fxlab.fitting.sparse import _CamParams, _data_block_numpy
+
+    face = synthetic_face(model, 4, noise_px=2.0)
+    L = face.noisy.copy()
+    L[40] += 20.0  # an outlier: both Huber branches
+    prob = _Problem(model, L, np.linspace(0.5, 1.5, 68), SparseSettings(robust=robust, huber_k=1.0))
+    cam = face.camera.copy()
+    cam.rvec = np.array(rvec)
+    X = prob.points(face.alpha, face.beta)
+    params = _CamParams(cam, _cam_vector(cam))
+    for want_cam, want_shape in ((True, True), (True, False), (False, True)):
+        r, J, e = _data_block(prob, params, X, want_cam, want_shape)
+        r0, J0, e0 = _data_block_numpy(prob, cam, X, want_cam, want_shape)
+        np.testing.assert_allclose(r, r0, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(J, J0, rtol=1e-9, atol=1e-9 * np.abs(J0).max())
+        assert e == pytest.approx(e0, rel=1e-12)

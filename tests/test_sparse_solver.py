@@ -87,3 +87,30 @@ def test_blas_threads_sets_and_restores():
         assert fget() == 2
     finally:
         fset(before)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_box_qp_bounded_variables_first_or_mixed(seed):
+    """The Schur step gathers the unbounded variables when they are not all in front."""
+    rng = np.random.default_rng(10 + seed)
+    n_free, n_box, m = 5, 8, 30
+    A = rng.standard_normal((m, n_free + n_box))
+    b = 3.0 * rng.standard_normal(m)
+    lo = np.r_[np.full(n_free, -np.inf), np.zeros(n_box)]
+    hi = np.r_[np.full(n_free, np.inf), np.ones(n_box)]
+    perm = rng.permutation(n_free + n_box)
+    ref = lsq_linear(A[:, perm], b, bounds=(lo[perm], hi[perm]), tol=1e-12, method="bvls").x
+    x = box_qp(A[:, perm].T @ A[:, perm], -A[:, perm].T @ b, lo[perm], hi[perm])
+    np.testing.assert_allclose(x, ref, atol=1e-7)
+
+
+def test_lm_extrapolated_stop_saves_iterations_not_accuracy():
+    fun, t, y = _exp_fit_problem()
+    x0 = np.array([1.0, 0.5, 0.0])
+    plain = levenberg_marquardt(fun, x0, ftol=1e-10, xtol=1e-14)
+    fast = levenberg_marquardt(fun, x0, ftol=1e-10, xtol=1e-14, extrapolate=True)
+    assert fast.n_iter < plain.n_iter
+    assert fast.message == "extrapolated decrease below ftol"
+    # stopped where the decrease still expected is below ftol * E / 10: the energies agree to that
+    assert fast.energy[-1] == pytest.approx(plain.energy[-1], rel=1e-10)
+    np.testing.assert_allclose(fast.x, plain.x, rtol=1e-4)

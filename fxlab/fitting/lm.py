@@ -264,7 +264,7 @@ class LMResult:
 
 def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=None, lower=None,
                         upper=None, max_iter=50, ftol=1e-9, xtol=1e-10, gtol=1e-10, damping=1e-4,
-                        callback=None):
+                        callback=None, extrapolate=False):
     """Minimise ``||r(x)||^2 + sum p (x - m)^2 + l . x`` within box bounds (Levenberg-Marquardt).
 
     Parameters
@@ -283,6 +283,12 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
     gtol : float, stop when the projected gradient's max-norm is below ``gtol``.
     damping : float, initial Marquardt damping ``mu`` (the step solves ``(H + mu diag(H)) dx = -g``).
     callback : callable ``callback(iteration, x, E)`` called after every accepted step.
+    extrapolate : bool (default False), also stop when the decrease still to come, extrapolated
+        geometrically from the last two decreases ``d_k`` and ``d_{k-1}`` (``d_k r / (1 - r)`` with
+        ``r = d_k / d_{k-1} < 1``), is below ``ftol * E / 10``: this saves the last iteration of a
+        run that converges fast, whose own decrease would have been far below ``ftol * E``. (With
+        the threshold at ``ftol * E`` itself the sparse fit's pose error grew by 3 % on the benchmark
+        faces; at a tenth of it, not measurably.)
 
     Returns
     -------
@@ -317,6 +323,7 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
     res = LMResult(x=x, energy=[E], n_eval=1)
     mu = None
     nu = 2.0
+    dec_prev = None
     for it in range(max_iter):
         res.n_iter = it + 1
         H = J.T @ J
@@ -354,14 +361,21 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
             res.converged, res.message = True, "no further decrease (damping exhausted)"
             break
         small_step = np.linalg.norm(dx) <= xtol * (np.linalg.norm(x) + xtol)
-        small_decrease = (E - En) <= ftol * max(E, 1e-300)
+        dec = E - En
+        small_decrease = dec <= ftol * max(E, 1e-300)
+        if extrapolate and not small_decrease and dec_prev is not None and dec < dec_prev:
+            ratio = dec / dec_prev
+            small_decrease = dec * ratio / (1.0 - ratio) <= 0.1 * ftol * max(En, 1e-300)
+        dec_prev = dec
+        E_old = E
         x, r, J, E = xn, rn, Jn, En
         res.energy.append(E)
         if callback is not None:
             callback(it, x, E)
         if small_step or small_decrease:
             res.converged = True
-            res.message = "step below xtol" if small_step else "relative decrease below ftol"
+            res.message = ("step below xtol" if small_step else "relative decrease below ftol"
+                           if dec <= ftol * max(E_old, 1e-300) else "extrapolated decrease below ftol")
             break
     else:
         res.message = "max_iter reached"

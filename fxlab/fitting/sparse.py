@@ -688,12 +688,12 @@ def fit_camera(model, fit, *, settings=None, **kw):
         x0 = _cam_vector(cam)
         if fix_f:
             res = levenberg_marquardt(lambda v: fun(np.r_[v, x0[6]]), x0[:6], max_iter=prob.s.max_iter_camera,
-                                      ftol=prob.s.ftol)
+                                      ftol=prob.s.ftol, extrapolate=True)
             x = np.r_[res.x, x0[6]]
         else:
             pw, pm = _focal_prior(prob.s, cam0)
             res = levenberg_marquardt(fun, x0, prior_weight=pw, prior_mean=pm, max_iter=prob.s.max_iter_camera,
-                                      ftol=prob.s.ftol)
+                                      ftol=prob.s.ftol, extrapolate=True)
             x = res.x
         return _camera_from(cam0, x), alpha, beta, res
 
@@ -723,7 +723,7 @@ def fit_shape(model, fit, *, settings=None, **kw):
             return _data_block(prob, cam, prob.points(x[:K], x[K:]), False, True)
 
         res = levenberg_marquardt(fun, np.r_[alpha, beta], prior_weight=p, linear=lin, lower=lo, upper=hi,
-                                  max_iter=prob.s.max_iter_shape, ftol=prob.s.ftol, damping=1e-8)
+                                  max_iter=prob.s.max_iter_shape, ftol=prob.s.ftol, extrapolate=True, damping=1e-8)
         return cam, res.x[:K].copy(), res.x[K:].copy(), res
 
     cam, alpha, beta, energy, n_iter = _rounds(prob, fit, fit.camera, fit.alpha, fit.beta, run_once)
@@ -768,7 +768,7 @@ def fit_joint(model, fit, *, settings=None, **kw):
 
         x0 = np.r_[_cam_vector(cam)[:nc], alpha, beta]
         res = levenberg_marquardt(fun, x0, prior_weight=p, prior_mean=m0, linear=lin, lower=lo, upper=hi,
-                                  max_iter=prob.s.max_iter_joint, ftol=prob.s.ftol)
+                                  max_iter=prob.s.max_iter_joint, ftol=prob.s.ftol, extrapolate=True)
         c, a, b = unpack(res.x)
         return c, a.copy(), b.copy(), res
 
