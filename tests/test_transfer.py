@@ -383,3 +383,30 @@ def test_outline_bounds_the_change(model, pair):
     out, _ = comp.composite(pair.target, r.image, r.mask)
     ch = changed_region(pair) & inside
     assert psnr(out, pair.truth, ch) > psnr(pair.target, pair.truth, ch) + 0.7
+
+
+def test_mouth_fill_matches_the_visible_mouth_interior(model):
+    """A mouth that opens wider: the new interior is no brighter than what the photo already shows."""
+    from fxlab.transfer.render import MOUTH, _LUMA, _to_linear, render_mesh
+    from fxlab.transfer.synthetic import render_face
+    p = synthetic_pair(model, 0)
+    names = list(model.expression_names)
+    t = FaceParams.from_fit(p.target_params, model)
+    bt = np.array(t.beta, float)
+    bt[names.index("jawOpen")] = 0.3
+    t = FaceParams(t.camera, t.alpha, bt, t.gamma, t.sh_coeffs, t.albedo, t.meta)
+    photo, _ = render_face(model, t, background=p.background)
+    bn = bt.copy()
+    bn[names.index("jawOpen")] = 0.8
+    new = FaceParams(t.camera, t.alpha, bn, t.gamma, t.sh_coeffs, t.albedo, t.meta)
+    r = render_transfer(model, photo, t, new)
+    m = r.filled & (r.kind == MOUTH)
+    assert m.sum() > 200 and r.mouth_ref is not None
+    kind_t = render_mesh(model)[1]
+    tid = r.raster_old.triangle_id
+    shown = tid >= 0
+    shown[shown] = kind_t[tid[shown]] == MOUTH
+    y_photo = _to_linear(photo[shown]).astype(np.float64) @ _LUMA
+    y_fill = _to_linear(r.image[m]).astype(np.float64) @ _LUMA
+    assert y_fill.max() <= y_photo.max() + 2e-3, (y_fill.max(), y_photo.max())
+    assert abs(r.mouth_ref["max_luma"] - y_photo.max()) < 1e-6

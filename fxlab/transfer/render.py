@@ -188,6 +188,8 @@ class TransferRender:
     opening_mm : inner-lip gap of the new mesh.
     sclera : the visible-sclera reference of the eye fill (dict ``mean`` (3,) linear RGB,
         ``max_luma``, ``n`` pixels), None when no eye was newly uncovered.
+    mouth_ref : the photo's visible mouth interior the mouth fill was matched to (dict ``teeth``
+        (3,) linear RGB, ``max_luma``, ``gain``), None when the photo shows none or none is filled.
     timings_ms : dict of step timings.
     """
 
@@ -209,6 +211,7 @@ class TransferRender:
     opening_mm: float = 0.0
     lighting: str = "fit"
     sclera: dict = None
+    mouth_ref: dict = None
     timings_ms: dict = field(default_factory=dict)
 
 
@@ -277,10 +280,7 @@ def _eye_fill(fill_lin, model_lin, new_eye, img, r_old, kind_t):
     """
     if not new_eye.any():
         return fill_lin, None
-    tid = r_old.triangle_id
-    em = tid >= 0
-    em[em] = kind_t[tid[em]] == EYE
-    ref = _to_linear(img[em]).astype(np.float64)
+    ref = _region_pixels(img, r_old, kind_t, EYE)
     if len(ref) < 10:
         return fill_lin, None
     y = ref @ _LUMA
@@ -297,6 +297,47 @@ def _eye_fill(fill_lin, model_lin, new_eye, img, r_old, kind_t):
     out = fill_lin.copy()
     out[new_eye] = col.astype(np.float32)
     return out, {"mean": mean, "max_luma": ymax, "n": int(k)}
+
+
+def _region_pixels(img, raster, kind_t, code):
+    """Linear RGB (K, 3) float64 of the photo's pixels that ``raster`` shows as kind ``code``."""
+    tid = raster.triangle_id
+    m = tid >= 0
+    m[m] = kind_t[tid[m]] == code
+    return _to_linear(img[m]).astype(np.float64)
+
+
+def _mouth_match(fill_lin, mouth_new, img, r_old, kind_t):
+    """Match a newly visible mouth interior to the one the photo already shows, if it shows one.
+
+    The teeth of another photo (or the model's) are usually brighter and whiter than this
+    photo's: the brightest :data:`SCLERA_FRACTION` of the fill are given the mean colour of the
+    brightest fraction of the photo's visible mouth interior (per-channel gain, 0.2-5), and no
+    filled pixel is brighter (luminance) than the brightest visible one.
+
+    Returns
+    -------
+    fill_lin (M, 3) float32; ref : dict ``teeth`` (3,), ``max_luma``, ``gain`` (3,), or None.
+    """
+    if not mouth_new.any():
+        return fill_lin, None
+    ref = _region_pixels(img, r_old, kind_t, MOUTH)
+    if len(ref) < 20:
+        return fill_lin, None
+    y = ref @ _LUMA
+    k = max(5, int(round(SCLERA_FRACTION * len(ref))))
+    top = ref[np.argsort(y)[-k:]]
+    teeth, ymax = top.mean(0), float(y.max())
+    f = fill_lin[mouth_new].astype(np.float64)
+    yf = f @ _LUMA
+    kf = max(1, int(round(SCLERA_FRACTION * len(f))))
+    ftop = f[np.argsort(yf)[-kf:]].mean(0)
+    gain = np.clip(teeth / np.maximum(ftop, 1e-6), 0.2, 5.0)
+    f = f * gain
+    f *= np.minimum(1.0, ymax / np.maximum(f @ _LUMA, 1e-9))[:, None]
+    out = fill_lin.copy()
+    out[mouth_new] = f.astype(np.float32)
+    return out, {"teeth": teeth, "max_luma": ymax, "gain": gain}
 
 
 def _lip_shadow(fill_lin, mouth_new, rows, cols, H, W, reach_px):
@@ -468,6 +509,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # mouth interior darkens towards the lips, more so where they barely part
     fill_lin, sclera = _eye_fill(fill_lin, model_lin, ~seen & (kind_px == EYE), img, r_old, kind_t)
     mouth_new = ~seen & (kind_px == MOUTH)
+    fill_lin, mouth_ref = _mouth_match(fill_lin, mouth_new, img, r_old, kind_t)
     if mouth_new.any() and lip_shadow_mm > 0:
         fill_lin = _lip_shadow(fill_lin, mouth_new, rows, cols, H, W, lip_shadow_mm * px_per_mm)
     timings["warp_shade"] = (time.perf_counter() - t1) * 1e3
@@ -516,7 +558,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                           kind=kind_img, source_xy=sxy, shading_ratio=ratio_img, flow_px=flow,
                           model_render=mr, colour_gain=gain, vertices_old=Vo, vertices_new=Vn,
                           raster_old=r_old, raster_new=r_new, opening_mm=opening, lighting=lighting,
-                          sclera=sclera, timings_ms=timings)
+                          sclera=sclera, mouth_ref=mouth_ref, timings_ms=timings)
 
 
 def face_outline(landmarks, forehead=0.9):
