@@ -65,6 +65,23 @@ def _reprojection_rmse_cv(rv, tv, f, cx, cy, P, Q):
     return float(np.sqrt(np.mean(du * du + dv * dv)))
 
 
+def _reprojection_rmse_batch(sols, cx, cy, P, Q):
+    """:func:`_reprojection_rmse_cv` of every ``(fov, f, K, rv, tv)`` in ``sols`` in one pass."""
+    if not sols:
+        return []
+    Rs = np.stack([cv2.Rodrigues(s[3])[0] for s in sols])
+    T = np.stack([np.asarray(s[4], dtype=np.float64).reshape(3) for s in sols])
+    f = np.array([s[1] for s in sols])
+    Xc = np.einsum("sij,nj->sni", Rs, P) + T[:, None, :]
+    z = Xc[:, :, 2]
+    good = np.all(np.isfinite(T), axis=1) & (T[:, 2] > 0) & np.all(z > 0, axis=1)
+    zs = np.where(z > 0, z, 1.0)
+    du = f[:, None] * Xc[:, :, 0] / zs + cx - Q[:, 0]
+    dv = f[:, None] * Xc[:, :, 1] / zs + cy - Q[:, 1]
+    e = np.sqrt(np.mean(du * du + dv * dv, axis=1))
+    return [float(ei) if gi else None for ei, gi in zip(e, good)]
+
+
 def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CANDIDATES,
                return_all=False):
     """Closed-form camera from 3D-2D correspondences with a search over the field of view.
@@ -91,15 +108,17 @@ def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CAN
     cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
     P = np.asarray(points3d, dtype=np.float64).reshape(-1, 3)
     Q = np.asarray(points2d, dtype=np.float64).reshape(-1, 2)
-    trials = []
-    best = None
+    sols = []
     for fov in fov_candidates:
         f = focal_from_fov(fov, w)
         K = np.array([[f, 0, cx], [0, f, cy], [0, 0, 1.0]])
         ok, rv, tv = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_SQPNP)
-        if not ok:
-            continue
-        e = _reprojection_rmse_cv(rv, tv, f, cx, cy, P, Q)
+        if ok:
+            sols.append((fov, f, K, rv, tv))
+    errs = _reprojection_rmse_batch(sols, cx, cy, P, Q)
+    trials = []
+    best = None
+    for (fov, f, K, rv, tv), e in zip(sols, errs):
         if e is None:
             continue
         if return_all:
@@ -114,7 +133,7 @@ def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CAN
         if e2 is not None and e2 < e:
             cam2 = _camera(rv2, tv2, K[0, 0], cx, cy, w, h)
             if cam2 is not None:
-                best = (fov, reprojection_rmse(cam2, points3d, points2d), cam2)
+                best = (fov, e2, cam2)
     if best is None:  # degenerate input: fall back to the seed guess
         best = (60.0, np.inf, seed_camera(image_size))
     return (best[2], trials) if return_all else best[2]
