@@ -267,12 +267,15 @@ def _smooth_ratio(ratio_px, rows, cols, skin, H, W, sigma):
     return out
 
 
-def _eye_fill(fill_lin, model_lin, new_eye, img, r_old, kind_t):
+def _eye_fill(fill_lin, model_lin, new_eye, apply, img, r_old, kind_t):
     """Colour of newly visible eyeball pixels from the photo's visible sclera.
 
     The reference is the brightest, least saturated :data:`SCLERA_FRACTION` of the photo's pixels
     that the old render shows as eye; a filled pixel gets its mean colour modulated by the model's
     relative shading, and no filled pixel is brighter (luminance) than the brightest reference.
+
+    ``new_eye`` (M,) bool: the newly visible eye pixels (the statistics); ``apply`` (M,) bool: the
+    pixels whose fill colour is set (all eye pixels: the soft transition blends it in around).
 
     Returns
     -------
@@ -289,13 +292,14 @@ def _eye_fill(fill_lin, model_lin, new_eye, img, r_old, kind_t):
     top = ref[np.argsort(score)[-k:]]
     mean = top.mean(0)
     ymax = float((top @ _LUMA).max())
-    ym = model_lin[new_eye].astype(np.float64) @ _LUMA
-    g = np.clip(ym / max(float(np.mean(ym)), 1e-6), 0.5, 1.25)[:, None]
+    ym_new = model_lin[new_eye].astype(np.float64) @ _LUMA
+    ym = model_lin[apply].astype(np.float64) @ _LUMA
+    g = np.clip(ym / max(float(np.mean(ym_new)), 1e-6), 0.5, 1.25)[:, None]
     col = g * mean
     yc = col @ _LUMA
     col *= np.minimum(1.0, ymax / np.maximum(yc, 1e-9))[:, None]
     out = fill_lin.copy()
-    out[new_eye] = col.astype(np.float32)
+    out[apply] = col.astype(np.float32)
     return out, {"mean": mean, "max_luma": ymax, "n": int(k)}
 
 
@@ -307,7 +311,7 @@ def _region_pixels(img, raster, kind_t, code):
     return _to_linear(img[m]).astype(np.float64)
 
 
-def _mouth_match(fill_lin, mouth_new, img, r_old, kind_t):
+def _mouth_match(fill_lin, mouth_new, apply, img, r_old, kind_t):
     """Match a newly visible mouth interior to the one the photo already shows, if it shows one.
 
     The teeth of another photo (or the model's) are usually brighter and whiter than this
@@ -333,10 +337,10 @@ def _mouth_match(fill_lin, mouth_new, img, r_old, kind_t):
     kf = max(1, int(round(SCLERA_FRACTION * len(f))))
     ftop = f[np.argsort(yf)[-kf:]].mean(0)
     gain = np.clip(teeth / np.maximum(ftop, 1e-6), 0.2, 5.0)
-    f = f * gain
+    f = fill_lin[apply].astype(np.float64) * gain
     f *= np.minimum(1.0, ymax / np.maximum(f @ _LUMA, 1e-9))[:, None]
     out = fill_lin.copy()
-    out[mouth_new] = f.astype(np.float32)
+    out[apply] = f.astype(np.float32)
     return out, {"teeth": teeth, "max_luma": ymax, "gain": gain}
 
 
@@ -507,9 +511,12 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # newly visible eyeball: the photo's own visible sclera colour (the model's albedo, matched on
     # the skin, is far too bright for an eye in the shadow of brows and lids); and a newly visible
     # mouth interior darkens towards the lips, more so where they barely part
-    fill_lin, sclera = _eye_fill(fill_lin, model_lin, ~seen & (kind_px == EYE), img, r_old, kind_t)
+    # (the fill colour of *every* eye / mouth pixel changes: the soft transition mixes it into
+    # the warped pixels next to the newly visible ones)
+    fill_lin, sclera = _eye_fill(fill_lin, model_lin, ~seen & (kind_px == EYE), kind_px == EYE, img, r_old,
+                                 kind_t)
     mouth_new = ~seen & (kind_px == MOUTH)
-    fill_lin, mouth_ref = _mouth_match(fill_lin, mouth_new, img, r_old, kind_t)
+    fill_lin, mouth_ref = _mouth_match(fill_lin, mouth_new, kind_px == MOUTH, img, r_old, kind_t)
     if mouth_new.any() and lip_shadow_mm > 0:
         fill_lin = _lip_shadow(fill_lin, mouth_new, rows, cols, H, W, lip_shadow_mm * px_per_mm)
     timings["warp_shade"] = (time.perf_counter() - t1) * 1e3
