@@ -66,6 +66,8 @@ RATIO_SMOOTH_MM = 2.5
 OUTLINE_INSET = 0.08
 #: Its profile along the jaw contour 0..16: full on the sides, none at the chin (points 7-9).
 _INSET_PROFILE = np.clip(np.abs(np.arange(17) - 8.0) - 1.0, 0.0, 3.0) / 3.0
+#: Gaussian sigma (mm) of the ramp inside the moved face outline over which the change fades out.
+OUTLINE_RAMP_MM = 1.5
 #: Half-width (mm) of a mouth gap below which the lips shadow it, and the darkest factor.
 LIP_SHADOW_MM = 2.0
 LIP_SHADOW_FLOOR = 0.2
@@ -492,7 +494,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         seen = seen | (inside & (kind_px == SKIN))
     keep = None
     if outline is not None and model.landmark_ids is not None:
-        q, keep = _outline_limits(model, cam, Vo, Vn, outline, q, rows, cols, H, W, fill_softness_px)
+        q, keep = _outline_limits(model, cam, Vo, Vn, outline, q, rows, cols, H, W,
+                                  max(fill_softness_px, OUTLINE_RAMP_MM * px_per_mm))
     lin_photo = _to_linear(sample_bilinear(img, q)[0])
     warped_lin = lin_photo * ratio_px
 
@@ -632,8 +635,10 @@ def _outline_limits(model, cam, Vo, Vn, landmarks, q, rows, cols, H, W, soft):
         q[idx, 1] = (1 - a) * q[idx, 1] + a * np.where(good, ry, py_)
     w = inside_n.astype(np.float32)
     if soft > 0:
-        w = np.clip(_blur(w, max(1.0, soft)), 0, 1)
-        w[~inside_n & (w < 0.5)] = 0.0  # outside the outline (beyond the ramp) exactly the photo
+        # a ramp inside the moved outline, 0 on it and beyond: the change fades into the photo
+        # over ~soft px instead of ending in a step (a hard chin or cheek line)
+        w = np.clip(2.0 * _blur(w, max(1.0, soft)) - 1.0, 0, 1)
+        w[~inside_n] = 0.0
     return q, w[rows, cols].astype(np.float64)
 
 
