@@ -5,8 +5,29 @@ Median milliseconds per fit and per stage over many random synthetic faces (1 px
 above 5 degrees or landmark RMSE above 3 px) and time. Runs once in this process and once in a
 child process with single-threaded BLAS (OpenBLAS threads hurt these small matrices on a busy
 2-core machine). Target: under 10 ms per face. Besides wall-clock stage times it prints the
-median CPU time per fit (``time.process_time``), which a busy machine inflates less. A second set of hard poses (yaw up to 70 degrees,
-large roll and off-centre faces) compares the initialisations where the seed's guess is far off.
+median CPU time per fit (``time.process_time``), which a busy machine inflates less. A second set
+of hard poses (yaw up to 70 degrees, large roll and off-centre faces) compares the initialisations
+where the seed's guess is far off. The numba kernels are compiled (or loaded from numba's disk
+cache) before timing, so no JIT time is in the figures.
+
+Measured on the 2-core development machine, child process (``OPENBLAS_NUM_THREADS=1``), PnP init,
+medians over 60 faces, ms (before: the previous NumPy-only solver, run in the same session)::
+
+    stage          init  camera  shape  joint  total   CPU  | iterations cam/shape/joint
+    contour before 1.36   2.29   4.72  10.93  19.97   20.0  |  4 / 3 / 7
+    contour now    0.87   0.76   1.39   3.30   6.64    6.6  |  3 / 2 / 5
+    fixed   before 1.37   1.17   3.81   6.06  12.84   13.0  |  3 / 3 / 5
+    fixed   now    0.86   0.47   1.11   2.00   5.13    4.7  |  3 / 2 / 3
+
+Accuracy is unchanged: median pose error 0.87 deg (fixed jaw) and 1.19 deg (contour; 1.18 before),
+mean landmark RMSE against the noisy points 1.279 / 1.691 px, against the noise-free ones 0.977 /
+1.477 px, both before and after; no failures in either set. Where the time went: NumPy call overhead
+in the data term and its Jacobian (now one numba kernel, ``fxlab.fitting.sparse._data_python``), the
+box-constrained step (a LAPACK Cholesky and triangular-solve Schur complement for the unbounded
+block and a numba projected-Newton kernel for the blendshape weights), the jaw-contour choice (all
+rows at once), the PnP candidates (scored in one pass), and iterations that changed the energy by
+less than 1e-4 relative (``ftol`` 1e-4, and the extrapolated stop of ``levenberg_marquardt``).
+On a busy machine the wall-clock figures rise by up to half while the CPU figures stay.
 """
 import json
 import os

@@ -84,7 +84,10 @@ class SparseSettings:
     focal_px : float or None: a known focal length (px); implies a fixed focal.
     max_iter_camera, max_iter_shape, max_iter_joint : int (default 30, 10, 30).
     contour_rounds : int (default 4), re-choice rounds of the jaw correspondences per stage.
-    ftol : float (default 1e-6), relative energy decrease at which a stage stops.
+    ftol : float (default 1e-4), relative energy decrease at which a stage stops (each solver run
+        also stops once the decrease still expected from the last two is below ftol / 10;
+        :func:`fxlab.fitting.lm.levenberg_marquardt`, ``extrapolate``). 1e-6 gave the same
+        landmark and pose errors on the benchmark faces with about 40 % more iterations.
     blas_threads : int or None (default 1), BLAS threads while fitting (:mod:`fxlab.fitting.blas`;
         more threads only slow these small solves down); None leaves the process setting.
     """
@@ -329,7 +332,8 @@ def _rodrigues_with_jacobian(rvec):
 
 
 def projection_jacobians(camera, X):
-    """Projection of model points and its analytic Jacobians, lean version for the solver loop.
+    """Projection of model points and its analytic Jacobians (NumPy; the solver loop uses the
+    compiled :func:`_data_python`, which the tests check against this).
 
     The same quantities as :meth:`fxlab.camera.Camera.jacobians` (the tests check they agree),
     computed with fewer temporary arrays.
