@@ -9,8 +9,10 @@ vertices). Then:
 
 * **shading change**: the warped colour (linear RGB) is multiplied by the ratio of SH shading with
   the new and the old normals, ``Y(s(n_new)) / Y(s(n_old))`` per vertex (``Y``: luminance, so a
-  coloured light does not tint the skin), interpolated per pixel and
-  clamped to ``ratio_range``, so that creases and folds appear and flattened areas lose theirs.
+  coloured light does not tint the skin), with a floor on both shadings (:data:`RATIO_FLOOR`),
+  on the skin only, clamped to ``ratio_range``, interpolated per pixel and smoothed over the skin
+  (``ratio_smooth_mm``), so that creases and folds appear and flattened areas lose theirs without
+  faceted or blown-out patches.
   The target fit's ``sh_coeffs`` are used; a fit without lighting (sparse only) gets
   :func:`frontal_lighting`.
 * **uncovered regions**: a surface point of the mouth interior or the eyes that the old view does
@@ -22,7 +24,13 @@ vertices). Then:
   lips part (and a constant one for the eyeballs, shadowed by lids and lashes), colour-matched to the photo by a per-channel gain fitted on the visible skin. With
   ``mouth_fill="source"`` the mouth interior is taken instead from the *source* photo through the
   source fit (where the source shows it), colour-matched by the ratio of the two photos' skin
-  colours.
+  colours. Then the photo's own references take over where it has them: a newly visible eyeball
+  gets the colour of the sclera the photo shows (never brighter than its brightest), a newly
+  visible mouth interior the colour of the teeth the photo shows (never brighter), and a narrow
+  mouth gap (a barely parted mouth, its corners) stays in the lips' shadow (``lip_shadow_mm``).
+* **face outline** (``outline``): samples falling outside the target's landmark outline are
+  mirrored back inside it about a contour inset on the sides (the contour pixels there are
+  silhouette: hair, background), and the change fades out over a ramp inside the moved outline.
 * **covered regions** disappear by themselves: the new render's z-buffer decides what is seen.
 
 The mesh rendered is the face, head and neck, mouth interior (teeth, gums and tongue, mouth
@@ -393,8 +401,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     outline : (68, 2) px, optional: the target's detected landmarks. They mark where the face
         really is (a fitted mesh is often wider than the face, and would drag background along):
         samples that fall outside the target's face outline (jaw contour, closed above the brows)
-        are moved to the nearest point inside it, and outside the *moved* outline (the same
-        points displaced by the mesh's landmark motion) the photo stays as it is.
+        are mirrored back inside it about its nearest point on the outline inset by
+        :data:`OUTLINE_INSET` on the sides (warped samples in that band move too, as far as they
+        were warped), and outside the *moved* outline (the same points displaced by the mesh's
+        landmark motion) the photo stays as it is, with a ramp of :data:`OUTLINE_RAMP_MM` inside.
     lip_shadow_mm : half-width (mm) below which a newly visible mouth gap is in the lips' shadow:
         a filled mouth pixel whose gap's local half-width (the largest distance to a non-filled
         pixel within two reaches) is ``d`` gets the factor
