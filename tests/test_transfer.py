@@ -410,3 +410,30 @@ def test_mouth_fill_matches_the_visible_mouth_interior(model):
     y_fill = _to_linear(r.image[m]).astype(np.float64) @ _LUMA
     assert y_fill.max() <= y_photo.max() + 2e-3, (y_fill.max(), y_photo.max())
     assert abs(r.mouth_ref["max_luma"] - y_photo.max()) < 1e-6
+
+
+def test_outline_mirrors_outside_samples_instead_of_collapsing_them(model, pair):
+    """Samples outside the face outline come back inside it without piling up on the contour.
+
+    Moving each one to its nearest inside pixel maps a whole band onto one contour line (streaks
+    along the jaw when it opens); mirroring keeps them apart, about as far inside as they were
+    outside.
+    """
+    from fxlab.transfer.render import _fill_polygon, _outline_limits, face_outline
+    t = pair.target_params
+    cam = FaceParams.from_fit(t, model).camera
+    V = cam.to_camera(model.geometry(t.alpha, t.beta))
+    L = t.camera.project(model.landmark_geometry(t.alpha, t.beta))
+    H, W = pair.target.shape[:2]
+    inside = _fill_polygon(face_outline(L), H, W)
+    import cv2
+    d_out = cv2.distanceTransform((~inside).astype(np.uint8), cv2.DIST_L2, 5)
+    ring = (d_out > 2) & (d_out < 12)
+    rows, cols = np.nonzero(ring)
+    q = np.stack([cols, rows], 1).astype(np.float64)
+    # the sample at each pixel is the pixel itself shifted by 20 px: "warped" outside samples
+    q2, _ = _outline_limits(model, cam, V, V, L, q, rows - 20, cols, H, W, 1.0)
+    qi = np.rint(q2).astype(int)
+    assert inside[qi[:, 1], qi[:, 0]].mean() > 0.99
+    distinct = len(np.unique(qi, axis=0)) / len(qi)
+    assert distinct > 0.5, distinct  # nearest-point projection: 0.05 here
