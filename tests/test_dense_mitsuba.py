@@ -3,11 +3,18 @@
 ``exact`` mode renders the fit's own image formation through Mitsuba, so the re-rendered face
 must match (PSNR over the true skin mask: measured 41-46 dB on these two faces, threshold 36);
 ``realistic`` mode adds what the fit cannot express (self-shadowing, interreflection, specular
-skin), which caps the PSNR (measured 29-32 dB, threshold 25) -- and the dense fit must still
-improve the geometry over the sparse fit on the exact renders, on average over four faces (face region, after a similarity
-alignment that removes the scale ambiguity; see ``test_dense.py``). On realistic renders the
-geometry is only reported: shape from shading reads self-shadowing as shape, and the dense fit
-can be worse than the sparse one there (face_0000: 4.6 -> 7.4 mm when this test was written).
+skin), which caps the PSNR (measured 29-32 dB, threshold 25) -- and the dense fit must improve
+the geometry over the sparse fit on average, on both (face region, after a similarity alignment
+that removes the scale ambiguity; see ``test_dense.py``).
+
+Realistic renders: shape from shading reads self-shadowing as shape. Before the refinement
+down-weighted self-shadowed vertices, pre-filtered the image and kept a trust region around the
+sparse fit (:class:`fxlab.fitting.photometric.PhotometricSettings`), the dense fit was worse than
+the sparse one on 10 of 12 realistic faces (seed 0; mean dense / sparse ratio 1.20, face_0000
+4.6 -> 6.4 mm). Measured with the current defaults, seed 0, faces 0-11: ratios 0.57-1.23, mean
+0.77, and the mean over any 6 consecutive faces 0.73-0.81 (faces 0-5, tested here: 0.80-0.81); seed 1,
+8 faces (not used to choose the defaults): 0.52-1.03, mean 0.83 (1.02 before). Threshold: mean < 0.95.
+Exact renders, seed 0, faces 0-7: 0.48-0.78, mean 0.61 (faces 0-3: 0.61; threshold 0.85).
 """
 import subprocess
 import sys
@@ -27,7 +34,7 @@ def datasets(tmp_path_factory):
     out = {}
     for mode, extra in (("exact", []), ("realistic", ["--spp", "8"])):
         d = root / mode
-        n = "4" if mode == "exact" else "2"
+        n = "4" if mode == "exact" else "6"
         r = subprocess.run([sys.executable, "-m", "data_synth", "generate", "--n", n, "--seed", "0", "--size",
                             "256", "--out", str(d), "--mode", mode, "--no-progress", *extra],
                            capture_output=True, text=True, timeout=600)
@@ -52,20 +59,22 @@ def _run(model, sample):
 
 def test_mitsuba_exact_and_realistic(datasets):
     model = fxlab.load_model()
-    psnrs, ratios = {}, []
+    psnrs, ratios = {}, {}
     for mode, ds in datasets.items():
         for s in ds:
             psnr, g = _run(model, s)
             print(f"{mode:9s} {s.id}: face PSNR {psnr:.1f} dB; aligned geometry sparse / dense: "
                   + ", ".join(f"{r} {a:.2f} / {b:.2f} mm" for r, (a, b) in g.items()))
             psnrs.setdefault(mode, []).append(psnr)
-            if mode == "exact":
-                ratios.append(g["face"][1] / g["face"][0])
+            ratios.setdefault(mode, []).append(g["face"][1] / g["face"][0])
     # Over the exact set the dense fit must clearly improve the geometry. Single faces can get
     # worse (shading cannot always separate shape from albedo and light: face_0000 went
     # 4.6 -> 5.4 mm while faces 1-3 improved by 0.38-0.60x when this threshold was set).
-    print("exact: dense / sparse aligned face error ratios", np.round(ratios, 2))
-    assert np.mean(ratios) < 0.85 and np.median(ratios) < 0.8
+    for mode, r in ratios.items():
+        print(f"{mode}: dense / sparse aligned face error ratios", np.round(r, 2), f"mean {np.mean(r):.2f}")
+    assert np.mean(ratios["exact"]) < 0.85 and np.median(ratios["exact"]) < 0.8
+    # realistic: the dense fit must not be worse than the sparse fit on average (measured 0.81)
+    assert np.mean(ratios["realistic"]) < 0.95
     assert min(psnrs["exact"]) > 36.0
     assert min(psnrs["realistic"]) > 25.0
     # what the fit cannot express costs PSNR

@@ -4,10 +4,16 @@ albedo and lighting jointly, by Levenberg-Marquardt with analytic Jacobians.
 Energy (``x`` = rotation ``rvec``, translation ``t``, focal ``f``, identity ``alpha``, expression
 ``beta``, albedo ``gamma``, SH lighting ``L`` (9 x 3))::
 
-    E(x) = w_photo / n * sum_i rho(|I(u_i) - a_i * s(n_i)|) / sigma_photo^2      photometric
+    E(x) = w_photo / sum_i o_i * sum_i o_i rho(|I(u_i) - a_i * s(n_i)|) / sigma_photo^2   photometric
          + w_landmarks * sum_j c_j |Pi(v_j) - f_j|^2 / landmark_sigma^2           68 landmarks
          + lambda_identity |alpha|^2 + lambda_expression |beta|^2 + expression_l1 sum(beta)
+         + trust_identity |alpha - alpha_0|^2 + trust_expression |beta - beta_0|^2  (stay near the start)
          + lambda_albedo |gamma|^2 + lambda_light |L - L_0|^2 + lambda_focal ((f - f_0) / f_0)^2
+
+``o_i = ao_i ** ao_power`` down-weights self-shadowed vertices (``ao_i`` the ambient visibility of
+:func:`fxlab.fitting.colour.ambient_occlusion`; vertices with ``ao_i < ao_min`` are not sampled)
+and ``I`` is the image pre-filtered by a Gaussian of ``blur_px`` pixels at each level; see
+:class:`PhotometricSettings` for why and for the measurements behind the defaults.
 
 * The photometric term lives on ``n`` **skin vertices** (:func:`fxlab.fitting.colour.skin_vertex_ids`:
   face minus eyes, brows, mouth interior), visible and not grazing, drawn at random (fixed seed)
@@ -94,6 +100,36 @@ class PhotometricSettings:
     min_cos : float (default 0.2), skip vertices seen at grazing angles (cos(normal, view) <= min_cos).
     normals : ``"full"`` (default) or ``"fixed"``, see the module docstring.
     seed : int (default 0), vertex sampling.
+    ao_min : float (default 0.8) and ao_power : float (default 4)
+        Self-shadowing guard. :func:`fxlab.fitting.colour.ambient_occlusion` (cosine-weighted sky
+        visibility of the model's mean shape, computed once per model) is ``ao``; only skin
+        vertices with ``ao >= ao_min`` are sampled, and each sample's photometric weight is
+        ``ao ** ao_power``. Nostrils, the crease under the nose, the lip line, eye-socket corners
+        and the jaw's underside are self-shadowed and lit by interreflection in a path-traced or
+        real face; the unshadowed SH model explains their darkness by bending the normals, i.e.
+        reads shadow as shape. (``ao_min = 0`` and ``ao_power = 0`` switch it off.)
+    blur_px : float (default 1.0), Gaussian pre-filter (sigma, pixels of each pyramid level) of
+        the image the refinement samples and differentiates. A vertex sample is then an area
+        average (the projected vertex spacing is 1-2 px), so pixel noise (Monte-Carlo noise of
+        path-traced renders, sensor noise, pores) neither dominates the residual nor the image
+        gradients of the Jacobian. 0 switches it off.
+    grad_blur_px : float (default 0), an extra Gaussian blur of the image used for the gradients
+        only (an experiment; it did not help on top of ``blur_px``).
+    trust_identity : float (default 2) and trust_expression : float (default 9)
+        Trust region towards the start (the sparse fit): ``trust_identity |alpha - alpha_0|^2 +
+        trust_expression |beta - beta_0|^2`` on top of the priors towards the mean. The
+        photometric term cannot tell shading the model lacks (shadows, interreflection, make-up)
+        from shape; without this, on path-traced renders it moved the geometry away from a
+        better sparse solution, and on photos the identity drifted (``|alpha|`` 5 -> 12-20).
+
+    How the defaults of the last three groups were chosen: over 12 realistic (``data_synth``
+    ``--mode realistic --spp 8``, seed 0, 256 px) and 8 exact renders, aligned face error
+    dense / sparse (mean over faces). Before (all off): realistic 1.20, exact 0.69. Each alone on
+    realistic: blur 1.19, AO (0.7, 2) 1.22, priors x3 / x10 1.09; AO (0.8, 4) + priors, no
+    blur 0.88; AO (0.8, 4) + blur + priors x3 / x10 0.74 (exact 0.51), with the priors as this
+    trust region 0.77 (exact 0.61; landmark error on the four annotated photos rose less).
+    ``w_landmarks`` 3 or 10 made the geometry worse (0.99, 1.52): the landmark
+    annotations disagree with the model's landmark vertices by 1-3 px even on synthetic faces.
     """
 
     w_photo: float = 2000.0
@@ -122,10 +158,17 @@ class PhotometricSettings:
     min_cos: float = 0.2
     normals: str = "full"
     seed: int = 0
+    ao_min: float = 0.8
+    ao_power: float = 4.0
+    blur_px: float = 1.0
+    grad_blur_px: float = 0.0
+    trust_identity: float = 2.0
+    trust_expression: float = 9.0
 
     def validate(self):
         for nm in ("w_photo", "sigma_photo", "huber", "w_landmarks", "landmark_sigma", "lambda_identity",
-                   "lambda_expression", "expression_l1", "lambda_albedo", "lambda_light", "lambda_focal"):
+                   "lambda_expression", "expression_l1", "lambda_albedo", "lambda_light", "lambda_focal",
+                   "ao_min", "ao_power", "blur_px", "grad_blur_px", "trust_identity", "trust_expression"):
             v = getattr(self, nm)
             if not (np.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"{nm} must be a non-negative number, got {v}")
@@ -335,7 +378,11 @@ class PhotometricProblem:
         im = np.asarray(image_level)
         # float32 keeps sampling cheap; a float64 image stays float64 (exact derivative checks)
         self.img = np.ascontiguousarray(im, np.float64 if im.dtype == np.float64 else np.float32)
-        gx, gy = image_gradients(self.img)
+        g_img = self.img
+        if settings.grad_blur_px > 0:
+            import cv2
+            g_img = cv2.GaussianBlur(self.img, (0, 0), settings.grad_blur_px)
+        gx, gy = image_gradients(g_img)
         self.grad = np.ascontiguousarray(np.concatenate([gx, gy], axis=2))  # (h, w, 6)
         self.samples = _SampleSet(model, sample_ids, np.r_[np.arange(layout.K), model.n_identity + np.arange(layout.M)])
         self.lmk = None
@@ -346,6 +393,10 @@ class PhotometricProblem:
                         np.sqrt(np.asarray(landmark_weights, np.float64)))
         self.sigma = float(settings.sigma_photo)
         self.w_photo = float(settings.w_photo)
+        self.vweight = np.ones(len(self.samples.ids))
+        if settings.ao_power > 0:
+            ao = _colour.ambient_occlusion(model)[self.samples.ids]
+            self.vweight = np.clip(ao, 0.0, 1.0) ** settings.ao_power
         self.last = {}
 
     def robust_sigma(self, x):
@@ -390,10 +441,11 @@ class PhotometricProblem:
         e = np.linalg.norm(r, axis=1)
         w = np.where(e <= delta, 1.0, delta / np.maximum(e, 1e-30))
         rho = np.where(e <= delta, e * e, 2.0 * delta * e - delta * delta)
-        c_photo = self.w_photo / (n_ok * sigma ** 2)
-        sw = np.sqrt(c_photo * w) * ok
+        vw = self.vweight
+        c_photo = self.w_photo / (max(float(vw[ok].sum()), 1e-12) * sigma ** 2)
+        sw = np.sqrt(c_photo * w * vw) * ok
         r_photo = (r * sw[:, None]).reshape(-1)
-        E_photo = c_photo * float(rho[ok].sum())
+        E_photo = c_photo * float((vw * rho)[ok].sum())
         # landmarks
         r_l = np.zeros(0)
         E_lmk = 0.0
@@ -630,8 +682,13 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
     lin = np.zeros(lay.n)
     p[lay.focal] = st.lambda_focal / f0 ** 2
     m[lay.focal] = f0
-    p[lay.alpha] = st.lambda_identity
-    p[lay.beta] = st.lambda_expression
+    lo_b, hi_b = (0.0, 1.0) if model.expression_kind == "blendshape" else (-np.inf, np.inf)
+    # Tikhonov towards the mean plus a trust region towards the start (the sparse fit): one
+    # quadratic with the combined weight, centred at the weighted mean of the two centres
+    p[lay.alpha] = st.lambda_identity + st.trust_identity
+    m[lay.alpha] = st.trust_identity * a0 / max(p[lay.alpha][0], 1e-300) if K else 0.0
+    p[lay.beta] = st.lambda_expression + st.trust_expression
+    m[lay.beta] = st.trust_expression * np.clip(b0, lo_b, hi_b) / max(p[lay.beta][0], 1e-300) if M else 0.0
     p[lay.gamma] = st.lambda_albedo
     p[lay.light] = st.lambda_light
     m[lay.light] = L0.reshape(-1)
@@ -659,6 +716,9 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
     scales = [s for s in st.levels if min(camera.width, camera.height) * s >= st.min_size] or [st.levels[-1]]
     iters = [it for s, it in zip(st.levels, st.iterations) if s in scales]
     pyr = image_pyramid(img, scales)
+    if st.blur_px > 0:
+        import cv2
+        pyr = [cv2.GaussianBlur(im, (0, 0), st.blur_px) for im in pyr]
     history, levels, timings = [], [], {}
     for li, (s, n_it, im_l) in enumerate(zip(scales, iters, pyr)):
         t0 = time.perf_counter()
@@ -666,7 +726,11 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
         camL = cam.scaled(s) if s != 1.0 else cam
         V = model.geometry(a, b)
         n_s = max(st.min_samples, int(round(st.n_samples * s)))
-        ids, _ = choose_samples(model, V, camL, n_s, min_cos=st.min_cos, rng=rng)
+        cand = None
+        if st.ao_min > 0:
+            sk = _colour.skin_vertex_ids(model)
+            cand = sk[_colour.ambient_occlusion(model)[sk] >= st.ao_min]
+        ids, _ = choose_samples(model, V, camL, n_s, min_cos=st.min_cos, rng=rng, candidates=cand)
         if len(ids) < 30:
             raise InvalidInputError(f"only {len(ids)} skin vertices are visible at scale {s}; "
                                     "is the start pose right?")
