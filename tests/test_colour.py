@@ -117,3 +117,26 @@ def test_bad_inputs(model):
     away.t = np.array([0.0, 0.0, -500.0])  # the face is behind the camera
     with pytest.raises(InvalidInputError, match="visible"):
         C.solve_colour(model, ph.image, ph.vertices, away)
+
+
+def test_ambient_occlusion(model):
+    """Cosine-weighted sky visibility of the mean shape: 1 on open convex skin, low in the
+    nostrils; independent of the mesh's scale (everything scales with it) and, up to the direction
+    sampling, of its orientation. Measured: nose tip 0.999, glabella 0.96, nostril landmarks
+    0.74-0.76, lip corners 0.79; a 40-degree rotation changes the skin values by 0.007 (median; mean 0.011)."""
+    from fxlab.camera.rotation import rodrigues
+
+    ao = C.ambient_occlusion(model)
+    assert C.ambient_occlusion(model) is ao                      # cached per model
+    ids = C.skin_vertex_ids(model)
+    lm = model.landmark_ids
+    assert ao.shape == (model.n_vertices,) and ao.min() >= 0.0 and ao.max() <= 1.0
+    assert ao[lm[30]] > 0.97 and ao[lm[27]] > 0.9                # nose tip, glabella
+    assert ao[lm[31]] < 0.85 and ao[lm[35]] < 0.85               # nostrils
+    assert np.median(ao[ids]) > 0.9
+    V = model.mean.astype(np.float64)
+    assert np.allclose(C.ambient_occlusion(model, 2.0 * V), ao, atol=1e-9)
+    Rm = rodrigues(np.radians([0.0, 40.0, 0.0]))
+    aor = C.ambient_occlusion(model, V @ Rm.T)
+    assert np.median(np.abs(aor - ao)[ids]) < 0.03
+    assert np.mean(np.abs(aor - ao)[ids]) < 0.06
