@@ -437,3 +437,29 @@ def test_outline_mirrors_outside_samples_instead_of_collapsing_them(model, pair)
     assert inside[qi[:, 1], qi[:, 0]].mean() > 0.99
     distinct = len(np.unique(qi, axis=0)) / len(qi)
     assert distinct > 0.5, distinct  # nearest-point projection: 0.05 here
+
+
+def test_skin_newly_seen_in_narrow_folds_is_shadowed(model, pair):
+    """Skin the old view hid (a fold) takes the photo's colour where it projects, darkened where thin.
+
+    Only those pixels and the newly visible eye / mouth (and their soft transition) change when the
+    shadows are switched off; none gets brighter.
+    """
+    import cv2
+    from fxlab.transfer.render import EYE, MOUTH, SKIN, CREASE_SHADOW_FLOOR
+    new = transfer_parameters(model, pair.target_params, pair.source_params)
+    kw = dict(shading=False)
+    on = render_transfer(model, pair.target, pair.target_params, new, **kw)
+    off = render_transfer(model, pair.target, pair.target_params, new, lip_shadow_mm=0, **kw)
+    hid = render_transfer(model, pair.target, pair.target_params, new, stretch_skin=False, **kw)
+    hidden = hid.filled & (hid.kind == SKIN)
+    assert hidden.sum() > 20
+    y_on, y_off = on.image.mean(-1), off.image.mean(-1)
+    assert (y_on[hidden] <= y_off[hidden] + 1e-6).all()
+    assert (y_on[hidden] < y_off[hidden] - 1e-3).any()
+    # at most the crease floor darker (in linear light; the sRGB mean is a loose proxy: > 0.5x)
+    assert (y_on[hidden] >= 0.5 * CREASE_SHADOW_FLOOR * y_off[hidden] - 1e-6).all()
+    changed = np.abs(on.image - off.image).max(-1) > 0
+    allowed = hidden | (on.filled & np.isin(on.kind, [EYE, MOUTH]))
+    allowed = cv2.dilate(allowed.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+    assert not (changed & ~allowed).any()

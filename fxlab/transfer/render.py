@@ -27,7 +27,10 @@ vertices). Then:
   colours. Then the photo's own references take over where it has them: a newly visible eyeball
   gets the colour of the sclera the photo shows (never brighter than its brightest), a newly
   visible mouth interior the colour of the teeth the photo shows (never brighter), and a narrow
-  mouth gap (a barely parted mouth, its corners) stays in the lips' shadow (``lip_shadow_mm``).
+  mouth gap (a barely parted mouth, its corners) stays in the lips' shadow (``lip_shadow_mm``);
+  so do, by the same width rule, a thin newly visible strip of eyeball (under the lid) and skin
+  that the old view hid in a narrow fold (an eyelid crease, a nostril), which would otherwise take
+  the colour of the fold's lit rim.
 * **face outline** (``outline``): samples falling outside the target's landmark outline are
   mirrored back inside it about a contour inset on the sides (the contour pixels there are
   silhouette: hair, background), and the change fades out over a ramp inside the moved outline.
@@ -79,6 +82,10 @@ OUTLINE_RAMP_MM = 1.5
 #: Half-width (mm) of a mouth gap below which the lips shadow it, and the darkest factor.
 LIP_SHADOW_MM = 2.0
 LIP_SHADOW_FLOOR = 0.2
+#: The darkest factor of skin newly seen in a narrow fold (same width rule as the lips' shadow).
+CREASE_SHADOW_FLOOR = 0.55
+#: The darkest factor of a thin newly visible strip of eyeball (under the lid and lashes).
+LID_SHADOW_FLOOR = 0.4
 #: Visible-sclera reference: the brightest, least saturated fraction of the old render's eye pixels.
 SCLERA_FRACTION = 0.3
 
@@ -354,8 +361,10 @@ def _mouth_match(fill_lin, mouth_new, apply, img, r_old, kind_t):
     return out, {"teeth": teeth, "max_luma": ymax, "gain": gain}
 
 
-def _lip_shadow(fill_lin, mouth_new, rows, cols, H, W, reach_px):
-    """Darken newly visible mouth-interior pixels near the lips (see ``lip_shadow_mm``)."""
+def _lip_shadow(fill_lin, mouth_new, rows, cols, H, W, reach_px, floor=None):
+    """Darken the pixels of narrow newly visible gaps (see ``lip_shadow_mm``); ``floor``: the
+    darkest factor (default :data:`LIP_SHADOW_FLOOR`)."""
+    floor = LIP_SHADOW_FLOOR if floor is None else float(floor)
     import cv2
     if reach_px < 0.5:
         return fill_lin
@@ -368,7 +377,7 @@ def _lip_shadow(fill_lin, mouth_new, rows, cols, H, W, reach_px):
     k = 2 * int(math.ceil(2 * reach_px)) + 1
     d = cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))[r - y0, c - x0]
     x = np.clip(d / reach_px, 0.0, 1.0)
-    f = LIP_SHADOW_FLOOR + (1 - LIP_SHADOW_FLOOR) * x * x * (3 - 2 * x)
+    f = floor + (1 - floor) * x * x * (3 - 2 * x)
     out = fill_lin.copy()
     out[mouth_new] *= f[:, None].astype(np.float32)
     return out
@@ -500,14 +509,21 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # point projects, i.e. the texture is stretched over it: skin occludes skin, and that matches
     # the surroundings far better than the model's albedo does
     kind_px = kind_t[tri]
+    hidden_skin = None
     if stretch_skin:
-        seen = seen | (inside & (kind_px == SKIN))
+        hidden_skin = ~seen & inside & (kind_px == SKIN)
+        seen = seen | hidden_skin
     keep = None
     if outline is not None and model.landmark_ids is not None:
         q, keep = _outline_limits(model, cam, Vo, Vn, outline, q, rows, cols, H, W,
                                   max(fill_softness_px, OUTLINE_RAMP_MM * px_per_mm))
     lin_photo = _to_linear(sample_bilinear(img, q)[0])
     warped_lin = lin_photo * ratio_px
+    if hidden_skin is not None and hidden_skin.any() and changed and lip_shadow_mm > 0:
+        # skin the old view hid in a narrow fold (an eyelid crease, a nostril, the ala's edge)
+        # would otherwise take the colour of the fold's lit rim; it lies in the fold's shadow
+        warped_lin = _lip_shadow(warped_lin, hidden_skin, rows, cols, H, W, lip_shadow_mm * px_per_mm,
+                                 floor=CREASE_SHADOW_FLOOR)
 
     # model colour (matched to the photo) for what the photo does not show
     skin_seen = seen & (kind_px == SKIN)
@@ -528,6 +544,11 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # the warped pixels next to the newly visible ones)
     fill_lin, sclera = _eye_fill(fill_lin, model_lin, ~seen & (kind_px == EYE), kind_px == EYE, img, r_old,
                                  kind_t)
+    eye_new = ~seen & (kind_px == EYE)
+    if eye_new.any() and lip_shadow_mm > 0:
+        # a thin newly visible strip of eyeball lies in the shadow of the lid and lashes above it
+        fill_lin = _lip_shadow(fill_lin, eye_new, rows, cols, H, W, lip_shadow_mm * px_per_mm,
+                               floor=LID_SHADOW_FLOOR)
     mouth_new = ~seen & (kind_px == MOUTH)
     fill_lin, mouth_ref = _mouth_match(fill_lin, mouth_new, kind_px == MOUTH, img, r_old, kind_t)
     if mouth_new.any() and lip_shadow_mm > 0:
