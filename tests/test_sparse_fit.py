@@ -191,3 +191,25 @@ def test_init_setting_reaches_the_initial_camera(model):
     fit = fit_landmarks(model, face.noisy, SIZE, init="seed", max_iter_camera=0, max_iter_shape=0, max_iter_joint=0)
     assert fit.settings["init"] == "seed"
     assert fit.camera.fov_deg == pytest.approx(60.0) and fit.camera.t[2] == pytest.approx(400.0)
+
+
+def test_unobservable_blendshapes_are_held_back(model):
+    """A face wider than the model's identity prior likes (jaw contour pushed out by 4 %, as dlib's
+    contour sits on real photos) must not be explained by puffed cheeks: with the default
+    ``unobservable_weight`` cheekPuff stays small, with the plain prior (weight 1) it grows."""
+    from fxlab.fitting import synthetic_face
+    from fxlab.fitting.sparse import unobservable_mask
+    puff = unobservable_mask(model.expression_names) & np.array(
+        [n.startswith("cheekPuff") for n in model.expression_names])
+    assert puff.sum() == 2
+    held, plain = [], []
+    for seed in range(4):
+        face = synthetic_face(model, 100 + seed, beta=np.zeros(model.n_expression), yaw_range=(-10, 10))
+        lm = face.landmarks.copy()
+        centre = lm[27:36].mean(0)
+        lm[:17] = centre + 1.04 * (lm[:17] - centre)
+        size = (face.camera.width, face.camera.height)
+        held.append(fit_landmarks(model, lm, size).beta[puff].max())
+        plain.append(fit_landmarks(model, lm, size, unobservable_weight=1.0).beta[puff].max())
+    print("cheekPuff max: held", np.round(held, 2), "plain", np.round(plain, 2))
+    assert np.mean(held) < 0.5 * np.mean(plain)

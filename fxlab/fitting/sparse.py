@@ -45,6 +45,13 @@ from .result import SparseFit
 
 N_LANDMARKS = 68
 
+#: Blendshapes that 68 landmarks cannot observe, or only confounded with identity: gaze and pupil
+#: size move no landmark; cheekPuff widens the cheeks, which on the jaw contour looks like a wider
+#: face (on real photos an unweighted fit drove cheekPuff to 1 on nearly every face); ICT leaves
+#: cheekRaiser out of its own fitting set. Their prior weight is multiplied by
+#: ``SparseSettings.unobservable_weight``. Names match by prefix.
+LANDMARK_UNOBSERVABLE = ("cheekPuff", "cheekRaiser", "eyeLook", "PupilDilate")
+
 
 @dataclass
 class SparseSettings:
@@ -65,6 +72,10 @@ class SparseSettings:
         blendshapes. Ignored for PCA expression models. The defaults of both expression weights gave
         the smallest expression-displacement error of the settings tried on synthetic faces with
         1 px noise (``tests/test_sparse_fit.py`` holds the figures).
+    unobservable_weight : float (default 10.0)
+        Multiplies both expression prior weights of the blendshapes in
+        :data:`LANDMARK_UNOBSERVABLE` (gaze, pupils, cheek puff/raise), which landmarks do not
+        determine; 1 treats them like the others.
     jaw : ``"contour"`` (default) or ``"fixed"``
         Match jaw landmarks 0-16 to the silhouette on the turned-away side, or keep fixed vertices.
     jaw_weight : float (default 1.0)
@@ -96,6 +107,7 @@ class SparseSettings:
     lambda_identity: float = 1.0
     lambda_expression: float = 3.0
     expression_l1: float = 1.0
+    unobservable_weight: float = 10.0
     jaw: str = "contour"
     jaw_weight: float = 1.0
     robust: str | None = None
@@ -115,7 +127,8 @@ class SparseSettings:
     def validate(self):
         if not (np.isfinite(self.landmark_sigma) and self.landmark_sigma > 0):
             raise InvalidInputError(f"landmark_sigma must be a positive number of pixels, got {self.landmark_sigma}")
-        for nm in ("lambda_identity", "lambda_expression", "expression_l1", "jaw_weight", "huber_k"):
+        for nm in ("lambda_identity", "lambda_expression", "expression_l1", "unobservable_weight", "jaw_weight",
+                   "huber_k"):
             v = getattr(self, nm)
             if not (np.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"{nm} must be a non-negative number, got {v}")
@@ -219,6 +232,7 @@ class _Problem:
         self.w = w
         self.K, self.M = model.n_identity, model.n_expression
         self.blend = model.expression_kind == "blendshape"
+        self.names = list(model.expression_names)
         self.set_correspondence(self.cache.landmark_index.copy())
 
     def set_correspondence(self, idx):
@@ -258,15 +272,23 @@ class _Problem:
     # priors over the shape block [alpha, beta]
     def shape_priors(self):
         s = self.s
-        p = np.concatenate([np.full(self.K, s.lambda_identity), np.full(self.M, s.lambda_expression)])
+        scale = np.ones(self.M)
+        if self.blend:
+            scale[unobservable_mask(self.names)] = s.unobservable_weight
+        p = np.concatenate([np.full(self.K, s.lambda_identity), s.lambda_expression * scale])
         lin = np.zeros(self.K + self.M)
         lo = np.full(self.K + self.M, -np.inf)
         hi = np.full(self.K + self.M, np.inf)
         if self.blend:
-            lin[self.K:] = s.expression_l1
+            lin[self.K:] = s.expression_l1 * scale
             lo[self.K:] = 0.0
             hi[self.K:] = 1.0
         return p, lin, lo, hi
+
+
+def unobservable_mask(names):
+    """(M,) bool: which expression names start with one of :data:`LANDMARK_UNOBSERVABLE`."""
+    return np.array([any(n.startswith(p) for p in LANDMARK_UNOBSERVABLE) for n in names], bool)
 
 
 def _camera_from(cam0, x):
