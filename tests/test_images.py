@@ -137,3 +137,14 @@ def test_srgb_round_trip_and_helpers(tmp_path):
     a = _rgb8(4)
     write_image(tmp_path / "x.png", a / 255.0)
     np.testing.assert_allclose(read_image(tmp_path / "x.png"), a / 255.0, atol=1e-7)
+
+
+def test_written_files_get_the_usual_permissions(tmp_path):
+    """atomic_write's temporary file is 0600 (mkstemp); the final file follows the umask."""
+    import os
+    from fxlab.core.images import write_image
+    p = tmp_path / "a.png"
+    write_image(p, np.zeros((4, 4, 3)))
+    mask = os.umask(0)
+    os.umask(mask)
+    assert os.stat(p).st_mode & 0o777 == 0o666 & ~mask

@@ -36,6 +36,8 @@ def atomic_write(path, mode="wb"):
     ...     _ = f.write("hello")
     >>> open(p).read()
     'hello'
+    >>> oct(os.stat(p).st_mode & 0o777) == oct(0o666 & ~_umask())
+    True
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -44,11 +46,18 @@ def atomic_write(path, mode="wb"):
         os.close(fd)
         with open(tmp, mode) as f:  # opened by name so that f.name is the temporary path
             yield f
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _to_jsonable(obj):
