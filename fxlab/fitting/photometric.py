@@ -128,6 +128,10 @@ class PhotometricSettings:
     realistic: blur 1.19, AO (0.7, 2) 1.22, priors x3 / x10 1.09; AO (0.8, 4) + priors, no
     blur 0.88; AO (0.8, 4) + blur + priors x3 / x10 0.74 (exact 0.51), with the priors as this
     trust region 0.77 (exact 0.61; landmark error on the four annotated photos rose less).
+    Held out (not used to choose): realistic seed 1 (8 faces) 1.02 -> 0.83, seed 2 at 32 spp
+    (6) 1.14 -> 0.83, seed 3 at 512 px (6) 1.04 -> 0.95 (a 2 px blur gave 0.89 there: the
+    pre-filter is in pixels, not in mm on the face); exact seed 1 (8) 0.73 -> 0.76. At 512 px the
+    refinement takes about 12 % longer (median 537 vs 479 ms, same run).
     ``w_landmarks`` 3 or 10 made the geometry worse (0.99, 1.52): the landmark
     annotations disagree with the model's landmark vertices by 1-3 px even on synthetic faces.
     """
