@@ -1,26 +1,8 @@
 """Notebook 03 (landmarks) runs headless from top to bottom without an error."""
-from pathlib import Path
-
-import pytest
-
-nbformat = pytest.importorskip("nbformat")
-nbclient = pytest.importorskip("nbclient")
-
-ROOT = Path(__file__).resolve().parents[1]
-NOTEBOOK = ROOT / "notebooks" / "03_landmarks.ipynb"
-PHOTOS = ROOT.parent / "shared" / "photos"
+from nbrun import run_notebook
 
 
-@pytest.mark.skipif(not PHOTOS.is_dir(), reason=f"the notebook needs the development photos in {PHOTOS}")
 def test_notebook_03_runs():
-    nb = nbformat.read(NOTEBOOK, as_version=4)
-    client = nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
-                                     resources={"metadata": {"path": str(NOTEBOOK.parent)}})
-    client.execute()  # raises CellExecutionError on the first failing cell
-    code = [c for c in nb.cells if c.cell_type == "code"]
-    errors = [o for c in code for o in c.outputs if o.output_type == "error"]
-    assert not errors
-    images = sum("image/png" in o.get("data", {}) for c in code for o in c.outputs)
-    widgets = sum("application/vnd.jupyter.widget-view+json" in o.get("data", {}) for c in code for o in c.outputs)
+    ran = run_notebook("03_landmarks.ipynb", timeout=300, needs_photos=True)
     # an image after every step (11 figures), and the editor widget
-    assert images >= 10 and widgets == 1
+    assert ran.images >= 10 and ran.widgets == 1
