@@ -573,62 +573,6 @@ def rasterize_reference(vertices_cam, triangles, *, focal_px, cx, cy, width, hei
                     bary[i, j] = m @ M
     return Raster(tri_id, bary, depth, F, f, cx, cy, near, "python")
 
-
-# --------------------------------------------------------------------------------------------
-# numba kernels
-# --------------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True, inline="always")
-def _fill(t, x0, y0, w0, x1, y1, w1, x2, y2, w2, mapped, M, tri_id, bary, depth):
-    """Z-buffer one projected triangle (screen x, y and inverse depth w per corner).
-
-    ``mapped``: the corners are sub-triangle corners of a near-clipped triangle and ``M`` (3, 3)
-    maps their barycentrics to the original triangle's.
-    """
-    H, W = tri_id.shape
-    area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-    if not (area != 0.0 and math.isfinite(area)):
-        return
-    xmin = max(math.ceil(min(x0, min(x1, x2))), 0.0)
-    xmax = min(math.floor(max(x0, max(x1, x2))), W - 1.0)
-    ymin = max(math.ceil(min(y0, min(y1, y2))), 0.0)
-    ymax = min(math.floor(max(y0, max(y1, y2))), H - 1.0)
-    if xmin > xmax or ymin > ymax:
-        return
-    inv = 1.0 / area
-    # l_k(j, i) = A_k * j + B_k * i + C_k (edge function opposite corner k, divided by the area)
-    A0 = -(y2 - y1) * inv
-    B0 = (x2 - x1) * inv
-    C0 = -(A0 * x1 + B0 * y1)
-    A1 = -(y0 - y2) * inv
-    B1 = (x0 - x2) * inv
-    C1 = -(A1 * x2 + B1 * y2)
-    A2 = -(y1 - y0) * inv
-    B2 = (x1 - x0) * inv
-    C2 = -(A2 * x0 + B2 * y0)
-    j0 = int(xmin)
-    j1 = int(xmax)
-    for i in range(int(ymin), int(ymax) + 1):
-        r0 = B0 * i + C0
-        r1 = B1 * i + C1
-        r2 = B2 * i + C2
-        for j in range(j0, j1 + 1):
-                    # edge functions = signed areas of the sub-triangles opposite each corner
-                    l0 = ((x[2] - x[1]) * (i - y[1]) - (y[2] - y[1]) * (j - x[1])) / area
-                    l1 = ((x[0] - x[2]) * (i - y[2]) - (y[0] - y[2]) * (j - x[2])) / area
-                    l2 = ((x[1] - x[0]) * (i - y[0]) - (y[1] - y[0]) * (j - x[0])) / area
-                    if l0 < 0 or l1 < 0 or l2 < 0:
-                        continue
-                    winv = l0 * w[0] + l1 * w[1] + l2 * w[2]
-                    z = 1.0 / winv
-                    if not z < depth[i, j]:
-                        continue
-                    m = np.array([l0 * w[0], l1 * w[1], l2 * w[2]]) * z  # perspective-correct
-                    depth[i, j] = z
-                    tri_id[i, j] = t
-                    bary[i, j] = m @ M
-    return Raster(tri_id, bary, depth, F, f, cx, cy, near, "python")
-
-
 # --------------------------------------------------------------------------------------------
 # numba kernels
 # --------------------------------------------------------------------------------------------
