@@ -573,6 +573,7 @@ def rasterize_reference(vertices_cam, triangles, *, focal_px, cx, cy, width, hei
                     bary[i, j] = m @ M
     return Raster(tri_id, bary, depth, F, f, cx, cy, near, "python")
 
+
 # --------------------------------------------------------------------------------------------
 # numba kernels
 # --------------------------------------------------------------------------------------------
