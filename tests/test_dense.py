@@ -14,6 +14,9 @@ geometry 0.32-1.07 (mean 0.55; the one case above 1 is the scale ambiguity: alig
 aligned geometry 0.33-0.64 (mean 0.45), expression displacement 0.17-0.85 (mean 0.47). On the
 three seeds tested here (0-2): geometry <= 0.64, aligned <= 0.43, expression <= 0.46. We require
 every ratio below 0.8 for each of these seeds and below 0.65 on their mean.
+Re-measured with the robust refinement defaults (self-shadow weights, trust region; no blur on
+these noise-free images) and the sparse fit of 5ebe6ce, seeds 0-8: geometry 0.35-0.99 (mean
+0.56), expression 0.34-0.62 (0.45), aligned 0.38-0.90 (0.51); seeds 0-2 at most 0.58.
 """
 import numpy as np
 import pytest

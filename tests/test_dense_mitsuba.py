@@ -11,10 +11,14 @@ Realistic renders: shape from shading reads self-shadowing as shape. Before the 
 down-weighted self-shadowed vertices, pre-filtered the image and kept a trust region around the
 sparse fit (:class:`fxlab.fitting.photometric.PhotometricSettings`), the dense fit was worse than
 the sparse one on 10 of 12 realistic faces (seed 0; mean dense / sparse ratio 1.20, face_0000
-4.6 -> 6.4 mm). Measured with the current defaults, seed 0, faces 0-11: ratios 0.57-1.23, mean
-0.77, and the mean over any 6 consecutive faces 0.73-0.81 (faces 0-5, tested here: 0.80-0.81); seed 1,
-8 faces (not used to choose the defaults): 0.52-1.03, mean 0.83 (1.02 before). Threshold: mean < 0.95.
-Exact renders, seed 0, faces 0-7: 0.48-0.78, mean 0.61 (faces 0-3: 0.61; threshold 0.85).
+4.6 -> 6.4 mm). Measured with the current defaults (and the sparse fit of 5ebe6ce), seed 0, faces
+0-11: ratios 0.56-1.21, mean 0.79 (1.23 with the robustness switched off), and the mean over any
+6 consecutive faces 0.75-0.83 (faces 0-5, tested here: 0.83). Held out (seed 1, 8 faces; seed 2
+at 32 spp; seed 3 at 512 px; measured before 5ebe6ce): means 0.83, 0.83, 0.95 (1.02, 1.14, 1.04
+before). Threshold: mean < 0.95.
+Exact renders, seed 0, faces 0-7: 0.37-0.96, mean 0.69 (0.59 with the robustness off: the
+self-shadow weights also drop information the exact renders would have used); faces 0-3: 0.63,
+median 0.59; thresholds 0.85 and 0.8.
 """
 import subprocess
 import sys
@@ -73,7 +77,7 @@ def test_mitsuba_exact_and_realistic(datasets):
     for mode, r in ratios.items():
         print(f"{mode}: dense / sparse aligned face error ratios", np.round(r, 2), f"mean {np.mean(r):.2f}")
     assert np.mean(ratios["exact"]) < 0.85 and np.median(ratios["exact"]) < 0.8
-    # realistic: the dense fit must not be worse than the sparse fit on average (measured 0.81)
+    # realistic: the dense fit must not be worse than the sparse fit on average (measured 0.83)
     assert np.mean(ratios["realistic"]) < 0.95
     assert min(psnrs["exact"]) > 36.0
     assert min(psnrs["realistic"]) > 25.0

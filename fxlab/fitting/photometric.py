@@ -112,7 +112,12 @@ class PhotometricSettings:
         the image the refinement samples and differentiates. A vertex sample is then an area
         average (the projected vertex spacing is 1-2 px), so pixel noise (Monte-Carlo noise of
         path-traced renders, sensor noise, pores) neither dominates the residual nor the image
-        gradients of the Jacobian. 0 switches it off.
+        gradients of the Jacobian. Applied only where the image has such noise: when the relative
+        high-frequency content at the samples exceeds ``blur_min_noise`` (default 0.015; see
+        ``_prefilter``: noise-free renders 0.002-0.008, path-traced renders and photos 0.025-0.08).
+        On noise-free exact-formation photos blurring cost accuracy (``test_dense.py``'s
+        landmark-noise ratios 0.56 / 0.45 / 0.51 without, 0.74 / 0.78 / 0.65 with it). 0 switches
+        it off.
     grad_blur_px : float (default 0), an extra Gaussian blur of the image used for the gradients
         only (an experiment; it did not help on top of ``blur_px``).
     trust_identity : float (default 2) and trust_expression : float (default 9)
@@ -131,7 +136,10 @@ class PhotometricSettings:
     Held out (not used to choose): realistic seed 1 (8 faces) 1.02 -> 0.83, seed 2 at 32 spp
     (6) 1.14 -> 0.83, seed 3 at 512 px (6) 1.04 -> 0.95 (a 2 px blur gave 0.89 there: the
     pre-filter is in pixels, not in mm on the face); exact seed 1 (8) 0.73 -> 0.76. At 512 px the
-    refinement takes about 12 % longer (median 537 vs 479 ms, same run).
+    refinement takes about 12 % longer (median 537 vs 479 ms, same run). After the sparse fit's
+    change in 5ebe6ce (stronger prior on unobservable blendshapes), seed 0: realistic 1.23 ->
+    0.79, exact 0.59 -> 0.69 (the self-shadow weights also drop vertices the exact renders
+    could use; the blur is not applied there, see ``blur_min_noise``).
     ``w_landmarks`` 3 or 10 made the geometry worse (0.99, 1.52): the landmark
     annotations disagree with the model's landmark vertices by 1-3 px even on synthetic faces.
     """
@@ -165,6 +173,7 @@ class PhotometricSettings:
     ao_min: float = 0.8
     ao_power: float = 4.0
     blur_px: float = 1.0
+    blur_min_noise: float = 0.015
     grad_blur_px: float = 0.0
     trust_identity: float = 2.0
     trust_expression: float = 9.0
@@ -172,7 +181,8 @@ class PhotometricSettings:
     def validate(self):
         for nm in ("w_photo", "sigma_photo", "huber", "w_landmarks", "landmark_sigma", "lambda_identity",
                    "lambda_expression", "expression_l1", "lambda_albedo", "lambda_light", "lambda_focal",
-                   "ao_min", "ao_power", "blur_px", "grad_blur_px", "trust_identity", "trust_expression"):
+                   "ao_min", "ao_power", "blur_px", "blur_min_noise", "grad_blur_px", "trust_identity",
+                   "trust_expression"):
             v = getattr(self, nm)
             if not (np.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"{nm} must be a non-negative number, got {v}")
@@ -549,6 +559,31 @@ def choose_samples(model, vertices, camera, n, *, min_cos=0.2, rng=None, candida
     return cand, vis
 
 
+def _prefilter(image, uv, sigma_px, min_noise):
+    """Gaussian pre-filter of a level image when it has pixel-level noise or texture.
+
+    The relative high-frequency content at the sample points, ``median |I - G*I| / median |I|``
+    (``G`` a Gaussian of ``sigma_px``, nearest pixel), is about 0.002-0.008 on noise-free
+    renders of the fit's own image formation (Gouraud-smooth), 0.025-0.06 on path-traced renders
+    at 8-32 spp and 0.03-0.08 on the annotated photos. Above ``min_noise`` the blurred image is
+    returned, else the image itself: blurring a noise-free image only costs detail.
+
+    Returns
+    -------
+    image (h, w, 3) float32, noise : float (the relative high-frequency content).
+    """
+    import cv2
+
+    bl = cv2.GaussianBlur(image, (0, 0), sigma_px)
+    h, w = image.shape[:2]
+    x = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, w - 1)
+    y = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, h - 1)
+    d = np.median(np.linalg.norm((image - bl)[y, x], axis=1))
+    v = np.median(np.linalg.norm(image[y, x], axis=1))
+    noise = float(d / max(v, 1e-12))
+    return (bl if noise > min_noise else image), noise
+
+
 @dataclass
 class LMOutcome:
     """What :func:`bounded_lm` returns."""
@@ -720,9 +755,6 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
     scales = [s for s in st.levels if min(camera.width, camera.height) * s >= st.min_size] or [st.levels[-1]]
     iters = [it for s, it in zip(st.levels, st.iterations) if s in scales]
     pyr = image_pyramid(img, scales)
-    if st.blur_px > 0:
-        import cv2
-        pyr = [cv2.GaussianBlur(im, (0, 0), st.blur_px) for im in pyr]
     history, levels, timings = [], [], {}
     for li, (s, n_it, im_l) in enumerate(zip(scales, iters, pyr)):
         t0 = time.perf_counter()
@@ -738,6 +770,9 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
         if len(ids) < 30:
             raise InvalidInputError(f"only {len(ids)} skin vertices are visible at scale {s}; "
                                     "is the start pose right?")
+        noise = None
+        if st.blur_px > 0:
+            im_l, noise = _prefilter(im_l, camL.project(V[ids]), st.blur_px, st.blur_min_noise)
         prob = PhotometricProblem(model, lay, camera, im_l, s, ids, landmarks, landmark_ids,
                                   landmark_weights, st)
         if st.adaptive_sigma:
@@ -757,6 +792,7 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
             history.append({"level": li, "scale": s, "step": k, "E": float(E)})
         t2 = time.perf_counter()
         levels.append({"scale": s, "size": [camL.width, camL.height], "n_samples": int(len(ids)),
+                       "pixel_noise": noise, "blurred": bool(noise is not None and noise > st.blur_min_noise),
                        "iterations": res.n_iter, "evaluations": res.n_eval, "E_start": float(res.energy[0]),
                        "E_end": float(res.energy[-1]), **info, "message": res.message,
                        "setup_ms": 1e3 * (t1 - t0), "solve_ms": 1e3 * (t2 - t1)})
