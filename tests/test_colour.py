@@ -140,3 +140,23 @@ def test_ambient_occlusion(model):
     aor = C.ambient_occlusion(model, V @ Rm.T)
     assert np.median(np.abs(aor - ao)[ids]) < 0.03
     assert np.mean(np.abs(aor - ao)[ids]) < 0.06
+
+
+def test_per_channel_path_equals_the_full_solve(model, monkeypatch):
+    """The skin-coloured generic basis mixes each mode's three columns with a fixed 3x3 matrix;
+    solving per channel in the unmixed coefficients (with the prior transformed) must give the
+    same optimum as the full, channel-coupled solve -- to solver precision, not approximately."""
+    from fxlab.fitting.sparse import fit_landmarks
+    assert C._mixing(model) is not None and not C._channel_separable(model)
+    ph = synthetic_photo(model, 3, size=192, noise_px=1.0)
+    sp = fit_landmarks(model, ph.face.noisy, (192, 192))
+    V = sp.geometry(model)
+    fast = C.solve_colour(model, ph.image, V, sp.camera)
+    fast_seed = C.fit_vertex_colours(model, ph.image, V, sp.camera)
+    monkeypatch.setattr(C, "_mixing", lambda m: None)
+    full = C.solve_colour(model, ph.image, V, sp.camera)
+    full_seed = C.fit_vertex_colours(model, ph.image, V, sp.camera)
+    scale = 1 + np.abs(full.gamma).max()
+    assert np.abs(fast.gamma - full.gamma).max() < 1e-5 * scale
+    assert np.abs(fast.sh_coeffs - full.sh_coeffs).max() < 1e-5 * (1 + np.abs(full.sh_coeffs).max())
+    assert np.abs(fast_seed.gamma - full_seed.gamma).max() < 1e-5 * (1 + np.abs(full_seed.gamma).max())

@@ -133,6 +133,30 @@ def _channel_separable(model):
     return cache["albedo_separable"]
 
 
+def _mixing(model):
+    """(3, 3) ``M`` when the albedo basis is a per-channel basis whose three columns of each mode
+    are mixed by ``M`` (``fxlab.model.albedo.colour_mixing``; the identity for a channel-separable
+    basis), else None. The colour fit then solves per channel in the unmixed coefficients
+    ``g_k = M gamma_k``, under the prior ``|gamma_k|^2 = g_k^T (M M^T)^-1 g_k``."""
+    M = model.meta.get("albedo_colour_mixing")
+    if M is not None and model.n_albedo and model.n_albedo % 3 == 0:
+        M = np.asarray(M, np.float64)
+        if M.shape == (3, 3) and np.all(np.abs(M[np.arange(3), np.argmax(np.abs(M), axis=1)]) > 0):
+            return M
+    return np.eye(3) if _channel_separable(model) else None
+
+
+def _channel_blocks(A, M):
+    """Per-channel basis blocks ``[(k, L/3)] * 3`` of mixed basis rows ``A (k, 3, L)``."""
+    jc = np.argmax(np.abs(M), axis=1)
+    return [np.ascontiguousarray(A[:, c, jc[c]::3] / M[c, jc[c]]) for c in range(3)]
+
+
+def _unmix(g, M):
+    """Unmixed coefficients ``g`` (L,) -> the model's ``gamma`` (L,): ``gamma_k = M^-1 g_k``."""
+    return np.linalg.solve(M, np.asarray(g, np.float64).reshape(-1, 3).T).T.reshape(-1)
+
+
 # --------------------------------------------------------------------------------------------
 # Geometry -> visibility and samples
 # --------------------------------------------------------------------------------------------
@@ -378,7 +402,7 @@ def _albedo_rows(model, ids):
     return abar, A
 
 
-def solve_albedo(abar, A, shading, samples, *, w_albedo=W_ALBEDO, separable=None, weights=None):
+def solve_albedo(abar, A, shading, samples, *, w_albedo=W_ALBEDO, separable=None, weights=None, prior_q=None):
     """Albedo coefficients given shading: regularised linear least squares.
 
     Parameters
@@ -386,8 +410,11 @@ def solve_albedo(abar, A, shading, samples, *, w_albedo=W_ALBEDO, separable=None
     abar : (k, 3) mean albedo at the samples; A : (k, 3, L) albedo basis rows there.
     shading : (k, 3) linear shading; samples : (k, 3) linear image colours.
     w_albedo : prior weight per sample (``w_albedo * k * |gamma|^2`` is added).
-    separable : bool or None, use the per-channel block structure (auto-detected when None).
+    separable : bool or None, use the per-channel block structure (auto-detected when None); or
+        a list of three per-channel blocks (k, L/3) (then gamma is in their coefficients).
     weights : (k,) optional per-sample weights.
+    prior_q : (3, 3) or None, with blocks: the prior ``sum_k g_k^T Q g_k`` over each mode's three
+        channel coefficients (default identity), solved by one Gauss-Seidel sweep over channels.
 
     Returns
     -------
@@ -401,14 +428,24 @@ def solve_albedo(abar, A, shading, samples, *, w_albedo=W_ALBEDO, separable=None
     rhs_res = samples - shading * abar  # (k, 3)
     if separable is None:
         separable = L % 3 == 0 and not np.any(A[:, 0, 1::3]) and not np.any(A[:, 1, 0::3])
-    if separable:
-        gamma = np.zeros(L)
+    if separable is not False and separable is not None:
+        Q = np.eye(3) if prior_q is None else np.asarray(prior_q, np.float64)
+        blocks = separable if isinstance(separable, (list, tuple)) else [A[:, c, c::3] for c in range(3)]
+        n = L // 3
+        # the data term is separable per channel; the prior couples the channels of each mode:
+        # assemble the (L, L) normal equations from the three blocks (mode-major order 3k + c)
+        H = np.zeros((3, n, 3, n))
+        b = np.zeros((3, n))
         for c in range(3):
-            D = A[:, c, c::3] * shading[:, c:c + 1]
+            D = blocks[c] * shading[:, c:c + 1]
             Dw = D * w[:, None]
-            H = Dw.T @ D + lam * np.eye(D.shape[1])
-            gamma[c::3] = np.linalg.solve(H, Dw.T @ rhs_res[:, c])
-        return gamma
+            H[c, :, c, :] = Dw.T @ D
+            b[c] = Dw.T @ rhs_res[:, c]
+        for c in range(3):
+            for o in range(3):
+                H[c, np.arange(n), o, np.arange(n)] += lam * Q[c, o]
+        g = np.linalg.solve(H.reshape(L, L), b.reshape(-1)).reshape(3, n)
+        return g.T.reshape(-1)
     D = (A * shading[:, :, None]).reshape(3 * k, L)
     ww = np.repeat(w, 3)
     H = (D * ww[:, None]).T @ D + lam * np.eye(L)
@@ -444,7 +481,7 @@ def _albedo_at(abar, A, gamma, separable):
     return abar + np.einsum("kcl,l->kc", A, gamma)
 
 
-def _gauss_newton_step(abar, A, Y, samples, gamma, L, w, w_albedo, w_light, L_prior, separable):
+def _gauss_newton_step(abar, A, Y, samples, gamma, L, w, w_albedo, w_light, L_prior, separable, Q=None):
     """One Gauss-Newton step on ``sum_i w_i |(abar + A gamma) * (Y L) - I|^2 + priors`` for gamma and L."""
     k, _, Lg = A.shape
     lam_a = w_albedo * max(float(w.sum()), 1.0)
@@ -453,22 +490,27 @@ def _gauss_newton_step(abar, A, Y, samples, gamma, L, w, w_albedo, w_light, L_pr
     shading = Y @ L
     res = alb * shading - samples
     if separable:
-        gamma, L = gamma.copy(), L.copy()
+        n_a = Lg // 3
+        m = n_a + 9  # per channel: its albedo coefficients, then its 9 SH coefficients
+        Q = np.eye(3) if Q is None else Q
+        H = np.zeros((3, m, 3, m))
+        g = np.zeros((3, m))
         for c in range(3):
             Ac = separable[c] if isinstance(separable, (list, tuple)) else A[:, c, c::3]
             J = np.hstack([Ac * shading[:, c:c + 1], Y * alb[:, c:c + 1]])    # (k, Lg/3 + 9)
             Jw = J * w[:, None]
-            n_a = Ac.shape[1]
-            H = Jw.T @ J
-            H[np.diag_indices(n_a)] += lam_a
-            H[np.arange(n_a, n_a + 9), np.arange(n_a, n_a + 9)] += lam_l
-            g = Jw.T @ res[:, c]
-            g[:n_a] += lam_a * gamma[c::3]
-            g[n_a:] += lam_l * (L[:, c] - L_prior[:, c])
-            d = np.linalg.solve(H, -g)
-            gamma[c::3] += d[:n_a]
-            L[:, c] += d[n_a:]
-        return gamma, L
+            H[c, :, c, :] = Jw.T @ J
+            H[c, np.arange(n_a, m), c, np.arange(n_a, m)] += lam_l
+            g[c] = Jw.T @ res[:, c]
+            g[c, n_a:] += lam_l * (L[:, c] - L_prior[:, c])
+        # the albedo prior couples the channels of each mode through Q (exact Newton step)
+        gc = gamma.reshape(n_a, 3).T  # (3, n_a)
+        for c in range(3):
+            for o in range(3):
+                H[c, np.arange(n_a), o, np.arange(n_a)] += lam_a * Q[c, o]
+            g[c, :n_a] += lam_a * (Q[c] @ gc)
+        d = np.linalg.solve(H.reshape(3 * m, 3 * m), -g.reshape(-1)).reshape(3, m)
+        return gamma + d[:, :n_a].T.reshape(-1), L + d[:, n_a:].T
     J = np.zeros((k, 3, Lg + 27))
     J[:, :, :Lg] = A * shading[:, :, None]
     for c in range(3):
@@ -582,9 +624,10 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
         raise InvalidInputError(f"only {len(ids)} skin vertices are visible; is the camera looking at the face?")
     abar, A = _albedo_rows(model, ids)
     Y = _sh.sh_basis(normals_cam[ids])
-    sep = _channel_separable(model)
-    if sep and model.n_albedo:
-        sep = [np.ascontiguousarray(A[:, c, c::3]) for c in range(3)]  # per-channel blocks, gathered once
+    # per-channel blocks, gathered once; the fit works in the unmixed coefficients (see _mixing)
+    M = _mixing(model)
+    sep = _channel_blocks(A, M) if M is not None else False
+    Q = None if M is None else np.linalg.inv(M @ M.T)
     t3 = time.perf_counter()
     L = _sh.ambient(float(np.mean(samples / np.maximum(abar, 1e-3)))) if light_init is None \
         else np.asarray(light_init, np.float64)
@@ -595,7 +638,7 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
     # one alternation (albedo | light) to start, then Gauss-Newton on both jointly (the problem is
     # bilinear: alternating alone converges slowly along the albedo-light valley)
     shading = Y @ L
-    gamma = solve_albedo(abar, A, shading, samples, w_albedo=w_albedo, separable=bool(sep))
+    gamma = solve_albedo(abar, A, shading, samples, w_albedo=w_albedo, separable=sep, prior_q=Q)
     alb = _albedo_at(abar, A, gamma, sep)
     L = solve_lighting(alb, Y, samples, w_light=w_light, prior=L)
     L_prior = L.copy()
@@ -614,10 +657,12 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
         if abs(prev - rms) < tol:
             break
         prev = rms
-        gamma, L = _gauss_newton_step(abar, A, Y, samples, gamma, L, w, w_albedo, w_light, L_prior, sep)
+        gamma, L = _gauss_newton_step(abar, A, Y, samples, gamma, L, w, w_albedo, w_light, L_prior, sep, Q)
     t4 = time.perf_counter()
     alb = _albedo_at(abar, A, gamma, sep)
     pred = alb * (Y @ L)
+    if M is not None:
+        gamma = _unmix(gamma, M)
     full = shaded_colours(albedo_unclipped(model, gamma), normals_cam, L)
     t5 = time.perf_counter()
     ms = lambda a, b: 1e3 * (b - a)  # noqa: E731
@@ -656,8 +701,14 @@ def fit_vertex_colours(model, image, vertices, camera, *, w_albedo=W_ALBEDO, min
     sel = in_skin[all_ids]
     ids, samples = all_ids[sel], cols[sel]
     abar, A = _albedo_rows(model, ids)
-    gamma = solve_albedo(abar, A, np.ones_like(samples), samples, w_albedo=w_albedo,
-                         separable=_channel_separable(model)) if len(ids) else np.zeros(model.n_albedo)
+    M = _mixing(model)
+    if not len(ids):
+        gamma = np.zeros(model.n_albedo)
+    elif M is not None:
+        gamma = _unmix(solve_albedo(abar, A, np.ones_like(samples), samples, w_albedo=w_albedo,
+                                    separable=_channel_blocks(A, M), prior_q=np.linalg.inv(M @ M.T)), M)
+    else:
+        gamma = solve_albedo(abar, A, np.ones_like(samples), samples, w_albedo=w_albedo, separable=False)
     colours = albedo_unclipped(model, gamma)
     colours[all_ids] = cols
     pred = colours[ids]

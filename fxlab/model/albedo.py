@@ -86,6 +86,23 @@ def skin_colour_axes():
     return np.stack([u0, u1, u2]), np.array([1.0, 0.35, 0.1])
 
 
+def colour_mixing(colour="skin"):
+    """(3, 3) matrix ``M`` with ``basis[:, c, 3k + j] = channel_mode_k[:, c] * M[c, j]``.
+
+    The generic basis of either kind is the per-channel Laplacian basis (column ``3k + c`` changes
+    channel ``c`` by mode ``k``) with its three columns of each mode mixed by ``M``: the identity
+    for ``"channels"``, the skin colour directions of :func:`skin_colour_axes` for ``"skin"``. The
+    colour fit uses it to solve per channel (fast) under either prior.
+    """
+    if colour == "channels":
+        return np.eye(3)
+    if colour == "skin":
+        U, scale = skin_colour_axes()
+        return (U * scale[:, None]).T
+    from ..core.errors import InvalidInputError
+    raise InvalidInputError(f"colour must be 'channels' or 'skin', got {colour!r}")
+
+
 def generic_albedo(model, *, n_modes=30, sigma_tone=0.10, sigma_detail=0.05, decay=6.0,
                    skin_regions=("face", "head_and_neck"), cache=True, colour="skin"):
     """Build a generic albedo model ``(albedo_mean (N, 3), albedo_basis (3N, 3 n_modes))`` for ``model``.

@@ -104,10 +104,12 @@ def load_model(path=None, *, albedo="auto", landmarks=None, cache=True):
 
 def with_generic_albedo(model, **kwargs):
     """A copy of ``model`` with the generic Laplacian albedo model (see :mod:`fxlab.model.albedo`)."""
-    from .albedo import generic_albedo
+    from .albedo import colour_mixing, generic_albedo
+    from .morphable import _fresh_meta
 
     mean, basis = generic_albedo(model, **kwargs)
-    return model.copy_with(albedo_mean=mean, albedo_basis=basis, albedo_kind="generic")
+    meta = dict(_fresh_meta(model.meta), albedo_colour_mixing=colour_mixing(kwargs.get("colour", "skin")))
+    return model.copy_with(albedo_mean=mean, albedo_basis=basis, albedo_kind="generic", meta=meta)
 
 
 def _load_any(p, landmarks):
