@@ -35,16 +35,17 @@ def test_noise_free_known_focal_is_exact(model):
 
 def test_noise_free_estimated_focal(model):
     # focal length, distance and face size trade off against each other through the identity
-    # prior; measured pose errors over seeds 0-7: 0.42 0.13 0.20 0.24 0.48 0.30 0.3 0.2 (deg)
+    # prior; measured pose errors over seeds 0-11 (deg): 0.32 0.10 0.22 0.24 0.42 0.21 0.27 0.04
+    # 0.14 0.34 0.27 0.46 -- the bound of 0.5 deg holds for every face
     errs, rms = [], []
-    for seed in range(8):
+    for seed in range(12):
         face = synthetic_face(model, seed)
         fit = fit_landmarks(model, face.landmarks, SIZE, jaw="fixed", landmark_sigma=0.05)
         errs.append(pose_error_deg(fit.camera.R, face.camera.R))
         rms.append(fit.rmse_px)
     assert max(rms) < 0.05
-    assert np.median(errs) < 0.5
-    assert max(errs) < 1.0
+    assert np.median(errs) < 0.35
+    assert max(errs) < 0.5
 
 
 @pytest.fixture(scope="module")
