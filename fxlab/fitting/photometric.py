@@ -44,7 +44,7 @@ differences in ``tests/test_dense_photometric.py``.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -52,6 +52,7 @@ import scipy.sparse as sp
 from ..camera import FLIP, Camera
 from ..camera.rotation import rodrigues, rodrigues_jacobian
 from ..core.errors import InvalidInputError
+from ..core.settings import make_settings
 from ..render import sh as _sh
 from . import colour as _colour
 
@@ -199,14 +200,7 @@ class PhotometricSettings:
 
 def settings_from(settings=None, **overrides):
     """A validated :class:`PhotometricSettings` from ``settings`` (object, dict or None) and overrides."""
-    s = PhotometricSettings() if settings is None else settings
-    if not isinstance(s, PhotometricSettings):
-        s = PhotometricSettings(**dict(s))
-    unknown = set(overrides) - set(PhotometricSettings.__dataclass_fields__)
-    if unknown:
-        raise InvalidInputError(f"unknown photometric setting(s) {sorted(unknown)}; "
-                                f"known: {sorted(PhotometricSettings.__dataclass_fields__)}")
-    return replace(s, **overrides).validate()
+    return make_settings(PhotometricSettings, settings, what="photometric setting", **overrides)
 
 
 # --------------------------------------------------------------------------------------------

@@ -41,6 +41,7 @@ from . import contour as _contour
 from .camera_init import PNP_POINTS, pnp_camera, seed_camera
 from .blas import with_blas_threads
 from .lm import levenberg_marquardt
+from ..core.settings import make_settings
 from .result import SparseFit
 
 N_LANDMARKS = 68
@@ -151,14 +152,7 @@ _FIELDS = tuple(SparseSettings.__dataclass_fields__)
 
 
 def _settings(settings=None, **overrides):
-    s = SparseSettings() if settings is None else settings
-    if not isinstance(s, SparseSettings):
-        s = SparseSettings(**dict(s))
-    unknown = set(overrides) - set(SparseSettings.__dataclass_fields__)
-    if unknown:
-        raise InvalidInputError(f"unknown sparse-fit setting(s) {sorted(unknown)}; "
-                                f"known: {sorted(SparseSettings.__dataclass_fields__)}")
-    return replace(s, **overrides).validate()
+    return make_settings(SparseSettings, settings, what="sparse-fit setting", **overrides)
 
 
 # -- input checks ---------------------------------------------------------------------------------

@@ -578,6 +578,19 @@ def rasterize_reference(vertices_cam, triangles, *, focal_px, cx, cy, width, hei
 # numba kernels
 # --------------------------------------------------------------------------------------------
 @njit(cache=True, nogil=True, inline="always")
+def _facing(V, a, b, c):
+    """``dot(cross(v_b - v_a, v_c - v_a), v_a)`` in camera coordinates: negative = front-facing."""
+    e1x = V[b, 0] - V[a, 0]
+    e1y = V[b, 1] - V[a, 1]
+    e1z = V[b, 2] - V[a, 2]
+    e2x = V[c, 0] - V[a, 0]
+    e2y = V[c, 1] - V[a, 1]
+    e2z = V[c, 2] - V[a, 2]
+    return ((e1y * e2z - e1z * e2y) * V[a, 0] + (e1z * e2x - e1x * e2z) * V[a, 1]
+            + (e1x * e2y - e1y * e2x) * V[a, 2])
+
+
+@njit(cache=True, nogil=True, inline="always")
 def _fill(t, x0, y0, w0, x1, y1, w1, x2, y2, w2, mapped, M, tri_id, bary, depth):
     """Z-buffer one projected triangle (screen x, y and inverse depth w per corner).
 
@@ -678,17 +691,8 @@ def _raster_kernel(V, F, f, cx, cy, near, cull, tri_id, bary, depth):
         a = F[t, 0]
         b = F[t, 1]
         c = F[t, 2]
-        if cull:
-            e1x = V[b, 0] - V[a, 0]
-            e1y = V[b, 1] - V[a, 1]
-            e1z = V[b, 2] - V[a, 2]
-            e2x = V[c, 0] - V[a, 0]
-            e2y = V[c, 1] - V[a, 1]
-            e2z = V[c, 2] - V[a, 2]
-            d = ((e1y * e2z - e1z * e2y) * V[a, 0] + (e1z * e2x - e1x * e2z) * V[a, 1]
-                 + (e1x * e2y - e1y * e2x) * V[a, 2])
-            if not d < 0.0:
-                continue
+        if cull and not _facing(V, a, b, c) < 0.0:
+            continue
         if sw[a] > 0.0 and sw[b] > 0.0 and sw[c] > 0.0:
             _fill(t, sx[a], sy[a], sw[a], sx[b], sy[b], sw[b], sx[c], sy[c], sw[c],
                   False, eye, tri_id, bary, depth)
@@ -782,15 +786,7 @@ def _visibility_kernel(V, F, tri_id, depth, f, cx, cy, near, tol_abs, tol_rel, u
             a = F[t, 0]
             b = F[t, 1]
             c = F[t, 2]
-            e1x = V[b, 0] - V[a, 0]
-            e1y = V[b, 1] - V[a, 1]
-            e1z = V[b, 2] - V[a, 2]
-            e2x = V[c, 0] - V[a, 0]
-            e2y = V[c, 1] - V[a, 1]
-            e2z = V[c, 2] - V[a, 2]
-            d = ((e1y * e2z - e1z * e2y) * V[a, 0] + (e1z * e2x - e1x * e2z) * V[a, 1]
-                 + (e1x * e2y - e1y * e2x) * V[a, 2])
-            if d < 0.0:
+            if _facing(V, a, b, c) < 0.0:
                 facing[a] = True
                 facing[b] = True
                 facing[c] = True
