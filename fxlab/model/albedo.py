@@ -11,12 +11,14 @@ channel ``c`` scaled by ``sigma_k``. The first mode is constant (overall skin to
 from __future__ import annotations
 
 import hashlib
-import os
-from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from matplotlib.path import Path as MplPath
+
+from ..core.cache import cached_arrays
+from ..core.errors import InvalidInputError
 
 #: Linear-RGB base colours by region (sRGB about (0.80, 0.62, 0.52) for skin).
 REGION_COLOURS = {
@@ -63,15 +65,6 @@ def laplacian_modes(n, triangles, vertex_ids, n_modes):
     return vecs, vals[order]
 
 
-def _cache_dir():
-    d = Path(os.environ.get("FXLAB_CACHE", Path.home() / ".cache" / "fxlab"))
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-        return d
-    except OSError:
-        return None
-
-
 #: Colour directions (linear RGB, orthonormal rows) and their relative stddevs for
 #: ``colour="skin"``: lightness along the mean skin colour, then redness (blood), then a small
 #: remainder; real skin varies mostly along the first two (melanin and haemoglobin).
@@ -99,7 +92,6 @@ def colour_mixing(colour="skin"):
     if colour == "skin":
         U, scale = skin_colour_axes()
         return (U * scale[:, None]).T
-    from ..core.errors import InvalidInputError
     raise InvalidInputError(f"colour must be 'channels' or 'skin', got {colour!r}")
 
 
@@ -119,7 +111,7 @@ def generic_albedo(model, *, n_modes=30, sigma_tone=0.10, sigma_detail=0.05, dec
     skin_regions : names of the regions that get the smooth basis (those present in the model;
         all vertices when none is).
     cache : bool
-        Keep the eigenvectors in ``$FXLAB_CACHE`` (default ``~/.cache/fxlab``) keyed by the mesh.
+        Keep the eigenvectors in fxlab's cache folder (:func:`fxlab.core.cache.cache_dir`) keyed by the mesh.
     colour : ``"skin"`` (default) or ``"channels"``
         ``"skin"``: column ``3 k + j`` changes the colour along direction ``j`` of
         :func:`skin_colour_axes` (lightness, redness, remainder), so that samples look like skin.
@@ -137,25 +129,18 @@ def generic_albedo(model, *, n_modes=30, sigma_tone=0.10, sigma_detail=0.05, dec
     n_modes = int(min(n_modes, max(1, len(skin) - 2)))
     key = hashlib.sha1(np.ascontiguousarray(model.triangles).tobytes() + skin.tobytes()
                        + str(n_modes).encode()).hexdigest()[:16]
-    vecs = None
-    cdir = _cache_dir() if cache else None
-    if cdir is not None:
-        f = cdir / f"albedo_modes_{key}.npy"
-        if f.exists():
-            try:
-                vecs = np.load(f)
-            except (OSError, ValueError):
-                vecs = None
-    if vecs is None:
+
+    def compute():
         vecs, _ = laplacian_modes(n, model.triangles, skin, n_modes)
-        vecs = vecs.astype(np.float32)
-        if cdir is not None:
-            try:
-                tmp = cdir / f".albedo_modes_{key}.{os.getpid()}.npy"
-                np.save(tmp, vecs)
-                os.replace(tmp, cdir / f"albedo_modes_{key}.npy")
-            except OSError:
-                pass
+        return {"modes": vecs.astype(np.float32)}, {"n_modes": n_modes}
+
+    if cache:
+        arrays, _, _ = cached_arrays("albedo_modes", key, compute, mmap=False)
+    else:
+        arrays, _ = compute()
+    vecs = arrays["modes"]
+    if vecs.shape != (len(skin), n_modes):  # an entry from another mesh under a colliding key
+        vecs = compute()[0]["modes"]
     mean = np.tile(np.asarray(REGION_COLOURS["skin"], np.float32), (n, 1))
     for ids, rgb in region_colours(model):
         mean[ids] = rgb
@@ -170,7 +155,6 @@ def generic_albedo(model, *, n_modes=30, sigma_tone=0.10, sigma_detail=0.05, dec
             for c in range(3):
                 basis[3 * skin + c, j::3] = vecs * sig * np.float32(scale[j] * U[j, c])
     else:
-        from ..core.errors import InvalidInputError
         raise InvalidInputError(f"colour must be 'channels' or 'skin', got {colour!r}")
     return mean, basis
 
@@ -196,8 +180,6 @@ def lip_vertices(model, *, depth_mm=6.0):
     """Vertex ids of the lips: face vertices inside the outer lip contour (landmarks 48-59) seen
     from the front, and within ``depth_mm`` of the lip landmarks' depth (so the chin and the
     mouth socket behind are excluded). Empty without landmarks."""
-    from matplotlib.path import Path as MplPath
-
     if model.landmark_ids is None or len(model.landmark_ids) != 68:
         return np.zeros(0, np.int64)
     lm = model.mean[model.landmark_ids].astype(np.float64)

@@ -6,14 +6,17 @@ to an N(0, 1) coefficient prior. A wrong, truncated or unrelated file raises
 """
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import os
 from pathlib import Path
 
 import numpy as np
 
+from ..core import cache as _disk
 from ..core.errors import ModelFileError
 from ..core.images import srgb_to_linear
-from .morphable import MorphableModel
+from .morphable import MorphableModel, _fresh_meta
 
 #: Environment variable naming a model file.
 ENV_VAR = "FXLAB_MODEL"
@@ -59,6 +62,11 @@ def resolve_model_path(path=None):
 def load_model(path=None, *, albedo="auto", landmarks=None, cache=True):
     """Load a morphable face model.
 
+    The first load of a file decodes it (and builds the generic albedo basis, about 2 s for
+    ICT-FaceKit) and stores the result in fxlab's cache folder (:mod:`fxlab.core.cache`:
+    ``$FXLAB_CACHE``, default ``~/.cache/fxlab``), keyed by the SHA-256 of the file; later loads,
+    in any process, memory-map it (tens of milliseconds; large arrays are read when first used).
+
     Parameters
     ----------
     path : str or Path, optional
@@ -70,7 +78,8 @@ def load_model(path=None, *, albedo="auto", landmarks=None, cache=True):
     landmarks : array (68,) of vertex ids, or path to a JSON/text file with them, optional
         For models whose file has no ``landmarks/ibug68`` (BFM).
     cache : bool
-        Return the same object for the same file (models are treated as read-only).
+        Return the same object for the same file within a process (models are treated as
+        read-only) and use the on-disk cache; False decodes the file afresh.
 
     Returns
     -------
@@ -79,7 +88,8 @@ def load_model(path=None, *, albedo="auto", landmarks=None, cache=True):
     Raises
     ------
     ModelFileError
-        Missing, unreadable or unrecognised file (the message says how to get a model).
+        Missing, unreadable, unrecognised or invalid file (non-finite values, ids out of range);
+        the message says how to get a model.
 
     Examples
     --------
@@ -88,24 +98,147 @@ def load_model(path=None, *, albedo="auto", landmarks=None, cache=True):
     >>> m.n_vertices, m.n_identity, m.n_expression # doctest: +SKIP
     (26719, 100, 57)
     """
+    if albedo not in ("auto", "generic", None):
+        raise ModelFileError(f"albedo must be 'auto', 'generic' or None, got {albedo!r}")
     p = resolve_model_path(path)
-    key = (str(p.resolve()), p.stat().st_mtime, albedo, None if landmarks is None else str(landmarks))
+    key = (str(p.resolve()), p.stat().st_mtime_ns, p.stat().st_size, albedo,
+           None if landmarks is None else str(landmarks))
     if cache and key in _CACHE:
         return _CACHE[key]
-    model = _load_any(p, landmarks)
-    if albedo in ("auto", "generic") and (albedo == "generic" or model.albedo_mean is None):
-        model = with_generic_albedo(model)
-    elif albedo not in ("auto", "generic", None):
-        raise ModelFileError(f"albedo must be 'auto', 'generic' or None, got {albedo!r}")
+
+    def build():
+        model = _load_any(p, landmarks)
+        validate_model(model, p)
+        if albedo == "generic" or (albedo == "auto" and model.albedo_mean is None):
+            model = with_generic_albedo(model)
+        return model
+
+    if cache and _disk_cacheable(landmarks):
+        try:
+            digest = _disk.file_digest(p)
+        except OSError as e:
+            raise ModelFileError(f"cannot read model file {p}: {e}") from None
+        parts = [digest, f"loader{LOADER_VERSION}", str(albedo), _landmarks_key(landmarks)]
+        ekey = hashlib.sha256("|".join(parts).encode()).hexdigest()[:32]
+        built = []
+
+        def compute():
+            built.append(build())
+            return model_to_arrays(built[0])
+
+        arrays, info, hit = _disk.cached_arrays("models", ekey, compute)
+        model = built[0] if built else model_from_arrays(arrays, info, source=str(p))
+    else:
+        model = build()
     if cache:
         _CACHE[key] = model
     return model
 
 
+#: Bumped whenever what a loader produces changes, so that cached decoded models are rebuilt.
+LOADER_VERSION = 1
+
+
+def _disk_cacheable(landmarks):
+    return landmarks is None or isinstance(landmarks, (str, os.PathLike, list, tuple, np.ndarray))
+
+
+def _landmarks_key(landmarks):
+    if landmarks is None:
+        return "-"
+    if isinstance(landmarks, (str, os.PathLike)):
+        try:
+            return _disk.file_digest(landmarks)
+        except OSError:
+            return "missing:" + str(landmarks)  # the loader reports it
+    return hashlib.sha256(np.asarray(landmarks).astype(np.int64).tobytes()).hexdigest()
+
+
+def model_to_arrays(model):
+    """``(arrays, info)``: a MorphableModel as named arrays plus a JSON-able dict (for the cache).
+
+    Inverse of :func:`model_from_arrays`; per-model transient caches (``meta`` keys starting with
+    ``_``) are left out.
+    """
+    arrays, info = {}, {}
+    for f in dataclasses.fields(model):
+        v = getattr(model, f.name)
+        if isinstance(v, np.ndarray):
+            arrays[f.name] = v
+        elif isinstance(v, dict) and f.name != "meta":
+            info[f.name] = {"__dict__": list(v)}
+            for k, a in v.items():
+                arrays[f"{f.name}/{k}"] = np.asarray(a)
+        elif f.name == "meta":
+            meta = {}
+            for k, a in _fresh_meta(v).items():
+                if isinstance(a, np.ndarray):
+                    arrays[f"meta/{k}"] = a
+                else:
+                    meta[k] = a
+            info["meta"] = meta
+        else:
+            info[f.name] = v
+    return arrays, info
+
+
+def model_from_arrays(arrays, info, *, source=None):
+    """The MorphableModel stored by :func:`model_to_arrays`."""
+    kw = {}
+    for f in dataclasses.fields(MorphableModel):
+        if f.name in arrays:
+            kw[f.name] = arrays[f.name]
+        elif f.name == "meta":
+            meta = dict(info.get("meta", {}))
+            meta.update({k[5:]: a for k, a in arrays.items() if k.startswith("meta/")})
+            kw["meta"] = meta
+        elif isinstance(info.get(f.name), dict) and "__dict__" in info[f.name]:
+            kw[f.name] = {k: arrays[f"{f.name}/{k}"] for k in info[f.name]["__dict__"]}
+        elif f.name in info:
+            kw[f.name] = info[f.name]
+    if source is not None:
+        kw["source"] = source
+    return MorphableModel(**kw)
+
+
+def validate_model(model, p):
+    """Raise :class:`ModelFileError` unless the model's values are finite and its ids in range."""
+    n, t = model.n_vertices, model.n_triangles
+    for name in ("mean", "identity_basis", "expression_basis", "albedo_mean", "albedo_basis", "uv"):
+        a = getattr(model, name)
+        if a is not None and a.size and not np.all(np.isfinite(a)):
+            bad = int(np.count_nonzero(~np.isfinite(a)))
+            raise ModelFileError(f"{p}: {name} holds {bad} non-finite values (NaN or inf); the file is damaged")
+
+    def ids_in(what, ids, hi):
+        ids = np.asarray(ids)
+        if ids.size and (ids.min() < 0 or ids.max() >= hi):
+            raise ModelFileError(f"{p}: {what} ids out of range [0, {hi}) (min {ids.min()}, max {ids.max()})")
+
+    ids_in("triangle vertex", model.triangles, n)
+    if model.landmark_ids is not None:
+        if np.asarray(model.landmark_ids).shape != (68,):
+            raise ModelFileError(f"{p}: landmarks/ibug68 must hold 68 vertex ids, got shape "
+                                 f"{np.asarray(model.landmark_ids).shape}")
+        ids_in("landmark vertex", model.landmark_ids, n)
+    for side, ids in model.contour_ids.items():
+        ids_in(f"{side} jaw-contour vertex", ids, n)
+    for name, ids in model.vertex_regions.items():
+        ids_in(f"region {name!r} vertex", ids, n)
+    for name, ids in model.triangle_regions.items():
+        ids_in(f"region {name!r} triangle", ids, t)
+    if model.uv is not None and model.triangle_uv is not None:
+        ids_in("triangle uv", model.triangle_uv, len(model.uv))
+    if model.triangle_material is not None:
+        ids_in("triangle material", model.triangle_material, max(1, len(model.material_names)))
+    for k in ("fitting_verts", "rigid_verts"):
+        if k in model.meta:
+            ids_in(k, model.meta[k], n)
+
+
 def with_generic_albedo(model, **kwargs):
     """A copy of ``model`` with the generic Laplacian albedo model (see :mod:`fxlab.model.albedo`)."""
-    from .albedo import colour_mixing, generic_albedo
-    from .morphable import _fresh_meta
+    from .albedo import colour_mixing, generic_albedo  # scipy.sparse and matplotlib: only when building
 
     mean, basis = generic_albedo(model, **kwargs)
     meta = dict(_fresh_meta(model.meta), albedo_colour_mixing=colour_mixing(kwargs.get("colour", "skin")))
