@@ -2,6 +2,7 @@
 from .lm import LMResult, box_qp, levenberg_marquardt
 from .blas import blas_threads
 from .camera_init import pnp_camera, reprojection_rmse, seed_camera
+from ..model.morphable import LandmarkCorrespondence
 from .result import SparseFit
 from .sparse import (SparseSettings, check_landmarks, fit_camera, fit_joint, fit_landmarks, fit_shape,
                      initial_fit, map_shape_given_camera)

@@ -1,17 +1,21 @@
-"""Jaw-contour correspondences: match landmarks 0-16 to the model's silhouette on turned heads.
+"""Contour correspondences: match silhouette landmarks to the model's occluding contour on turned heads.
 
-On a turned head the jaw landmarks on the side turned away from the camera mark the *occluding
-contour*, which slides over the cheek as the head turns, so no fixed vertex lies under them. As
-in eos and 3DDFA, the sparse fit re-chooses their vertices between solver rounds, 3DDFA style: every jaw
-landmark ``j`` owns a *row* of candidate vertices, the dense face-region vertices of the lower
-cheek (plus the model's ``contour_ids``) within a thin slab through its vertex, perpendicular to
-the jaw line. On the turned-away side the landmark takes the camera-facing row vertex
-that projects furthest outwards (along the landmark's outward direction in the face plane,
-rotated into the image): where the visible part of that cross-section ends, i.e. on the occluding
-contour. One vertex per row, so the correspondence cannot slide along the jaw.
+On a turned head the contour landmarks (the jaw points 0-16 of the iBUG scheme, MediaPipe's face
+oval) on the side turned away from the camera mark the *occluding contour*, which slides over the
+cheek as the head turns, so no fixed surface point lies under them. As in eos and 3DDFA, the sparse
+fit re-chooses their vertices between solver rounds, 3DDFA style: every contour landmark ``j``
+owns a *row* of candidate vertices, the dense face-region vertices on its side of the face (plus
+the model's ``contour_ids``) within a thin slab through its surface point, perpendicular to the
+outline there. On the turned-away side the landmark takes the camera-facing row vertex that
+projects furthest outwards (along the landmark's outward direction in the face plane, rotated
+into the image): where the visible part of that cross-section ends, i.e. on the occluding contour.
+One vertex per row, so the correspondence cannot slide along the outline. The landmark's own
+surface point is one of its row's candidates, and the only one on the side facing the camera.
 
-:func:`silhouette_landmarks` makes ground truth for tests: the same rule applied to the true mesh
-and camera.
+The points and their contour flags come from a
+:class:`~fxlab.model.morphable.LandmarkCorrespondence` (default: the model's 68 landmark vertices,
+jaw points 0-16 as an open contour). :func:`silhouette_landmarks` makes ground truth for tests:
+the same rule applied to the true mesh and camera.
 """
 from __future__ import annotations
 
@@ -19,28 +23,34 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: jaw landmarks by model side: the subject's right (x < 0, image left when frontal) and left
-RIGHT_JAW = np.arange(0, 8)
-LEFT_JAW = np.arange(9, 17)
+from ..model.morphable import LandmarkCorrespondence
 
 #: a row vertex counts as facing the camera when cos(normal, view ray) is below this
 FRONT_COS = 0.0
-#: below this ``|yaw|`` (degrees) the fixed jaw vertices are kept on both sides
+#: below this ``|yaw|`` (degrees) the contour points keep their own surface points on both sides
 MIN_YAW_DEG = 5.0
+#: contour points within this distance (mm) of the model's mid-plane x = 0 (the chin) never move
+MID_PLANE_MM = 2.0
 
 
 @dataclass
 class CandidateCache:
-    """Model rows at the landmark and jaw-candidate vertices (built once per model).
+    """Model rows at the landmark points and their contour candidates (built once per model and
+    correspondence).
 
     Attributes
     ----------
-    ids : (C,) vertex ids; mean (C, 3) mm; E_shape (C, 3, K + M) identity and expression bases
-    side by side; landmark_index (68,) positions of the model's landmark ids in ``ids``;
-    rows : dict landmark j -> positions (into ``ids``) of its candidate row;
-    normals : (C, 3) unit vertex normals of the mean face;
-    outward : (17, 3) model-frame outward directions of the jaw landmarks (in the frontal plane,
-    away from the point between the top jaw landmarks 0 and 16).
+    ids : (N + C,) vertex id of every row: the N landmark points first (their vertex id where the
+        point sits on a vertex, -1 elsewhere), then the C candidate vertices.
+    mean : (N + C, 3) mm; E_shape (N + C, 3, K + M) identity and expression bases side by side.
+    normals : (N + C, 3) unit normals of the mean face (interpolated at the landmark points).
+    outward : (N, 3) model-frame outward directions of the contour points (in the frontal plane,
+        away from the outline's centre; zero for the other points).
+    landmark_index : (N,) positions of the landmark points' own rows (``arange(N)``).
+    rows : dict landmark j -> positions (into ``ids``) of its candidate row (contour points only).
+    sides : dict ``{"left": points, "right": points}``, the contour points on the subject's left
+        (x > 0) and right (x < 0) of the mid-plane.
+    correspondence : the LandmarkCorrespondence.
     """
 
     ids: np.ndarray
@@ -50,84 +60,158 @@ class CandidateCache:
     outward: np.ndarray
     landmark_index: np.ndarray
     rows: dict
+    sides: dict
+    correspondence: LandmarkCorrespondence = None
 
 
-def jaw_rows(model, *, slab_mm=2.0, band_mm=6.0, reach_mm=40.0, drop_mm=4.0):
-    """Candidate rows for the jaw landmarks 0-7 and 9-16: ``{j: vertex ids}``.
+def _interp(model, corr, values):
+    """Barycentric interpolation of per-vertex values (V, d) at the correspondence's points."""
+    corners = np.asarray(model.triangles, np.int64)[corr.triangles]
+    v = values[corners]  # (N, 3, d)
+    b = corr.bary
+    return b[:, 0:1] * v[:, 0] + b[:, 1:2] * v[:, 1] + b[:, 2:3] * v[:, 2]
 
-    Row ``j`` holds the face-region vertices on landmark j's side of the lower face (between the
-    chin height minus ``band_mm`` and the top jaw landmark plus ``band_mm``) that lie within
-    ``slab_mm`` of the plane through the landmark vertex perpendicular to the jaw line there,
-    within ``reach_mm`` of the vertex, and neither lower nor further forward than the vertex by
-    more than ``drop_mm`` (the row runs back over the cheek, not down the neck), plus the landmark vertex itself and the nearest of the
-    model's ``contour_ids`` to that plane.
+
+def _outline(corr, P):
+    """Tangents (N, 3) along the contour (from the neighbours in ``contour_order``) and the
+    outline's centre height (mm): the mean height of an open chain's two ends, or of a closed
+    loop's points."""
+    order = corr.contour_order
+    n = len(order)
+    tan = np.zeros((len(corr), 3))
+    for i, j in enumerate(order):
+        if corr.contour_closed:
+            a, b = order[(i + 1) % n], order[(i - 1) % n]
+        else:
+            a, b = order[min(i + 1, n - 1)], order[max(i - 1, 0)]
+        t = P[a] - P[b]
+        tan[j] = t / max(np.linalg.norm(t), 1e-12)
+    if n == 0:
+        y_c = 0.0
+    elif corr.contour_closed:
+        y_c = float(np.mean(P[order, 1]))
+    else:
+        y_c = 0.5 * (P[order[0], 1] + P[order[-1], 1])
+    return tan, y_c
+
+
+def _sides(corr, P):
+    c = corr.contour_order
+    return {"right": c[P[c, 0] < -MID_PLANE_MM], "left": c[P[c, 0] > MID_PLANE_MM]}
+
+
+def contour_rows(model, correspondence=None, *, slab_mm=2.0, band_mm=6.0, reach_mm=40.0, drop_mm=4.0):
+    """Candidate rows of the contour points off the mid-plane: ``{j: vertex ids}``.
+
+    Row ``j`` holds the face-region vertices on landmark j's side of the face (between the lowest
+    contour point's height minus ``band_mm`` and the side's highest contour point plus
+    ``band_mm``) that lie within ``slab_mm`` of the plane through the landmark's surface point
+    perpendicular to the outline there, within ``reach_mm`` of that point, and neither lower nor
+    further forward than it by more than ``drop_mm`` (the row runs back over the cheek, not down
+    the neck), plus the nearest of the model's ``contour_ids`` to that plane. The landmark's own
+    surface point is added by :func:`candidate_cache`.
+
+    Parameters
+    ----------
+    model : MorphableModel.
+    correspondence : LandmarkCorrespondence or None (the model's 68 landmark vertices).
+    slab_mm, band_mm, reach_mm, drop_mm : float, mm.
     """
+    corr = LandmarkCorrespondence.ibug68(model) if correspondence is None else correspondence
     mean = model.mean.astype(np.float64)
-    lmk = np.asarray(model.landmark_ids)
     face = model.region_vertices("face") if "face" in model.vertex_regions else np.arange(model.n_vertices)
-    P = mean[lmk[:17]]
+    P = _interp(model, corr, mean)
+    tan, _ = _outline(corr, P)
+    sides = _sides(corr, P)
+    y_low = P[corr.contour_order, 1].min() if len(corr.contour_order) else 0.0
     rows = {}
-    for side, jaw, sign in (("right", RIGHT_JAW, -1.0), ("left", LEFT_JAW, 1.0)):
+    for side, sign in (("right", -1.0), ("left", 1.0)):
+        pts = sides[side]
+        if not len(pts):
+            continue
         v = mean[face]
-        band = ((sign * v[:, 0] > 2.0) & (v[:, 1] >= mean[lmk[8], 1] - band_mm)
-                & (v[:, 1] <= P[jaw, 1].max() + band_mm))
+        band = ((sign * v[:, 0] > MID_PLANE_MM) & (v[:, 1] >= y_low - band_mm)
+                & (v[:, 1] <= P[pts, 1].max() + band_mm))
         ids_band, vb = face[band], v[band]
         contour = np.asarray(model.contour_ids.get(side, []), np.int64)
-        for j in jaw:
-            tan = P[min(j + 1, 16)] - P[max(j - 1, 0)]
-            tan /= np.linalg.norm(tan)
-            dist = (vb - P[j]) @ tan
+        for j in pts:
+            dist = (vb - P[j]) @ tan[j]
             near = ((np.linalg.norm(vb - P[j], axis=1) < reach_mm) & (vb[:, 1] >= P[j, 1] - drop_mm)
                     & (vb[:, 2] <= P[j, 2] + drop_mm))
-            row = [ids_band[(np.abs(dist) < slab_mm) & near], [lmk[j]]]
+            row = [ids_band[(np.abs(dist) < slab_mm) & near]]
             if len(contour):
-                row.append([contour[np.argmin(np.abs((mean[contour] - P[j]) @ tan))]])
+                row.append([contour[np.argmin(np.abs((mean[contour] - P[j]) @ tan[j]))]])
             rows[int(j)] = np.unique(np.concatenate(row)).astype(np.int64)
     return rows
 
 
-def _outward(model):
-    P = model.mean[np.asarray(model.landmark_ids)[:17]].astype(np.float64)
-    y_c = 0.5 * (P[0, 1] + P[16, 1])
-    o = np.stack([P[:, 0], P[:, 1] - y_c, np.zeros(17)], axis=1)
+def _outward(corr, P):
+    _, y_c = _outline(corr, P)
+    o = np.zeros((len(corr), 3))
+    c = corr.contour_order
+    o[c, 0] = P[c, 0]
+    o[c, 1] = P[c, 1] - y_c
     return o / np.maximum(np.linalg.norm(o, axis=1, keepdims=True), 1e-12)
 
 
-def candidate_cache(model):
-    """The :class:`CandidateCache` of ``model`` (computed on first use, then stored on the model)."""
-    cache = getattr(model, "_fxlab_contour_cache", None)
+def _key(corr):
+    return (corr.name, corr.triangles.tobytes(), corr.bary.tobytes(), corr.contour_order.tobytes(),
+            corr.contour_closed)
+
+
+def candidate_cache(model, correspondence=None):
+    """The :class:`CandidateCache` of ``model`` and ``correspondence`` (default: the model's 68
+    landmark vertices), computed on first use, then stored on the model."""
+    corr = LandmarkCorrespondence.ibug68(model) if correspondence is None else correspondence
+    store = model.__dict__.setdefault("_fxlab_contour_caches", {})
+    key = _key(corr)
+    cache = store.get(key)
     if cache is not None:
         return cache
-    model.landmark_basis()  # raises a clear error for a model without landmark ids
-    lmk = np.asarray(model.landmark_ids)
-    rows = jaw_rows(model)
-    ids = np.unique(np.concatenate([lmk] + list(rows.values())))
-    mean, E_id, E_exp = model.subset(ids)
-    cache = CandidateCache(ids=ids, mean=mean, E_shape=np.ascontiguousarray(np.concatenate([E_id, E_exp], axis=2)),
-                           normals=model.vertex_normals()[ids], outward=_outward(model),
-                           landmark_index=np.searchsorted(ids, lmk),
-                           rows={j: np.searchsorted(ids, r) for j, r in rows.items()})
-    model._fxlab_contour_cache = cache
+    n = len(corr)
+    own = corr.vertex_ids(model.triangles)
+    rows_v = contour_rows(model, corr)
+    # candidate vertices other than the points' own vertices
+    cand = np.unique(np.concatenate([np.zeros(0, np.int64)] + list(rows_v.values())))
+    cand = cand[~np.isin(cand, own[own >= 0])]
+    mu_p, Ei_p, Ee_p = model.correspondence_basis(corr)
+    mu_c, Ei_c, Ee_c = model.subset(cand)
+    ids = np.concatenate([own, cand])
+    mean = np.concatenate([mu_p, mu_c])
+    E = np.concatenate([np.concatenate([Ei_p, Ee_p], axis=2), np.concatenate([Ei_c, Ee_c], axis=2)])
+    nv = model.vertex_normals()
+    n_p = _interp(model, corr, nv)
+    at_vertex = own >= 0
+    n_p[at_vertex] = nv[own[at_vertex]]  # exactly the vertex normal
+    n_p[~at_vertex] /= np.maximum(np.linalg.norm(n_p[~at_vertex], axis=1, keepdims=True), 1e-12)
+    normals = np.concatenate([n_p, nv[cand]])
+    cand_pos = {int(v): n + i for i, v in enumerate(cand)}
+    for j in range(n - 1, -1, -1):  # a point's own vertex in another point's row: that point's row
+        if own[j] >= 0:
+            cand_pos[int(own[j])] = j
+    rows = {}
+    for j, r in rows_v.items():
+        vs = np.unique(np.r_[r, own[j]]) if own[j] >= 0 else r
+        pos = [j if v == own[j] else cand_pos[int(v)] for v in vs]
+        if own[j] < 0:
+            pos = [j] + pos
+        rows[j] = np.asarray(pos, np.int64)
+    P = mu_p
+    cache = CandidateCache(ids=ids, mean=mean, E_shape=np.ascontiguousarray(E), normals=normals,
+                           outward=_outward(corr, P), landmark_index=np.arange(n),
+                           rows=rows, sides={k: v[np.isin(v, list(rows))] for k, v in _sides(corr, P).items()},
+                           correspondence=corr)
+    store[key] = cache
     return cache
 
 
-def turned_away_side(camera, *, min_yaw_deg=MIN_YAW_DEG):
-    """``"left"`` (yaw > 0: the subject's left cheek turns away), ``"right"``, or None if near frontal."""
-    yaw = camera.pose_angles()[0]
-    if yaw > min_yaw_deg:
-        return "left"
-    if yaw < -min_yaw_deg:
-        return "right"
-    return None
-
-
-def _side_rows(cache, jaw):
-    """Padded candidate rows of one side, gathered once per cache: ``(pos (J, L), valid (J, L),
-    mean (J, L, 3), E (J * L * 3, K + M), normals (J, L, 3))``."""
+def _side_rows(cache, side):
+    """Padded candidate rows of one side, gathered once per cache: ``(points (J,), pos (J, L),
+    valid (J, L), mean (J, L, 3), E (J * L * 3, K + M), normals (J, L, 3))``."""
     store = cache.__dict__.setdefault("_side_rows", {})
-    key = int(jaw[0])
-    if key not in store:
-        rows = [cache.rows[int(j)] for j in jaw]
+    if side not in store:
+        pts = cache.sides[side]
+        rows = [cache.rows[int(j)] for j in pts]
         Lmax = max(len(r) for r in rows)
         pos = np.empty((len(rows), Lmax), np.int64)
         valid = np.zeros((len(rows), Lmax), bool)
@@ -136,14 +220,14 @@ def _side_rows(cache, jaw):
             pos[i, len(r):] = r[0]
             valid[i, :len(r)] = True
         flat = pos.reshape(-1)
-        store[key] = (pos, valid, cache.mean[flat].reshape(pos.shape + (3,)),
-                      np.ascontiguousarray(cache.E_shape[flat]).reshape(3 * flat.size, -1),
-                      cache.normals[flat].reshape(pos.shape + (3,)))
-    return store[key]
+        store[side] = (pts, pos, valid, cache.mean[flat].reshape(pos.shape + (3,)),
+                       np.ascontiguousarray(cache.E_shape[flat]).reshape(3 * flat.size, -1),
+                       cache.normals[flat].reshape(pos.shape + (3,)))
+    return store[side]
 
 
 def _choose(cache, camera, shape, min_yaw_deg):
-    """Positions (68,) into cache.ids: landmark vertices, turned-away jaw rows at their outermost.
+    """Positions (N,) into cache.ids: the points' own rows, turned-away contour rows at their outermost.
 
     All rows of the turned-away side at once (padded to the longest row): per row, the
     camera-facing vertex that projects furthest along the landmark's outward direction, or, if
@@ -151,47 +235,54 @@ def _choose(cache, camera, shape, min_yaw_deg):
     """
     idx = cache.landmark_index.copy()
     R = camera.R
-    # the yaw of turned_away_side, from R = FLIP @ head rotation without a second Rodrigues
+    # the head's yaw from R = FLIP @ head rotation, without a second Rodrigues
     yaw = np.degrees(np.arctan2(R[0, 2], -R[2, 2]))
     if abs(yaw) <= min_yaw_deg:
         return idx
-    jaw = LEFT_JAW if yaw > 0 else RIGHT_JAW
-    pos, valid, mean, E, normals = _side_rows(cache, jaw)
+    side = "left" if yaw > 0 else "right"
+    if not len(cache.sides[side]):
+        return idx
+    pts, pos, valid, mean, E, normals = _side_rows(cache, side)
     Xc = (mean + (E @ shape).reshape(mean.shape)) @ R.T + camera.t
     cos = np.sum((normals @ R.T) * Xc, axis=2) / np.sqrt(np.sum(Xc * Xc, axis=2))
     front = (cos < FRONT_COS) & valid
-    nrm = (cache.outward[jaw] @ R.T)[:, :2]
+    nrm = (cache.outward[pts] @ R.T)[:, :2]
     uv = camera.focal_px * Xc[:, :, :2] / Xc[:, :, 2:3] + np.array([camera.cx, camera.cy])
     score = np.where(front, np.sum(uv * nrm[:, None, :], axis=2), -np.inf)
     pick = np.where(front.any(axis=1), np.argmax(score, axis=1), np.argmin(np.where(valid, cos, np.inf), axis=1))
-    idx[jaw] = pos[np.arange(len(jaw)), pick]
+    idx[pts] = pos[np.arange(len(pts)), pick]
     return idx
 
 
-def choose_contour(cache, camera, alpha, beta, landmarks=None, *, min_yaw_deg=MIN_YAW_DEG):
-    """Correspondences (68,) into ``cache.ids``: fixed vertices, turned-away jaw on the silhouette.
+def choose_contour(cache, camera, alpha, beta, *, min_yaw_deg=MIN_YAW_DEG):
+    """Correspondences (N,) into ``cache.ids``: own surface points, turned-away contour on the silhouette.
 
     Parameters
     ----------
     cache : CandidateCache; camera : Camera; alpha (K,), beta (M,) the current shape.
-    landmarks : unused (kept for API symmetry; the choice depends on the model and camera only).
-    min_yaw_deg : float, below this ``|yaw|`` all jaw points keep their fixed vertices.
+    min_yaw_deg : float, below this ``|yaw|`` all contour points keep their own surface points.
 
     Returns
     -------
-    (68,) int positions into ``cache.ids`` (``cache.ids[result]`` are vertex ids).
+    (N,) int positions into the cache's rows (``cache.ids[result]`` are vertex ids, -1 for a
+    landmark's own surface point that is not a vertex).
     """
     return _choose(cache, camera, np.concatenate([alpha, beta]), min_yaw_deg)
 
 
-def silhouette_landmarks(model, alpha, beta, camera, *, min_yaw_deg=MIN_YAW_DEG):
-    """Ground-truth contour landmarks (68, 2) px for a face: the jaw on the silhouette.
+def silhouette_landmarks(model, alpha, beta, camera, *, correspondence=None, min_yaw_deg=MIN_YAW_DEG):
+    """Ground-truth contour landmarks (N, 2) px for a face: the contour points on the silhouette.
 
-    The 68 landmark vertices projected, with the turned-away jaw points (0-7 or 9-16) replaced by
-    the outermost projected vertex of their candidate row (:func:`jaw_rows`) on the true shape,
-    i.e. the point of the occluding contour where annotators would put them.
+    The landmark points projected, with the turned-away contour points replaced by the outermost
+    projected vertex of their candidate row (:func:`contour_rows`) on the true shape, i.e. the
+    point of the occluding contour where annotators would put them.
+
+    Parameters
+    ----------
+    model : MorphableModel; alpha (K,), beta (M,); camera : Camera.
+    correspondence : LandmarkCorrespondence or None (the model's 68 landmark vertices).
     """
-    cache = candidate_cache(model)
+    cache = candidate_cache(model, correspondence)
     a, b = model.check_coefficients(alpha, beta)
     shape = np.concatenate([a, b])
     idx = _choose(cache, camera, shape, min_yaw_deg)

@@ -9,6 +9,7 @@ import numpy as np
 from ..camera import Camera
 from ..core.errors import FxlabError
 from ..core.io import read_json, write_json
+from ..model.morphable import LandmarkCorrespondence
 
 FORMAT = "fxlab.sparse_fit/1"
 
@@ -34,6 +35,9 @@ class SparseFit:
     timings_ms : dict stage -> float (``"total"`` included).
     settings : dict of the settings used.
     weights : (68,) per-point weights used (1 = full weight).
+    landmark_correspondence : LandmarkCorrespondence or None: where the landmarks lie on the model's
+        surface (None: the model's 68 landmark vertices). ``correspondence`` then holds the vertex
+        id of each point, -1 for a point at its own surface location that is not a vertex.
     """
 
     camera: Camera
@@ -48,6 +52,7 @@ class SparseFit:
     iterations: dict = field(default_factory=dict)
     timings_ms: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
+    landmark_correspondence: LandmarkCorrespondence | None = None
 
     @property
     def residuals(self):
@@ -75,7 +80,7 @@ class SparseFit:
                          weights=self.weights.copy(),
                          energy={k: list(v) for k, v in self.energy.items()},
                          iterations=dict(self.iterations), timings_ms=dict(self.timings_ms),
-                         settings=dict(self.settings))
+                         settings=dict(self.settings), landmark_correspondence=self.landmark_correspondence)
 
     # -- JSON -----------------------------------------------------------------------------------
     def to_dict(self):
@@ -85,7 +90,9 @@ class SparseFit:
                 "landmarks_fit": self.landmarks_fit, "residuals": self.residuals, "rmse_px": self.rmse_px,
                 "correspondence": self.correspondence, "weights": self.weights,
                 "energy": self.energy, "iterations": self.iterations, "timings_ms": self.timings_ms,
-                "settings": self.settings}
+                "settings": self.settings,
+                "landmark_correspondence": (None if self.landmark_correspondence is None
+                                            else self.landmark_correspondence.to_dict())}
 
     @classmethod
     def from_dict(cls, d):
@@ -99,7 +106,9 @@ class SparseFit:
                        weights=np.asarray(d.get("weights", np.ones(len(lm))), np.float64),
                        energy={k: list(v) for k, v in d.get("energy", {}).items()},
                        iterations=dict(d.get("iterations", {})), timings_ms=dict(d.get("timings_ms", {})),
-                       settings=dict(d.get("settings", {})))
+                       settings=dict(d.get("settings", {})),
+                       landmark_correspondence=(None if d.get("landmark_correspondence") is None
+                                                else LandmarkCorrespondence.from_dict(d["landmark_correspondence"])))
         except (KeyError, TypeError, ValueError) as e:
             raise FxlabError(f"not a sparse-fit file ({e!r}); expected the keys camera, alpha, beta, "
                              f"expression_names, landmarks_fit") from None

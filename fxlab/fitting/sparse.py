@@ -1,14 +1,22 @@
-"""The sparse fit: camera, identity and expression from 68 image landmarks.
+"""The sparse fit: camera, identity and expression from image landmarks.
 
-Energy (all stages; ``f_j`` the given landmarks, ``v_j`` the corresponding model vertices)::
+Energy (all stages; ``f_j`` the given landmarks, ``v_j`` the corresponding model surface points)::
 
     E = sum_j w_j ||Pi(R v_j + t) - f_j||^2 / sigma^2            data (pixels / sigma)
         + lambda_identity * ||alpha||^2                          identity prior N(0, I)
         + lambda_expression * ||beta||^2 + expression_l1 * sum(beta)   blendshape prior, beta in [0, 1]
+        + w_b * sum_k c_k (beta_k - mu_k)^2                      expression prior (off by default)
 
-with ``v = mean + E_id alpha + E_exp beta`` at the landmark vertices only (the 68 rows are
+with ``v = mean + E_id alpha + E_exp beta`` at the landmark points only (their rows are
 precomputed; no full-mesh product happens in the loop). ``sigma`` (``landmark_sigma``, pixels) is
-the assumed landmark noise: it sets the weight of the data term against the priors.
+the assumed landmark noise: it sets the weight of the data term against the priors. The
+expression prior (``expression_prior_weight`` ``w_b``, ``beta_prior_mean`` ``mu``,
+``beta_prior_weight`` ``c``) lets expression estimates from elsewhere, such as a detector's
+blendshape scores, enter the fit.
+
+The landmarks are the 68 iBUG points at the model's landmark vertices by default, or any scheme
+given as a :class:`~fxlab.model.morphable.LandmarkCorrespondence` (a triangle and barycentric
+coordinates per point, and which points are silhouette points), with per-point weights.
 
 Stages, usable one by one (each takes and returns a :class:`~fxlab.fitting.result.SparseFit`):
 
@@ -22,9 +30,9 @@ Stages, usable one by one (each takes and returns a :class:`~fxlab.fitting.resul
    weights handled exactly by a box-constrained step (:func:`fxlab.fitting.lm.box_qp`).
 3. :func:`fit_joint` - camera, identity and expression together (bounded LM).
 
-:func:`fit_landmarks` runs all three. The jaw points 0-16 either keep fixed vertices
-(``jaw="fixed"``) or are matched to the model's silhouette on the turned-away side, re-chosen
-between solver rounds (``jaw="contour"``, :mod:`fxlab.fitting.contour`). ``robust="huber"``
+:func:`fit_landmarks` runs all three. The contour points (the jaw points 0-16 by default) either
+keep their surface points (``jaw="fixed"``) or are matched to the model's silhouette on the
+turned-away side, re-chosen between solver rounds (``jaw="contour"``, :mod:`fxlab.fitting.contour`). ``robust="huber"``
 down-weights outlying landmarks (iteratively re-weighted).
 """
 from __future__ import annotations
@@ -36,6 +44,7 @@ import numpy as np
 
 from ..camera import FLIP, Camera
 from ..camera.rotation import rodrigues, rodrigues_jacobian
+from ..model.morphable import LandmarkCorrespondence
 from ..core.errors import InvalidInputError, LandmarkFileError
 from . import contour as _contour
 from .camera_init import PNP_POINTS, pnp_camera, seed_camera
@@ -102,6 +111,15 @@ class SparseSettings:
         landmark and pose errors on the benchmark faces with about 40 % more iterations.
     blas_threads : int or None (default 1), BLAS threads while fitting (:mod:`fxlab.fitting.blas`;
         more threads only slow these small solves down); None leaves the process setting.
+    expression_prior_weight : float (default 0.0: off)
+        ``w_b`` of the expression prior ``w_b * sum_k c_k (beta_k - mu_k)^2``, which joins the energy
+        besides the Tikhonov term; with it, expression estimates from elsewhere (e.g. blendshape
+        scores of a landmark detector) enter the fit. In units of the data term's squared
+        residuals over sigma^2: ``w_b c_k = 1 / s_k^2`` is a Gaussian measurement of ``beta_k`` with
+        standard deviation ``s_k``.
+    beta_prior_mean : (M,) sequence of float or None, ``mu`` (default: no expression prior).
+    beta_prior_weight : (M,) sequence of non-negative float or None, ``c`` (default: all 1); 0
+        leaves a component out (e.g. an expression the scores do not measure).
     """
 
     landmark_sigma: float = 2.0
@@ -124,6 +142,9 @@ class SparseSettings:
     contour_rounds: int = 4
     ftol: float = 1e-4
     blas_threads: int | None = 1
+    expression_prior_weight: float = 0.0
+    beta_prior_mean: tuple | None = None
+    beta_prior_weight: tuple | None = None
 
     def validate(self):
         if not (np.isfinite(self.landmark_sigma) and self.landmark_sigma > 0):
@@ -145,6 +166,25 @@ class SparseSettings:
             raise InvalidInputError(f"fov_prior_sigma must be positive, got {self.fov_prior_sigma}")
         if self.focal_px is not None and not (np.isfinite(self.focal_px) and self.focal_px > 0):
             raise InvalidInputError(f"focal_px must be positive, got {self.focal_px}")
+        if not (np.isfinite(self.expression_prior_weight) and self.expression_prior_weight >= 0):
+            raise InvalidInputError(f"expression_prior_weight must be a non-negative number, "
+                                    f"got {self.expression_prior_weight}")
+        for nm, nonneg in (("beta_prior_mean", False), ("beta_prior_weight", True)):
+            v = getattr(self, nm)
+            if v is None:
+                continue
+            try:
+                a = np.asarray(v, dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError):
+                raise InvalidInputError(f"{nm} must be a sequence of numbers (one per expression)") from None
+            if not np.all(np.isfinite(a)) or (nonneg and np.any(a < 0)):
+                raise InvalidInputError(f"{nm} must be finite{' and non-negative' if nonneg else ''}")
+            object.__setattr__(self, nm, tuple(float(x) for x in a))
+        if self.beta_prior_weight is not None and self.beta_prior_mean is None:
+            raise InvalidInputError("beta_prior_weight needs beta_prior_mean (the prior's centre)")
+        if (self.beta_prior_weight is not None and len(self.beta_prior_weight) != len(self.beta_prior_mean)):
+            raise InvalidInputError(f"beta_prior_weight has {len(self.beta_prior_weight)} entries, "
+                                    f"beta_prior_mean {len(self.beta_prior_mean)}")
         return self
 
 
@@ -156,36 +196,42 @@ def _settings(settings=None, **overrides):
 
 
 # -- input checks ---------------------------------------------------------------------------------
-def check_landmarks(landmarks, image_size=None, *, weights=None, margin=1.0):
-    """Validate 68 landmarks (and optional weights) for fitting.
+def check_landmarks(landmarks, image_size=None, *, weights=None, margin=1.0, correspondence=None):
+    """Validate landmarks (and optional weights) for fitting.
 
     Parameters
     ----------
-    landmarks : (68, 2) array-like, pixels.
+    landmarks : (N, 2) array-like, pixels (N = 68 without a correspondence).
     image_size : (W, H) or None. Points further than ``margin`` image sizes outside the image are
         rejected (a sign of the wrong image or of normalised coordinates).
-    weights : (68,) non-negative per-point weights or None.
+    weights : (N,) non-negative per-point weights or None.
+    correspondence : LandmarkCorrespondence or None (the iBUG 68 scheme, jaw points 0-16 as contour).
 
     Returns
     -------
-    landmarks (68, 2) float64, weights (68,) float64.
+    landmarks (N, 2) float64, weights (N,) float64.
 
     Raises
     ------
     LandmarkFileError for a wrong shape, NaNs or points far outside the image;
     InvalidInputError for a bad image size or weights.
     """
+    if correspondence is None:
+        n, inner, scheme = N_LANDMARKS, np.arange(17, N_LANDMARKS), "the full iBUG 68-point scheme"
+    else:
+        n, inner = len(correspondence), np.nonzero(~correspondence.contour)[0]
+        scheme = f"one point per point of the correspondence {correspondence.name!r}"
     try:
         L = np.asarray(landmarks, dtype=np.float64)
     except (TypeError, ValueError):
-        raise LandmarkFileError("landmarks must be 68 numeric (x, y) pairs in pixels") from None
-    if L.ndim != 2 or L.shape != (N_LANDMARKS, 2):
-        raise LandmarkFileError(f"expected 68 landmarks of shape (68, 2), got shape {L.shape}; "
-                                "the fit needs the full iBUG 68-point scheme")
+        raise LandmarkFileError(f"landmarks must be {n} numeric (x, y) pairs in pixels") from None
+    if L.ndim != 2 or L.shape != (n, 2):
+        raise LandmarkFileError(f"expected {n} landmarks of shape ({n}, 2), got shape {L.shape}; "
+                                f"the fit needs {scheme}")
     if not np.all(np.isfinite(L)):
         bad = np.nonzero(~np.all(np.isfinite(L), axis=1))[0]
         raise LandmarkFileError(f"landmarks {bad.tolist()} are not finite (NaN or inf); "
-                                "give all 68 points (use weights=0 for missing ones)")
+                                f"give all {n} points (use weights=0 for missing ones)")
     if image_size is not None:
         try:
             W, H = (float(v) for v in image_size)
@@ -202,13 +248,13 @@ def check_landmarks(landmarks, image_size=None, *, weights=None, margin=1.0):
             raise LandmarkFileError("the landmarks span less than 2 pixels; are they normalised to [0, 1]? "
                                     "give them in pixels")
     if weights is None:
-        w = np.ones(N_LANDMARKS)
+        w = np.ones(n)
     else:
         w = np.asarray(weights, dtype=np.float64).reshape(-1)
-        if w.shape != (N_LANDMARKS,) or not np.all(np.isfinite(w)) or np.any(w < 0):
-            raise InvalidInputError("weights must be 68 finite non-negative numbers")
-        if np.count_nonzero(w[17:]) < 6:
-            raise InvalidInputError("at least 6 inner landmarks (17-67) need a positive weight")
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise InvalidInputError(f"weights must be {n} finite non-negative numbers")
+        if np.count_nonzero(w[inner]) < 6:
+            raise InvalidInputError("at least 6 inner (non-contour) landmarks need a positive weight")
     return L, w
 
 
@@ -216,17 +262,23 @@ def check_landmarks(landmarks, image_size=None, *, weights=None, margin=1.0):
 class _Problem:
     """The landmark rows of the model, the observations and the weights (internal)."""
 
-    def __init__(self, model, landmarks, weights, settings):
+    def __init__(self, model, landmarks, weights, settings, correspondence=None):
         self.model = model
         self.s = settings
         self.L = landmarks
-        self.cache = _contour.candidate_cache(model)
+        self.cache = _contour.candidate_cache(model, correspondence)
+        self.correspondence = self.cache.correspondence
         w = weights.copy()
-        w[:17] *= settings.jaw_weight
+        w[self.correspondence.contour] *= settings.jaw_weight
         self.w = w
+        self.n = len(w)
         self.K, self.M = model.n_identity, model.n_expression
         self.blend = model.expression_kind == "blendshape"
         self.names = list(model.expression_names)
+        for nm in ("beta_prior_mean", "beta_prior_weight"):
+            v = getattr(settings, nm)
+            if v is not None and len(v) != self.M:
+                raise InvalidInputError(f"{nm} has {len(v)} entries; the model has {self.M} expressions")
         self.set_correspondence(self.cache.landmark_index.copy())
 
     def set_correspondence(self, idx):
@@ -248,7 +300,7 @@ class _Problem:
         return self.mu + (self.Es.reshape(3 * n, -1) @ x).reshape(n, 3)
 
     def weights_sqrt(self, uv):
-        """Per-point sqrt weights (68,) including 1/sigma and the robust IRLS factor; data energy."""
+        """Per-point sqrt weights (N,) including 1/sigma and the robust IRLS factor; data energy."""
         sig = self.s.landmark_sigma
         d = uv - self.L
         e2 = np.sum(d * d, axis=1)
@@ -265,11 +317,26 @@ class _Problem:
 
     # priors over the shape block [alpha, beta]
     def shape_priors(self):
+        """``(p, m, lin, lo, hi, const)`` over ``[alpha, beta]``: the quadratic priors as one
+        ``sum p (x - m)^2 + const`` (Tikhonov plus the expression prior), the linear (L1) term and
+        the bounds."""
         s = self.s
         scale = np.ones(self.M)
         if self.blend:
             scale[unobservable_mask(self.names)] = s.unobservable_weight
         p = np.concatenate([np.full(self.K, s.lambda_identity), s.lambda_expression * scale])
+        m = np.zeros(self.K + self.M)
+        const = 0.0
+        if s.beta_prior_mean is not None and s.expression_prior_weight > 0:
+            mu = np.asarray(s.beta_prior_mean, dtype=np.float64)
+            c = np.ones(self.M) if s.beta_prior_weight is None else np.asarray(s.beta_prior_weight, np.float64)
+            # p1 b^2 + p2 (b - mu)^2 = (p1 + p2) (b - p2 mu / (p1 + p2))^2 + p1 p2 mu^2 / (p1 + p2)
+            p1, p2 = p[self.K:], s.expression_prior_weight * c
+            tot = p1 + p2
+            safe = np.where(tot > 0, tot, 1.0)
+            m[self.K:] = np.where(tot > 0, p2 * mu / safe, 0.0)
+            const = float(np.sum(np.where(tot > 0, p1 * p2 * mu * mu / safe, 0.0)))
+            p[self.K:] = tot
         lin = np.zeros(self.K + self.M)
         lo = np.full(self.K + self.M, -np.inf)
         hi = np.full(self.K + self.M, np.inf)
@@ -277,7 +344,7 @@ class _Problem:
             lin[self.K:] = s.expression_l1 * scale
             lo[self.K:] = 0.0
             hi[self.K:] = 1.0
-        return p, lin, lo, hi
+        return p, m, lin, lo, hi, const
 
 
 def unobservable_mask(names):
@@ -538,7 +605,7 @@ def _data_block_numpy(prob, cam, X, want_cam, want_shape):
     if want_cam:
         t, tz = cam.t, cam.t[2]
         Jt = Dt @ t  # (68, 2)
-        Jc = np.empty((N_LANDMARKS, 2, 7))
+        Jc = np.empty((X.shape[0], 2, 7))
         Jc[:, :, :3] = d_rvec
         Jc[:, :, 3] = Dt[:, :, 0] * tz
         Jc[:, :, 4] = Dt[:, :, 1] * tz
@@ -548,14 +615,14 @@ def _data_block_numpy(prob, cam, X, want_cam, want_shape):
     if want_shape:
         blocks.append(np.einsum("nac,nck->nak", Dp, prob.Es))
     J = (blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=2)) * sw[:, None, None]
-    return r, J.reshape(2 * N_LANDMARKS, -1), e_data
+    return r, J.reshape(2 * X.shape[0], -1), e_data
 
 
 # -- stages ---------------------------------------------------------------------------------------
-def _new_fit(model, L, w, cam, alpha, beta, s, corr):
+def _new_fit(model, L, w, cam, alpha, beta, s, prob):
     fit = SparseFit(camera=cam, alpha=alpha, beta=beta, expression_names=list(model.expression_names),
-                    landmarks=L, landmarks_fit=np.zeros_like(L), correspondence=corr, weights=w,
-                    settings=_settings_dict(s))
+                    landmarks=L, landmarks_fit=np.zeros_like(L), correspondence=prob.cache.ids[prob.corr], weights=w,
+                    settings=_settings_dict(s), landmark_correspondence=prob.correspondence)
     return fit
 
 
@@ -568,6 +635,7 @@ def _finish(prob, fit, cam, alpha, beta, stage, energy, n_iter, t0):
     out = fit.copy()
     out.camera, out.alpha, out.beta = cam, alpha, beta
     out.correspondence = prob.cache.ids[prob.corr]
+    out.landmark_correspondence = prob.correspondence
     out.landmarks_fit = cam.project(prob.points(alpha, beta))
     out.energy[stage] = energy
     out.iterations[stage] = n_iter
@@ -577,18 +645,22 @@ def _finish(prob, fit, cam, alpha, beta, stage, energy, n_iter, t0):
 
 
 @with_blas_threads
-def initial_fit(model, landmarks, image_size, *, init=None, weights=None, settings=None, **kw):
+def initial_fit(model, landmarks, image_size, *, init=None, weights=None, settings=None, correspondence=None,
+                **kw):
     """Stage 0: the starting camera (mean face, ``alpha = beta = 0``) as a :class:`SparseFit`.
 
     Parameters
     ----------
-    model : MorphableModel with 68 landmark ids.
-    landmarks : (68, 2) pixels.
+    model : MorphableModel (with 68 landmark ids unless ``correspondence`` is given).
+    landmarks : (N, 2) pixels.
     image_size : (W, H) pixels.
     init : ``"pnp"`` (SQPnP on the mean face's landmarks with a field-of-view search) or
         ``"seed"`` (frontal, 40 cm, 60 degrees); default: ``settings.init`` (``"pnp"``).
-    weights : (68,) per-point weights or None.
+    weights : (N,) per-point weights or None.
     settings : SparseSettings or None; ``**kw`` override its fields.
+    correspondence : LandmarkCorrespondence or None: where each landmark lies on the model's
+        surface (default: the model's 68 landmark vertices, jaw points 0-16 as contour). The later
+        stages take it from the fit.
 
     Returns
     -------
@@ -598,13 +670,16 @@ def initial_fit(model, landmarks, image_size, *, init=None, weights=None, settin
     if init is not None:
         kw["init"] = init
     s = _settings(settings, **kw)
-    L, w = check_landmarks(landmarks, image_size, weights=weights)
+    if correspondence is None:
+        correspondence = LandmarkCorrespondence.ibug68(model)
+    L, w = check_landmarks(landmarks, image_size, weights=weights, correspondence=correspondence)
+    prob = _Problem(model, L, w, s, correspondence)
     W, H = int(image_size[0]), int(image_size[1])
     if s.init == "seed":
         cam = seed_camera((W, H))
     else:
-        mu = model.landmark_basis()[0]
-        sel = PNP_POINTS[w[PNP_POINTS] > 0]
+        mu = prob.mu
+        sel = np.nonzero(w > 0)[0]  # every point with a weight (PNP_POINTS: all 68 of the iBUG scheme)
         if s.focal_px is not None:
             from ..camera import fov_from_focal
             cam = pnp_camera(mu[sel], L[sel], (W, H), fov_candidates=(fov_from_focal(s.focal_px, W),))
@@ -612,8 +687,7 @@ def initial_fit(model, landmarks, image_size, *, init=None, weights=None, settin
             cam = pnp_camera(mu[sel], L[sel], (W, H))
     if s.focal_px is not None:
         cam = replace(cam, focal_px=float(s.focal_px))
-    prob = _Problem(model, L, w, s)
-    fit = _new_fit(model, L, w, cam, np.zeros(model.n_identity), np.zeros(model.n_expression), s, prob.corr)
+    fit = _new_fit(model, L, w, cam, np.zeros(model.n_identity), np.zeros(model.n_expression), s, prob)
     return _finish(prob, fit, cam, fit.alpha, fit.beta, "init", [], 0, t0)
 
 
@@ -656,13 +730,16 @@ def _problem_for(model, fit, settings, kw):
     base = dict(fit.settings) if fit.settings else {}
     s = _settings(SparseSettings(**{k: v for k, v in base.items() if k in SparseSettings.__dataclass_fields__})
                   if settings is None else settings, **kw)
-    prob = _Problem(model, fit.landmarks, fit.weights, s)
-    # keep the correspondences found so far
-    if len(fit.correspondence) == N_LANDMARKS:
-        ids = prob.cache.ids
-        idx = np.clip(np.searchsorted(ids, fit.correspondence), 0, len(ids) - 1)
-        if np.array_equal(ids[idx], fit.correspondence):
-            prob.set_correspondence(idx)
+    prob = _Problem(model, fit.landmarks, fit.weights, s, fit.landmark_correspondence)
+    # keep the contour choices found so far (vertex ids; a point's own row where it is not a candidate)
+    c = prob.cache
+    if len(fit.correspondence) == prob.n:
+        idx = c.landmark_index.copy()
+        for j, pos in c.rows.items():
+            hit = pos[c.ids[pos] == fit.correspondence[j]]
+            if len(hit) and fit.correspondence[j] >= 0:
+                idx[j] = hit[0]
+        prob.set_correspondence(idx)
     return prob
 
 
@@ -735,14 +812,16 @@ def fit_shape(model, fit, *, settings=None, **kw):
     """
     t0 = time.perf_counter()
     prob = _problem_for(model, fit, settings, kw)
-    p, lin, lo, hi = prob.shape_priors()
+    p, m, lin, lo, hi, const = prob.shape_priors()
     K = prob.K
 
     def run_once(cam, alpha, beta):
         def fun(x):
-            return _data_block(prob, cam, prob.points(x[:K], x[K:]), False, True)
+            r, J, e = _data_block(prob, cam, prob.points(x[:K], x[K:]), False, True)
+            return r, J, e + const
 
-        res = levenberg_marquardt(fun, np.r_[alpha, beta], prior_weight=p, linear=lin, lower=lo, upper=hi,
+        res = levenberg_marquardt(fun, np.r_[alpha, beta], prior_weight=p, prior_mean=m, linear=lin, lower=lo,
+                                  upper=hi,
                                   max_iter=prob.s.max_iter_shape, ftol=prob.s.ftol, extrapolate=True, damping=1e-8)
         return cam, res.x[:K].copy(), res.x[K:].copy(), res
 
@@ -760,12 +839,12 @@ def fit_joint(model, fit, *, settings=None, **kw):
     """
     t0 = time.perf_counter()
     prob = _problem_for(model, fit, settings, kw)
-    p_s, lin_s, lo_s, hi_s = prob.shape_priors()
+    p_s, m_s, lin_s, lo_s, hi_s, const = prob.shape_priors()
     fix_f = prob.s.fix_focal or prob.s.focal_px is not None
     nc = 6 if fix_f else 7
     pw, pm = _focal_prior(prob.s, fit.camera)
     p = np.r_[pw[:nc], p_s]
-    m0 = np.r_[pm[:nc], np.zeros(len(p_s))]
+    m0 = np.r_[pm[:nc], m_s]
     lin = np.r_[np.zeros(nc), lin_s]
     lo = np.r_[np.full(nc, -np.inf), lo_s]
     hi = np.r_[np.full(nc, np.inf), hi_s]
@@ -784,7 +863,7 @@ def fit_joint(model, fit, *, settings=None, **kw):
             r, J, e = _data_block(prob, _CamParams(cam0, xc), prob.points(x[nc:nc + K], x[nc + K:]), True, True)
             if fix_f:
                 J = np.delete(J, 6, axis=1)
-            return r, J, e
+            return r, J, e + const
 
         x0 = np.r_[_cam_vector(cam)[:nc], alpha, beta]
         res = levenberg_marquardt(fun, x0, prior_weight=p, prior_mean=m0, linear=lin, lower=lo, upper=hi,
@@ -798,7 +877,7 @@ def fit_joint(model, fit, *, settings=None, **kw):
 
 @with_blas_threads
 def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None, robust=None, init=None,
-                  weights=None, settings=None, **kw):
+                  weights=None, settings=None, correspondence=None, **kw):
     """The whole sparse fit: initial camera, camera, shape, joint refinement.
 
     Parameters
@@ -810,8 +889,11 @@ def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None
     jaw : ``"contour"`` or ``"fixed"`` (default contour).
     robust : None or ``"huber"``.
     init : ``"pnp"`` or ``"seed"``.
-    weights : (68,) per-point weights from the detector, or None.
+    weights : (68,) (or (N,)) per-point weights from the detector, or None.
     settings : SparseSettings; ``**kw`` override any of its fields.
+    correspondence : LandmarkCorrespondence or None: N landmarks of any scheme, each a triangle and
+        barycentric coordinates on the model's surface, with their contour (silhouette) points;
+        default the model's 68 landmark vertices with the jaw 0-16 as contour.
 
     Returns
     -------
@@ -833,7 +915,7 @@ def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None
     if robust is not None:
         over["robust"] = robust
     s = _settings(settings, **over, **kw)
-    fit = initial_fit(model, landmarks, image_size, weights=weights, settings=s)
+    fit = initial_fit(model, landmarks, image_size, weights=weights, settings=s, correspondence=correspondence)
     fit = fit_camera(model, fit, settings=s)
     fit = fit_shape(model, fit, settings=s)
     fit = fit_joint(model, fit, settings=s)

@@ -55,6 +55,122 @@ def vertex_normals(vertices, triangles):
     return n / np.where(ln > 0, ln, 1.0)
 
 
+@dataclass(frozen=True, eq=False)
+class LandmarkCorrespondence:
+    """Where each landmark of a scheme lies on the model's surface: a triangle and barycentric
+    coordinates per point.
+
+    A vertex landmark is the special case of a barycentric coordinate 1 at one corner
+    (:meth:`from_vertices`). Contour (silhouette) points, such as the jaw points 0-16 of the iBUG
+    68 scheme or MediaPipe's face oval, are those that the sparse fit may slide onto the occluding
+    contour on a turned head (:mod:`fxlab.fitting.contour`).
+
+    Attributes
+    ----------
+    triangles : (N,) int64 triangle ids into the model's ``triangles``.
+    bary : (N, 3) float64 barycentric coordinates (rows sum to 1) of the triangle's corners.
+    contour : (N,) bool, silhouette points.
+    contour_order : (C,) int64 indices of the contour points in order along the outline (default:
+        the contour points in index order); neighbours in this order give the outline's direction.
+    contour_closed : bool, the outline is a closed loop (a face oval) rather than an open chain (a jaw).
+    name : str, the landmark scheme (e.g. ``"ibug68"``, ``"mediapipe478"``).
+    """
+
+    triangles: np.ndarray
+    bary: np.ndarray
+    contour: np.ndarray = None
+    contour_order: np.ndarray = None
+    contour_closed: bool = False
+    name: str = ""
+
+    def __post_init__(self):
+        tri = np.asarray(self.triangles, dtype=np.int64).reshape(-1)
+        n = tri.shape[0]
+        try:
+            b = np.asarray(self.bary, dtype=np.float64).reshape(n, 3)
+        except ValueError:
+            raise InvalidInputError(f"bary must have shape (N, 3) = ({n}, 3), got {np.shape(self.bary)}") from None
+        if n == 0:
+            raise InvalidInputError("a landmark correspondence needs at least one point")
+        if not np.all(np.isfinite(b)) or np.any(np.abs(b.sum(axis=1) - 1.0) > 1e-6) or np.any(b < -1e-6):
+            raise InvalidInputError("barycentric coordinates must be finite, non-negative and sum to 1 per point")
+        c = np.zeros(n, bool) if self.contour is None else np.asarray(self.contour, dtype=bool).reshape(-1)
+        if c.shape != (n,):
+            raise InvalidInputError(f"contour must be {n} booleans, got shape {c.shape}")
+        order = np.nonzero(c)[0] if self.contour_order is None else np.asarray(self.contour_order, np.int64)
+        if sorted(order.tolist()) != np.nonzero(c)[0].tolist():
+            raise InvalidInputError("contour_order must list every contour point exactly once")
+        for k, v in (("triangles", tri), ("bary", b), ("contour", c), ("contour_order", order)):
+            v.setflags(write=False)
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "contour_closed", bool(self.contour_closed))
+
+    def __len__(self):
+        return self.triangles.shape[0]
+
+    @classmethod
+    def from_vertices(cls, triangles, vertex_ids, *, contour=None, name=""):
+        """The correspondence of vertex landmarks: each point at a corner of a triangle that uses it.
+
+        Parameters
+        ----------
+        triangles : (T, 3) int, the model's triangles (or a MorphableModel).
+        vertex_ids : (N,) int vertex ids.
+        contour : (N,) bool or index array of the contour points, or None.
+        name : str.
+        """
+        if isinstance(triangles, MorphableModel):
+            triangles = triangles.triangles
+        tri = np.asarray(triangles, dtype=np.int64)
+        ids = np.asarray(vertex_ids, dtype=np.int64).reshape(-1)
+        flat = tri.reshape(-1)
+        first = np.full(int(max(flat.max(), ids.max())) + 1, -1, np.int64)
+        # the first (triangle, corner) slot of every vertex: reverse order so the first one wins
+        pos = np.arange(flat.size - 1, -1, -1)
+        first[flat[pos]] = pos
+        slot = first[ids]
+        if np.any(slot < 0):
+            raise InvalidInputError(f"vertices {ids[slot < 0].tolist()} belong to no triangle")
+        bary = np.zeros((len(ids), 3))
+        bary[np.arange(len(ids)), slot % 3] = 1.0
+        mask = None
+        if contour is not None:
+            cc = np.asarray(contour)
+            mask = cc.astype(bool) if cc.dtype == bool else np.isin(np.arange(len(ids)), cc)
+        return cls(triangles=slot // 3, bary=bary, contour=mask, name=name)
+
+    @classmethod
+    def ibug68(cls, model):
+        """The model's own 68 landmark vertices, jaw points 0-16 as an open contour."""
+        if model.landmark_ids is None:
+            raise InvalidInputError(f"model {model.name!r} has no 68-landmark vertex ids; give them to the "
+                                    "loader (landmarks=...) to fit landmarks")
+        return cls.from_vertices(model.triangles, model.landmark_ids, contour=np.arange(17), name="ibug68")
+
+    def vertex_ids(self, triangles):
+        """(N,) vertex id of each point that sits on a vertex (one barycentric coordinate 1), -1 elsewhere."""
+        tri = np.asarray(triangles)[self.triangles]
+        k = np.argmax(self.bary, axis=1)
+        on = self.bary[np.arange(len(self)), k] == 1.0
+        return np.where(on, tri[np.arange(len(self)), k], -1)
+
+    def to_dict(self):
+        """JSON-ready dict."""
+        return {"name": self.name, "triangles": self.triangles.tolist(), "bary": self.bary.tolist(),
+                "contour": self.contour.tolist(), "contour_order": self.contour_order.tolist(),
+                "contour_closed": self.contour_closed}
+
+    @classmethod
+    def from_dict(cls, d):
+        """Inverse of :meth:`to_dict`."""
+        try:
+            return cls(triangles=d["triangles"], bary=d["bary"], contour=d.get("contour"),
+                       contour_order=d.get("contour_order"), contour_closed=d.get("contour_closed", False),
+                       name=d.get("name", ""))
+        except (KeyError, TypeError) as e:
+            raise InvalidInputError(f"not a landmark correspondence ({e!r}); expected the keys triangles, bary") from None
+
+
 @dataclass
 class MorphableModel:
     """A linear 3D morphable face model.
@@ -173,8 +289,8 @@ class MorphableModel:
         ids = np.asarray(vertex_ids, dtype=np.int64)
         rows = (3 * ids[:, None] + np.arange(3)).reshape(-1)
         return (self.mean[ids].astype(np.float64),
-                self.identity_basis[rows].astype(np.float64).reshape(len(ids), 3, -1),
-                self.expression_basis[rows].astype(np.float64).reshape(len(ids), 3, -1))
+                self.identity_basis[rows].astype(np.float64).reshape(len(ids), 3, self.n_identity),
+                self.expression_basis[rows].astype(np.float64).reshape(len(ids), 3, self.n_expression))
 
     def subset_geometry(self, vertex_ids, alpha=None, beta=None):
         """Vertices (k, 3) mm at ``vertex_ids`` only, without forming the full mesh."""
@@ -190,6 +306,34 @@ class MorphableModel:
         if self._lmk_cache is None:
             self._lmk_cache = self.subset(self.landmark_ids)
         return self._lmk_cache
+
+    def correspondence_basis(self, correspondence):
+        """Rows of the model at surface points, by barycentric interpolation of the triangle corners.
+
+        Parameters
+        ----------
+        correspondence : LandmarkCorrespondence with N points.
+
+        Returns
+        -------
+        mean (N, 3) mm, E_id (N, 3, K), E_exp (N, 3, M) mm per unit coefficient, float64. A point with
+        barycentric coordinate 1 at a corner gets exactly that vertex's rows (:meth:`subset`).
+        """
+        c = correspondence
+        if np.any(c.triangles < 0) or np.any(c.triangles >= self.n_triangles):
+            raise InvalidInputError(f"correspondence {c.name!r} refers to triangles outside 0..{self.n_triangles - 1}")
+        corners = np.asarray(self.triangles, np.int64)[c.triangles]  # (N, 3)
+        mu, Ei, Ee = self.subset(corners.reshape(-1))
+        n = len(c)
+        b = c.bary
+
+        def interp(a):
+            a = a.reshape((n, 3) + a.shape[1:])
+            return (b[:, 0].reshape((n,) + (1,) * (a.ndim - 2)) * a[:, 0]
+                    + b[:, 1].reshape((n,) + (1,) * (a.ndim - 2)) * a[:, 1]
+                    + b[:, 2].reshape((n,) + (1,) * (a.ndim - 2)) * a[:, 2])
+
+        return interp(mu), interp(Ei), interp(Ee)
 
     def landmark_geometry(self, alpha=None, beta=None):
         """The 68 landmark vertices (68, 3) in mm, computed from the 68 rows only."""

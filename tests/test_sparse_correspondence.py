@@ -1,0 +1,165 @@
+"""The sparse fit on landmarks given as surface correspondences, and the expression prior.
+
+A correspondence puts each landmark on the model's surface (a triangle and barycentric
+coordinates); the model's 68 vertex landmarks are the special case of a coordinate 1 at one
+corner, so the fit with them must be the old fit bit for bit. The expression prior
+``w_b * sum_k c_k (beta_k - mu_k)^2`` must pull beta onto mu as ``w_b`` grows.
+"""
+import numpy as np
+import pytest
+
+import fxlab
+from fxlab.core.errors import InvalidInputError, LandmarkFileError
+from fxlab.fitting import SparseFit, fit_landmarks, silhouette_landmarks, synthetic_face
+from fxlab.metrics import pose_error_deg
+from fxlab.model import LandmarkCorrespondence
+
+SIZE = (512, 512)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return fxlab.load_model()
+
+
+def _same_fit(a, b):
+    assert np.array_equal(a.alpha, b.alpha)
+    assert np.array_equal(a.beta, b.beta)
+    assert np.array_equal(a.camera.rvec, b.camera.rvec)
+    assert np.array_equal(a.camera.t, b.camera.t)
+    assert a.camera.focal_px == b.camera.focal_px
+    assert np.array_equal(a.correspondence, b.correspondence)
+
+
+def test_vertex_correspondence_reproduces_the_default_fit(model):
+    corr = LandmarkCorrespondence.from_vertices(model.triangles, model.landmark_ids, contour=np.arange(17))
+    assert np.array_equal(corr.vertex_ids(model.triangles), model.landmark_ids)
+    moved = False
+    for seed, kw in ((0, {}), (4, {}), (5, {"robust": "huber"}), (1, {"jaw": "fixed"})):
+        face = synthetic_face(model, seed, noise_px=1.0)
+        a = fit_landmarks(model, face.noisy, SIZE, **kw)
+        b = fit_landmarks(model, face.noisy, SIZE, correspondence=corr, **kw)
+        _same_fit(a, b)
+        moved |= bool(np.any(a.correspondence[:17] != model.landmark_ids[:17]))
+    # a turned head moves jaw points onto the silhouette: the contour choice is exercised
+    assert moved
+
+
+def test_correspondence_basis_interpolates(model):
+    rng = np.random.default_rng(3)
+    tri = rng.choice(model.region_triangles("face") if "face" in model.triangle_regions else model.n_triangles, 20)
+    b = rng.dirichlet(np.ones(3), size=20)
+    corr = LandmarkCorrespondence(triangles=tri, bary=b, name="random")
+    alpha, beta = rng.standard_normal(model.n_identity), rng.uniform(0, 1, model.n_expression)
+    V = model.geometry(alpha, beta)
+    mu, Ei, Ee = model.correspondence_basis(corr)
+    P = mu + Ei @ alpha + Ee @ beta
+    ref = np.einsum("nk,nkc->nc", b, V[model.triangles[tri]])
+    # float32 bases: the mesh product rounds at ~1e-5 relative of its ~100 mm values
+    assert np.max(np.abs(P - ref)) < 1e-3
+
+
+def _random_surface_points(model, n, seed):
+    rng = np.random.default_rng(seed)
+    face = model.region_vertices("face")
+    # triangles whose corners are all face vertices, in front (z above the median): visible on a
+    # face turned by up to 30 degrees
+    inside = np.all(np.isin(model.triangles, face), axis=1)
+    cz = model.mean[model.triangles].mean(axis=1)[:, 2]
+    cand = np.nonzero(inside & (cz > np.median(cz[inside])))[0]
+    tri = rng.choice(cand, n, replace=False)
+    return LandmarkCorrespondence(triangles=tri, bary=rng.dirichlet(np.ones(3) * 2, size=n), name="random")
+
+
+def test_barycentric_landmarks_recover_ground_truth(model):
+    corr = _random_surface_points(model, 120, seed=7)
+    errs = []
+    for seed in range(4):
+        face = synthetic_face(model, seed)
+        mu, Ei, Ee = model.correspondence_basis(corr)
+        L = face.camera.project(mu + Ei @ face.alpha + Ee @ face.beta)
+        fit = fit_landmarks(model, L, SIZE, correspondence=corr, jaw="fixed", landmark_sigma=0.05,
+                            focal_px=face.camera.focal_px)
+        assert fit.landmarks_fit.shape == (120, 2)
+        # noise-free and 240 equations for the camera: points matched to a few hundredths of a pixel
+        assert fit.rmse_px < 0.05, seed
+        errs.append(pose_error_deg(fit.camera.R, face.camera.R))
+        assert np.all(fit.correspondence == -1)  # no point sits on a vertex
+    assert max(errs) < 0.5, errs
+
+
+def test_barycentric_contour_points_follow_the_silhouette(model):
+    # the 68 landmarks moved off their vertices into a neighbouring triangle's interior: the jaw
+    # still slides onto the silhouette, so the fit to silhouette landmarks stays accurate
+    base = LandmarkCorrespondence.ibug68(model)
+    b = 0.9 * base.bary + 0.1 / 3
+    corr = LandmarkCorrespondence(triangles=base.triangles, bary=b, contour=base.contour, name="ibug68-moved")
+    face = synthetic_face(model, 0)  # yaw 15 degrees
+    L = silhouette_landmarks(model, face.alpha, face.beta, face.camera, correspondence=corr)
+    mu, Ei, Ee = model.correspondence_basis(corr)
+    own = face.camera.project(mu + Ei @ face.alpha + Ee @ face.beta)
+    moved = np.linalg.norm(L - own, axis=1) > 0.5
+    assert moved[:17].any() and not moved[17:].any()
+    fc = fit_landmarks(model, L, SIZE, correspondence=corr, landmark_sigma=0.05, focal_px=face.camera.focal_px)
+    ff = fit_landmarks(model, L, SIZE, correspondence=corr, landmark_sigma=0.05, focal_px=face.camera.focal_px,
+                       jaw="fixed")
+    assert fc.rmse_px < 0.5 * ff.rmse_px
+    assert np.any(fc.correspondence[:17] >= 0)  # contour points moved onto candidate vertices
+
+
+def test_correspondence_validation_and_json(model, tmp_path):
+    with pytest.raises(InvalidInputError, match="sum to 1"):
+        LandmarkCorrespondence(triangles=[0, 1], bary=[[1, 0, 0], [0.5, 0.2, 0.2]])
+    with pytest.raises(InvalidInputError, match="contour_order"):
+        LandmarkCorrespondence(triangles=[0, 1], bary=[[1, 0, 0], [0, 1, 0]], contour=[True, False],
+                               contour_order=[1])
+    corr = _random_surface_points(model, 30, seed=1)
+    with pytest.raises(LandmarkFileError, match="30 landmarks"):
+        fit_landmarks(model, np.zeros((68, 2)), SIZE, correspondence=corr)
+    face = synthetic_face(model, 2)
+    mu, Ei, Ee = model.correspondence_basis(corr)
+    fit = fit_landmarks(model, face.camera.project(mu + Ei @ face.alpha + Ee @ face.beta), SIZE,
+                        correspondence=corr, jaw="fixed")
+    back = SparseFit.load(fit.save(tmp_path / "fit.json"))
+    assert np.array_equal(back.landmark_correspondence.triangles, corr.triangles)
+    assert np.array_equal(back.landmark_correspondence.bary, corr.bary)
+    assert back.landmark_correspondence.name == "random"
+
+
+# -- the expression prior -------------------------------------------------------------------------
+def test_expression_prior_off_by_default(model):
+    face = synthetic_face(model, 3, noise_px=1.0)
+    mu = tuple(np.full(model.n_expression, 0.5))
+    a = fit_landmarks(model, face.noisy, SIZE)
+    b = fit_landmarks(model, face.noisy, SIZE, beta_prior_mean=mu, expression_prior_weight=0.0)
+    _same_fit(a, b)
+
+
+def test_expression_prior_pulls_beta_to_its_mean(model):
+    rng = np.random.default_rng(11)
+    M = model.n_expression
+    mu = rng.uniform(0.1, 0.9, M)  # inside the blendshape box, so the bounds do not hold beta away
+    face = synthetic_face(model, 6, noise_px=1.0)
+    dist = []
+    for w in (0.0, 1.0, 10.0, 100.0, 1e4):
+        fit = fit_landmarks(model, face.noisy, SIZE, beta_prior_mean=tuple(mu), expression_prior_weight=w)
+        dist.append(float(np.sqrt(np.mean((fit.beta - mu) ** 2))))
+    assert all(d1 < d0 for d0, d1 in zip(dist, dist[1:])), dist
+    # at w_b = 1e4 the prior outweighs the data by ~1e4 / (Tikhonov 3 + data): beta within 1e-2 of mu
+    assert dist[-1] < 1e-2, dist
+    # per-component weights: c_k = 0 leaves that component free of the prior
+    c = np.ones(M)
+    c[: M // 2] = 0.0
+    fit = fit_landmarks(model, face.noisy, SIZE, beta_prior_mean=tuple(mu), beta_prior_weight=tuple(c),
+                        expression_prior_weight=1e4)
+    assert np.sqrt(np.mean((fit.beta[M // 2:] - mu[M // 2:]) ** 2)) < 1e-2
+    assert np.sqrt(np.mean((fit.beta[: M // 2] - mu[: M // 2]) ** 2)) > 0.1
+
+
+def test_expression_prior_validation(model):
+    face = synthetic_face(model, 0)
+    with pytest.raises(InvalidInputError, match="expressions"):
+        fit_landmarks(model, face.landmarks, SIZE, beta_prior_mean=(0.1, 0.2), expression_prior_weight=1.0)
+    with pytest.raises(InvalidInputError, match="non-negative"):
+        fit_landmarks(model, face.landmarks, SIZE, beta_prior_mean=tuple(np.zeros(model.n_expression)),
+                      beta_prior_weight=tuple(-np.ones(model.n_expression)), expression_prior_weight=1.0)
