@@ -19,7 +19,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg.blas import dtrsm as _trsm
-from scipy.linalg.lapack import dpotrf as _potrf, dpotrs as _potrs, dtrtrs as _trtrs
+
+from ..core.numba_cache import configure_numba_cache
+
+configure_numba_cache()
+
+from numba import njit  # noqa: E402  (after the cache folder is set)
+from scipy.linalg.lapack import dpotrf as _potrf, dpotrs as _potrs, dtrtrs as _trtrs  # noqa: E402
+
 
 
 def _chol_solve(H, b):
@@ -222,15 +229,7 @@ def _pn_python(H, g, lo, hi, x0, max_iter, tol):
     return x
 
 
-try:
-    from ..render.raster import configure_numba_cache as _configure_numba_cache
-
-    _configure_numba_cache()
-    import numba as _numba
-
-    _pn_kernel = _numba.njit(cache=True, nogil=True)(_pn_python)
-except ImportError:  # numba missing: the same loops in Python (slow, still exact)
-    _pn_kernel = _pn_python
+_pn_kernel = njit(cache=True, nogil=True)(_pn_python)
 
 
 def warmup():

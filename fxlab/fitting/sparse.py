@@ -42,6 +42,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..core.numba_cache import configure_numba_cache
+
+configure_numba_cache()
+
+from numba import njit  # noqa: E402  (after the cache folder is set)
+
 from ..camera import FLIP, Camera
 from ..camera.rotation import rodrigues, rodrigues_jacobian
 from ..model.morphable import LandmarkCorrespondence
@@ -562,15 +568,7 @@ def _data_python(rvec, t, f, cx, cy, X, L, w, sigma, huber, Es, want_cam, want_s
     return r, J, e_data / (sigma * sigma)
 
 
-try:
-    from ..render.raster import configure_numba_cache as _configure_numba_cache
-
-    _configure_numba_cache()
-    import numba as _numba
-
-    _data_kernel = _numba.njit(cache=True, nogil=True)(_data_python)
-except ImportError:  # numba missing: the NumPy formulation below
-    _data_kernel = None
+_data_kernel = njit(cache=True, nogil=True)(_data_python)
 
 
 def _data_block(prob, cam, X, want_cam, want_shape):

@@ -35,54 +35,14 @@ reference, for tiny meshes and tests).
 from __future__ import annotations
 
 import math
-import os
-import sys
-import tempfile
+import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from fxlab.core.errors import InvalidInputError
-
-
-def configure_numba_cache() -> str:
-    """Point numba's on-disk cache at a writable user folder unless the user chose one.
-
-    Uses ``$NUMBA_CACHE_DIR`` when set; otherwise ``$XDG_CACHE_HOME/fxlab/numba`` (default
-    ``~/.cache/fxlab/numba``), falling back to a per-user folder in the temporary directory when that
-    is not writable (e.g. a read-only home in CI). Called on import of this module, before any
-    kernel compiles, so ``cache=True`` never tries to write next to an installed package.
-
-    Returns
-    -------
-    str
-        The cache folder in use.
-    """
-    chosen = os.environ.get("NUMBA_CACHE_DIR")
-    if not chosen:
-        candidates = []
-        try:
-            base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-            candidates.append(base / "fxlab" / "numba")
-        except RuntimeError:  # no home directory
-            pass
-        user = getattr(os, "getuid", lambda: os.environ.get("USERNAME", "user"))()
-        candidates.append(Path(tempfile.gettempdir()) / f"fxlab-numba-{user}")
-        for cand in candidates:
-            try:
-                cand.mkdir(parents=True, exist_ok=True)
-                if os.access(cand, os.W_OK):
-                    chosen = str(cand)
-                    break
-            except OSError:
-                continue
-        if chosen:
-            os.environ["NUMBA_CACHE_DIR"] = chosen
-    if chosen and "numba" in sys.modules:  # numba already imported: its config read the env earlier
-        sys.modules["numba"].config.CACHE_DIR = chosen
-    return chosen or ""
-
+from ..core.errors import InvalidInputError
+from ..core.numba_cache import configure_numba_cache
+from . import raster_gl
 
 configure_numba_cache()
 
@@ -325,9 +285,9 @@ def rasterize(vertices_cam, triangles, *, focal_px, cx, cy, width, height, backe
     if name is None:
         raise InvalidInputError(f"unknown backend {backend!r}; choose one of {BACKENDS}.")
     if name == "opengl":
-        from . import raster_gl
-        return raster_gl.rasterize_gl(V, F, focal_px=focal_px, cx=cx, cy=cy, width=width,
-                                      height=height, near=near, cull_backfaces=cull_backfaces)
+        ids, bary, depth = raster_gl.rasterize_gl(V, F, focal_px=focal_px, cx=cx, cy=cy, width=width,
+                                                  height=height, near=near, cull_backfaces=cull_backfaces)
+        return Raster(ids, bary, depth, F, focal_px, cx, cy, near, "opengl")
     if name == "python":
         return rasterize_reference(V, F, focal_px=focal_px, cx=cx, cy=cy, width=width,
                                    height=height, near=near, cull_backfaces=cull_backfaces)
@@ -480,7 +440,6 @@ def warmup(backends=("numba",)) -> float:
     float
         Seconds it took: about 1 s with a warm numba cache, a few seconds the very first time.
     """
-    import time
     t0 = time.perf_counter()
     V = np.array([[-1.0, -1, 5], [1, -1, 5], [1, 1, 5], [-1, 1, 0.5]])
     F = np.array([[0, 3, 2], [0, 2, 1]])

@@ -33,9 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fxlab.core.errors import FxlabError
-
-from .raster import Raster, _as_mesh, _check_camera
+from ..core.errors import FxlabError
 
 DEBIAN_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri"
 
@@ -208,19 +206,26 @@ def projection_matrix(focal_px, cx, cy, width, height, z_near, z_far) -> np.ndar
     ])
 
 
-def rasterize_gl(vertices_cam, triangles, *, focal_px, cx, cy, width, height, near=1.0,
-                 cull_backfaces=True) -> Raster:
-    """Rasterise with OpenGL (moderngl, headless EGL). Same parameters and result as
-    :func:`fxlab.render.raster.rasterize`; ``bary`` and ``depth`` are views into one
-    (H, W, 4) float32 array.
+def rasterize_gl(V, F, *, focal_px, cx, cy, width, height, near=1.0, cull_backfaces=True):
+    """Rasterise with OpenGL (moderngl, headless EGL): the buffers behind
+    ``fxlab.render.rasterize(..., backend="opengl")``, which checks the inputs and wraps them in a
+    :class:`~fxlab.render.raster.Raster`.
+
+    Parameters
+    ----------
+    V : (N, 3) float64 camera-frame vertices (mm); F : (T, 3) int64 triangles, both checked;
+    focal_px, cx, cy : float px; width, height : int px; near : float mm; cull_backfaces : bool.
+
+    Returns
+    -------
+    triangle_id (H, W) int32, bary (H, W, 3) float32, depth (H, W) float32 (``bary`` and ``depth``
+    are views into one (H, W, 4) float32 array).
 
     Raises
     ------
     RenderBackendError
         When moderngl or an EGL OpenGL driver is missing (says which packages to install).
     """
-    V, F = _as_mesh(vertices_cam, triangles)
-    focal_px, cx, cy, width, height, near = _check_camera(focal_px, cx, cy, width, height, near)
     st = _context()
     ctx, mgl = st["ctx"], st["moderngl"]
     max_size = int(ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384))
@@ -257,7 +262,7 @@ def rasterize_gl(vertices_cam, triangles, *, focal_px, cx, cy, width, height, ne
     else:
         ids.fill(-1)
         bz[...] = (0.0, 0.0, 0.0, np.inf)
-    return Raster(ids, bz[..., :3], bz[..., 3], F, focal_px, cx, cy, near, "opengl")
+    return ids, bz[..., :3], bz[..., 3]
 
 
 def release():
