@@ -10,9 +10,18 @@ from ..core.errors import ImageReadError, InvalidInputError, LandmarkFileError, 
 from ..core.images import as_rgb_float, read_image, to_uint8
 from . import dlib_backend
 from .result import LandmarkResult, read_landmarks
-from .scheme import default_point_weights
+from .scheme import IBUG68, MEDIAPIPE478, default_point_weights, default_weights_for
 
-BACKENDS = ("dlib", "onnx", "file")
+BACKENDS = ("auto", "mediapipe", "dlib", "onnx", "file")
+#: what ``scheme=`` accepts: a scheme name, or "native" for the backend's own scheme
+SCHEME_CHOICES = (IBUG68, MEDIAPIPE478, "native")
+
+
+def auto_backend(mediapipe_dir=None):
+    """The backend ``"auto"`` stands for: ``"mediapipe"`` where its ONNX files are found
+    (:func:`fxlab.landmarks.mediapipe_backend.resolve_mediapipe_dir`), else ``"dlib"``."""
+    from .mediapipe_backend import available
+    return "mediapipe" if available(mediapipe_dir) else "dlib"
 
 
 def load_image(image_or_path):
@@ -58,68 +67,87 @@ def _box_arg(box):
     return b
 
 
-def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_path=None, upsample=1,
+def detect_landmarks(image_or_path, *, backend="auto", face_index=None, model_path=None, upsample=1,
                      max_side=1600, box=None, landmarks_file=None, onnx_options=None, jaw_weight=0.5,
-                     merge_levels=False):
-    """Find a face and its 68 landmarks.
+                     merge_levels=False, scheme=IBUG68, mediapipe_dir=None, refine=False):
+    """Find a face and its landmarks: the 68 iBUG points by default, or MediaPipe's 478.
 
     Parameters
     ----------
     image_or_path : str, Path or ndarray
         A photo file (anything :func:`fxlab.core.images.read_image` reads: gray, RGBA, 16-bit,
         palette, EXIF-rotated) or an image array (H, W[, C]), uint8 or float in [0, 1].
-    backend : ``"dlib"``, ``"onnx"`` or ``"file"``
-        ``dlib``: HOG face detector + the 68-point shape predictor of ``face-recognition-models``
-        (iBUG 300-W licence: no commercial use). ``onnx``: your own landmark model, run inside the
-        detected (or given) face box; the contract is in :mod:`fxlab.landmarks.onnx_backend`.
-        ``file``: read a landmark JSON or iBUG ``.pts`` file.
+    backend : ``"auto"``, ``"mediapipe"``, ``"dlib"``, ``"onnx"`` or ``"file"``
+        ``auto`` (default): ``mediapipe`` where its ONNX files are found (``mediapipe_dir``,
+        ``$FXLAB_MEDIAPIPE`` or ``../shared/models/mediapipe``), else ``dlib``; also ``dlib`` when
+        MediaPipe finds no face (it is made for faces that fill a good part of the photo) and 68
+        points are asked for, or when ``model_path`` (a dlib model) is given. ``mediapipe``:
+        MediaPipe's Face Landmarker on onnxruntime (:mod:`fxlab.landmarks.mediapipe_backend`;
+        Apache 2.0): 478 points, presence, 52 blendshape scores. ``dlib``: HOG face detector +
+        the 68-point shape predictor of ``face-recognition-models`` (iBUG 300-W licence: no
+        commercial use). ``onnx``: your own 68-point model, run inside the detected (or given)
+        face box (:mod:`fxlab.landmarks.onnx_backend`). ``file``: read a landmark JSON or ``.pts``.
     face_index : int, optional
         Which face to use when there are several; faces are numbered by decreasing box area, and
         the default (``None``) takes face 0, the largest.
     model_path : str or Path, optional
         ``dlib``: another 68-point dlib ``.dat`` shape predictor. ``onnx``: the ``.onnx`` model
         (required).
-    upsample : int
-        Detector upsampling (see :func:`fxlab.landmarks.detect_faces`); one more is tried before
-        giving up.
-    max_side : int or None
-        Images whose longer side exceeds this (pixels) are searched for faces on a downscaled
-        copy; the landmarks are then found on the full image.
+    upsample, max_side, merge_levels
+        dlib's detector: upsampling (see :func:`fxlab.landmarks.detect_faces`), the longest side
+        searched at full size (pixels), and merging of pyramid levels. Not used by MediaPipe.
     box : (x0, y0, x1, y1), optional
-        Use this face box (edges in pixels) instead of running the detector.
+        Use this face box (edges in pixels) instead of running the detector. ``mediapipe``: the
+        region is the box squared and scaled 1.5, then re-centred and levelled on the landmarks
+        of a first pass.
     landmarks_file : str or Path, optional
         ``file`` backend: the file to read (default: ``<image stem>.json`` / ``.pts`` beside the
         image).
     onnx_options : dict, optional
-        Keyword arguments of :class:`fxlab.landmarks.OnnxLandmarkModel` (``input_size``,
-        ``crop_scale``, ``mean``, ``std``, ``channel_order``, ``output_range``).
+        Keyword arguments of :class:`fxlab.landmarks.OnnxLandmarkModel`.
     jaw_weight : float
-        Weight of the contour points 0-16 in ``result.weights`` (:func:`default_point_weights`).
-    merge_levels : bool
-        ``dlib``: also search the lower upsampling levels and merge the boxes (finds faces that
-        fall between pyramid scales, about 25 % slower; see :func:`fxlab.landmarks.detect_faces`).
+        Weight of the silhouette points (iBUG 0-16, MediaPipe's face oval) in ``result.weights``.
+    scheme : ``"ibug68"`` (default), ``"mediapipe478"`` or ``"native"``
+        The points returned. ``ibug68``: 68 iBUG points whatever the backend (from MediaPipe's
+        478 by :meth:`LandmarkResult.to_ibug68`; blendshapes and presence kept), which is what
+        the fits and the transfer take. ``mediapipe478``: the 478 mesh points (needs the
+        ``mediapipe`` backend, or ``auto`` with its files, or a 478-point file). ``native``: the
+        backend's own scheme.
+    mediapipe_dir : str or Path, optional
+        Folder with MediaPipe's ONNX files.
+    refine : bool
+        ``mediapipe``: a second landmark pass on the region re-centred on the first pass's points
+        (MediaPipe's IMAGE mode does one; the second moves the points about 1 px from it).
 
     Returns
     -------
     LandmarkResult
-        ``points`` (68, 2) in image pixels (origin at the centre of the top-left pixel), the face
-        box, confidence, ``n_faces``, ``face_index``, ``image_size`` (W, H), ``weights`` (68,).
+        ``points`` (n, 2) in image pixels (origin at the centre of the top-left pixel),
+        ``scheme``, the face box, confidence (dlib: SVM margin; MediaPipe: detector score in
+        [0, 1]), ``n_faces``, ``face_index``, ``image_size`` (W, H), ``weights`` (n,); from
+        MediaPipe also ``points_z`` (n,) pixels, ``presence`` and ``blendshapes`` (dict).
 
     Raises
     ------
     NoFaceError
         No face found (the message names the image), or ``face_index`` out of range.
     ImageReadError, LandmarkFileError, LandmarkModelError, InvalidInputError
-        Unreadable image, landmark file or model; bad arguments.
+        Unreadable image, landmark file or model (``MediaPipeFilesError`` lists the folders
+        searched); bad arguments.
 
     Examples
     --------
     >>> res = detect_landmarks("photo.jpg")                       # doctest: +SKIP
-    >>> res.points.shape, res.n_faces                             # doctest: +SKIP
-    ((68, 2), 1)
+    >>> res.points.shape, res.scheme, res.n_faces                 # doctest: +SKIP
+    ((68, 2), 'ibug68', 1)
+    >>> dense = detect_landmarks("photo.jpg", scheme="mediapipe478")   # doctest: +SKIP
+    >>> dense.points.shape, dense.blendshapes["jawOpen"]          # doctest: +SKIP
+    ((478, 2), 0.02)
     """
     if backend not in BACKENDS:
         raise InvalidInputError(f"unknown landmark backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if scheme not in SCHEME_CHOICES:
+        raise InvalidInputError(f"unknown landmark scheme {scheme!r}; choose one of {', '.join(SCHEME_CHOICES)}")
     if face_index is not None:
         try:
             face_index = int(face_index)
@@ -130,13 +158,29 @@ def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_pa
     weights = default_point_weights(jaw_weight)
 
     if backend == "file":
-        return _from_file(image_or_path, landmarks_file, weights)
+        res = _from_file(image_or_path, landmarks_file, jaw_weight)
+        return _as_scheme(res, scheme, jaw_weight, "file")
+
+    requested = backend
+    if backend == "auto":
+        if model_path is not None:
+            backend = "dlib"  # a dlib model was given
+        elif mediapipe_dir is not None or scheme == MEDIAPIPE478:
+            backend = "mediapipe"  # its files are needed: a missing folder is an error, not a fallback
+        else:
+            backend = "mediapipe" if _mp_available() else "dlib"
+    if backend in ("dlib", "onnx") and scheme == MEDIAPIPE478:
+        raise InvalidInputError(f"the {backend} backend gives 68 points; scheme='mediapipe478' needs the "
+                                "mediapipe backend (MediaPipe's ONNX files)")
 
     if backend == "onnx":
         if model_path is None:
             raise InvalidInputError("the onnx backend needs model_path= (--onnx-model): your 68-point .onnx model")
         from .onnx_backend import OnnxLandmarkModel
         model = OnnxLandmarkModel(model_path, **(onnx_options or {}))
+    elif backend == "mediapipe":
+        from .mediapipe_backend import get_landmarker
+        landmarker = get_landmarker(mediapipe_dir)  # fails on missing files before reading the photo
     elif model_path is not None:
         dlib_backend.shape_predictor(model_path)  # fail on a bad model before the (slow) detection
 
@@ -149,19 +193,30 @@ def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_pa
     H, W = img_u8.shape[:2]
     if H < 2 or W < 2:
         raise InvalidInputError(f"{name} is empty or too small ({W}x{H} pixels) to hold a face")
-    if box is not None:
-        faces, scores = _box_arg(box)[None], np.array([1.0])
+    given = _box_arg(box) if box is not None else None
+    if given is not None:
+        _check_box_in_image(given, W, H)
+
+    if backend == "mediapipe":
+        try:
+            res = _mediapipe(landmarker, img_u8, given, face_index, name, jaw_weight, refine, (W, H))
+            return _as_scheme(res, scheme, jaw_weight, "mediapipe")
+        except NoFaceError:
+            if not (requested == "auto" and scheme == IBUG68):
+                raise
+            backend = "dlib"  # MediaPipe's short-range detector misses small faces: try dlib's
+
+    if given is not None:
+        faces, scores = given[None], np.array([1.0])
     else:
         faces, scores = dlib_backend.detect_faces(img_u8, upsample=upsample, max_side=max_side,
                                                     merge_levels=merge_levels, name=name)
         if len(faces) == 0:
-            raise NoFaceError(f"no face found in {name} (dlib's HOG detector, image searched at up to "
+            found_by = "MediaPipe's and dlib's detectors" if requested == "auto" else "dlib's HOG detector"
+            raise NoFaceError(f"no face found in {name} ({found_by}, image searched at up to "
                               f"{2 ** (int(upsample) + 1)}x its size); use a photo with a frontal face larger than about 40 pixels, or give "
                               "the face box (box=..., --box) or a landmark file (--backend file)")
-    k = 0 if face_index is None else face_index
-    if k >= len(faces):
-        raise NoFaceError(f"face {k} was asked for but {len(faces)} face{'s were' if len(faces) != 1 else ' was'} "
-                          f"found in {name}; use a face index from 0 to {len(faces) - 1}")
+    k = _pick(face_index, len(faces), name)
     if backend == "dlib":
         pts = dlib_backend.predict_points(img_u8, faces[k], model_path=model_path)
     else:
@@ -171,22 +226,81 @@ def detect_landmarks(image_or_path, *, backend="dlib", face_index=None, model_pa
                           faces=faces, scores=scores)
 
 
-def _from_file(image_or_path, landmarks_file, weights):
+def _mp_available():
+    from .mediapipe_backend import available
+    return available(None)
+
+
+def _pick(face_index, n, name):
+    k = 0 if face_index is None else face_index
+    if k >= n:
+        raise NoFaceError(f"face {k} was asked for but {n} face{'s were' if n != 1 else ' was'} "
+                          f"found in {name}; use a face index from 0 to {n - 1}")
+    return k
+
+
+def _check_box_in_image(b, W, H):
+    """A box must overlap the image by at least half of its own area (else it is a typo)."""
+    ix = max(0.0, min(b[2], W - 0.5) - max(b[0], -0.5))
+    iy = max(0.0, min(b[3], H - 0.5) - max(b[1], -0.5))
+    if ix * iy < 0.5 * (b[2] - b[0]) * (b[3] - b[1]):
+        raise InvalidInputError(f"the face box ({', '.join(f'{v:g}' for v in b)}) lies mostly outside the "
+                                f"{W}x{H} image; give the box in pixels of this image (x0 y0 x1 y1, edges)")
+
+
+def _mediapipe(landmarker, img_u8, box, face_index, name, jaw_weight, refine, size):
+    from . import mediapipe_backend as mpb
+    if box is not None:
+        region = mpb.detection_region(box, (box[0], 0.0), (box[2], 0.0))  # level, 1.5 x the long side
+        pts, pres = landmarker.landmarks(img_u8, region[None])
+        pts, pres = landmarker.landmarks(img_u8, mpb.landmark_region(pts[0])[None])
+        if pres[0] < mpb.MIN_PRESENCE:
+            raise NoFaceError(f"no face found in the given box of {name} (MediaPipe's presence score "
+                              f"{pres[0]:.2f} < {mpb.MIN_PRESENCE})")
+        faces = [dict(points=pts[0], presence=float(pres[0]), score=1.0, box=np.asarray(box, np.float64),
+                      blendshapes=landmarker.blendshapes(pts[0]))]
+    else:
+        faces = landmarker(img_u8, refine=refine)
+    if not faces:
+        raise NoFaceError(f"no face found in {name} (MediaPipe's face detector finds faces that fill at least "
+                          "about a tenth of the photo's long side); crop the photo, give the face box (box=..., --box), "
+                          "or use the dlib backend")
+    boxes = np.array([f["box"] for f in faces]).reshape(-1, 4)
+    scores = np.array([f["score"] for f in faces])
+    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    order = np.lexsort((-scores, -area))  # fxlab's rule: face 0 is the largest
+    faces = [faces[i] for i in order]
+    boxes, scores = boxes[order], scores[order]
+    k = _pick(face_index, len(faces), name)
+    f = faces[k]
+    bs = None if f["blendshapes"] is None else dict(zip(mpb.BLENDSHAPE_NAMES, (float(v) for v in f["blendshapes"])))
+    return LandmarkResult(points=f["points"][:, :2], points_z=f["points"][:, 2], scheme=MEDIAPIPE478,
+                          box=f["box"], confidence=f["score"], n_faces=len(faces), face_index=k, backend="mediapipe",
+                          image_size=size, weights=default_weights_for(MEDIAPIPE478, jaw_weight),
+                          faces=boxes, scores=scores, presence=f["presence"], blendshapes=bs)
+
+
+def _as_scheme(res, scheme, jaw_weight, backend):
+    if scheme == "native" or scheme == res.scheme:
+        return res
+    if scheme == IBUG68:
+        return res.to_ibug68(jaw_weight=jaw_weight)
+    raise InvalidInputError(f"the {backend} landmarks are {res.scheme}; scheme={scheme!r} cannot be made from them")
+
+
+def _from_file(image_or_path, landmarks_file, jaw_weight):
     if landmarks_file is None:
         if not isinstance(image_or_path, (str, os.PathLike)):
             raise InvalidInputError("the file backend needs landmarks_file= when the image is an array")
         landmarks_file = find_landmark_file(image_or_path)
-    res = read_landmarks(landmarks_file, default_weights=weights)
     if isinstance(image_or_path, (str, os.PathLike)):
-        size = image_size_of(image_or_path)
+        size, name = image_size_of(image_or_path), str(image_or_path)
     elif image_or_path is None:
-        size = res.image_size
+        size, name = None, None
     else:
         a = np.asarray(image_or_path)
-        size = (a.shape[1], a.shape[0])
-    if res.image_size is not None and size is not None and tuple(res.image_size) != tuple(size):
-        raise LandmarkFileError(f"{landmarks_file} was made for an image of {res.image_size[0]}x{res.image_size[1]} "
-                                f"pixels, but the image is {size[0]}x{size[1]}; use the landmark file of this image")
-    res.image_size = size
+        size, name = (a.shape[1], a.shape[0]), "the image"
+    res = read_landmarks(landmarks_file, image_size=size, image_name=name,
+                         default_weights=default_point_weights(jaw_weight))
     res.backend = "file"
     return res

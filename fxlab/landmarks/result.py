@@ -15,37 +15,61 @@ import numpy as np
 
 from ..core.errors import FxlabError, LandmarkFileError
 from ..core.io import atomic_write, read_json
-from .scheme import N_POINTS, default_point_weights
+from .scheme import (IBUG68, MEDIAPIPE478, N_POINTS, SCHEMES, default_point_weights, default_weights_for,
+                     mediapipe_to_ibug68, scheme_for_count)
 
 #: version tag written into landmark JSON files
 FORMAT = "fxlab-landmarks/1"
 
 
-def _points(points, what="landmarks"):
-    """Validate -> (68, 2) float64 finite array, or raise LandmarkFileError."""
+def _points(points, what="landmarks", n=None):
+    """Validate -> (n, 2) float64 finite array (n = 68 or 478 when not given), or raise LandmarkFileError."""
     try:
         p = np.asarray(points, dtype=np.float64)
     except (TypeError, ValueError):
-        raise LandmarkFileError(f"{what} must be 68 pairs of numbers [x, y]") from None
-    if p.shape == (2 * N_POINTS,):
-        p = p.reshape(N_POINTS, 2)
-    if p.shape != (N_POINTS, 2):
-        raise LandmarkFileError(f"{what} must hold 68 points [x, y], got an array of shape {p.shape}")
+        raise LandmarkFileError(f"{what} must be 68 (or 478) pairs of numbers [x, y]") from None
+    counts = (n,) if n is not None else tuple(SCHEMES.values())
+    if p.ndim == 1 and p.size in [2 * k for k in counts]:
+        p = p.reshape(-1, 2)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] not in counts:
+        want = f"{n}" if n is not None else " or ".join(f"{k} ({name})" for name, k in SCHEMES.items())
+        raise LandmarkFileError(f"{what} must hold {want} points [x, y], got an array of shape {p.shape}")
     if not np.all(np.isfinite(p)):
         bad = np.flatnonzero(~np.all(np.isfinite(p), axis=1))
         raise LandmarkFileError(f"{what}: points {bad.tolist()} are not finite numbers")
     return p
 
 
+def image_size_arg(size, what="image_size"):
+    """Validate an image size -> ``(W, H)`` of positive ints, or raise LandmarkFileError.
+
+    Accepts a pair of whole numbers (``[640, 480]``, ``(640.0, 480.0)``); anything else (``"abc"``,
+    ``[10]``, ``5``, ``[0, 3]``, ``[1.5, 2]``) is refused with a message naming the value.
+    """
+    if size is None:
+        return None
+    ok = isinstance(size, (list, tuple, np.ndarray)) and len(size) == 2
+    if ok:
+        try:
+            v = [float(x) for x in size]
+            ok = all(math.isfinite(x) and x >= 1 and x == int(x) and not isinstance(y, (str, bool)) for x, y in zip(v, size))
+        except (TypeError, ValueError):
+            ok = False
+    if not ok:
+        raise LandmarkFileError(f"{what} must be [W, H], two whole numbers of pixels >= 1, got {size!r}")
+    return int(v[0]), int(v[1])
+
+
 @dataclasses.dataclass
 class LandmarkResult:
-    """68 facial landmarks of one face in one image.
+    """The facial landmarks of one face in one image, in a named scheme.
 
     Attributes
     ----------
-    points : ndarray, shape (68, 2), float64
+    points : ndarray, shape (n, 2), float64
         ``(x, y)`` in image pixels (origin at the centre of the top-left pixel, x right, y down),
-        iBUG 300-W order, 0-based (see :mod:`fxlab.landmarks.scheme`).
+        in the order of ``scheme`` (see :mod:`fxlab.landmarks.scheme`): n = 68 for ``"ibug68"``
+        (iBUG 300-W order, 0-based), 478 for ``"mediapipe478"``.
     box : ndarray, shape (4,), float64
         Face box ``(x0, y0, x1, y1)``: its edges in pixels (see the module docstring). For
         landmarks read from a file without a box, the bounding box of the points.
@@ -60,18 +84,28 @@ class LandmarkResult:
         Which of them these landmarks belong to (faces are numbered by decreasing box area, so 0
         is the largest).
     backend : str
-        ``"dlib"``, ``"onnx"`` or ``"file"``.
+        ``"dlib"``, ``"mediapipe"``, ``"onnx"`` or ``"file"``.
     image_size : tuple (W, H) of int or None
         Size of the image the points refer to, in pixels.
-    weights : ndarray, shape (68,), float64
+    weights : ndarray, shape (n,), float64
         Per-point weights for the fit (:func:`default_point_weights`: 1 for the inner points,
-        0.5 for the jaw contour 0-16).
-    visible : ndarray, shape (68,), bool or None
+        0.5 for the jaw contour 0-16; for ``mediapipe478`` 0.5 on the face oval).
+    visible : ndarray, shape (n,), bool or None
         Optional per-point visibility (``None``: all taken as visible).
     faces : ndarray, shape (n_faces, 4), float64
         All face boxes found (same order as ``face_index``); one row for a single given box.
     scores : ndarray, shape (n_faces,), float64
         The detector score of each box in ``faces``.
+    scheme : str
+        ``"ibug68"`` or ``"mediapipe478"`` (default: from the number of points).
+    points_z : ndarray, shape (n,), float64 or None
+        Depth of each point in pixels on the x scale, smaller = nearer the camera (MediaPipe),
+        relative to the face; ``None`` when the source has none.
+    presence : float or None
+        MediaPipe's face presence score in [0, 1] (``None`` for other sources).
+    blendshapes : dict or None
+        MediaPipe's 52 ARKit blendshape scores ``name -> score in [0, 1]`` (``_neutral`` first);
+        ``...Left`` is the subject's left (see :mod:`fxlab.landmarks.mediapipe_backend`).
     """
 
     points: np.ndarray
@@ -85,24 +119,45 @@ class LandmarkResult:
     visible: np.ndarray = None
     faces: np.ndarray = None
     scores: np.ndarray = None
+    scheme: str = None
+    points_z: np.ndarray = None
+    presence: float = None
+    blendshapes: dict = None
 
     def __post_init__(self):
-        self.points = _points(self.points)
+        if self.scheme is not None and self.scheme not in SCHEMES:
+            raise LandmarkFileError(f"unknown landmark scheme {self.scheme!r}; fxlab knows {', '.join(SCHEMES)}")
+        self.points = _points(self.points, n=None if self.scheme is None else SCHEMES[self.scheme])
+        if self.scheme is None:
+            self.scheme = scheme_for_count(len(self.points))
+        n = len(self.points)
         if self.box is None:
             lo, hi = self.points.min(0), self.points.max(0)
             self.box = np.array([lo[0], lo[1], hi[0], hi[1]])
         self.box = np.asarray(self.box, dtype=np.float64).reshape(4)
         if self.weights is None:
-            self.weights = default_point_weights()
+            self.weights = default_weights_for(self.scheme)
         self.weights = np.asarray(self.weights, dtype=np.float64).reshape(-1)
-        if self.weights.shape != (N_POINTS,) or not np.all(np.isfinite(self.weights)) or np.any(self.weights < 0):
-            raise LandmarkFileError("weights must be 68 finite numbers >= 0")
+        if self.weights.shape != (n,) or not np.all(np.isfinite(self.weights)) or np.any(self.weights < 0):
+            raise LandmarkFileError(f"weights must be {n} finite numbers >= 0")
         if self.visible is not None:
             self.visible = np.asarray(self.visible, dtype=bool).reshape(-1)
-            if self.visible.shape != (N_POINTS,):
-                raise LandmarkFileError(f"visible must hold 68 booleans, got {self.visible.shape[0]}")
-        if self.image_size is not None:
-            self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
+            if self.visible.shape != (n,):
+                raise LandmarkFileError(f"visible must hold {n} booleans, got {self.visible.shape[0]}")
+        if self.points_z is not None:
+            self.points_z = np.asarray(self.points_z, dtype=np.float64).reshape(-1)
+            if self.points_z.shape != (n,) or not np.all(np.isfinite(self.points_z)):
+                raise LandmarkFileError(f"landmarks_z must hold {n} finite numbers")
+        if self.presence is not None:
+            self.presence = float(self.presence)
+        if self.blendshapes is not None:
+            if not isinstance(self.blendshapes, dict):
+                raise LandmarkFileError("blendshapes must be an object of name -> score")
+            try:
+                self.blendshapes = {str(k): float(v) for k, v in self.blendshapes.items()}
+            except (TypeError, ValueError):
+                raise LandmarkFileError("blendshapes must map names to numbers") from None
+        self.image_size = image_size_arg(self.image_size)
         self.confidence = float(self.confidence)
         self.n_faces, self.face_index = int(self.n_faces), int(self.face_index)
         if self.faces is None:
@@ -112,10 +167,47 @@ class LandmarkResult:
             self.scores = np.full(len(self.faces), self.confidence)
         self.scores = np.asarray(self.scores, dtype=np.float64).reshape(-1)
 
+    @property
+    def n_points(self):
+        """Number of points (68 or 478)."""
+        return len(self.points)
+
+    def to_ibug68(self, *, jaw_weight=0.5):
+        """The 68 iBUG points of this face (``self`` when already ``ibug68``).
+
+        From ``mediapipe478``: :func:`fxlab.landmarks.scheme.mediapipe_to_ibug68` (one or the mean
+        of two mesh points per iBUG point); box, scores, presence and blendshapes are kept,
+        ``weights`` are :func:`default_point_weights` ``(jaw_weight)``.
+
+        Returns
+        -------
+        LandmarkResult with ``scheme == "ibug68"``, ``points`` (68, 2) pixels.
+        """
+        if self.scheme == IBUG68:
+            return self
+        from .scheme import MEDIAPIPE_TO_IBUG68
+        vis = None
+        if self.visible is not None:
+            vis = np.array([bool(np.all(self.visible[list(ix)])) for ix in MEDIAPIPE_TO_IBUG68])
+        return LandmarkResult(points=mediapipe_to_ibug68(self.points), scheme=IBUG68,
+                              points_z=None if self.points_z is None else mediapipe_to_ibug68(self.points_z[:, None])[:, 0],
+                              box=self.box.copy(), confidence=self.confidence, n_faces=self.n_faces,
+                              face_index=self.face_index, backend=self.backend, image_size=self.image_size,
+                              weights=default_point_weights(jaw_weight), visible=vis, faces=self.faces.copy(),
+                              scores=self.scores.copy(), presence=self.presence,
+                              blendshapes=None if self.blendshapes is None else dict(self.blendshapes))
+
+    def check_image_size(self, size, name="the image", source=None):
+        """Raise LandmarkFileError when a stored ``image_size`` differs from ``size`` (W, H)."""
+        if self.image_size is not None and size is not None and tuple(self.image_size) != tuple(size):
+            src = source or "the landmarks"
+            raise LandmarkFileError(f"{src} were made for an image of {self.image_size[0]}x{self.image_size[1]} "
+                                    f"pixels, but {name} is {size[0]}x{size[1]}; use the landmarks of this image")
+
     # -- file I/O ---------------------------------------------------------------------------
     def to_dict(self):
         """The landmark JSON as a dict (``docs/conventions.md``; extra keys are informative)."""
-        d = {"format": FORMAT, "landmarks": self.points, "weights": self.weights,
+        d = {"format": FORMAT, "scheme": self.scheme, "landmarks": self.points, "weights": self.weights,
              "box": self.box, "confidence": self.confidence if math.isfinite(self.confidence) else None,
              "n_faces": self.n_faces, "face_index": self.face_index, "backend": self.backend}
         if self.image_size is not None:
@@ -125,12 +217,18 @@ class LandmarkResult:
         if len(self.faces) > 1:
             d["faces"] = self.faces
             d["scores"] = self.scores
+        if self.points_z is not None:
+            d["landmarks_z"] = self.points_z
+        if self.presence is not None:
+            d["presence"] = self.presence
+        if self.blendshapes is not None:
+            d["blendshapes"] = dict(self.blendshapes)
         return d
 
     def save(self, path):
         """Write the result atomically: ``.pts`` suffix -> iBUG file, anything else -> JSON.
 
-        A ``.pts`` file holds the points only (1-based, as iBUG writes them).
+        A ``.pts`` file holds the points only (1-based, as iBUG writes them; 68 or 478 points).
         """
         path = Path(path)
         if path.suffix.lower() == ".pts":
@@ -165,7 +263,10 @@ def _dumps(d):
     parts = []
     for k, v in d.items():
         v = _plain(v)
-        if isinstance(v, list) and v and isinstance(v[0], (list, tuple)):
+        if isinstance(v, dict):
+            rows = ",\n".join(f"  {json.dumps(str(a))}: {json.dumps(_plain(b))}" for a, b in v.items())
+            parts.append(f" {json.dumps(k)}: {{\n{rows}\n }}" if v else f" {json.dumps(k)}: {{}}")
+        elif isinstance(v, list) and v and isinstance(v[0], (list, tuple)):
             rows = ",\n".join("  " + json.dumps([_plain(x) for x in row]) for row in v)
             parts.append(f" {json.dumps(k)}: [\n{rows}\n ]")
         else:
@@ -219,46 +320,78 @@ def read_pts(path):
     pts = vals.reshape(-1, 2)
     if n_declared is not None and n_declared != len(pts):
         raise LandmarkFileError(f"{path}: header says n_points: {n_declared} but it holds {len(pts)} points")
-    if len(pts) != N_POINTS:
-        raise LandmarkFileError(f"{path} holds {len(pts)} points; fxlab needs the 68-point iBUG scheme")
+    if len(pts) not in SCHEMES.values():
+        raise LandmarkFileError(f"{path} holds {len(pts)} points; fxlab needs the 68-point iBUG scheme "
+                                "(or MediaPipe's 478)")
     return _points(pts - 1.0, what=str(path))
 
 
 def write_pts(path, points):
-    """Write 68 points (0-based, fxlab's convention) as an iBUG ``.pts`` file (1-based), atomically."""
+    """Write 68 (or 478) points (0-based, fxlab's convention) as a ``.pts`` file (1-based), atomically."""
     p = _points(points) + 1.0
-    lines = ["version: 1", f"n_points: {N_POINTS}", "{"] + [f"{x:.6f} {y:.6f}" for x, y in p] + ["}"]
+    lines = ["version: 1", f"n_points: {len(p)}", "{"] + [f"{x:.6f} {y:.6f}" for x, y in p] + ["}"]
     with atomic_write(path, "w") as f:
         f.write("\n".join(lines) + "\n")
 
 
-def read_landmarks(path, *, default_weights=None):
-    """Read landmarks from fxlab's JSON (or a bare JSON list of 68 ``[x, y]``) or an iBUG ``.pts``.
+def read_landmarks(path, *, default_weights=None, image_size=None, image_name=None, scheme=None):
+    """Read landmarks from fxlab's JSON (or a bare JSON list of ``[x, y]``) or an iBUG ``.pts``.
+
+    The one landmark-file reader of fxlab: every command and the API read files through it.
 
     Parameters
     ----------
     path : str or Path
         ``.pts`` -> :func:`read_pts`; anything else is read as JSON with the keys of
-        ``docs/conventions.md``: ``landmarks`` (68 ``[x, y]`` pixels, required), optional
-        ``visible``, ``weights``, ``box``, ``image_size``, and fxlab's ``confidence``,
-        ``n_faces``, ``face_index``, ``backend``.
-    default_weights : (68,) array, optional
-        Weights to use when the file stores none (default: :func:`default_point_weights`).
+        ``docs/conventions.md``: ``landmarks`` (68 or 478 ``[x, y]`` pixels, required), optional
+        ``scheme`` (``"ibug68"``, ``"mediapipe478"``; default from the count), ``visible``,
+        ``weights``, ``box``, ``image_size`` ``[W, H]``, ``landmarks_z``, ``presence``,
+        ``blendshapes``, and fxlab's ``confidence``, ``n_faces``, ``face_index``, ``backend``.
+        Files written before schemes existed (68 points, no ``scheme``) read as ``ibug68``.
+    default_weights : (n,) array, optional
+        Weights to use when the file stores none (default: :func:`default_weights_for` its scheme).
+        Ignored when their length differs from the file's point count.
+    image_size : (W, H), optional
+        The size of the photo the landmarks are meant for (pixels): a file that stores another
+        ``image_size`` is refused. (A file without one is accepted, and gets this size.)
+    image_name : str, optional
+        The photo's name for that message.
+    scheme : ``"ibug68"``, optional
+        Ask for this scheme: a ``mediapipe478`` file is converted with
+        :meth:`LandmarkResult.to_ibug68`. ``None`` (default): as stored.
 
     Returns
     -------
     LandmarkResult
-        ``backend`` is ``"file"`` unless the file says otherwise; ``weights`` default to
-        :func:`default_point_weights`.
+        ``backend`` is ``"file"`` unless the file says otherwise.
 
     Raises
     ------
     LandmarkFileError
-        Missing, unreadable or invalid file.
+        Missing, unreadable or invalid file (a malformed ``image_size`` included), or a stored
+        ``image_size`` that differs from ``image_size``.
     """
     path = Path(path)
+    size = image_size_arg(image_size, "the photo's size") if image_size is not None else None
     if path.suffix.lower() == ".pts":
-        return LandmarkResult(points=read_pts(path), backend="file", weights=default_weights)
+        pts = read_pts(path)
+        w = default_weights if default_weights is not None and len(default_weights) == len(pts) else None
+        res = LandmarkResult(points=pts, backend="file", weights=w)
+    else:
+        res = _read_json_landmarks(path, default_weights)
+    if size is not None:
+        res.check_image_size(size, name=image_name or "the photo", source=str(path))
+        res.image_size = size
+    if scheme is not None:
+        if scheme != IBUG68:
+            if scheme != res.scheme:
+                raise LandmarkFileError(f"{path} holds {res.scheme} landmarks; {scheme} cannot be made from them")
+        else:
+            res = res.to_ibug68()
+    return res
+
+
+def _read_json_landmarks(path, default_weights):
     if not path.exists():
         raise LandmarkFileError(f"landmark file not found: {path}")
     try:
@@ -270,16 +403,23 @@ def read_landmarks(path, *, default_weights=None):
     if isinstance(data, list):
         data = {"landmarks": data}
     if not isinstance(data, dict) or "landmarks" not in data:
-        raise LandmarkFileError(f"{path}: expected a JSON object with a 'landmarks' list of 68 [x, y] pairs")
+        raise LandmarkFileError(f"{path}: expected a JSON object with a 'landmarks' list of 68 (or 478) [x, y] pairs")
     try:
-        kw = dict(points=_points(data["landmarks"], what=f"{path}: 'landmarks'"),
-                  box=data.get("box"),
-                  weights=default_weights if data.get("weights") is None else data["weights"], visible=data.get("visible"),
-                  image_size=data.get("image_size"),
+        sch = data.get("scheme")
+        if sch is not None and sch not in SCHEMES:
+            raise LandmarkFileError(f"unknown 'scheme' {sch!r}; fxlab knows {', '.join(SCHEMES)}")
+        pts = _points(data["landmarks"], what="'landmarks'", n=None if sch is None else SCHEMES[sch])
+        w = data.get("weights")
+        if w is None and default_weights is not None and len(default_weights) == len(pts):
+            w = default_weights
+        kw = dict(points=pts, scheme=sch, box=data.get("box"), weights=w, visible=data.get("visible"),
+                  image_size=image_size_arg(data.get("image_size"), "'image_size'"),
                   confidence=1.0 if data.get("confidence") is None else data["confidence"],
                   n_faces=data.get("n_faces", 1), face_index=data.get("face_index", 0),
                   backend=str(data.get("backend", "file")),
-                  faces=data.get("faces"), scores=data.get("scores"))
+                  faces=data.get("faces"), scores=data.get("scores"),
+                  points_z=data.get("landmarks_z"), presence=data.get("presence"),
+                  blendshapes=data.get("blendshapes"))
         return LandmarkResult(**kw)
     except LandmarkFileError as e:
         msg = str(e)
@@ -289,7 +429,7 @@ def read_landmarks(path, *, default_weights=None):
 
 
 def write_landmarks(path, result):
-    """Write a :class:`LandmarkResult` (or a (68, 2) array) atomically; ``.pts`` or JSON by suffix."""
+    """Write a :class:`LandmarkResult` (or a (68, 2) / (478, 2) array) atomically; ``.pts`` or JSON by suffix."""
     if not isinstance(result, LandmarkResult):
         result = LandmarkResult(points=result)
     return result.save(path)

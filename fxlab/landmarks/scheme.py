@@ -1,4 +1,11 @@
-"""The 68-point iBUG 300-W / Multi-PIE landmark scheme (0-based indices).
+"""Landmark schemes: the 68-point iBUG 300-W / Multi-PIE scheme and MediaPipe's 478-point mesh.
+
+A :class:`~fxlab.landmarks.LandmarkResult` names its scheme (:data:`SCHEMES`): ``"ibug68"``
+(dlib, your ONNX model, annotations) or ``"mediapipe478"`` (468 face-mesh points + 10 iris
+points, 468-472 the iris on the image's left, i.e. the subject's right eye, 473-477 the other).
+:data:`MEDIAPIPE_TO_IBUG68` gives the 68 iBUG points from the 478.
+
+The 68-point iBUG scheme (0-based indices):
 
 The points fall into two kinds that matter for the fit:
 
@@ -89,4 +96,102 @@ def default_point_weights(jaw_weight=0.5):
         raise InvalidInputError(f"jaw_weight must be a finite number >= 0, got {jaw_weight}")
     w = np.ones(N_POINTS)
     w[CONTOUR] = jaw_weight
+    return w
+
+
+# -- schemes -------------------------------------------------------------------------------------
+IBUG68 = "ibug68"
+MEDIAPIPE478 = "mediapipe478"
+#: scheme name -> number of points
+SCHEMES = {IBUG68: N_POINTS, MEDIAPIPE478: 478}
+
+#: MediaPipe's face oval (silhouette) points, in order around the face from the forehead top
+MEDIAPIPE_FACE_OVAL = np.array([10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378,
+                                400, 377, 152, 148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21,
+                                54, 103, 67, 109])
+#: MediaPipe's iris points: centre then 4 on the rim; 468-472 the iris on the image's left
+MEDIAPIPE_IRIS = np.arange(468, 478)
+
+#: iBUG point j = mean of the MediaPipe mesh points ``MEDIAPIPE_TO_IBUG68[j]`` (one or two).
+#: How they were chosen (reproducible, not tuned on the annotated photos): on each of the 12
+#: unannotated photos in ``../shared/photos/`` (one face each), dlib's 68 points (a detector trained
+#: on iBUG 300-W's human annotations, so it places the points with iBUG's definitions) and the
+#: 478 MediaPipe points were found; for each iBUG point the candidate, one of the 14 mesh points
+#: (iris excluded) nearest to it on average or the midpoint of two of them, with the least mean
+#: distance over the 12 faces (divided by the outer-eye-corner distance) was kept. Checked on the
+#: human annotations of ``annotated/`` (which played no part in the choice): NME 0.051 (lenna),
+#: 0.089 (breakingbad), 0.040 (takeo), against dlib's own 0.034, 0.034, 0.038; the widely copied
+#: one-vertex-per-point list gave 0.068, 0.108, 0.054. Most of the difference is the jaw contour
+#: (a silhouette, which no fixed mesh point follows); inner points 17-67 are within 0.01 of dlib on
+#: lenna and takeo.
+MEDIAPIPE_TO_IBUG68 = (
+    # jaw 0-16 (image left to right via the chin)
+    (127,), (234, 137), (177, 137), (215,), (138, 172), (136, 150), (149,), (148, 176), (152,),
+    (377, 400), (378,), (365, 379), (397, 367), (435,), (401, 323), (323, 356), (356,),
+    # brows 17-21, 22-26
+    (70, 156), (105, 70), (222, 104), (221, 69), (55, 107), (285, 336), (296, 336), (442, 333),
+    (334, 300), (300, 383),
+    # nose bridge 27-30, lower nose 31-35
+    (193, 417), (122, 419), (281, 174), (5, 125), (75, 98), (97, 99), (141, 164), (326, 250),
+    (326, 294),
+    # eyes 36-41, 42-47
+    (33,), (159, 161), (158,), (157, 233), (173, 24), (144,), (398, 341), (385, 384), (386, 387),
+    (388, 255), (373,), (381, 374),
+    # outer lips 48-59
+    (57, 183), (40, 73), (37, 72), (37, 268), (311, 164), (269, 272), (415, 287), (318, 406),
+    (316, 313), (15, 18), (16, 182), (89, 182),
+    # inner lips 60-67
+    (184, 146), (12, 80), (13,), (311, 13), (415, 308), (317,), (14,), (179, 14),
+)
+
+
+def n_points_of(scheme):
+    """Number of points of a scheme name (a key of :data:`SCHEMES`)."""
+    try:
+        return SCHEMES[scheme]
+    except (KeyError, TypeError):
+        from ..core.errors import InvalidInputError
+        raise InvalidInputError(f"unknown landmark scheme {scheme!r}; fxlab knows {', '.join(SCHEMES)}") from None
+
+
+def scheme_for_count(n):
+    """The scheme name of a point count (68 -> ``"ibug68"``, 478 -> ``"mediapipe478"``), or None."""
+    for name, k in SCHEMES.items():
+        if k == n:
+            return name
+    return None
+
+
+def mediapipe_to_ibug68(points):
+    """The 68 iBUG points from MediaPipe's 478 (:data:`MEDIAPIPE_TO_IBUG68`).
+
+    Parameters
+    ----------
+    points : (478, D) array (any D, e.g. x, y or x, y, z), pixels
+
+    Returns
+    -------
+    (68, D) array, same units
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if p.shape[0] != 478:
+        from ..core.errors import InvalidInputError
+        raise InvalidInputError(f"expected 478 MediaPipe points, got {p.shape[0]}")
+    return np.stack([p[list(ix)].mean(axis=0) for ix in MEDIAPIPE_TO_IBUG68])
+
+
+def default_weights_for(scheme, jaw_weight=0.5):
+    """Per-point fit weights of a scheme: ibug68 -> :func:`default_point_weights`; mediapipe478 ->
+    1, with ``jaw_weight`` on the face oval (silhouette points, like the iBUG jaw contour).
+
+    Returns
+    -------
+    weights : ndarray, shape (n_points,), float64
+    """
+    if scheme == IBUG68:
+        return default_point_weights(jaw_weight)
+    n = n_points_of(scheme)
+    w = default_point_weights(jaw_weight)  # validates jaw_weight
+    w = np.ones(n)
+    w[MEDIAPIPE_FACE_OVAL] = float(jaw_weight)
     return w
