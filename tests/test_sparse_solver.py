@@ -73,20 +73,18 @@ def test_lm_prior_and_bounds():
 
 
 def test_blas_threads_sets_and_restores():
-    from fxlab.fitting.blas import _openblas_libs, blas_threads
+    from threadpoolctl import threadpool_info, threadpool_limits
 
-    fns = _openblas_libs()
-    if not fns:
-        pytest.skip("no OpenBLAS found among the loaded libraries")
-    fset, fget = fns[0]
-    before = fget()
-    fset(2)
-    try:
+    from fxlab.fitting.blas import blas_threads
+
+    if not [i for i in threadpool_info() if i["user_api"] == "blas"]:
+        pytest.skip("no BLAS library found among the loaded libraries")
+    with threadpool_limits(limits=2, user_api="blas"):
         with blas_threads(1):
-            assert all(g() == 1 for _, g in fns)
-        assert fget() == 2
-    finally:
-        fset(before)
+            assert all(i["num_threads"] == 1 for i in threadpool_info() if i["user_api"] == "blas")
+        assert all(i["num_threads"] == 2 for i in threadpool_info() if i["user_api"] == "blas")
+        with blas_threads(None):
+            assert all(i["num_threads"] == 2 for i in threadpool_info() if i["user_api"] == "blas")
 
 
 @pytest.mark.parametrize("seed", range(3))
