@@ -14,19 +14,33 @@ alone), figure.png (the four side by side, cropped around the face) and residual
 """
 from __future__ import annotations
 
+import contextlib
+import os
+import shutil
+import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
 from ..core.errors import InvalidInputError
+from ..core.outputs import check_output_dir
+
+#: Files a complete output folder holds (fit.json is written last).
+OUTPUT_FILES = ("landmarks.png", "blend.png", "geometry.png", "colour.png", "figure.png", "residual.png",
+                "face.obj", "face.mtl", "face_texture.png", "face.ply", "fit.json")
 
 
 def add_arguments(p):
     p.add_argument("image", metavar="IMAGE", help="the photo (PNG, JPEG, ...)")
     p.add_argument("--landmarks", metavar="L.json", default=None,
                    help="68 landmarks: fxlab landmark JSON or iBUG .pts (default: detect them)")
+    p.add_argument("--face-index", type=int, default=None, metavar="K",
+                   help="which detected face (0 = the largest, default)")
     p.add_argument("--model", metavar="PATH", default=None, help="face model file (default: ICT-FaceKit in ../shared)")
-    p.add_argument("-o", "--out", required=True, metavar="OUTDIR", help="output folder (created)")
+    p.add_argument("-o", "--out", required=True, metavar="OUTDIR",
+                   help="output folder; written whole or not at all (a temporary folder beside it is renamed into place)")
+    p.add_argument("--force", action="store_true", help="replace OUTDIR if it exists (never mixes two runs)")
     p.add_argument("--no-refine", action="store_true", help="skip the photometric refinement (colour solve only)")
     p.add_argument("--colour", choices=("sh", "seed"), default="sh",
                    help="sh: albedo + SH lighting (default); seed: per-vertex colour without lighting")
@@ -35,73 +49,18 @@ def add_arguments(p):
 
 
 def _landmarks(args, image):
+    from ..landmarks import detect_landmarks, read_landmarks
+
+    H, W = image.shape[:2]
     if args.landmarks is not None:
-        from ..landmarks import read_landmarks
-        res = read_landmarks(args.landmarks)
-        pts = np.asarray(res.points, np.float64)
-        w = None if res.weights is None else np.asarray(res.weights, np.float64)
-        return pts, w
-    try:
-        from ..landmarks import detect_landmarks
-    except ImportError as e:
-        raise InvalidInputError(f"no landmark detector available ({e}); give --landmarks L.json") from None
-    res = detect_landmarks(image)
-    return np.asarray(res.points, np.float64), (None if res.weights is None else np.asarray(res.weights))
-
-
-def draw_landmarks(image, given, fitted=None, radius=2):
-    """The photo with given (green) and fitted (red) landmarks drawn on it ((H, W, 3) float32)."""
-    import cv2
-
-    img = (np.clip(image, 0, 1) * 255).astype(np.uint8).copy()
-    g = np.asarray(given, np.float64)
-    r = max(1, int(round(radius * float(np.max(g.max(0) - g.min(0))) / 200.0)))  # ~2 px on a 200 px face
-    for pts, col in ((given, (40, 220, 40)), (fitted, (230, 40, 40))):
-        if pts is None:
-            continue
-        for x, y in np.asarray(pts):
-            cv2.circle(img, (int(round(x)), int(round(y))), r, col, -1, lineType=cv2.LINE_AA)
-    return img.astype(np.float32) / 255.0
-
-
-def face_box(landmarks, shape, margin=0.6):
-    """Rows/cols ``(y0, y1, x0, x1)`` of a square crop around the landmarks, grown by ``margin``
-    of their extent on each side and clipped to the image of ``shape`` (H, W)."""
-    pts = np.asarray(landmarks, np.float64)
-    c = 0.5 * (pts.min(0) + pts.max(0))
-    half = 0.5 * float(np.max(pts.max(0) - pts.min(0))) * (1.0 + 2.0 * margin)
-    H, W = shape
-    x0, x1 = int(max(0, np.floor(c[0] - half))), int(min(W, np.ceil(c[0] + half) + 1))
-    y0, y1 = int(max(0, np.floor(c[1] - half))), int(min(H, np.ceil(c[1] + half) + 1))
-    return y0, y1, x0, x1
-
-
-def render_views(model, fit, image):
-    """The four columns of the seed's figure 2 as (H, W, 3) float32 sRGB images.
-
-    Returns
-    -------
-    dict with ``landmarks``, ``blend`` (rendered face over the photo), ``geometry`` (grey
-    shaded mesh over black), ``colour`` (albedo alone, unshaded).
-    """
-    from ..core.images import linear_to_srgb
-    from ..fitting import colour as C
-    from ..render import sh
-
-    V = fit.geometry(model)
-    cam = fit.camera
-    nc = C.camera_normals(model, V, cam)
-    col = fit.colours(model, V)
-    rend, mask = C.render_colours(model, V, cam, col, background=image)
-    blend = np.where(mask[..., None], 0.8 * rend + 0.2 * image, image).astype(np.float32)
-    L = sh.ambient(0.35)
-    L[2] = -0.75 / 0.488602511902920  # light from the camera (towards -z in the camera frame)
-    L[1] = -0.25 / 0.488602511902920  # and a little from above
-    grey, _ = C.render_colours(model, V, cam, np.full((model.n_vertices, 3), 0.55) * sh.shade(nc, L))
-    albedo = np.clip(fit.albedo(model), 0, 1) if fit.colour_variant != "seed" else np.clip(col, 0, 1)
-    colour, _ = C.render_colours(model, V, cam, albedo)
-    return {"landmarks": draw_landmarks(image, fit.landmarks, fit.landmarks_fit), "blend": blend,
-            "geometry": grey, "colour": colour}
+        res = read_landmarks(args.landmarks, image_size=(W, H), image_name=str(args.image), scheme="ibug68")
+    else:
+        res = detect_landmarks(image, face_index=args.face_index)
+        if res.n_faces > 1:
+            print(f"{args.image}: {res.n_faces} faces found; using face {res.face_index}; "
+                  "choose another with --face-index")
+    pts = np.asarray(res.points, np.float64)
+    return pts, (None if res.weights is None else np.asarray(res.weights, np.float64))
 
 
 def write_meshes(out, model, fit, image):
@@ -127,27 +86,59 @@ def write_meshes(out, model, fit, image):
     return obj, ply
 
 
-def run(args):
-    import time
+def _pid_alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
+
+def _clean_stale(out):
+    """Remove temporary folders that killed runs left beside ``out``."""
+    for d in out.parent.glob(f".{out.name}.partial-*"):
+        with contextlib.suppress(ValueError, OSError):
+            pid = int(d.name.rsplit("-", 2)[-2])
+            if not _pid_alive(pid):
+                shutil.rmtree(d, ignore_errors=True)
+
+
+def _publish(tmp, out):
+    """Move the finished folder ``tmp`` onto ``out`` (replacing an old one: moved aside first)."""
+    old = None
+    if out.exists():
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+        os.rename(out, old / "x")
+    os.rename(tmp, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def run(args):
     from ..core.images import read_image, write_image
     from ..fitting.dense import fit_dense
     from ..model import load_model
+    from ..viz.figures import face_box, render_views
 
     t0 = time.perf_counter()
+    if args.max_side < 64:
+        raise InvalidInputError(f"--max-side must be at least 64 pixels, got {args.max_side}")
+    if args.face_index is not None and args.face_index < 0:
+        raise InvalidInputError(f"--face-index must be >= 0, got {args.face_index}")
     image = read_image(args.image)
+    out = check_output_dir(args.out, option="-o", must_not_exist=not args.force).resolve()
+    if Path(args.image).resolve() == out or out in Path(args.image).resolve().parents:
+        raise InvalidInputError(f"-o {args.out} holds the input photo; choose another output folder")
     H, W = image.shape[:2]
     if min(H, W) < 32:
         raise InvalidInputError(f"{args.image} is {W}x{H}; the face fit needs an image of at least 32x32 pixels")
-    if args.max_side < 64:
-        raise InvalidInputError(f"--max-side must be at least 64 pixels, got {args.max_side}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InvalidInputError(f"-o {out}: exists and is not a folder")
-    pts, w = _landmarks(args, image)
-    if pts.shape != (68, 2):
-        raise InvalidInputError(f"expected 68 landmarks, got {pts.shape}")
+    if args.landmarks is not None:  # a bad landmark file fails before the model is loaded
+        pts, w = _landmarks(args, image)
     model = load_model(args.model)
+    if args.landmarks is None:
+        pts, w = _landmarks(args, image)
     s = min(1.0, args.max_side / max(H, W))
     fit_img = image
     fit_pts = pts
@@ -163,17 +154,42 @@ def run(args):
         fit.camera.width, fit.camera.height = W, H
         fit.landmarks = pts
         fit.landmarks_fit = fit.camera.project(model.subset_geometry(fit.correspondence, fit.alpha, fit.beta))
-    out.mkdir(parents=True, exist_ok=True)
-    views = render_views(model, fit, image)
-    for name, img in views.items():
-        write_image(out / f"{name}.png", img)
-    y0, y1, x0, x1 = face_box(fit.landmarks, image.shape[:2])
-    write_image(out / "figure.png", np.concatenate([views[k][y0:y1, x0:x1] for k in
-                                                    ("landmarks", "blend", "geometry", "colour")], axis=1))
-    write_image(out / "residual.png", np.clip(0.5 + 4.0 * residual, 0, 1))
-    obj, ply = write_meshes(out, model, fit, image)
-    fit.timings_ms["command_total"] = 1e3 * (time.perf_counter() - t0)
-    fit.save(out / "fit.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _clean_stale(out)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-{os.getpid()}-"))
+    try:
+        views = render_views(model, fit, image)
+        for name, img in views.items():
+            write_image(tmp / f"{name}.png", img)
+        y0, y1, x0, x1 = face_box(fit.landmarks, image.shape[:2])
+        write_image(tmp / "figure.png", np.concatenate([views[k][y0:y1, x0:x1] for k in
+                                                        ("landmarks", "blend", "geometry", "colour")], axis=1))
+        write_image(tmp / "residual.png", np.clip(0.5 + 4.0 * residual, 0, 1))
+        obj, ply = write_meshes(tmp, model, fit, image)
+        fit.timings_ms["command_total"] = 1e3 * (time.perf_counter() - t0)
+        fit.save(tmp / "fit.json")
+        os.chmod(tmp, 0o777 & ~_umask())
+        _publish(tmp, out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
     print(f"{fit.summary()}\nwrote {out / 'fit.json'}, {obj.name}, {ply.name}, figure.png, residual.png "
           f"({fit.timings_ms['command_total'] / 1e3:.1f} s)")
     return 0
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def __getattr__(name):
+    # figure helpers moved to fxlab.viz.figures; old imports keep working
+    if name in ("render_views", "face_box"):
+        from ..viz import figures
+        return getattr(figures, name)
+    if name == "draw_landmarks":
+        from ..viz.figures import landmark_overlay
+        return landmark_overlay
+    raise AttributeError(name)

@@ -1,27 +1,43 @@
 """Put the facial expression of the SOURCE photo onto the face in the TARGET photo.
 
-Example::
+Examples::
 
     fxlab transfer smile.jpg neutral.jpg -o out.png --regions mouth --intensity 0.8 --figure fig.png
+    fxlab transfer smile.jpg t1.jpg t2.jpg t3.jpg -o outdir/          (one source, many targets)
+    fxlab transfer --pairs pairs.csv -o outdir/ --jobs 2              (many pairs from a list)
 
-Stages and their times are printed as they finish; the output (and the figure) are written
-atomically, so a failed run never leaves a half-written file.
+One pair: stages and their times are printed as they finish. Several pairs (batch mode): the model
+is loaded once, each photo is fitted once, a progress bar runs, and a pair that fails is reported
+and skipped; the exit status is the number of failed pairs (at most 100), 0 when all succeeded.
+``pairs.csv`` has the columns ``source,target`` and optionally ``output`` (a header line naming
+them is optional; relative paths are relative to the CSV file's folder). Batch outputs are named
+``<target>_from_<source>.png`` in OUTDIR unless the CSV names them.
+
+Every output is checked before the work, and written atomically: a failed or interrupted run
+never leaves a half-written file.
 """
 from __future__ import annotations
 
+import csv
 import sys
 import time
 from pathlib import Path
 
-from ..core.errors import InvalidInputError
+from ..core.errors import FxlabError, InvalidInputError
+from ..core.outputs import IMAGE_SUFFIXES, check_output_dir, check_output_file
 
-_OUT_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp", ".ppm")
+#: Largest exit status of a batch (the number of failed pairs, capped).
+MAX_EXIT = 100
 
 
 def add_arguments(p):
-    p.add_argument("source", help="photo whose expression is transferred")
-    p.add_argument("target", help="photo whose face receives the expression")
-    p.add_argument("-o", "--output", required=True, help="output image (PNG, JPEG, ...)")
+    p.add_argument("photos", nargs="*", metavar="PHOTO",
+                   help="SOURCE TARGET [TARGET ...]: the photo whose expression is transferred, then the "
+                        "photo(s) whose face receives it")
+    p.add_argument("-o", "--output", required=True,
+                   help="output image (one pair), or output folder (several targets, --pairs)")
+    p.add_argument("--pairs", metavar="PAIRS.csv", help="transfer every pair listed in this CSV file (source,target[,output])")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="batch mode: run N processes (default 1)")
     p.add_argument("--intensity", type=float, default=1.0, help="amount of the source expression (default 1)")
     p.add_argument("--regions", nargs="+", choices=["brows", "eyes", "mouth", "jaw"], default=None,
                    help="transfer only these expression groups (default: all)")
@@ -35,6 +51,10 @@ def add_arguments(p):
                    help="fill a newly opened mouth from the source photo (default) or the model")
     p.add_argument("--no-outline", action="store_true",
                    help="do not bound the change by the target's landmark face outline")
+    p.add_argument("--face-index", type=int, default=None, metavar="K",
+                   help="which face of the target photo (0 = the largest, default)")
+    p.add_argument("--source-face-index", type=int, default=None, metavar="K",
+                   help="which face of the source photo (0 = the largest, default)")
     p.add_argument("--landmarks-source", metavar="L.json", help="landmarks of the source (JSON or .pts)")
     p.add_argument("--landmarks-target", metavar="L.json", help="landmarks of the target (JSON or .pts)")
     p.add_argument("--model", metavar="PATH", help="face model file (default: ICT-FaceKit light)")
@@ -42,69 +62,259 @@ def add_arguments(p):
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
-def _check_output(path):
-    path = Path(path)
-    if path.suffix.lower() not in _OUT_SUFFIXES:
-        raise InvalidInputError(f"output {path} needs an image suffix ({', '.join(_OUT_SUFFIXES)})")
-    if path.exists() and path.is_dir():
-        raise InvalidInputError(f"output {path} is a folder; give a file name such as out.png")
-    return path
+def _options(args):
+    return dict(intensity=args.intensity, regions=args.regions, mode=args.mode, refine=args.refine,
+                dense=not args.sparse_only, composite_method=args.composite, mouth_fill=args.mouth_fill,
+                use_outline=not args.no_outline)
+
+
+def _check_common(args):
+    from ..transfer.pipeline import check_options
+
+    check_options(intensity=args.intensity, regions=args.regions, mode=args.mode,
+                  composite_method=args.composite, mouth_fill=args.mouth_fill)
+    for name in ("face_index", "source_face_index"):
+        k = getattr(args, name)
+        if k is not None and k < 0:
+            raise InvalidInputError(f"--{name.replace('_', '-')} must be >= 0, got {k}")
+    if args.jobs < 1:
+        raise InvalidInputError(f"--jobs must be at least 1, got {args.jobs}")
+    if args.model is not None and not Path(args.model).is_file():
+        from ..model import resolve_model_path
+        resolve_model_path(args.model)  # raises ModelFileError with the how-to
 
 
 def run(args):
+    _check_common(args)
+    if args.pairs is None and len(args.photos) < 2:
+        raise InvalidInputError("give SOURCE TARGET [TARGET ...] photos, or --pairs PAIRS.csv")
+    if args.pairs is not None and args.photos:
+        raise InvalidInputError("give either photos or --pairs, not both")
+    out = Path(args.output)
+    single = args.pairs is None and len(args.photos) == 2 and out.suffix != "" and not out.is_dir()
+    if single:
+        return _run_single(args)
+    for opt in ("figure", "landmarks_source", "landmarks_target"):
+        if getattr(args, opt):
+            raise InvalidInputError(f"--{opt.replace('_', '-')} works with one pair only (SOURCE TARGET -o OUT.png)")
+    return _run_batch(args)
+
+
+# -- one pair ---------------------------------------------------------------------------------
+def _run_single(args):
     from ..core.images import write_image
-    from ..model import load_model
-    from ..transfer.pipeline import STAGE_LABELS, transfer_expression
+    from ..transfer.pipeline import STAGE_LABELS, check_model, load_photo, prepare_photo, transfer_photos
 
-    out = _check_output(args.output)
+    if args.jobs != 1:
+        raise InvalidInputError("--jobs is for batches (several targets or --pairs)")
+    out = check_output_file(args.output, "image", option="-o")
     if args.figure:
-        _check_output(args.figure)
-    if not (args.intensity >= 0):
-        raise InvalidInputError(f"--intensity must be >= 0, got {args.intensity}")
+        fig_path = check_output_file(args.figure, "image", option="--figure")
+        if fig_path.resolve() == out.resolve():
+            raise InvalidInputError("--figure and -o name the same file")
     log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    t_start = time.perf_counter()
+    src_path, tgt_path = args.photos
+    # photos and landmark files are checked before the model is loaded
+    src, lm_src = load_photo(src_path, args.landmarks_source, what="source")
+    tgt, lm_tgt = load_photo(tgt_path, args.landmarks_target, what="target")
     t0 = time.perf_counter()
-    model = load_model(args.model) if args.model else load_model()
+    model = check_model(args.model)
     log(f"model: {model.name} ({(time.perf_counter() - t0) * 1e3:.0f} ms)")
-
-    def progress(stage, ms):
-        key = stage.split(" (")[0]
-        label = STAGE_LABELS.get(key, key)
-        rest = stage[len(key):]
-        log(f"  {label}{rest}: {ms:.0f} ms")
-
-    res = transfer_expression(args.source, args.target, model=model,
-                              landmarks_source=args.landmarks_source, landmarks_target=args.landmarks_target,
-                              intensity=args.intensity, regions=args.regions, mode=args.mode,
-                              refine=args.refine, dense=not args.sparse_only,
-                              composite_method=args.composite, mouth_fill=args.mouth_fill,
-                              use_outline=not args.no_outline, progress=progress)
+    opts = _options(args)
+    photos = {}
+    for who, img, lm, face in (("source", src, lm_src, args.source_face_index),
+                               ("target", tgt, lm_tgt, args.face_index)):
+        ph = prepare_photo(model, img, lm, what=who, face_index=face, dense=opts["dense"],
+                           refine=opts["refine"])
+        if ph.n_faces > 1:
+            opt = "--face-index" if who == "target" else "--source-face-index"
+            log(f"{who} photo holds {ph.n_faces} faces; using face {ph.detection.face_index} "
+                f"({'the largest' if ph.detection.face_index == 0 else 'as asked'}); choose another with {opt}")
+        for k in ("landmarks", "camera", "shape_expression", "colour"):
+            log(f"  {STAGE_LABELS[k]} ({who}): {ph.timings_ms.get(k, 0.0):.0f} ms")
+        photos[who] = ph
+    res = transfer_photos(model, photos["source"], photos["target"], t_start=t_start,
+                          **{k: v for k, v in opts.items() if k not in ("refine", "dense")})
+    log(f"  {STAGE_LABELS['render_composite']}: {res.timings_ms['render_composite']:.0f} ms")
     write_image(out, res.image)
     log(f"wrote {out} ({res.image.shape[1]}x{res.image.shape[0]})")
     if args.figure:
-        from ..core.images import read_image
-        fig = transfer_figure(model, read_image(args.source), read_image(args.target), res)
-        write_image(args.figure, fig)
-        log(f"wrote {args.figure}")
+        from ..viz.figures import transfer_figure
+        write_image(fig_path, transfer_figure(model, src, tgt, res))
+        log(f"wrote {fig_path}")
     log(res.timing_table())
     return 0
 
 
-def transfer_figure(model, source, target, result, height=384):
-    """One row: source with its fit, target with its fit, output, output mesh (sRGB float32)."""
-    import cv2
-    import numpy as np
-    from ..transfer.render import draw_fit as _fit_overlay
+# -- batches ----------------------------------------------------------------------------------
+def read_pairs(path):
+    """``[(source, target, output or None), ...]`` from a pairs CSV file (see the module docstring)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise InvalidInputError(f"--pairs: file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InvalidInputError(f"--pairs: cannot read {path}: {e}") from None
+    rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)
+            and not r[0].lstrip().startswith("#")]
+    if rows and [c.strip().lower() for c in rows[0][:2]] == ["source", "target"]:
+        rows = rows[1:]
+    if not rows:
+        raise InvalidInputError(f"--pairs: {path} lists no pairs (expected lines 'source,target[,output]')")
+    base = path.parent
+    pairs = []
+    for k, r in enumerate(rows, 1):
+        r = [c.strip() for c in r]
+        if len(r) < 2 or len(r) > 3 or not r[0] or not r[1]:
+            raise InvalidInputError(f"--pairs: {path} line {k}: expected 'source,target[,output]', got {','.join(r)!r}")
+        src, tgt = (base / r[0], base / r[1])
+        outp = (base / r[2]) if len(r) == 3 and r[2] else None
+        pairs.append((src, tgt, outp))
+    return pairs
 
-    panels = [_fit_overlay(model, source, result.fit_source), _fit_overlay(model, target, result.fit_target),
-              result.image, _fit_overlay(model, result.image, result.params, colour=(0.9, 0.6, 0.3))]
-    rows = []
-    for p in panels:
-        h, w = p.shape[:2]
-        rows.append(cv2.resize(np.asarray(p, np.float32), (max(1, int(round(w * height / h))), height),
-                               interpolation=cv2.INTER_AREA))
-    return np.concatenate(rows, axis=1)
+
+def _batch_outputs(pairs, outdir):
+    """Output path of each pair (unique; ``<target>_from_<source>.png`` unless given)."""
+    used, outs = set(), []
+    for src, tgt, o in pairs:
+        if o is None:
+            stem = f"{Path(tgt).stem}_from_{Path(src).stem}"
+            o = outdir / f"{stem}.png"
+            k = 2
+            while o in used:
+                o = outdir / f"{stem}_{k}.png"
+                k += 1
+        used.add(o)
+        outs.append(o)
+    return outs
+
+
+class _Worker:
+    """Per-process state of a batch: the model (loaded once) and the fits of recent photos."""
+
+    state = None
+
+    def __init__(self, model, opts, faces, keep=16):
+        from ..transfer.pipeline import check_model
+
+        self.model = check_model(model)
+        self.opts, self.faces, self.keep = opts, faces, keep
+        self.fits = {}
+
+    def photo(self, path, who):
+        from ..transfer.pipeline import load_photo, prepare_photo
+
+        key = (str(Path(path).resolve()), who)
+        if key not in self.fits:
+            img, lm = load_photo(path, None, what=who)
+            self.fits[key] = prepare_photo(self.model, img, lm, what=who, face_index=self.faces[who],
+                                           dense=self.opts["dense"], refine=self.opts["refine"])
+            while len(self.fits) > self.keep:
+                self.fits.pop(next(iter(self.fits)))
+        return self.fits[key]
+
+    def do(self, job):
+        from ..core.images import write_image
+        from ..transfer.pipeline import transfer_photos
+
+        k, src, tgt, out = job
+        t0 = time.perf_counter()
+        try:
+            s = self.photo(src, "source")
+            t = self.photo(tgt, "target")
+            res = transfer_photos(self.model, s, t, **{a: v for a, v in self.opts.items()
+                                                       if a not in ("refine", "dense")})
+            write_image(out, res.image)
+            note = ""
+            if t.n_faces > 1:
+                note = f"target holds {t.n_faces} faces, used face {t.detection.face_index}"
+            return k, None, note, time.perf_counter() - t0
+        except FxlabError as e:
+            return k, str(e), "", time.perf_counter() - t0
+        except Exception as e:  # a bug must not stop the batch either; it is reported with its type
+            return k, f"{type(e).__name__}: {e}", "", time.perf_counter() - t0
+
+
+def _init_worker(model_path, opts, faces):
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    _Worker.state = _Worker(model_path, opts, faces)
+
+
+def _do(job):
+    return _Worker.state.do(job)
+
+
+def _run_batch(args):
+    from ..transfer.pipeline import check_model
+
+    if args.pairs is not None:
+        pairs = read_pairs(args.pairs)
+    else:
+        src = Path(args.photos[0])
+        pairs = [(src, Path(t), None) for t in args.photos[1:]]
+    if Path(args.output).suffix.lower() in IMAGE_SUFFIXES and not Path(args.output).is_dir():
+        raise InvalidInputError(f"-o {args.output}: several pairs need an output folder, not an image file")
+    outdir = check_output_dir(args.output, option="-o")
+    outs = _batch_outputs(pairs, outdir)
+    for o in outs:
+        check_output_file(o, "image", option="output")
+    jobs = [(k, s, t, o) for k, ((s, t, _), o) in enumerate(zip(pairs, outs))]
+    opts = _options(args)
+    faces = {"source": args.source_face_index, "target": args.face_index}
+    quiet = args.quiet
+    model = check_model(args.model)  # a bad model fails the whole batch at once
+    n_jobs = min(args.jobs, len(jobs))
+    outdir.mkdir(parents=True, exist_ok=True)
+    from tqdm import tqdm
+
+    failed, t0 = [], time.perf_counter()
+    bar = tqdm(total=len(jobs), unit="pair", file=sys.stderr, disable=quiet, dynamic_ncols=True)
+    report = (lambda msg: bar.write(msg, file=sys.stderr))
+
+    def done(r):
+        k, err, note, _ = r
+        s, t, o = jobs[k][1], jobs[k][2], jobs[k][3]
+        if err is not None:
+            failed.append(k)
+            report(f"fxlab transfer: pair {k + 1} ({s} -> {t}): error: {err}")
+        elif note and not quiet:
+            report(f"pair {k + 1} ({s} -> {t}): {note}")
+        bar.update(1)
+
+    try:
+        if n_jobs == 1:
+            _Worker.state = _Worker(model, opts, faces)
+            for j in jobs:
+                done(_do(j))
+        else:
+            import multiprocessing as mp
+            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            model_arg = args.model
+            with ctx.Pool(n_jobs, initializer=_init_worker, initargs=(model_arg, opts, faces)) as pool:
+                # consecutive pairs share photos: hand them out in small chunks to keep fits reused
+                for r in pool.imap_unordered(_do, jobs, chunksize=max(1, min(4, len(jobs) // (4 * n_jobs)))):
+                    done(r)
+    finally:
+        bar.close()
+    dt = time.perf_counter() - t0
+    n_ok = len(jobs) - len(failed)
+    if not quiet:
+        print(f"{n_ok} of {len(jobs)} pairs written to {outdir}, {len(failed)} failed "
+              f"({dt:.1f} s, {len(jobs) / max(dt, 1e-9):.2f} pairs/s, {n_jobs} process{'es' if n_jobs > 1 else ''})")
+    return min(len(failed), MAX_EXIT)
 
 
 if __name__ == "__main__":  # pragma: no cover
     from . import main
     sys.exit(main(["transfer"] + sys.argv[1:]))
+
+
+def __getattr__(name):
+    # the figure moved to fxlab.viz.figures; old imports keep working
+    if name == "transfer_figure":
+        from ..viz.figures import transfer_figure
+        return transfer_figure
+    raise AttributeError(name)

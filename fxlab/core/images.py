@@ -21,22 +21,32 @@ from .io import atomic_write
 MAX_PIXELS = 400_000_000
 
 
-def _srgb_float(arr):
+def _srgb_float(arr, *, by_values=False):
+    """Pixel values -> float32 in [0, 1].
+
+    uint8 is divided by 255 and uint16 by 65535. With ``by_values`` (in-memory arrays, whose
+    dtype says nothing about the bit depth), every integer type wider than 8 bits is read by its
+    values: 0..255 as 8-bit, else 0..65535 as 16-bit; negative or larger values are refused.
+    """
     if arr.dtype == np.uint8:
         return arr.astype(np.float32) / 255.0
-    if arr.dtype == np.uint16:
-        return arr.astype(np.float32) / 65535.0
-    if arr.dtype in (np.int32, np.uint32):
-        return np.clip(arr.astype(np.float32) / 65535.0, 0, 1)
+    if arr.dtype == bool:
+        return arr.astype(np.float32)
+    if np.issubdtype(arr.dtype, np.integer):
+        if arr.dtype == np.uint16 and not by_values:
+            return arr.astype(np.float32) / 65535.0
+        lo, hi = (int(arr.min()), int(arr.max())) if arr.size else (0, 0)
+        if lo < 0 or hi > 65535:
+            raise InvalidInputError(f"integer image ({arr.dtype}) holds values in [{lo}, {hi}]; fxlab reads "
+                                    "integer pixels as 8-bit (0..255) or 16-bit (0..65535) data")
+        return arr.astype(np.float32) / (255.0 if hi <= 255 else 65535.0)
     if np.issubdtype(arr.dtype, np.floating):
         a = arr.astype(np.float32)
         # Float images are taken as [0, 1] and clipped (a resampling overshoot such as 1.02 stays
         # an overshoot); only data clearly on a 0..255 scale (maximum above 1.5) is divided by 255.
-        if np.nanmax(a) > 1.5:
+        if a.size and np.nanmax(a) > 1.5:
             a = a / 255.0
         return np.clip(np.nan_to_num(a), 0, 1)
-    if arr.dtype == bool:
-        return arr.astype(np.float32)
     raise ImageReadError(f"unsupported pixel type {arr.dtype}")
 
 
@@ -138,12 +148,46 @@ def read_image(path, *, background=None, return_alpha=False):
     return rgb
 
 
-def as_rgb_float(image):
-    """Normalise an in-memory image (any of the layouts :func:`read_image` accepts) to (H, W, 3) float32 [0, 1]."""
-    a = np.asarray(image)
+def as_rgb_float(image, *, what="image"):
+    """Normalise an in-memory image (any of the layouts :func:`read_image` accepts) to (H, W, 3) float32 [0, 1].
+
+    Parameters
+    ----------
+    image : array (H, W), (H, W, 1), (H, W, 3) or (H, W, 4) (alpha dropped)
+        Floats in [0, 1] (a maximum above 1.5 is read as 0..255), uint8, bool, or any other
+        integer type read by its values: 0..255 as 8-bit, 0..65535 as 16-bit.
+    what : str
+        The argument's name, for error messages.
+
+    Returns
+    -------
+    (H, W, 3) float32 sRGB in [0, 1].
+
+    Raises
+    ------
+    InvalidInputError
+        Wrong shape, empty, smaller than 2 x 2 pixels, an unsupported pixel type, or integer
+        values outside 0..65535.
+
+    Examples
+    --------
+    >>> as_rgb_float(np.full((4, 4), 255, np.int32)).max()   # int32 holding 8-bit data
+    1.0
+    """
+    try:
+        a = np.asarray(image)
+    except Exception as e:  # ragged lists and the like
+        raise InvalidInputError(f"{what}: not an image array ({e})") from None
     if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] not in (1, 2, 3, 4)):
-        raise InvalidInputError(f"expected an image of shape (H, W), (H, W, 3) or (H, W, 4), got {a.shape}")
-    return _to_rgb(_srgb_float(a), [], None)
+        raise InvalidInputError(f"{what}: expected an image of shape (H, W), (H, W, 3) or (H, W, 4), got {a.shape}")
+    if a.shape[0] < 2 or a.shape[1] < 2:
+        raise InvalidInputError(f"{what} is empty or too small ({a.shape[1]}x{a.shape[0]} pixels)")
+    if not (a.dtype == bool or np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+        raise InvalidInputError(f"{what}: unsupported pixel type {a.dtype} (use uint8, uint16 or float in [0, 1])")
+    try:
+        return _to_rgb(_srgb_float(a, by_values=True), [], None)
+    except InvalidInputError as e:
+        raise InvalidInputError(f"{what}: {e}") from None
 
 
 def to_uint8(image):

@@ -13,10 +13,16 @@ from pathlib import Path
 
 import numpy as np
 
+import cv2
+
 from ..core.errors import InvalidInputError, NoFaceError
 from ..core.images import as_rgb_float, read_image
-from .composite import composite
-from .params import FaceParams, transfer_parameters
+from ..fitting import fit_landmarks
+from ..fitting.dense import fit_dense
+from ..landmarks import LandmarkResult, detect_landmarks, read_landmarks
+from ..model import MorphableModel, load_model
+from .composite import METHODS, composite
+from .params import FaceParams, normalise_regions, transfer_parameters
 from .render import render_transfer
 
 #: Stage keys and labels of the timing table (the seed's Table 1 plus the details).
@@ -87,47 +93,104 @@ def timing_table(timings_ms):
     return "\n".join(lines)
 
 
-def _load_image(x, what):
+#: Smallest photo side (px) a face is fitted in, and smallest ``fit_max_side``.
+MIN_IMAGE_SIDE = 32
+MIN_FIT_SIDE = 64
+
+
+def check_model(model):
+    """The model to use: ``None`` -> :func:`fxlab.load_model`, a path -> that file, a model as is.
+
+    Raises
+    ------
+    InvalidInputError, ModelFileError
+    """
+    if model is None or isinstance(model, (str, Path)):
+        return load_model(model)
+    if isinstance(model, MorphableModel):
+        return model
+    raise InvalidInputError(f"model must be a MorphableModel or the path of a model file, "
+                            f"got {type(model).__name__}")
+
+
+def check_image(x, what):
+    """A photo argument (path or array) as (H, W, 3) float32 sRGB, refused with a message naming ``what``."""
     if isinstance(x, (str, Path)):
-        return read_image(x)
-    try:
-        return as_rgb_float(x)
-    except InvalidInputError as e:
-        raise InvalidInputError(f"{what}: {e}") from None
+        img = read_image(x)
+    elif isinstance(x, np.ndarray) or (isinstance(x, (list, tuple)) and len(x)):
+        img = as_rgb_float(x, what=what)
+    else:
+        raise InvalidInputError(f"{what} must be a file path or an image array (H, W[, C]), got "
+                                f"{type(x).__name__}")
+    H, W = img.shape[:2]
+    if min(H, W) < MIN_IMAGE_SIDE:
+        raise InvalidInputError(f"{what} is {W}x{H} pixels; fitting a face needs at least "
+                                f"{MIN_IMAGE_SIDE}x{MIN_IMAGE_SIDE}")
+    return img
 
 
-def _landmarks(image, given, what, progress_t):
-    """(points (68, 2), weights (68,) or None, ms spent)."""
-    from ..landmarks import LandmarkResult, detect_landmarks, read_landmarks
-    t0 = time.perf_counter()
+def check_fit_max_side(fit_max_side):
+    """``fit_max_side`` as int (or None: no downscaling)."""
+    if fit_max_side is None:
+        return None
+    if isinstance(fit_max_side, bool) or not isinstance(fit_max_side, (int, np.integer, float)) \
+            or not np.isfinite(fit_max_side) or int(fit_max_side) != fit_max_side:
+        raise InvalidInputError(f"fit_max_side must be a whole number of pixels or None, got {fit_max_side!r}")
+    if fit_max_side < MIN_FIT_SIDE:
+        raise InvalidInputError(f"fit_max_side must be at least {MIN_FIT_SIDE} pixels (the face must stay "
+                                f"large enough to fit), got {fit_max_side}")
+    return int(fit_max_side)
+
+
+def check_landmarks(given, what, image_size):
+    """A landmarks argument -> ``(points (68, 2), weights (68,) or None, LandmarkResult or None)``,
+    or None when they are to be detected.
+
+    ``given``: None, a landmark file path (checked against ``image_size`` (W, H) when the file
+    stores one), a :class:`~fxlab.landmarks.LandmarkResult` or an array-like (68, 2) of pixels.
+    """
     if given is None:
-        # the HOG detector misses faces much larger than it was trained on: on a large photo,
-        # find the face box on a copy with a DETECT_MAX_SIDE longest side, then place the 68
-        # points at full resolution inside that box
-        H, W = image.shape[:2]
-        s = min(1.0, DETECT_MAX_SIDE / max(H, W))
-        try:
-            try:
-                res = detect_landmarks(image)
-            except NoFaceError:
-                if s == 1.0:
-                    raise
-                import cv2
-                small = cv2.resize(image, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
-                box = detect_landmarks(small).box / s
-                res = detect_landmarks(image, box=tuple(box))
-        except NoFaceError as e:
-            raise NoFaceError(f"{what} photo: {e}") from None
-        return res.points, res.weights, (time.perf_counter() - t0) * 1e3
+        return None
     if isinstance(given, (str, Path)):
-        res = read_landmarks(given)
-        return res.points, res.weights, (time.perf_counter() - t0) * 1e3
+        res = read_landmarks(given, image_size=image_size, image_name=f"the {what} photo", scheme="ibug68")
+        return res.points, res.weights, res
     if isinstance(given, LandmarkResult):
-        return given.points, given.weights, 0.0
-    pts = np.asarray(given, np.float64)
+        given.check_image_size(image_size, name=f"the {what} photo")
+        if given.scheme != "ibug68":
+            given = given.to_ibug68()
+        return given.points, given.weights, given
+    if isinstance(given, (dict, str, bytes)):
+        raise InvalidInputError(f"landmarks_{what} must be a landmark file path, a LandmarkResult or a "
+                                f"(68, 2) array of pixels, got a {type(given).__name__}")
+    try:
+        pts = np.asarray(given, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"landmarks_{what} must be 68 numeric (x, y) points in pixels") from None
     if pts.shape != (68, 2) or not np.all(np.isfinite(pts)):
-        raise InvalidInputError(f"{what} landmarks must be 68 finite (x, y) points, got shape {pts.shape}")
-    return pts, None, 0.0
+        raise InvalidInputError(f"landmarks_{what} must be 68 finite (x, y) points in pixels, got shape {pts.shape}")
+    return pts, None, None
+
+
+def _detect(image, what, face_index):
+    """Detected landmarks: ``(points (68, 2), weights, LandmarkResult)``."""
+    # the HOG detector misses faces much larger than it was trained on: on a large photo,
+    # find the face box on a copy with a DETECT_MAX_SIDE longest side, then place the 68
+    # points at full resolution inside that box
+    H, W = image.shape[:2]
+    s = min(1.0, DETECT_MAX_SIDE / max(H, W))
+    try:
+        try:
+            res = detect_landmarks(image, face_index=face_index)
+        except NoFaceError:
+            if s == 1.0:
+                raise
+            small = cv2.resize(image, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
+            found = detect_landmarks(small, face_index=face_index)
+            res = detect_landmarks(image, box=tuple(np.asarray(found.box) / s))
+            res.n_faces, res.face_index = found.n_faces, found.face_index
+    except NoFaceError as e:
+        raise NoFaceError(f"{what} photo: {e}") from None
+    return res.points, res.weights, res
 
 
 def fit_photo(model, image, landmarks, *, weights=None, dense=True, refine=False,
@@ -136,23 +199,41 @@ def fit_photo(model, image, landmarks, *, weights=None, dense=True, refine=False
 
     Parameters
     ----------
-    model : MorphableModel
-    image : (H, W, 3) float32 sRGB photo.
-    landmarks : (68, 2) px in ``image``; weights : (68,) or None.
+    model : MorphableModel, or the path of a model file.
+    image : path or (H, W[, C]) image (see :func:`fxlab.core.images.as_rgb_float`).
+    landmarks : (68, 2) px in ``image``, a landmark file or a LandmarkResult; weights : (68,) or None.
     dense : also solve albedo and SH lighting (default); False: sparse fit only (no lighting).
     refine : photometric (analysis-by-synthesis) refinement of the geometry after the colour fit.
-    fit_max_side : the fits run on a copy downscaled to this longest side (px), the camera is
-        scaled back to the full image.
+    fit_max_side : int >= 64 or None
+        The fits run on a copy downscaled to this longest side (px), the camera is scaled back to
+        the full image; None fits at full size.
 
     Returns
     -------
     params : FaceParams at the full resolution of ``image``.
     timings : dict ms with ``camera``, ``shape_expression``, ``colour`` (and ``photometric``).
-    raw : list of the stages' result objects (SparseFit, colour/dense fit ...).
-    """
-    import cv2
-    from ..fitting import fit_landmarks
+    raw : list of the stages' result objects (SparseFit, DenseFit).
 
+    Raises
+    ------
+    InvalidInputError (naming the argument), ModelFileError, LandmarkFileError
+    """
+    model = check_model(model)
+    image = check_image(image, "image")
+    fit_max_side = check_fit_max_side(fit_max_side)
+    H, W = image.shape[:2]
+    got = check_landmarks(landmarks, "image", (W, H))
+    if got is None:
+        raise InvalidInputError("landmarks are required by fit_photo (transfer_expression detects them)")
+    pts, w_file, _ = got
+    if weights is None:
+        weights = w_file
+    elif np.shape(weights) != (68,) or not np.all(np.isfinite(np.asarray(weights, float))):
+        raise InvalidInputError(f"weights must be 68 finite numbers, got shape {np.shape(weights)}")
+    return _fit_photo(model, image, pts, weights, dense, refine, fit_max_side)
+
+
+def _fit_photo(model, image, landmarks, weights, dense, refine, fit_max_side):
     H, W = image.shape[:2]
     s = min(1.0, float(fit_max_side) / max(H, W)) if fit_max_side else 1.0
     img = image
@@ -164,61 +245,27 @@ def fit_photo(model, image, landmarks, *, weights=None, dense=True, refine=False
     timings = {}
     t0 = time.perf_counter()
     sp = fit_landmarks(model, pts, (w, h), weights=weights)
-    tt = getattr(sp, "timings_ms", {}) or {}
+    tt = sp.timings_ms or {}
     total_sparse = (time.perf_counter() - t0) * 1e3
-    if "camera" in tt:
-        timings["camera"] = tt.get("init", 0.0) + tt.get("camera", 0.0)
-        timings["shape_expression"] = max(0.0, total_sparse - timings["camera"])
-    else:
-        timings["camera"], timings["shape_expression"] = 0.0, total_sparse
+    timings["camera"] = tt.get("init", 0.0) + tt.get("camera", 0.0)
+    timings["shape_expression"] = max(0.0, total_sparse - timings["camera"])
     raw = [sp]
     p = FaceParams.from_fit(sp, model)
+    timings["colour"] = 0.0
     if dense:
         t1 = time.perf_counter()
-        fd = _dense_fit(model, img, sp, pts, weights, refine, raw, timings)
-        timings["colour"] = (time.perf_counter() - t1) * 1e3
-        p = fd
-    else:
-        timings["colour"] = 0.0
-    if s < 1.0:
-        p = FaceParams(p.camera.scaled(1.0 / s), p.alpha, p.beta, p.gamma, p.sh_coeffs, p.albedo, p.meta)
-        if (p.camera.width, p.camera.height) != (W, H):
-            c = p.camera
-            p.camera = type(c)(c.rvec, c.t, c.focal_px, c.cx, c.cy, W, H)
-    return p, timings, raw
-
-
-def _dense_fit(model, img, sparse, pts, weights, refine, raw, timings):
-    """Colour + lighting (+ photometric refinement) with whatever dense fit fxlab has."""
-    try:
-        from ..fitting.dense import fit_dense
-    except ImportError:
-        fit_dense = None
-    if fit_dense is not None:
-        try:
-            d = fit_dense(model, img, sparse, refine=refine, residual=False)
-        except TypeError:  # an older signature
-            d = fit_dense(model, img, sparse, refine=refine)
+        d = fit_dense(model, img, sp, refine=refine, residual=False)
         raw.append(d)
-        tt = getattr(d, "timings_ms", {}) or {}
-        if refine and "refine" in tt:
-            timings["photometric"] = float(tt["refine"])
-        return FaceParams.from_fit(d, model)
-    from ..fitting.colour import solve_colour
-    V = model.geometry(sparse.alpha, sparse.beta)
-    c = solve_colour(model, img, V, sparse.camera)
-    raw.append(c)
-    p = FaceParams(sparse.camera, np.asarray(sparse.alpha, float), np.asarray(sparse.beta, float),
-                   np.asarray(c.gamma, float), np.asarray(c.sh_coeffs, float))
-    if refine:
-        from ..fitting.photometric import refine as photometric_refine
-        t = time.perf_counter()
-        r = photometric_refine(model, img, p.camera, p.alpha, p.beta, p.gamma, p.sh_coeffs,
-                               landmarks=pts, landmark_weights=weights)
-        timings["photometric"] = (time.perf_counter() - t) * 1e3
-        raw.append(r)
-        p = FaceParams.from_fit(r, model)
-    return p
+        timings["colour"] = (time.perf_counter() - t1) * 1e3
+        if refine and "refine" in (d.timings_ms or {}):
+            timings["photometric"] = float(d.timings_ms["refine"])
+        p = FaceParams.from_fit(d, model)
+    if s < 1.0:
+        c = p.camera.scaled(1.0 / s)
+        if (c.width, c.height) != (W, H):
+            c = type(c)(c.rvec, c.t, c.focal_px, c.cx, c.cy, W, H)
+        p = FaceParams(c, p.alpha, p.beta, p.gamma, p.sh_coeffs, p.albedo, p.meta)
+    return p, timings, raw
 
 
 def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0, regions=None,
@@ -226,13 +273,42 @@ def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0,
                   mouth_fill="model", source_image=None, outline=None, timings=None):
     """Transfer and composite for given fits (the last two stages of :func:`transfer_expression`).
 
-    ``outline``: the target's (68, 2) landmarks, see :func:`fxlab.transfer.render.render_transfer`.
+    Parameters
+    ----------
+    model : MorphableModel or a model file path.
+    target_image : path or (H, W[, C]) image, the photo ``target_fit`` belongs to.
+    target_fit, source_fit : FaceParams (or a fit result with camera, alpha, beta ...).
+    intensity, regions, mode, source_neutral : see :func:`fxlab.transfer.transfer_parameters`.
+    composite_method, shading : see :func:`transfer_expression`.
+    mouth_fill : ``"model"`` (default here, as no source photo is needed) or ``"source"`` (needs
+        ``source_image``); :func:`transfer_expression` defaults to ``"source"``.
+    source_image : the source photo (path or image), for ``mouth_fill="source"``.
+    outline : the target's (68, 2) landmarks, see :func:`fxlab.transfer.render.render_transfer`.
+    timings : dict to fill, optional.
 
     Returns
     -------
     image (H, W, 3) float32, render (TransferRender), blend_mask (H, W) bool, params (FaceParams),
     timings (dict ms: ``transfer``, ``render``, ``composite``).
+
+    Raises
+    ------
+    InvalidInputError naming the argument.
     """
+    model = check_model(model)
+    target_image = check_image(target_image, "target_image")
+    if source_image is not None:
+        source_image = check_image(source_image, "source_image")
+    elif mouth_fill == "source":
+        raise InvalidInputError("mouth_fill='source' needs source_image (the source photo)")
+    check_options(intensity=intensity, regions=regions, mode=mode, composite_method=composite_method,
+                  mouth_fill=mouth_fill)
+    for name, f in (("target_fit", target_fit), ("source_fit", source_fit)):
+        if not all(hasattr(f, a) for a in ("camera", "alpha", "beta")):
+            raise InvalidInputError(f"{name} must be a FaceParams or a fit result (camera, alpha, beta), "
+                                    f"got {type(f).__name__}")
+    if outline is not None:
+        outline = check_landmarks(outline, "target", None)[0]
     timings = {} if timings is None else timings
     t0 = time.perf_counter()
     params = transfer_parameters(model, target_fit, source_fit, intensity=intensity, regions=regions,
@@ -247,19 +323,127 @@ def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0,
     return out, rend, dil, params, timings
 
 
+def check_options(*, intensity=1.0, regions=None, mode="replace", composite_method="pyramid",
+                  mouth_fill="source"):
+    """Refuse bad transfer options at the door (InvalidInputError naming the argument)."""
+    try:
+        ok = bool(np.isfinite(float(intensity))) and float(intensity) >= 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise InvalidInputError(f"intensity must be a finite number >= 0, got {intensity!r}")
+    if mode not in ("replace", "relative"):
+        raise InvalidInputError(f"mode must be 'replace' or 'relative', got {mode!r}")
+    if composite_method not in METHODS:
+        raise InvalidInputError(f"composite_method must be one of {', '.join(METHODS)}, got {composite_method!r}")
+    if mouth_fill not in ("model", "source"):
+        raise InvalidInputError(f"mouth_fill must be 'model' or 'source', got {mouth_fill!r}")
+    if regions is not None:
+        normalise_regions(regions)  # raises on an unknown name
+
+
+@dataclass
+class PhotoFit:
+    """One photo, its landmarks and its fit (what :func:`prepare_photo` returns).
+
+    Attributes
+    ----------
+    image : (H, W, 3) float32 sRGB.
+    landmarks : (68, 2) px; weights : (68,) or None.
+    detection : LandmarkResult or None (landmarks given as an array).
+    params : FaceParams at the photo's resolution.
+    timings_ms : dict with ``landmarks``, ``camera``, ``shape_expression``, ``colour`` (ms).
+    raw : list of the fitting stages' results.
+    """
+
+    image: np.ndarray
+    landmarks: np.ndarray
+    weights: object
+    detection: object
+    params: FaceParams
+    timings_ms: dict
+    raw: list
+
+    @property
+    def n_faces(self):
+        """Faces found in the photo (1 for given landmarks)."""
+        return 1 if self.detection is None else int(self.detection.n_faces)
+
+
+def load_photo(image, landmarks=None, *, what="target"):
+    """Read and check a photo and its landmark argument, before any fitting (and before the model).
+
+    Returns
+    -------
+    image (H, W, 3) float32, landmarks: None (to be detected) or ``(points, weights, LandmarkResult)``.
+    """
+    img = check_image(image, f"{what} image")
+    return img, check_landmarks(landmarks, what, (img.shape[1], img.shape[0]))
+
+
+def prepare_photo(model, image, landmarks=None, *, what="target", face_index=None, dense=True, refine=False,
+                  fit_max_side=FIT_MAX_SIDE):
+    """Landmarks (given or detected) and the fit of one photo; ``image`` and ``landmarks`` as
+    returned by :func:`load_photo`. ``face_index``: which detected face (default: the largest)."""
+    t0 = time.perf_counter()
+    if landmarks is None:
+        pts, w, res = _detect(image, what, face_index)
+    else:
+        pts, w, res = landmarks
+    t_lm = (time.perf_counter() - t0) * 1e3
+    params, tt, raw = _fit_photo(model, image, pts, w, dense, refine, fit_max_side)
+    tt["landmarks"] = t_lm
+    return PhotoFit(image, np.asarray(pts, np.float64), w, res, params, tt, raw)
+
+
+def transfer_photos(model, source, target, *, intensity=1.0, regions=None, mode="replace",
+                    source_neutral=None, composite_method="pyramid", shading=True, mouth_fill="source",
+                    use_outline=True, t_start=None):
+    """The transfer between two prepared photos (:class:`PhotoFit`) -> :class:`TransferResult`."""
+    t_start = time.perf_counter() if t_start is None else t_start
+    T = {k: 0.0 for k in STAGE_LABELS}
+    for ph in (source, target):
+        for k in ("landmarks", "camera", "shape_expression", "colour"):
+            T[k] += ph.timings_ms.get(k, 0.0)
+        if "photometric" in ph.timings_ms:
+            T["photometric"] = T.get("photometric", 0.0) + ph.timings_ms["photometric"]
+    out, rend, dil, params, tt = transfer_fits(
+        model, target.image, target.params, source.params, intensity=intensity, regions=regions, mode=mode,
+        source_neutral=source_neutral, composite_method=composite_method, shading=shading,
+        mouth_fill=mouth_fill, source_image=source.image, outline=target.landmarks if use_outline else None)
+    T.update(tt)
+    T["render_composite"] = tt["transfer"] + tt["render"] + tt["composite"]
+    T["total"] = (time.perf_counter() - t_start) * 1e3
+    settings = dict(intensity=float(intensity), regions=regions, mode=mode, composite_method=composite_method,
+                    shading=bool(shading), mouth_fill=mouth_fill, use_outline=bool(use_outline),
+                    n_faces_source=source.n_faces, n_faces_target=target.n_faces)
+    return TransferResult(image=out, face_mask=rend.mask, blend_mask=dil, render=rend, params=params,
+                          fit_source=source.params, fit_target=target.params,
+                          landmarks_source=source.landmarks, landmarks_target=target.landmarks,
+                          timings_ms=T, raw_fits={"source": source.raw, "target": target.raw},
+                          settings=settings)
+
+
 def transfer_expression(source_image, target_image, *, model=None, landmarks_source=None,
                         landmarks_target=None, intensity=1.0, regions=None, mode="replace",
                         source_neutral=None, refine=False, dense=True, composite_method="pyramid",
                         shading=True, mouth_fill="source", use_outline=True, fit_max_side=FIT_MAX_SIDE,
-                        progress=None):
+                        source_face=None, target_face=None, progress=None):
     """Put the source photo's facial expression on the face in the target photo.
+
+    Every argument is checked before any work (landmark files before the model is loaded); a bad
+    one raises :class:`~fxlab.core.InvalidInputError` (or the file's error) naming it.
 
     Parameters
     ----------
-    source_image, target_image : path or (H, W[, C]) image (gray, RGBA, 8/16-bit are converted).
-    model : MorphableModel (default :func:`fxlab.load_model`).
-    landmarks_source, landmarks_target : None (detect with dlib), a landmark JSON / ``.pts`` path,
-        a :class:`~fxlab.landmarks.LandmarkResult` or a (68, 2) array in pixels.
+    source_image, target_image : path or (H, W[, C]) image
+        Gray, RGB or RGBA; floats in [0, 1], uint8, or any integer type read by its values
+        (0..255 as 8-bit, 0..65535 as 16-bit; see :func:`fxlab.core.images.as_rgb_float`).
+        At least 32 x 32 pixels.
+    model : MorphableModel, a model file path, or None (:func:`fxlab.load_model`'s default).
+    landmarks_source, landmarks_target : None (detect them), a landmark JSON / ``.pts`` path (its
+        stored ``image_size`` must match the photo), a :class:`~fxlab.landmarks.LandmarkResult`
+        or a (68, 2) array in pixels.
     intensity, regions, mode, source_neutral : see :func:`fxlab.transfer.transfer_parameters`.
     refine : photometric refinement of both fits (slower, tighter geometry).
     dense : colour and lighting fit (default True); False: sparse only, frontal lighting assumed
@@ -274,7 +458,11 @@ def transfer_expression(source_image, target_image, *, model=None, landmarks_sou
         data_synth Mitsuba pairs +0.1 to +2.3 dB over the changed region (the fitted outline is
         not the face's); with the *true* mesh (oracle) it costs 1.6 dB (outline changes beyond
         the landmark contour are lost).
-    fit_max_side : longest side (px) the fits run at (output stays at full resolution).
+    fit_max_side : int >= 64 or None
+        Longest side (px) the fits run at (output stays at full resolution); None: full size.
+    source_face, target_face : int or None
+        Which detected face of each photo (faces numbered by decreasing size; default the
+        largest). ``result.settings`` records how many faces each photo held.
     progress : callable ``progress(stage, ms)`` called after each stage (stage keys of
         :data:`STAGE_LABELS` plus ``"source"``/``"target"`` qualifiers in ``stage``).
 
@@ -284,7 +472,7 @@ def transfer_expression(source_image, target_image, *, model=None, landmarks_sou
 
     Raises
     ------
-    ImageReadError, NoFaceError, InvalidInputError, LandmarkFileError
+    ImageReadError, NoFaceError, InvalidInputError, LandmarkFileError, ModelFileError
 
     Examples
     --------
@@ -292,41 +480,26 @@ def transfer_expression(source_image, target_image, *, model=None, landmarks_sou
     >>> print(res.timing_table())                                  # doctest: +SKIP
     """
     t_start = time.perf_counter()
-    if model is None:
-        from ..model import load_model
-        model = load_model()
+    check_options(intensity=intensity, regions=regions, mode=mode, composite_method=composite_method,
+                  mouth_fill=mouth_fill)
+    fit_max_side = check_fit_max_side(fit_max_side)
+    for name, k in (("source_face", source_face), ("target_face", target_face)):
+        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0):
+            raise InvalidInputError(f"{name} must be a face number >= 0 or None, got {k!r}")
+    src, lm_src = load_photo(source_image, landmarks_source, what="source")
+    tgt, lm_tgt = load_photo(target_image, landmarks_target, what="target")
+    model = check_model(model)
     say = progress or (lambda stage, ms: None)
-    src = _load_image(source_image, "source image")
-    tgt = _load_image(target_image, "target image")
-    T = {k: 0.0 for k in STAGE_LABELS}
-    lms, fits, raws = {}, {}, {}
-    for who, img, given in (("source", src, landmarks_source), ("target", tgt, landmarks_target)):
-        pts, w, ms = _landmarks(img, given, who, None)
-        T["landmarks"] += ms
-        say(f"landmarks ({who})", ms)
-        lms[who] = (pts, w)
-    for who, img in (("source", src), ("target", tgt)):
-        pts, w = lms[who]
-        p, tt, raw = fit_photo(model, img, pts, weights=w, dense=dense, refine=refine,
-                               fit_max_side=fit_max_side)
-        for k in ("camera", "shape_expression", "colour"):
-            T[k] += tt.get(k, 0.0)
-            say(f"{k} ({who})", tt.get(k, 0.0))
-        if "photometric" in tt:
-            T["photometric"] = T.get("photometric", 0.0) + tt["photometric"]
-        fits[who], raws[who] = p, raw
-    out, rend, dil, params, tt = transfer_fits(
-        model, tgt, fits["target"], fits["source"], intensity=intensity, regions=regions, mode=mode,
-        source_neutral=source_neutral, composite_method=composite_method, shading=shading,
-        mouth_fill=mouth_fill, source_image=src, outline=lms["target"][0] if use_outline else None)
-    T.update(tt)
-    T["render_composite"] = tt["transfer"] + tt["render"] + tt["composite"]
-    say("render_composite", T["render_composite"])
-    T["total"] = (time.perf_counter() - t_start) * 1e3
-    settings = dict(intensity=float(intensity), regions=regions, mode=mode, refine=bool(refine),
-                    dense=bool(dense), composite_method=composite_method, shading=bool(shading),
-                    mouth_fill=mouth_fill, use_outline=bool(use_outline))
-    return TransferResult(image=out, face_mask=rend.mask, blend_mask=dil, render=rend, params=params,
-                          fit_source=fits["source"], fit_target=fits["target"],
-                          landmarks_source=lms["source"][0], landmarks_target=lms["target"][0],
-                          timings_ms=T, raw_fits=raws, settings=settings)
+    photos = {}
+    for who, img, lm, face in (("source", src, lm_src, source_face), ("target", tgt, lm_tgt, target_face)):
+        ph = prepare_photo(model, img, lm, what=who, face_index=face, dense=dense, refine=refine,
+                           fit_max_side=fit_max_side)
+        for k in ("landmarks", "camera", "shape_expression", "colour"):
+            say(f"{k} ({who})", ph.timings_ms.get(k, 0.0))
+        photos[who] = ph
+    res = transfer_photos(model, photos["source"], photos["target"], intensity=intensity, regions=regions,
+                          mode=mode, source_neutral=source_neutral, composite_method=composite_method,
+                          shading=shading, mouth_fill=mouth_fill, use_outline=use_outline, t_start=t_start)
+    res.settings.update(refine=bool(refine), dense=bool(dense))
+    say("render_composite", res.timings_ms["render_composite"])
+    return res
