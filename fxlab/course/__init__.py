@@ -6,6 +6,10 @@ Exercises
     code on seeded random inputs and says what is wrong (a wrong shape, a sign flip, which
     derivative is off, a forgotten term). Worked solutions: :mod:`fxlab.course.solutions`.
 
+Turnable 3D in saved pages
+    :func:`scene_html` embeds a mesh as a canvas and a few lines of JavaScript, so a view can
+    be turned in the saved notebook and in the documentation gallery without a kernel.
+
 Recorded numbers
     Where a notebook's text quotes a result ("the warm transfer takes under 2 s"), the code cell
     below it calls :func:`record` and the markdown carries a machine-readable claim
@@ -28,6 +32,7 @@ import math
 import re
 
 from .checks import CheckResult, ExerciseFailed, compare_arrays
+from .scene import scene_html
 from .exercises import (EXERCISES, check, check_alpha_blend, check_backward_warp, check_bilinear_sample,
                         check_focal_from_fov, check_gauss_newton_step, check_masked_psnr, check_mirror_landmarks,
                         check_model_geometry, check_named_expression, check_nme, check_projection_jacobian,
@@ -106,7 +111,7 @@ def check_claims(markdown, records):
 
 
 __all__ = ["CheckResult", "ExerciseFailed", "EXERCISES", "RECORDS", "check", "check_claims", "claim_holds",
-           "compare_arrays", "exercises_of", "parse_claims", "parse_records", "record",
+           "compare_arrays", "exercises_of", "parse_claims", "parse_records", "record", "scene_html",
            "check_alpha_blend", "check_backward_warp", "check_bilinear_sample", "check_focal_from_fov",
            "check_gauss_newton_step", "check_masked_psnr", "check_mirror_landmarks", "check_model_geometry",
            "check_named_expression", "check_nme", "check_projection_jacobian", "check_relative_expression_error",
