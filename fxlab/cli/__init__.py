@@ -2,8 +2,8 @@
 
 Each sub-command lives in its own module ``fxlab/cli/<name>.py`` that defines
 ``add_arguments(parser)`` and ``run(args) -> int``; :data:`COMMANDS` maps command names to modules
-and one-line help. Errors derived from :class:`fxlab.core.FxlabError` are printed as
-``fxlab: error: ...`` with exit status 2, never as a traceback.
+and one-line help. Errors derived from :class:`fxlab.core.FxlabError` (and OpenCV's ``cv2.error``) are printed as
+``fxlab COMMAND: error: ...`` with exit status 2, never as a traceback.
 """
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ COMMANDS = {
     "reconstruct": ("reconstruct", "dense 3D reconstruction of a face photo"),
     "transfer": ("transfer", "put the expression of one photo onto the face in another"),
     "bench": ("bench", "run the benchmark report (speed and accuracy tables)"),
+    "build-correspondence": ("build_correspondence", "rebuild the landmark-to-model-surface correspondences"),
 }
 
 
@@ -54,6 +55,15 @@ def main(argv=None):
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as e:
+        # OpenCV's own errors carry a C++ backtrace; an unforeseen one still ends in one line
+        cv2 = sys.modules.get("cv2")
+        if cv2 is not None and isinstance(e, cv2.error):
+            msg = " ".join(str(e).split())
+            print(f"fxlab {args.command}: error: OpenCV could not process the input "
+                  f"({msg[-200:]}); check the sizes and values given", file=sys.stderr)
+            return 2
+        raise
 
 
 if __name__ == "__main__":

@@ -1,0 +1,135 @@
+"""Landmark-to-surface correspondences (fxlab.model.correspondence) and their shipped data files."""
+import numpy as np
+import pytest
+
+import fxlab
+from fxlab.model import correspondence as C
+from fxlab.landmarks import mediapipe_backend
+
+
+@pytest.fixture(scope="module")
+def model():
+    return fxlab.load_model()
+
+
+def _mediapipe_or_skip():
+    if not mediapipe_backend.available():
+        pytest.skip("MediaPipe files (../shared/models/mediapipe) not found")
+
+
+@pytest.mark.parametrize("scheme,n,n_contour,n_iris", [("mediapipe478", 478, 36, 10), ("ibug68", 68, 17, 0)])
+def test_shipped_files(model, scheme, n, n_contour, n_iris):
+    c = C.load_correspondence(scheme, model)
+    assert c.n_points == n and int(c.contour.sum()) == n_contour and int(c.iris.sum()) == n_iris
+    assert np.all(c.barycentric >= 0) and np.allclose(c.barycentric.sum(1), 1.0)
+    # the triangle ids and the corner vertices agree
+    assert np.array_equal(model.triangles[c.triangle_ids], c.vertex_ids)
+    # silhouette and iris points keep their registered places; nothing moved further than 1 cm
+    fixed = c.contour | c.iris
+    assert np.array_equal(c.vertex_ids[fixed], c.registered_vertex_ids[fixed])
+    P = c.points(model.mean)
+    R = np.einsum("nk,nkc->nc", c.registered_barycentric, model.mean.astype(float)[c.registered_vertex_ids])
+    assert np.max(np.linalg.norm(P - R, axis=1)) < 10.0
+    # the fit's correspondence type takes it
+    lc = c.landmark_correspondence()
+    assert len(lc) == n and lc.contour.sum() == n_contour
+
+
+def test_registration_rebuild_matches_shipped(model):
+    """The registration step is deterministic: a rebuild gives the stored (uncalibrated) places."""
+    _mediapipe_or_skip()
+    for scheme in C.SCHEMES:
+        stored = C.load_correspondence(scheme, model)
+        new = C.registered_correspondence(model, scheme)
+        assert np.array_equal(new.registered_vertex_ids, stored.registered_vertex_ids)
+        np.testing.assert_allclose(new.registered_barycentric, stored.registered_barycentric, atol=1e-9)
+
+
+def test_registration_quality(model):
+    """The canonical mesh lands on the model's face: sub-millimetre surface fit, the semantic anchors
+    within a few mm of the model's own landmark vertices, left and right not swapped."""
+    _mediapipe_or_skip()
+    c = C.load_correspondence("mediapipe478", model)
+    assert float(c.meta["registration_rms_mm"]) < 1.0
+    P = np.einsum("nk,nkc->nc", c.registered_barycentric, model.mean.astype(float)[c.registered_vertex_ids])
+    ib, mp = np.array(C.ANCHORS).T
+    d = np.linalg.norm(P[mp] - model.mean[model.landmark_ids[ib]], axis=1)
+    # subnasale (iBUG 33 vs MediaPipe 2) differ in definition by ~5 mm; the others agree closely
+    assert np.median(d) < 2.0 and d.max() < 7.0
+    assert P[33, 0] < 0 < P[263, 0]  # MediaPipe 33 is the subject's right eye (x < 0 in the model)
+    assert P[468, 0] < 0 < P[473, 0]
+
+
+def test_iris_points(model):
+    tri, bary = C.iris_correspondence(model)
+    V = model.mean.astype(float)
+    P = np.einsum("nk,nkc->nc", bary, V[model.triangles[tri]])
+    for k in (0, 5):
+        centre, rim = P[k], P[k + 1:k + 5]
+        r = np.linalg.norm(rim - centre, axis=1)
+        assert np.all(np.abs(r - C.IRIS_RADIUS_MM) < 1.5)
+        # MediaPipe's order: towards +x, +y, -x, -y
+        d = rim - centre
+        assert d[0, 0] > 4 and d[1, 1] > 4 and d[2, 0] < -4 and d[3, 1] < -4
+
+
+def test_closest_points_against_brute_force():
+    rng = np.random.default_rng(3)
+    V = rng.normal(size=(60, 3)) * 10
+    T = np.array([rng.choice(60, 3, replace=False) for _ in range(80)])
+    P = rng.normal(size=(40, 3)) * 12
+    tri, bary, Q, dist = C.closest_points_on_triangles(P, V, T, candidates=80)
+    # brute force: dense barycentric sampling of every triangle
+    g = np.linspace(0, 1, 61)
+    uu, vv = np.meshgrid(g, g)
+    keep = uu + vv <= 1
+    B = np.stack([1 - uu[keep] - vv[keep], uu[keep], vv[keep]], 1)
+    S = np.einsum("sk,tkc->tsc", B, V[T]).reshape(-1, 3)
+    dmin = np.min(np.linalg.norm(S[None] - P[:, None], axis=2), axis=1)
+    assert np.all(dist <= dmin + 1e-9)
+    assert np.all(dist >= dmin - 0.5)  # the sampling step bounds the brute force's own error
+    np.testing.assert_allclose(np.einsum("nk,nkc->nc", bary, V[T[tri]]), Q, atol=1e-9)
+
+
+def test_ray_hits_on_a_known_mesh(model):
+    """A ray through a vertex's projection hits that vertex's neighbourhood, at its depth."""
+    from fxlab.camera import Camera
+    cam = Camera(rvec=np.zeros(3), t=np.array([0.0, 0.0, 600.0]), focal_px=1200.0, cx=255.5, cy=255.5,
+                 width=512, height=512)
+    V = model.mean.astype(float)
+    face = np.asarray(model.triangle_regions["face"])
+    vid = model.landmark_ids[30]  # nose tip: visible from the front
+    hit, bary = C.ray_hits(cam, V, model.triangles[face], cam.project(V[[vid]]), triangle_ids=face)
+    assert hit[0] >= 0
+    X = bary[0] @ V[model.triangles[hit[0]]]
+    assert np.linalg.norm(X - V[vid]) < 1e-6
+
+
+def test_wrong_model_is_refused(model):
+    c = C.load_correspondence("ibug68")
+    with pytest.raises(C.CorrespondenceError, match="topology"):
+        c.check_model(model.crop("face"))
+    with pytest.raises(fxlab.core.errors.InvalidInputError):
+        C.load_correspondence("nope")
+
+
+def test_save_load_roundtrip(model, tmp_path):
+    c = C.load_correspondence("ibug68", model)
+    p = c.save(tmp_path / "c.npz")
+    d = C.load_correspondence("ibug68", path=p)
+    assert np.array_equal(d.vertex_ids, c.vertex_ids) and np.array_equal(d.barycentric, c.barycentric)
+    assert d.meta == c.meta
+
+
+@pytest.mark.slow
+def test_full_rebuild_matches_shipped(model, tmp_path):
+    """`fxlab build-correspondence` (renders, detectors, calibration) reproduces the shipped files."""
+    _mediapipe_or_skip()
+    pytest.importorskip("mitsuba")
+    from fxlab.cli import main
+    assert main(["build-correspondence", "--out", str(tmp_path)]) == 0
+    for scheme in C.SCHEMES:
+        a = C.load_correspondence(scheme, path=tmp_path / f"correspondence_{scheme}.npz")
+        b = C.load_correspondence(scheme)
+        assert np.array_equal(a.vertex_ids, b.vertex_ids)
+        np.testing.assert_allclose(a.barycentric, b.barycentric, atol=1e-9)
