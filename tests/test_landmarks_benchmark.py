@@ -39,7 +39,7 @@ def test_benchmark_dlib_ms_per_image():
         if len(boxes) == 0:
             rows.append((f.name, img.shape[1], img.shape[0], 0, float("nan"), float("nan"), float("nan")))
             continue
-        total = _median_ms(lambda: detect_landmarks(img))
+        total = _median_ms(lambda: detect_landmarks(img, backend="dlib"))
         det = _median_ms(lambda: detect_faces(img))
         pred = _median_ms(lambda: predict_points(img, boxes[0]))
         rows.append((f.name, img.shape[1], img.shape[0], len(boxes), total, det, pred))

@@ -2,6 +2,7 @@
 
 Uses ``../shared/photos`` (beside the repository); skipped when it is absent.
 """
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -9,8 +10,11 @@ import pytest
 
 from fxlab.core import ImageReadError, InvalidInputError, LandmarkFileError, NoFaceError
 from fxlab.core.images import read_image, to_uint8
-from fxlab.landmarks import (MIRROR, LandmarkModelError, detect_faces, detect_landmarks, match_face, nme,
-                             read_pts)
+from fxlab.landmarks import (MIRROR, LandmarkModelError, detect_faces, match_face, nme, read_pts)
+from fxlab.landmarks import detect_landmarks as _detect_landmarks
+
+#: this file checks the dlib backend (the default, "auto", picks MediaPipe where its files exist)
+detect_landmarks = functools.partial(_detect_landmarks, backend="dlib")
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 ANNOTATED = SHARED / "photos" / "annotated"

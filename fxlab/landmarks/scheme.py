@@ -112,6 +112,19 @@ MEDIAPIPE_FACE_OVAL = np.array([10, 338, 297, 332, 284, 251, 389, 356, 454, 323,
 #: MediaPipe's iris points: centre then 4 on the rim; 468-472 the iris on the image's left
 MEDIAPIPE_IRIS = np.arange(468, 478)
 
+#: closed outlines of the MediaPipe mesh, for drawing (name -> indices in order around)
+MEDIAPIPE_GROUPS = {
+    "face_oval": MEDIAPIPE_FACE_OVAL,
+    "eye_left": np.array([33, 7, 163, 144, 145, 153, 154, 155, 133, 173, 157, 158, 159, 160, 161, 246]),
+    "eye_right": np.array([263, 249, 390, 373, 374, 380, 381, 382, 362, 398, 384, 385, 386, 387, 388, 466]),
+    "mouth_outer": np.array([61, 146, 91, 181, 84, 17, 314, 405, 321, 375, 291, 409, 270, 269, 267, 0, 37, 39,
+                             40, 185]),
+    "mouth_inner": np.array([78, 95, 88, 178, 87, 14, 317, 402, 318, 324, 308, 415, 310, 311, 312, 13, 82, 81,
+                             80, 191]),
+    "iris_left": np.array([469, 470, 471, 472]),
+    "iris_right": np.array([474, 475, 476, 477]),
+}
+
 #: iBUG point j = mean of the MediaPipe mesh points ``MEDIAPIPE_TO_IBUG68[j]`` (one or two).
 #: How they were chosen (reproducible, not tuned on the annotated photos): on each of the 12
 #: unannotated photos in ``../shared/photos/`` (one face each), dlib's 68 points (a detector trained

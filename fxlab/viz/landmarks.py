@@ -1,4 +1,4 @@
-"""Drawing 68-point landmarks and face boxes onto images."""
+"""Drawing landmarks (68 iBUG points or MediaPipe's 478) and face boxes onto images."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,7 +12,11 @@ GROUP_COLORS = {
     "nose_bridge": (0, 200, 255), "nose_lower": (0, 200, 255),
     "eye_left": (0, 255, 90), "eye_right": (0, 255, 90),
     "mouth_outer": (255, 60, 160), "mouth_inner": (255, 60, 160),
+    # MediaPipe's outlines
+    "face_oval": (255, 140, 0), "iris_left": (0, 200, 255), "iris_right": (0, 200, 255),
 }
+#: colour of the MediaPipe mesh points outside the outlines
+MESH_COLOR = (235, 235, 235)
 
 _SHIFT = 4  # OpenCV fixed-point bits: sub-pixel drawing
 
@@ -33,13 +37,13 @@ def _fx(p):
 def draw_landmarks(image, points, *, color=None, radius=None, thickness=None, lines=True,
                    boxes=None, box_labels=None, numbers=False, highlight=None, highlight_color=(255, 0, 0),
                    alpha=1.0):
-    """Draw 68 landmarks (and optionally face boxes) on a copy of an image.
+    """Draw landmarks (68 iBUG points or MediaPipe's 478; optionally face boxes) on a copy of an image.
 
     Parameters
     ----------
     image : ndarray (H, W), (H, W, 3) or (H, W, 4)
         uint8, or float in [0, 1]; not modified.
-    points : (68, 2) array or LandmarkResult, or None
+    points : (68, 2) or (478, 2) array, or LandmarkResult, or None
         ``(x, y)`` pixels, origin at the centre of the top-left pixel (drawn with sub-pixel
         precision). ``None``: draw only the boxes.
     color : RGB tuple or None
@@ -68,7 +72,7 @@ def draw_landmarks(image, points, *, color=None, radius=None, thickness=None, li
     import cv2
 
     from ..core.images import as_rgb_float, to_uint8
-    from ..landmarks.scheme import CLOSED_GROUPS, GROUPS
+    from ..landmarks.scheme import CLOSED_GROUPS, GROUPS, MEDIAPIPE_GROUPS
 
     base = np.asarray(image)
     base = base if base.dtype == np.uint8 and base.ndim == 3 and base.shape[2] == 3 else to_uint8(as_rgb_float(base))
@@ -77,8 +81,8 @@ def draw_landmarks(image, points, *, color=None, radius=None, thickness=None, li
     pts = None
     if points is not None:
         pts = np.asarray(getattr(points, "points", points), dtype=np.float64)
-        if pts.shape != (68, 2):
-            raise InvalidInputError(f"points must have shape (68, 2), got {pts.shape}")
+        if pts.shape not in ((68, 2), (478, 2)):
+            raise InvalidInputError(f"points must have shape (68, 2) or (478, 2), got {pts.shape}")
     scale = max(H, W) / 100.0
     if pts is not None and np.all(np.isfinite(pts)):
         size = float(np.ptp(pts, axis=0).max())
@@ -96,12 +100,22 @@ def draw_landmarks(image, points, *, color=None, radius=None, thickness=None, li
             fs = max(0.4, 0.01 * (bb[3] - bb[1]))
             cv2.putText(canvas, label, (int(bb[0] + 2), int(bb[1] + 2) + int(22 * fs)), cv2.FONT_HERSHEY_SIMPLEX,
                         fs, (255, 255, 0), max(1, t), cv2.LINE_AA)
+    dense = pts is not None and len(pts) == 478
+    if dense:  # the mesh points small, the outlines drawn as for the 68 points
+        rm = int(round(max(0.5, 0.35 * r) * (1 << _SHIFT)))
+        cm = _rgb255(color) if color is not None else MESH_COLOR
+        for p in pts:
+            cv2.circle(canvas, _fx(p), rm, cm, -1, cv2.LINE_AA, _SHIFT)
     if pts is not None:
-        for name, idx in GROUPS.items():
+        groups = MEDIAPIPE_GROUPS if dense else GROUPS
+        closed = tuple(MEDIAPIPE_GROUPS) if dense else CLOSED_GROUPS
+        for name, idx in groups.items():
             c = _rgb255(color) if color is not None else GROUP_COLORS[name]
             if lines:
                 poly = np.array([_fx(p) for p in pts[idx]], np.int32).reshape(-1, 1, 2)
-                cv2.polylines(canvas, [poly], name in CLOSED_GROUPS, c, max(1, t // 2 or 1), cv2.LINE_AA, _SHIFT)
+                cv2.polylines(canvas, [poly], name in closed, c, max(1, t // 2 or 1), cv2.LINE_AA, _SHIFT)
+            if dense:
+                continue
             for j in idx:
                 cv2.circle(canvas, _fx(pts[j]), int(round(r * (1 << _SHIFT))), c, -1, cv2.LINE_AA, _SHIFT)
         if numbers:
@@ -111,8 +125,8 @@ def draw_landmarks(image, points, *, color=None, radius=None, thickness=None, li
                             fs, (255, 255, 255), 1, cv2.LINE_AA)
         if highlight is not None:
             h = int(highlight)
-            if not 0 <= h < 68:
-                raise InvalidInputError(f"highlight must be a point index 0-67, got {highlight}")
+            if not 0 <= h < len(pts):
+                raise InvalidInputError(f"highlight must be a point index 0-{len(pts) - 1}, got {highlight}")
             hc = _rgb255(highlight_color)
             cv2.circle(canvas, _fx(pts[h]), int(round(2.5 * r * (1 << _SHIFT))), hc, max(1, t), cv2.LINE_AA, _SHIFT)
             cv2.circle(canvas, _fx(pts[h]), int(round(r * (1 << _SHIFT))), hc, -1, cv2.LINE_AA, _SHIFT)
