@@ -83,13 +83,26 @@ def ground_truth(renderer, params, result, *, sample_id, seed_info, model_path):
     """
     lm = landmark_ground_truth(renderer, renderer._last_scene, params, result.vertices_cam)
     mode = renderer.settings.mode
+    conv_extra = {}
+    if mode == "realistic" and params.appearance is not None:
+        conv_extra = {
+            "albedo": "realistic look: reflectance = clip(albedo_mean + E_alb gamma, 0, 1) (the generic model, "
+                      "low-frequency part, the fit's space and prior) * detail (multiplicative, log-mean 0 over "
+                      "the skin: pores, noise, redness, freckles, moles), then hair/eyebrows/clothing blended "
+                      "over with their coverage; skin mask = skin pixels with coverage < 0.5 "
+                      "(data_synth.appearance)",
+            "lighting_realistic": "envmap = ambient_scale * SH(lighting) + a Gaussian key-light lobe "
+                                  "(appearance.key_light); image = camera_effects(exposure gain in post.gain, "
+                                  "tone curve, noise, JPEG) of the linear render",
+            "background_realistic": "appearance.background (structured) replaces params.background"}
     return {
         "id": sample_id, "format_version": FORMAT_VERSION, "seed": seed_info, "variant": renderer.variant,
         "render": dict(renderer.settings.to_dict(), mode=mode, size=[params.camera.width, params.camera.height]),
         "model": {"path": str(model_path), "name": renderer.model.name, "n_vertices": renderer.model.n_vertices},
         "params": params.to_dict(renderer.model),
         "landmarks": lm,
-        "conventions": {
+        "post": {k: v for k, v in result.post.items()},
+        "conventions": {**conv_extra,
             "units": "mm, pixels, degrees in pose_deg/fov_deg",
             "image": "8-bit sRGB; linear colour = albedo * shading, composited over the background",
             "lighting": "SH shading coefficients (9, 3) in the camera frame: s(n) = sh_basis(n) @ L",
@@ -168,6 +181,8 @@ def generate(out, n=200, seed=0, size=512, *, spp=None, mode="realistic", pairs=
                          "expression_from_index": 2 * i}
         if mode == "exact" and params.directional is not None:
             params.directional = None  # exact mode has SH light only; keep the ground truth truthful
+        if mode == "exact":
+            params.appearance = None  # the fit's own image formation: no textures, no camera effects
         res = renderer.render(params)
         gt = ground_truth(renderer, params, res, sample_id=sid, seed_info=seed_info, model_path=path)
         entry = _write_sample(out, sid, params, res, gt)

@@ -51,13 +51,38 @@ def sh_envmap(sh_coeffs, width=ENVMAP_WIDTH):
     return np.ascontiguousarray(np.clip(r, 0.0, None), dtype=np.float32)
 
 
-def envmap_emitter(sh_coeffs, width=ENVMAP_WIDTH):
+def key_lobe(key, sh_coeffs, width=ENVMAP_WIDTH):
+    """Radiance bitmap (H, W, 3) of a sampled key light: a Gaussian lobe on the sphere.
+
+    ``key`` has ``direction`` (3,) (towards the light, camera frame), ``radius_rad`` (the lobe's
+    angular sigma), ``ratio`` and ``colour`` (3,). The lobe's peak is set so that a surface facing
+    it receives ``ratio`` times the mean SH shading of a surface facing the camera,
+    ``shade_key = 2 I sigma^2`` (the small-lobe integral of ``I exp((cos t - 1) / sigma^2) cos t``
+    over the sphere, divided by pi), i.e. a key-to-fill ratio.
+    """
+    from fxlab.render.sh import shade
+    d = envmap_directions(width)
+    k = np.asarray(key["direction"], np.float64)
+    k = k / np.linalg.norm(k)
+    s = float(key["radius_rad"])
+    fill = float(np.mean(shade(np.array([[0.0, 0.0, -1.0]]), np.asarray(sh_coeffs).reshape(9, 3))))
+    peak = key["ratio"] * fill / (2.0 * s * s)
+    lobe = np.exp((d @ k - 1.0) / (s * s))
+    return (lobe[..., None] * peak * np.asarray(key["colour"], np.float64)).astype(np.float32)
+
+
+def envmap_emitter(sh_coeffs, width=ENVMAP_WIDTH, *, key=None, ambient_scale=1.0):
     """A Mitsuba scene-dict entry (``{'type': 'envmap', 'bitmap': ...}``) for SH lighting (9, 3).
 
-    Needs an initialised Mitsuba variant (:func:`fxlab.render.mitsuba_setup.init_mitsuba`).
+    ``key`` (see :func:`key_lobe`) adds a bright, soft key light to the environment (an HDR look
+    with soft shadows); ``ambient_scale`` scales the SH part. Needs an initialised Mitsuba variant
+    (:func:`fxlab.render.mitsuba_setup.init_mitsuba`).
     """
     import mitsuba as mi
-    return {"type": "envmap", "bitmap": mi.Bitmap(sh_envmap(sh_coeffs, width)), "scale": 1.0}
+    bmp = sh_envmap(sh_coeffs, width)
+    if key is not None:
+        bmp = np.ascontiguousarray(bmp * float(ambient_scale) + key_lobe(key, sh_coeffs, width), dtype=np.float32)
+    return {"type": "envmap", "bitmap": mi.Bitmap(bmp), "scale": 1.0}
 
 
 def render_sphere(sh_coeffs, size=96, spp=64, *, albedo=1.0, fov_deg=30.0, variant=None, seed=0):

@@ -52,8 +52,13 @@ from fxlab.core.images import linear_to_srgb, srgb_to_linear
 from fxlab.render.mitsuba_setup import init_mitsuba, is_vectorized
 from fxlab.render.sh import shade
 
+from .appearance import (ATLAS_REGIONS, TextureAtlas, hair_thickness, make_textures, structured_background,
+                         texture_atlas)
 from .lighting import ENVMAP_WIDTH, envmap_emitter
 from .sampler import background_image
+
+#: Envmap width used when a sampled key light is baked in (resolves lobes down to ~3 degrees).
+KEY_ENVMAP_WIDTH = 256
 
 MODES = ("realistic", "exact")
 #: Default samples per pixel.
@@ -126,6 +131,46 @@ def _bsdf(material, mi):
     raise InvalidInputError(f"unknown material {material!r}")
 
 
+def aces_filmic(x):
+    """Narkowicz's fit of the ACES filmic tone curve, ``x`` linear >= 0 -> [0, 1]."""
+    x = np.maximum(x, 0.0)
+    return np.clip(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0)
+
+
+def camera_effects(linear, alpha, fx, seed):
+    """A camera's processing of the realistic look: exposure, tone curve, sensor noise, 8 bits, JPEG.
+
+    Parameters
+    ----------
+    linear : (H, W, 3) linear RGB composite (face over background).
+    alpha : (H, W) face coverage (the exposure meters the face: median luminance where alpha > 0.5
+        is scaled to ``fx["exposure"]``).
+    fx : dict with ``exposure`` (linear mid-grey target), ``tone`` (0: clip, 1: ACES filmic),
+        ``noise`` (sensor noise sigma at full scale; sigma(y) = noise * sqrt(y + 0.02)), ``jpeg``
+        (quality 1-100 or None).
+    seed : int, the noise seed.
+
+    Returns
+    -------
+    image : (H, W, 3) float32 sRGB on 8-bit levels; post : dict (``gain`` applied, ``jpeg``).
+    """
+    import cv2
+    lum = linear @ np.array([0.2126, 0.7152, 0.0722])
+    m = alpha > 0.5
+    med = float(np.median(lum[m])) if m.sum() > 16 else float(np.median(lum))
+    gain = fx["exposure"] / max(med, 1e-4)
+    x = linear * gain
+    y = (1.0 - fx["tone"]) * np.clip(x, 0, 1) + fx["tone"] * aces_filmic(x)
+    if fx["noise"] > 0:
+        r = np.random.default_rng(seed)
+        y = y + fx["noise"] * np.sqrt(y + 0.02) * r.standard_normal(y.shape)
+    img8 = np.round(np.clip(linear_to_srgb(np.clip(y, 0, 1)), 0, 1) * 255.0).astype(np.uint8)
+    if fx.get("jpeg"):
+        ok, buf = cv2.imencode(".jpg", img8[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(fx["jpeg"])])
+        img8 = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1]
+    return (img8.astype(np.float32) / 255.0), {"gain": gain, "jpeg": fx.get("jpeg")}
+
+
 @dataclass
 class RenderSettings:
     """How a face is rendered.
@@ -187,6 +232,7 @@ class RenderResult:
     face_mask, skin_mask : (H, W) bool (pixel centres; see FACE_MASK_REGIONS, SKIN_MASK_REGIONS).
     vertices_cam : (N, 3) posed vertices in the camera frame (mm).
     seconds : dict of timings.
+    post : what :func:`camera_effects` applied (empty for the old look and the exact mode).
     """
 
     image: np.ndarray
@@ -198,6 +244,7 @@ class RenderResult:
     skin_mask: np.ndarray
     vertices_cam: np.ndarray
     seconds: dict = field(default_factory=dict)
+    post: dict = field(default_factory=dict)
 
 
 class FaceRenderer:
@@ -229,16 +276,27 @@ class FaceRenderer:
         if self.settings.mode == "realistic":  # ICT's transparent cornea cap would hide the iris
             drop = np.zeros(model.n_triangles, bool)
             drop[self._cornea] = True
+        realistic = self.settings.mode == "realistic"
+        self.atlas = None
         for name, material in RENDER_REGIONS:
             if material == "lashes" and not self.settings.draw_eyelashes:
                 continue
             tids = np.asarray(model.triangle_regions[name], np.int64)
-            if self.settings.mode == "realistic":
+            if realistic:
                 tids = tids[~drop[tids]]
             tri = model.triangles[tids]
-            vids, local = np.unique(tri, return_inverse=True)
-            self.regions.append({"name": name, "material": material, "tids": tids, "vids": vids,
-                                 "faces": local.reshape(-1, 3).astype(np.uint32)})
+            reg = {"name": name, "material": material, "tids": tids}
+            if realistic and name in ATLAS_REGIONS:
+                # vertices split along UV seams so that each carries one texture coordinate
+                tuv = model.triangle_uv[tids]
+                key = tri.astype(np.int64) * (len(model.uv) + 1) + tuv
+                ukey, first, local = np.unique(key.ravel(), return_index=True, return_inverse=True)
+                reg["vids"] = tri.ravel()[first]
+                reg["texcoords"] = TextureAtlas.normalise(name, model.uv[tuv.ravel()[first]])
+            else:
+                reg["vids"], local = np.unique(tri, return_inverse=True)
+            reg["faces"] = local.reshape(-1, 3).astype(np.uint32)
+            self.regions.append(reg)
         self.region_of_triangle = -np.ones(model.n_triangles, np.int16)
         for k, r in enumerate(self.regions):
             self.region_of_triangle[r["tids"]] = k
@@ -247,7 +305,13 @@ class FaceRenderer:
         self.skin_regions = np.array([n in SKIN_MASK_REGIONS for n in names])
 
     # -- scene ------------------------------------------------------------------------------------
-    def _mesh(self, k, V, N, colour, emissive):
+    def texture_atlas(self):
+        """The model's :class:`data_synth.appearance.TextureAtlas` (built on first use, then kept)."""
+        if self.atlas is None:
+            self.atlas = texture_atlas(self.model)
+        return self.atlas
+
+    def _mesh(self, k, V, N, colour, emissive, bsdf=None):
         mi = self.mi
         r = self.regions[k]
         props = mi.Properties()
@@ -256,18 +320,61 @@ class FaceRenderer:
             props["emitter"] = mi.load_dict({"type": "area", "radiance": {"type": "mesh_attribute",
                                                                              "name": "vertex_radiance"}})
         else:
-            props["bsdf"] = mi.load_dict(_bsdf(r["material"], mi))
+            props["bsdf"] = mi.load_dict(_bsdf(r["material"], mi) if bsdf is None else bsdf)
+        textured = bsdf is not None and "texcoords" in r
         mesh = mi.Mesh(r["name"], vertex_count=len(r["vids"]), face_count=len(r["faces"]),
-                       has_vertex_normals=True, has_vertex_texcoords=False, props=props)
+                       has_vertex_normals=True, has_vertex_texcoords=textured, props=props)
         p = mi.traverse(mesh)
         p["vertex_positions"] = np.ascontiguousarray(V[r["vids"]], np.float32).ravel()
         p["vertex_normals"] = np.ascontiguousarray(N[r["vids"]], np.float32).ravel()
+        if textured:
+            p["vertex_texcoords"] = np.ascontiguousarray(r["texcoords"], np.float32).ravel()
         p["faces"] = r["faces"].ravel()
         p.update()
         mesh.add_attribute("vertex_radiance" if emissive else "vertex_albedo", 3,
                            np.ascontiguousarray(colour[r["vids"]], np.float32).ravel())
         mesh.add_attribute("face_tid", 1, r["tids"].astype(np.float32))
         return mesh
+
+    def _shell_mesh(self, k, V, N, thickness, bsdf):
+        """A hair shell over region ``k``: its triangles under hair, pushed out along the normals by
+        ``thickness`` (N,) mm, with the region's texture; triangle id -1 (not part of the model)."""
+        mi = self.mi
+        r = self.regions[k]
+        th = thickness[r["vids"]]
+        faces = r["faces"][np.any(th[r["faces"]] > 0.0, axis=1)]  # edge vertices at 0: the shell meets the skin
+        if not len(faces):
+            return None
+        props = mi.Properties()
+        props["bsdf"] = mi.load_dict(bsdf)
+        mesh = mi.Mesh(r["name"] + "_hair", vertex_count=len(r["vids"]), face_count=len(faces),
+                       has_vertex_normals=True, has_vertex_texcoords=True, props=props)
+        p = mi.traverse(mesh)
+        p["vertex_positions"] = np.ascontiguousarray(V[r["vids"]] + N[r["vids"]] * th[:, None], np.float32).ravel()
+        p["vertex_normals"] = np.ascontiguousarray(N[r["vids"]], np.float32).ravel()
+        p["vertex_texcoords"] = np.ascontiguousarray(r["texcoords"], np.float32).ravel()
+        p["faces"] = np.ascontiguousarray(faces, np.uint32).ravel()
+        p.update()
+        mesh.add_attribute("face_tid", 1, -np.ones(len(faces), np.float32))
+        return mesh
+
+    def _appearance_bsdfs(self, params):
+        """Per-region BSDF dicts of the realistic look (textured skin, hair, cloth; see-through lashes)."""
+        mi = self.mi
+        app = params.appearance
+        tex = make_textures(self.texture_atlas(), app, self.model.albedo(params.gamma))
+        self._last_textures = tex
+        out = {}
+        for k, r in enumerate(self.regions):
+            if r["name"] in ATLAS_REGIONS:
+                t = tex[r["name"]]
+                out[k] = {"type": "principled",
+                          "base_color": {"type": "bitmap", "bitmap": mi.Bitmap(t["albedo"]), "raw": True,
+                                         "filter_type": "bilinear", "wrap_mode": "clamp"},
+                          "roughness": {"type": "bitmap", "bitmap": mi.Bitmap(t["roughness"][..., None]), "raw": True,
+                                        "filter_type": "bilinear", "wrap_mode": "clamp"},
+                          "specular": float(app["skin"]["specular"])}
+        return out
 
     def _sensor(self, cam):
         mi = self.mi
@@ -321,18 +428,30 @@ class FaceRenderer:
             if params.directional:
                 scene["sun"] = {"type": "directional", "direction": list(map(float, params.directional["direction"])),
                                 "irradiance": {"type": "rgb", "value": list(map(float, params.directional["irradiance"]))}}
-        for k in range(len(self.regions)):
-            scene[f"m{k:02d}"] = self._mesh(k, V, N, colour, emissive)
+        app = None if emissive else getattr(params, "appearance", None)
+        bsdfs = self._appearance_bsdfs(params) if app else {}
+        if app:
+            scene["sky"] = envmap_emitter(params.lighting, max(self.settings.envmap_width, KEY_ENVMAP_WIDTH),
+                                          key=app["key_light"], ambient_scale=app["ambient_scale"])
+        for k, r in enumerate(self.regions):
+            if r["material"] == "lashes" and not emissive and not self.settings.draw_eyelashes:
+                continue  # ICT's opaque cards only when asked for (the realistic look paints lashes on the lids)
+            scene[f"m{k:02d}"] = self._mesh(k, V, N, colour, emissive, bsdfs.get(k))
+            if app and k in bsdfs and app["hair"].get("volume_mm", 0) > 0:
+                shell = self._shell_mesh(k, V, N, hair_thickness(self.model, app["hair"]), bsdfs[k])
+                if shell is not None:
+                    scene[f"h{k:02d}"] = shell
         return mi.load_dict(scene)
 
     # -- rays -----------------------------------------------------------------------------------
-    def cast(self, scene, directions, t_min=None):
+    def cast(self, scene, directions, t_min=None, *, uv=False):
         """Trace rays from the camera centre along camera-frame ``directions`` (R, 3).
 
         ``t_min`` (R,) mm starts each ray that far from the camera (default 0).
 
         Returns ``(t (R,) mm along the unit direction from the camera, inf for a miss;
-        triangle id (R,) int, -1 for a miss)``.
+        triangle id (R,) int, -1 for a miss)``, and with ``uv=True`` also the texture coordinates
+        (R, 2) of the hits (0 on untextured meshes and misses).
         """
         mi = self.mi
         d = np.asarray(directions, np.float64)
@@ -351,15 +470,20 @@ class FaceRenderer:
             valid = np.asarray(valid, bool)
             t = np.where(valid, np.asarray(si.t, np.float64) + t0, np.inf)
             tid = np.where(valid, np.rint(np.asarray(tid, np.float64)).astype(np.int64), -1)
+            if uv:
+                tex = np.stack([np.asarray(si.uv.x, np.float64), np.asarray(si.uv.y, np.float64)], 1)
+                return t, tid, np.where(valid[:, None], tex, 0.0)
             return t, tid
         t = np.full(len(d), np.inf)
         tid = -np.ones(len(d), np.int64)
+        tex = np.zeros((len(d), 2))
         for i in range(len(d)):
             si = scene.ray_intersect(mi.Ray3f(mi.Point3f(*o[i].astype(np.float32)), mi.Vector3f(*d[i].astype(np.float32))))
             if si.is_valid():
                 t[i] = si.t + t0[i]
                 tid[i] = int(round(si.shape.eval_attribute_1("face_tid", si)))
-        return t, tid
+                tex[i] = (si.uv[0], si.uv[1])
+        return (t, tid, tex) if uv else (t, tid)
 
     def point_visibility(self, scene, points_cam, tol_mm=1.0, ignore=NON_OCCLUDING_REGIONS):
         """(P,) bool: camera-frame points not hidden by the surface.
@@ -387,22 +511,27 @@ class FaceRenderer:
                 break
         return t >= dist - tol_mm
 
-    def pixel_maps(self, scene, cam, bbox=None):
+    def pixel_maps(self, scene, cam, bbox=None, *, uv=False):
         """Depth (H, W) mm (0: none) and triangle id (H, W) (-1: none) at pixel centres.
 
-        ``bbox`` (x0, y0, x1, y1) limits the rays to a window (the rest is background).
+        ``bbox`` (x0, y0, x1, y1) limits the rays to a window (the rest is background); ``uv=True``
+        also returns the hits' texture coordinates (H, W, 2).
         """
         W, H = cam.width, cam.height
         x0, y0, x1, y1 = (0, 0, W, H) if bbox is None else bbox
         ys, xs = np.mgrid[y0:y1, x0:x1]
         d = np.stack([(xs.ravel() - cam.cx) / cam.focal_px, (ys.ravel() - cam.cy) / cam.focal_px,
                       np.ones(xs.size)], 1)
-        t, tid = self.cast(scene, d)
-        z = np.where(np.isfinite(t), t / np.linalg.norm(d, axis=1), 0.0)
+        t, tid, tex = self.cast(scene, d, uv=True)
+        z = np.where(np.isfinite(t) & (tid >= 0), t / np.linalg.norm(d, axis=1), 0.0)  # hair shell: not the model
         depth = np.zeros((H, W), np.float32)
         tri = -np.ones((H, W), np.int32)
         depth[y0:y1, x0:x1] = z.reshape(ys.shape)
         tri[y0:y1, x0:x1] = tid.reshape(ys.shape)
+        if uv:
+            uvm = np.zeros((H, W, 2), np.float32)
+            uvm[y0:y1, x0:x1] = tex.reshape(ys.shape + (2,))
+            return depth, tri, uvm
         return depth, tri
 
     # -- rendering ------------------------------------------------------------------------------
@@ -427,9 +556,16 @@ class FaceRenderer:
         t2 = time.perf_counter()
         c2 = time.process_time()
         rgb, alpha = raw[..., :3], np.clip(raw[..., 3], 0.0, 1.0)
-        bg = srgb_to_linear(background_image(params.background, cam.width, cam.height))
-        lin = np.clip(rgb, 0.0, None) + (1.0 - alpha[..., None]) * bg
-        image = (np.round(linear_to_srgb(lin) * 255.0) / 255.0).astype(np.float32)
+        app = params.appearance if self.settings.mode == "realistic" else None
+        post = {}
+        if app:
+            bg = srgb_to_linear(structured_background(app["background"], cam.width, cam.height))
+            lin = np.clip(rgb, 0.0, None) + (1.0 - alpha[..., None]) * bg
+            image, post = camera_effects(lin, alpha, app["camera_fx"], int(params.render_seed))
+        else:
+            bg = srgb_to_linear(background_image(params.background, cam.width, cam.height))
+            lin = np.clip(rgb, 0.0, None) + (1.0 - alpha[..., None]) * bg
+            image = (np.round(linear_to_srgb(lin) * 255.0) / 255.0).astype(np.float32)
         depth = tri = None
         face_mask = skin_mask = None
         if maps:
@@ -441,11 +577,18 @@ class FaceRenderer:
                 depth = np.zeros((cam.height, cam.width), np.float32)
                 tri = -np.ones((cam.height, cam.width), np.int32)
             else:
-                depth, tri = self.pixel_maps(scene, cam, bbox)
+                depth, tri, uvm = self.pixel_maps(scene, cam, bbox, uv=True)
             reg = np.where(tri >= 0, self.region_of_triangle[np.maximum(tri, 0)], -1)
             face_mask = (reg >= 0) & self.face_regions[np.maximum(reg, 0)]
             skin_mask = (reg >= 0) & self.skin_regions[np.maximum(reg, 0)]
+            if app and skin_mask.any():  # hair, eyebrows and clothing are not skin
+                cover = self._last_textures["face"]["cover"]
+                th, tw = cover.shape
+                ys, xs = np.nonzero(skin_mask)
+                u = np.clip((uvm[ys, xs, 0] * tw).astype(int), 0, tw - 1)
+                v = np.clip((uvm[ys, xs, 1] * th).astype(int), 0, th - 1)
+                skin_mask[ys[cover[v, u] > 0.5], xs[cover[v, u] > 0.5]] = False
         t3 = time.perf_counter()
         self._last_scene = scene
         return RenderResult(image, rgb, alpha, depth, tri, face_mask, skin_mask, V,
-                            {"scene": t1 - t0, "render": t2 - t1, "render_cpu": c2 - c1, "maps": t3 - t2})
+                            {"scene": t1 - t0, "render": t2 - t1, "render_cpu": c2 - c1, "maps": t3 - t2}, post)

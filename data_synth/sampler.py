@@ -15,6 +15,7 @@ from fxlab.camera import Camera, euler_to_rvec, focal_from_fov
 from fxlab.core.errors import InvalidInputError
 from fxlab.render.sh import random_lighting
 
+from .appearance import sample_appearance
 from .expressions import sample_expression
 
 BACKGROUND_KINDS = ("solid", "gradient", "noise")
@@ -38,6 +39,7 @@ class SamplerSettings:
     albedo_scale: float = 1.0         # gamma ~ N(0, albedo_scale^2 I)
     directional_prob: float = 0.0     # chance of an extra directional light (realistic mode only)
     backgrounds: tuple = BACKGROUND_KINDS
+    appearance: bool = True           # draw the realistic look (data_synth.appearance); exact mode ignores it
 
     def validate(self):
         lo, hi = self.fov
@@ -67,6 +69,10 @@ class FaceParams:
     directional : None or a dict with ``"direction"`` ((3,) unit, camera frame, light travel
     direction) and ``"irradiance"`` ((3,) linear RGB); background : dict (``kind``, colours, ``seed``);
     seed : int entropy the face was drawn from (for the record); render_seed : int for Mitsuba.
+    appearance : None (the old, untextured realistic look) or the dict of
+    :func:`data_synth.appearance.sample_appearance` (skin detail, eyebrows, hair, clothing, key
+    light, structured background, camera effects), drawn after every other parameter so that the
+    identity, expression, pose, camera and lighting of a seed are those of earlier versions.
     """
 
     alpha: np.ndarray
@@ -78,12 +84,13 @@ class FaceParams:
     directional: dict = None
     background: dict = field(default_factory=dict)
     render_seed: int = 0
+    appearance: dict = None
 
     def with_expression(self, beta, expression="transferred"):
         """A copy with another expression (everything else shared): a transfer ground truth."""
         return FaceParams(self.alpha, np.asarray(beta, float).copy(), expression, self.gamma,
                           self.camera.copy(), self.lighting, self.directional, dict(self.background),
-                          self.render_seed)
+                          self.render_seed, self.appearance)
 
     def to_dict(self, model=None):
         """JSON-ready dict (arrays as lists via :func:`fxlab.core.io.write_json`); with ``model`` also
@@ -91,6 +98,8 @@ class FaceParams:
         d = {"alpha": self.alpha, "beta": self.beta, "expression": self.expression, "gamma": self.gamma,
              "camera": self.camera.to_dict(), "lighting": self.lighting, "directional": self.directional,
              "background": self.background, "render_seed": self.render_seed}
+        if self.appearance is not None:
+            d["appearance"] = self.appearance
         if model is not None:
             d["beta_names"] = list(model.expression_names)
             d["beta_nonzero"] = {n: float(b) for n, b in zip(model.expression_names, self.beta) if b > 0}
@@ -102,7 +111,7 @@ class FaceParams:
         return cls(np.asarray(d["alpha"], float), np.asarray(d["beta"], float), d.get("expression", ""),
                    np.asarray(d["gamma"], float), Camera.from_dict(d["camera"]),
                    np.asarray(d["lighting"], float).reshape(9, 3), d.get("directional"),
-                   d.get("background", {}), int(d.get("render_seed", 0)))
+                   d.get("background", {}), int(d.get("render_seed", 0)), d.get("appearance"))
 
 
 def face_rng(seed, index, stream=0):
@@ -221,4 +230,7 @@ def sample_face(model, rng, width=512, height=None, settings=None):
         directional = {"direction": d.tolist(), "irradiance": (rng.uniform(0.3, 1.0) * np.ones(3)).tolist()}
     bg = _background(rng, list(st.backgrounds))
     render_seed = int(rng.integers(2 ** 31))
-    return FaceParams(alpha, beta, name, gamma, cam, lighting, directional, bg, render_seed)
+    appearance = None
+    if st.appearance:  # last, from its own child generator: the draws above stay those of older versions
+        appearance = sample_appearance(np.random.default_rng(int(rng.integers(2 ** 63))))
+    return FaceParams(alpha, beta, name, gamma, cam, lighting, directional, bg, render_seed, appearance)
