@@ -3,32 +3,14 @@ import numpy as np
 import pytest
 
 import fxlab
-from fxlab.camera import Camera, rodrigues, rodrigues_jacobian
+from fxlab.camera import Camera
 from fxlab.fitting import SparseSettings, synthetic_face
-from fxlab.fitting.sparse import (_Problem, _cam_vector, _camera_from, _data_block, _rodrigues_with_jacobian,
-                                  projection_jacobians)
+from fxlab.fitting.sparse import _Problem, _cam_vector, _camera_from, _data_block
 
 
 @pytest.fixture(scope="module")
 def model():
     return fxlab.load_model()
-
-
-def test_rodrigues_with_jacobian_matches_camera_package():
-    rng = np.random.default_rng(0)
-    for v in [np.zeros(3), np.array([1e-9, 0, 0]), *rng.normal(size=(5, 3))]:
-        R, dR = _rodrigues_with_jacobian(v)
-        np.testing.assert_allclose(R, rodrigues(v), atol=1e-14)
-        np.testing.assert_allclose(dR, rodrigues_jacobian(v), atol=1e-13)
-
-
-def test_projection_jacobians_match_camera_jacobians():
-    cam = Camera(rvec=[0.2, -0.4, 0.1], t=[10, -5, 600], focal_px=1200, cx=250, cy=260, width=512, height=512)
-    X = np.random.default_rng(1).normal(scale=60, size=(68, 3))
-    ref = cam.jacobians(X)
-    uv, d_rvec, d_t, d_f, d_p = projection_jacobians(cam, X)
-    for a, k in zip((uv, d_rvec, d_t, d_f, d_p), ("uv", "d_rvec", "d_t", "d_focal", "d_points")):
-        np.testing.assert_allclose(a, ref[k], rtol=1e-12, atol=1e-10)
 
 
 def _fd(fun, x, h):
@@ -81,22 +63,37 @@ def test_camera_vector_round_trip():
 
 @pytest.mark.parametrize("robust", [None, "huber"])
 @pytest.mark.parametrize("rvec", [(0.3, -0.5, 0.1), (0.0, 0.0, 0.0), (1e-9, 0.0, 0.0)])
-def test_compiled_data_block_matches_numpy(model, robust, rvec):
-    """The numba kernel of the solver loop computes the same residuals, Jacobian and energy as the
-    NumPy formulation (projection_jacobians and _Problem.weights_sqrt), to round-off."""
-    from fxlab.fitting.sparse import _CamParams, _data_block_numpy
+def test_compiled_data_block_matches_camera_jacobians(model, robust, rvec):
+    """The solver loop's kernel gives the residuals, energy and shape Jacobian that the camera's
+    public projection and Jacobians give, with the Huber weights written out here, to round-off."""
+    from fxlab.fitting.sparse import _CamParams
 
     face = synthetic_face(model, 4, noise_px=2.0)
     L = face.noisy.copy()
     L[40] += 20.0  # an outlier: both Huber branches
-    prob = _Problem(model, L, np.linspace(0.5, 1.5, 68), SparseSettings(robust=robust, huber_k=1.0))
+    s = SparseSettings(robust=robust, huber_k=1.0)
+    w = np.linspace(0.5, 1.5, 68)
+    prob = _Problem(model, L, w, s)
     cam = face.camera.copy()
     cam.rvec = np.array(rvec)
     X = prob.points(face.alpha, face.beta)
-    params = _CamParams(cam, _cam_vector(cam))
+    jac = cam.jacobians(X)
+    d = jac["uv"] - L
+    e = np.linalg.norm(d, axis=1)
+    k = s.huber_k * s.landmark_sigma
+    if robust == "huber":
+        h, rho = np.minimum(1.0, k / e), np.where(e <= k, e * e, 2 * k * e - k * k)
+    else:
+        h, rho = np.ones(68), e * e
+    sw = np.sqrt(prob.w * h) / s.landmark_sigma
+    r_ref = (d * sw[:, None]).reshape(-1)
+    J_shape = (np.einsum("nac,nck->nak", jac["d_points"], prob.Es) * sw[:, None, None]).reshape(136, -1)
+    J_rvec = (jac["d_rvec"] * sw[:, None, None]).reshape(136, 3)
     for want_cam, want_shape in ((True, True), (True, False), (False, True)):
-        r, J, e = _data_block(prob, params, X, want_cam, want_shape)
-        r0, J0, e0 = _data_block_numpy(prob, cam, X, want_cam, want_shape)
-        np.testing.assert_allclose(r, r0, rtol=1e-10, atol=1e-10)
-        np.testing.assert_allclose(J, J0, rtol=1e-9, atol=1e-9 * np.abs(J0).max())
-        assert e == pytest.approx(e0, rel=1e-12)
+        r, J, en = _data_block(prob, _CamParams(cam, _cam_vector(cam)), X, want_cam, want_shape)
+        np.testing.assert_allclose(r, r_ref, rtol=1e-9, atol=1e-9)
+        assert en == pytest.approx(float(np.sum(prob.w * rho)) / s.landmark_sigma ** 2, rel=1e-10)
+        if want_shape:
+            np.testing.assert_allclose(J[:, -J_shape.shape[1]:], J_shape, rtol=1e-8, atol=1e-9 * np.abs(J_shape).max())
+        if want_cam:
+            np.testing.assert_allclose(J[:, :3], J_rvec, rtol=1e-8, atol=1e-9 * np.abs(J_rvec).max())

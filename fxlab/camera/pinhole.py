@@ -16,8 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import InvalidInputError
-from .rotation import (matrix_to_euler, rodrigues, rodrigues_jacobian, euler_to_rvec,
-                       rotation_to_rvec)
+from .rotation import _kernels, euler_to_rvec, matrix_to_euler, rodrigues, rotation_to_rvec
 
 #: The axis flip from the model frame (y up, z to the viewer) to the camera frame (y down, z forward).
 FLIP = np.diag([1.0, -1.0, -1.0])
@@ -160,7 +159,8 @@ class Camera:
 
     # -- Jacobians ------------------------------------------------------------------------------
     def jacobians(self, points):
-        """Projection and its analytic Jacobians at model points.
+        """Projection and its analytic Jacobians at model points
+        (:func:`fxlab.camera.kernels.project_with_jacobians`).
 
         Parameters
         ----------
@@ -175,27 +175,11 @@ class Camera:
             ``d_points`` (N, 2, 3) px/mm, with respect to the model-frame points;
             ``points_cam`` (N, 3) mm.
         """
-        P = _points(points)
-        Rh = rodrigues(self.rvec)
-        R = FLIP @ Rh
-        Xc = P @ R.T + self.t
-        x, y, z = Xc[:, 0], Xc[:, 1], Xc[:, 2]
-        f = self.focal_px
-        iz = 1.0 / z
-        uv = np.stack([f * x * iz + self.cx, f * y * iz + self.cy], axis=1)
-        # d(u, v) / d X_cam
-        J_c = np.zeros((P.shape[0], 2, 3))
-        J_c[:, 0, 0] = f * iz
-        J_c[:, 1, 1] = f * iz
-        J_c[:, 0, 2] = -f * x * iz ** 2
-        J_c[:, 1, 2] = -f * y * iz ** 2
-        dR = rodrigues_jacobian(self.rvec)  # (3, 3, 3)
-        dXc_drvec = np.einsum("ab,ibc,nc->nai", FLIP, dR, P)  # (N, 3, 3)
-        d_rvec = np.einsum("nab,nbi->nai", J_c, dXc_drvec)
-        d_points = J_c @ R
-        d_focal = np.stack([x * iz, y * iz], axis=1)
+        P = np.ascontiguousarray(_points(points))
+        uv, d_rvec, d_t, d_focal, d_points, Xc = _kernels().project_with_jacobians(
+            self.rvec, self.t, self.focal_px, self.cx, self.cy, P)
         d_pp = np.broadcast_to(np.eye(2), (P.shape[0], 2, 2))
-        return {"uv": uv, "d_rvec": d_rvec, "d_t": J_c, "d_focal": d_focal,
+        return {"uv": uv, "d_rvec": d_rvec, "d_t": d_t, "d_focal": d_focal,
                 "d_principal": d_pp, "d_points": d_points, "points_cam": Xc}
 
     # -- interchange ----------------------------------------------------------------------------

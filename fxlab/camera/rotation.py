@@ -8,14 +8,42 @@ from __future__ import annotations
 import numpy as np
 
 
+def _kernels():
+    # the compiled camera maths; imported on first use so that ``import fxlab`` does not load numba
+    from . import kernels
+
+    return kernels
+
+
 def skew(v):
-    """The (3, 3) cross-product matrix ``[v]_x`` with ``skew(v) @ w == np.cross(v, w)``."""
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    """Cross-product matrices: ``skew(v) @ w == np.cross(v, w)``.
+
+    Parameters
+    ----------
+    v : (3,) or (N, 3) array.
+
+    Returns
+    -------
+    (3, 3) or (N, 3, 3) array ``[v]_x``.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    out[..., 0, 1], out[..., 0, 2] = -z, y
+    out[..., 1, 0], out[..., 1, 2] = z, -x
+    out[..., 2, 0], out[..., 2, 1] = -y, x
+    return out
+
+
+def _rvec(rvec):
+    return np.ascontiguousarray(np.asarray(rvec, dtype=np.float64).reshape(3))
 
 
 def rodrigues(rvec):
     """Rotation matrix (3, 3) of an axis-angle vector ``rvec`` (3,), angle = ``|rvec|`` in radians.
+
+    ``R = I + sin(th)/th [v]_x + (1 - cos th)/th^2 [v]_x^2`` (the second-order series below
+    ``th = 1e-8``); computed by :func:`fxlab.camera.kernels.rodrigues_with_jacobian`.
 
     Examples
     --------
@@ -24,12 +52,7 @@ def rodrigues(rvec):
     >>> np.round(R @ [0, 0, 1], 6)
     array([1., 0., 0.])
     """
-    v = np.asarray(rvec, dtype=np.float64).reshape(3)
-    th = np.linalg.norm(v)
-    K = skew(v)
-    if th < 1e-8:  # second-order series keeps it smooth at 0
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th ** 2) * (K @ K)
+    return _kernels().rodrigues_with_jacobian(_rvec(rvec))[0]
 
 
 def rodrigues_jacobian(rvec):
@@ -37,18 +60,14 @@ def rodrigues_jacobian(rvec):
 
     Uses Gallego & Yezzi (2015), "A compact formula for the derivative of a 3-D rotation in
     exponential coordinates": ``dR/dv_i = (v_i [v]_x + [v x (I - R) e_i]_x) R / |v|^2``, with the
-    limit ``[e_i]_x`` at ``v = 0``.
+    limit ``[e_i]_x`` at ``v = 0`` (:func:`fxlab.camera.kernels.rodrigues_with_jacobian`).
     """
-    v = np.asarray(rvec, dtype=np.float64).reshape(3)
-    th2 = v @ v
-    if th2 < 1e-16:
-        return np.stack([skew(e) for e in np.eye(3)])
-    R = rodrigues(v)
-    I_R = np.eye(3) - R
-    out = np.empty((3, 3, 3))
-    for i in range(3):
-        out[i] = (v[i] * skew(v) + skew(np.cross(v, I_R[:, i]))) @ R / th2
-    return out
+    return _kernels().rodrigues_with_jacobian(_rvec(rvec))[1]
+
+
+def rodrigues_with_jacobian(rvec):
+    """``(rodrigues(rvec), rodrigues_jacobian(rvec))`` in one call: (3, 3) and (3, 3, 3)."""
+    return _kernels().rodrigues_with_jacobian(_rvec(rvec))
 
 
 def rotation_to_rvec(R):

@@ -50,7 +50,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..camera import FLIP, Camera
-from ..camera.rotation import rodrigues, rodrigues_jacobian
+from ..camera.rotation import rodrigues, rodrigues_jacobian, skew
 from ..core.errors import InvalidInputError
 from ..core.settings import make_settings
 from ..render import sh as _sh
@@ -317,16 +317,10 @@ class _SampleSet:
         vals = []
         for k in range(3):
             e = V_ring[t[f_idx, (k + 2) % 3]] - V_ring[t[f_idx, (k + 1) % 3]]
-            vals.append(_skew(e).reshape(-1))
+            vals.append(skew(e).reshape(-1))
         data = np.bincount(inv, weights=np.concatenate(vals), minlength=nnz)
         C = sp.csr_matrix((data, indices, indptr), shape=(3 * len(self.ids), 3 * len(self.ring)))
         return (C @ self.E_ring.reshape(3 * len(self.ring), -1)).reshape(len(self.ids), 3, -1)
-
-
-def _skew(e):
-    z = np.zeros(len(e))
-    return np.stack([np.stack([z, -e[:, 2], e[:, 1]], -1), np.stack([e[:, 2], z, -e[:, 0]], -1),
-                     np.stack([-e[:, 1], e[:, 0], z], -1)], axis=1)
 
 
 # --------------------------------------------------------------------------------------------

@@ -48,16 +48,16 @@ configure_numba_cache()
 
 from numba import njit  # noqa: E402  (after the cache folder is set)
 
-from ..camera import FLIP, Camera
-from ..camera.rotation import rodrigues, rodrigues_jacobian
-from ..model.morphable import LandmarkCorrespondence
-from ..core.errors import InvalidInputError, LandmarkFileError
-from . import contour as _contour
-from .camera_init import PNP_POINTS, pnp_camera, seed_camera
-from .blas import with_blas_threads
-from .lm import levenberg_marquardt
-from ..core.settings import make_settings
-from .result import SparseFit
+from ..camera import Camera, focal_from_fov, fov_from_focal  # noqa: E402
+from ..camera import kernels as _ck  # noqa: E402
+from ..core.errors import InvalidInputError, LandmarkFileError  # noqa: E402
+from ..core.settings import make_settings  # noqa: E402
+from ..model.morphable import LandmarkCorrespondence  # noqa: E402
+from . import contour as _contour  # noqa: E402
+from .blas import with_blas_threads  # noqa: E402
+from .camera_init import pnp_camera, seed_camera  # noqa: E402
+from .lm import levenberg_marquardt, warmup as _lm_warmup  # noqa: E402
+from .result import SparseFit  # noqa: E402
 
 N_LANDMARKS = 68
 
@@ -305,22 +305,6 @@ class _Problem:
         x = np.concatenate([alpha, beta])
         return self.mu + (self.Es.reshape(3 * n, -1) @ x).reshape(n, 3)
 
-    def weights_sqrt(self, uv):
-        """Per-point sqrt weights (N,) including 1/sigma and the robust IRLS factor; data energy."""
-        sig = self.s.landmark_sigma
-        d = uv - self.L
-        e2 = np.sum(d * d, axis=1)
-        if self.s.robust == "huber":
-            k = self.s.huber_k * sig
-            e = np.sqrt(e2)
-            h = np.where(e <= k, 1.0, k / np.maximum(e, 1e-300))
-            rho = np.where(e <= k, e2, 2.0 * k * e - k * k)
-        else:
-            h = 1.0
-            rho = e2
-        sw = np.sqrt(self.w * h) / sig
-        return sw, float(np.sum(self.w * rho) / sig ** 2), d
-
     # priors over the shape block [alpha, beta]
     def shape_priors(self):
         """``(p, m, lin, lo, hi, const)`` over ``[alpha, beta]``: the quadratic priors as one
@@ -393,167 +377,54 @@ def _cam_vector(cam):
                                       np.log(cam.focal_px)]])
 
 
-def _skew(x, y, z):
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def _rodrigues_with_jacobian(rvec):
-    """``(R (3, 3), dR (3, 3, 3))``: the same as :func:`rodrigues` and :func:`rodrigues_jacobian`
-    (Gallego & Yezzi's formula), with fewer small-array calls."""
-    v = np.asarray(rvec, dtype=np.float64)
-    th2 = float(v @ v)
-    if th2 < 1e-16:
-        return rodrigues(v), rodrigues_jacobian(v)
-    th = np.sqrt(th2)
-    K = _skew(*v)
-    K2 = K @ K
-    R = np.eye(3) + (np.sin(th) / th) * K + ((1.0 - np.cos(th)) / th2) * K2
-    I_R = np.eye(3) - R
-    c = np.empty((3, 3))  # c[:, i] = v x (I - R) e_i
-    c[0] = v[1] * I_R[2] - v[2] * I_R[1]
-    c[1] = v[2] * I_R[0] - v[0] * I_R[2]
-    c[2] = v[0] * I_R[1] - v[1] * I_R[0]
-    S = np.zeros((3, 3, 3))
-    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -c[2], c[1], -c[0]
-    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = c[2], -c[1], c[0]
-    S += v[:, None, None] * K[None]
-    return R, (S @ R) / th2
-
-
-def projection_jacobians(camera, X):
-    """Projection of model points and its analytic Jacobians (NumPy; the solver loop uses the
-    compiled :func:`_data_python`, which the tests check against this).
-
-    The same quantities as :meth:`fxlab.camera.Camera.jacobians` (the tests check they agree),
-    computed with fewer temporary arrays.
-
-    Parameters
-    ----------
-    camera : Camera; X : (N, 3) model points, mm.
-
-    Returns
-    -------
-    uv (N, 2) px, d_rvec (N, 2, 3) px/rad, d_t (N, 2, 3) px/mm, d_focal (N, 2), d_points (N, 2, 3) px/mm.
-    """
-    Rh, dRh = _rodrigues_with_jacobian(camera.rvec)
-    R = FLIP @ Rh
-    Xc = X @ R.T + camera.t
-    f = camera.focal_px
-    iz = 1.0 / Xc[:, 2]
-    xn, yn = Xc[:, 0] * iz, Xc[:, 1] * iz
-    uv = np.empty((len(X), 2))
-    uv[:, 0] = f * xn + camera.cx
-    uv[:, 1] = f * yn + camera.cy
-    Jc = np.zeros((len(X), 2, 3))
-    fz = f * iz
-    Jc[:, 0, 0] = fz
-    Jc[:, 1, 1] = fz
-    Jc[:, 0, 2] = -fz * xn
-    Jc[:, 1, 2] = -fz * yn
-    dR = FLIP @ dRh  # (3, 3, 3): [i] = d R / d rvec_i
-    dXc = np.einsum("iab,nb->nai", dR, X)        # (N, 3, 3)
-    d_rvec = Jc @ dXc
-    d_points = Jc @ R
-    d_focal = np.stack([xn, yn], axis=1)
-    return uv, d_rvec, Jc, d_focal, d_points
-
-
 def _data_python(rvec, t, f, cx, cy, X, L, w, sigma, huber, Es, want_cam, want_shape):
-    """Residuals, Jacobian and data energy of :func:`_data_block` as plain loops (numba compiles
-    them: the NumPy version spent most of its time in the overhead of small array operations).
+    """Residuals, Jacobian and data energy of :func:`_data_block` as plain loops over the points
+    (compiled by numba: the NumPy version spent most of its time in the overhead of small array
+    operations). The projection and its Jacobians come from :mod:`fxlab.camera.kernels`.
 
-    ``huber`` > 0 is the Huber threshold in px (0: squared loss). Same formulas as
-    :func:`projection_jacobians` and :meth:`_Problem.weights_sqrt`.
+    ``huber`` > 0 is the Huber threshold in px (0: squared loss): the IRLS weight of point ``n`` is
+    ``h = min(1, huber / e_n)`` and its energy ``rho = e^2`` (``e <= huber``) or
+    ``2 huber e - huber^2``. The camera columns are those of the fit's camera vector
+    ``(rvec, u, v, log s, log f)`` (:func:`_camera_from`).
     """
     N = X.shape[0]
     KM = Es.shape[2]
     nc = 7 if want_cam else 0
     ncol = nc + (KM if want_shape else 0)
-    # rotation and its derivatives (Gallego & Yezzi), with the FLIP = diag(1, -1, -1)
-    th2 = rvec[0] * rvec[0] + rvec[1] * rvec[1] + rvec[2] * rvec[2]
-    Kx = np.zeros((3, 3))
-    Kx[0, 1], Kx[0, 2], Kx[1, 0] = -rvec[2], rvec[1], rvec[2]
-    Kx[1, 2], Kx[2, 0], Kx[2, 1] = -rvec[0], -rvec[1], rvec[0]
-    K2 = Kx @ Kx
-    Rh = np.eye(3)
-    dRh = np.zeros((3, 3, 3))
-    if th2 < 1e-16:
-        th = np.sqrt(th2)
-        if th < 1e-8:
-            Rh += Kx + 0.5 * K2
-        else:
-            Rh += (np.sin(th) / th) * Kx + ((1.0 - np.cos(th)) / th2) * K2
-        for i in range(3):  # [e_i]_x
-            a, b = (i + 1) % 3, (i + 2) % 3
-            dRh[i, b, a] = 1.0
-            dRh[i, a, b] = -1.0
-    else:
-        th = np.sqrt(th2)
-        Rh += (np.sin(th) / th) * Kx + ((1.0 - np.cos(th)) / th2) * K2
-        I_R = np.eye(3) - Rh
-        for i in range(3):
-            c0 = rvec[1] * I_R[2, i] - rvec[2] * I_R[1, i]
-            c1 = rvec[2] * I_R[0, i] - rvec[0] * I_R[2, i]
-            c2 = rvec[0] * I_R[1, i] - rvec[1] * I_R[0, i]
-            S = rvec[i] * Kx
-            S[0, 1] -= c2
-            S[0, 2] += c1
-            S[1, 2] -= c0
-            S[1, 0] += c2
-            S[2, 0] -= c1
-            S[2, 1] += c0
-            dRh[i] = (S @ Rh) / th2
-    R = Rh.copy()
-    R[1] = -Rh[1]
-    R[2] = -Rh[2]
-    dR = dRh.copy()
-    dR[:, 1] = -dRh[:, 1]
-    dR[:, 2] = -dRh[:, 2]
+    R, dR = _ck.camera_rotation(rvec)
     r = np.empty(2 * N)
     J = np.empty((2 * N, ncol))
     e_data = 0.0
+    uv = np.empty(2)
+    Dt = np.empty((2, 3))
+    Dr = np.empty((2, 3))
     Dp = np.empty((2, 3))
     for n in range(N):
-        x0, x1, x2 = X[n, 0], X[n, 1], X[n, 2]
-        X0 = R[0, 0] * x0 + R[0, 1] * x1 + R[0, 2] * x2 + t[0]
-        X1 = R[1, 0] * x0 + R[1, 1] * x1 + R[1, 2] * x2 + t[1]
-        X2 = R[2, 0] * x0 + R[2, 1] * x1 + R[2, 2] * x2 + t[2]
-        iz = 1.0 / X2
-        xn, yn = X0 * iz, X1 * iz
-        du = f * xn + cx - L[n, 0]
-        dv = f * yn + cy - L[n, 1]
+        _, _, _, xn, yn = _ck.project_point(R, dR, t, f, cx, cy, X[n, 0], X[n, 1], X[n, 2], uv, Dt, Dr, Dp)
+        du = uv[0] - L[n, 0]
+        dv = uv[1] - L[n, 1]
         e2 = du * du + dv * dv
+        h, rho = 1.0, e2
         if huber > 0.0:
             e = np.sqrt(e2)
-            if e <= huber:
-                h, rho = 1.0, e2
-            else:
+            if e > huber:
                 h, rho = huber / max(e, 1e-300), 2.0 * huber * e - huber * huber
-        else:
-            h, rho = 1.0, e2
         e_data += w[n] * rho
         sw = np.sqrt(w[n] * h) / sigma
         r[2 * n] = du * sw
         r[2 * n + 1] = dv * sw
-        fz = f * iz
-        # Jc = [[fz, 0, -fz xn], [0, fz, -fz yn]]
-        for k in range(3):
-            Dp[0, k] = fz * R[0, k] - fz * xn * R[2, k]
-            Dp[1, k] = fz * R[1, k] - fz * yn * R[2, k]
         if want_cam:
             for i in range(3):
-                d0 = dR[i, 0, 0] * x0 + dR[i, 0, 1] * x1 + dR[i, 0, 2] * x2
-                d1 = dR[i, 1, 0] * x0 + dR[i, 1, 1] * x1 + dR[i, 1, 2] * x2
-                d2 = dR[i, 2, 0] * x0 + dR[i, 2, 1] * x1 + dR[i, 2, 2] * x2
-                J[2 * n, i] = (fz * d0 - fz * xn * d2) * sw
-                J[2 * n + 1, i] = (fz * d1 - fz * yn * d2) * sw
+                J[2 * n, i] = Dr[0, i] * sw
+                J[2 * n + 1, i] = Dr[1, i] * sw
             tz = t[2]
-            Jt0 = fz * t[0] - fz * xn * t[2]
-            Jt1 = fz * t[1] - fz * yn * t[2]
-            J[2 * n, 3] = fz * tz * sw
-            J[2 * n + 1, 3] = 0.0
-            J[2 * n, 4] = 0.0
-            J[2 * n + 1, 4] = fz * tz * sw
+            # d uv / d(u, v, log s, log f) through t = (u tz, v tz, tz), tz = f / s
+            Jt0 = Dt[0, 0] * t[0] + Dt[0, 1] * t[1] + Dt[0, 2] * t[2]
+            Jt1 = Dt[1, 0] * t[0] + Dt[1, 1] * t[1] + Dt[1, 2] * t[2]
+            J[2 * n, 3] = Dt[0, 0] * tz * sw
+            J[2 * n + 1, 3] = Dt[1, 0] * tz * sw
+            J[2 * n, 4] = Dt[0, 1] * tz * sw
+            J[2 * n + 1, 4] = Dt[1, 1] * tz * sw
             J[2 * n, 5] = -Jt0 * sw
             J[2 * n + 1, 5] = -Jt1 * sw
             J[2 * n, 6] = (Jt0 + xn * f) * sw
@@ -572,48 +443,21 @@ _data_kernel = njit(cache=True, nogil=True)(_data_python)
 
 
 def _data_block(prob, cam, X, want_cam, want_shape):
-    """Residuals (136,), Jacobian (136, n) (camera block, then shape block) and data energy at
-    model points X (68, 3)."""
-    if _data_kernel is not None:
-        huber = prob.s.huber_k * prob.s.landmark_sigma if prob.s.robust == "huber" else 0.0
-        return _data_kernel(cam.rvec, cam.t, cam.focal_px, cam.cx, cam.cy, np.ascontiguousarray(X), prob.L,
-                            prob.w, float(prob.s.landmark_sigma), float(huber), prob.Es, bool(want_cam),
-                            bool(want_shape))
-    return _data_block_numpy(prob, cam, X, want_cam, want_shape)
+    """Residuals (2N,), Jacobian (2N, n) (camera block, then shape block) and data energy at
+    model points X (N, 3)."""
+    huber = prob.s.huber_k * prob.s.landmark_sigma if prob.s.robust == "huber" else 0.0
+    return _data_kernel(cam.rvec, cam.t, cam.focal_px, cam.cx, cam.cy, np.ascontiguousarray(X), prob.L,
+                        prob.w, float(prob.s.landmark_sigma), float(huber), prob.Es, bool(want_cam),
+                        bool(want_shape))
 
 
 def warmup():
     """Compile (or load from numba's disk cache) the sparse fit's kernels, so that timings leave
     the JIT out. Called by the benchmark; a first fit does the same implicitly."""
-    from .lm import warmup as _lm_warmup
-
     _lm_warmup()
-    if _data_kernel is not None:
-        X = np.zeros((1, 3))
-        _data_kernel(np.full(3, 0.1), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.zeros((1, 2)), np.ones(1),
-                     1.0, 0.0, np.zeros((1, 3, 2)), True, True)
-
-
-def _data_block_numpy(prob, cam, X, want_cam, want_shape):
-    """Residuals (136,) and Jacobian blocks at model points X (68, 3)."""
-    uv, d_rvec, Dt, d_focal, Dp = projection_jacobians(cam, X)
-    sw, e_data, d = prob.weights_sqrt(uv)
-    r = (d * sw[:, None]).reshape(-1)
-    blocks = []
-    if want_cam:
-        t, tz = cam.t, cam.t[2]
-        Jt = Dt @ t  # (68, 2)
-        Jc = np.empty((X.shape[0], 2, 7))
-        Jc[:, :, :3] = d_rvec
-        Jc[:, :, 3] = Dt[:, :, 0] * tz
-        Jc[:, :, 4] = Dt[:, :, 1] * tz
-        Jc[:, :, 5] = -Jt
-        Jc[:, :, 6] = Jt + d_focal * cam.focal_px
-        blocks.append(Jc)
-    if want_shape:
-        blocks.append(np.einsum("nac,nck->nak", Dp, prob.Es))
-    J = (blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=2)) * sw[:, None, None]
-    return r, J.reshape(2 * X.shape[0], -1), e_data
+    X = np.zeros((1, 3))
+    _data_kernel(np.full(3, 0.1), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.zeros((1, 2)), np.ones(1),
+                 1.0, 0.0, np.zeros((1, 3, 2)), True, True)
 
 
 # -- stages ---------------------------------------------------------------------------------------
@@ -679,7 +523,6 @@ def initial_fit(model, landmarks, image_size, *, init=None, weights=None, settin
         mu = prob.mu
         sel = np.nonzero(w > 0)[0]  # every point with a weight (PNP_POINTS: all 68 of the iBUG scheme)
         if s.focal_px is not None:
-            from ..camera import fov_from_focal
             cam = pnp_camera(mu[sel], L[sel], (W, H), fov_candidates=(fov_from_focal(s.focal_px, W),))
         else:
             cam = pnp_camera(mu[sel], L[sel], (W, H))
@@ -745,7 +588,6 @@ def _focal_prior(s, cam):
     """Prior weight and mean (7,) over the camera vector: only on log f, when enabled."""
     pw, pm = np.zeros(7), np.zeros(7)
     if s.fov_prior_deg is not None and not s.fix_focal and s.focal_px is None:
-        from ..camera import focal_from_fov
         pw[6] = 1.0 / s.fov_prior_sigma ** 2
         pm[6] = np.log(focal_from_fov(s.fov_prior_deg, cam.width))
     return pw, pm
