@@ -65,3 +65,91 @@ def ssim(a, b, mask=None, *, data_range=1.0, win_size=7):
     if smap.ndim == 3:
         smap = smap.mean(axis=2)
     return float(np.mean(smap[m]))
+
+
+#: Speckle threshold (sRGB units, 0..1): a pixel is an outlier when a channel differs from the
+#: median of its 3x3 neighbourhood by more than this. 0.1 (~26/255) is about 5x the noise of a
+#: typical JPEG photo's skin (sigma 0.01-0.02), so skin texture stays below it, while a
+#: single-pixel seam dot (a background or shadow pixel among skin) lies far above it.
+SPECKLE_THRESHOLD = 0.1
+
+
+def outlier_pixels(image, *, threshold=SPECKLE_THRESHOLD):
+    """Pixels that differ from the median of their 3x3 neighbourhood by more than ``threshold``.
+
+    Parameters
+    ----------
+    image : (H, W[, C]) float in [0, 1] (sRGB).
+    threshold : float, in image units (any channel).
+
+    Returns
+    -------
+    (H, W) bool.
+    """
+    import cv2
+    a = np.asarray(image, np.float32)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3:
+        raise InvalidInputError(f"expected an (H, W[, C]) image, got shape {a.shape}")
+    out = np.zeros(a.shape[:2], bool)
+    for c in range(a.shape[2]):
+        ch = np.ascontiguousarray(a[..., c])
+        out |= np.abs(ch - cv2.medianBlur(ch, 3)) > threshold
+    return out
+
+
+def speckle_count(output, reference, mask=None, *, threshold=SPECKLE_THRESHOLD):
+    """Outlier pixels the output has and the reference does not (isolated dots added by a render).
+
+    A pixel counts when :func:`outlier_pixels` marks it in ``output`` and not in ``reference``
+    (so the photo's own fine detail -- hair, catch lights -- is not counted), within ``mask``.
+
+    Parameters
+    ----------
+    output, reference : (H, W, 3) float sRGB [0, 1], same shape.
+    mask : (H, W) bool or None (all pixels): where to count.
+    threshold : see :data:`SPECKLE_THRESHOLD`.
+
+    Returns
+    -------
+    int, number of pixels.
+    """
+    a, b, m = _images(output, reference, mask)
+    return int(np.count_nonzero(outlier_pixels(a, threshold=threshold) & ~outlier_pixels(b, threshold=threshold) & m))
+
+
+def _grad_mag(img):
+    import cv2
+    g = np.asarray(img, np.float32)
+    if g.ndim == 3:
+        g = g.mean(-1)
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    return np.hypot(gx, gy)
+
+
+def seam_score(output, photo, mask, *, band_px=3):
+    """Gradient energy along a mask's boundary, output relative to the photo (1 = no added seam).
+
+    The band holds the pixels within ``band_px`` of the boundary of ``mask`` (both sides). A seam
+    adds gradient there: the score is ``mean |grad output| / mean |grad photo|`` over the band
+    (gray, Sobel). Near 1: no seam; a hard paste of a differently lit face gives clearly more.
+
+    Parameters
+    ----------
+    output, photo : (H, W[, C]) float images of the same shape.
+    mask : (H, W) bool, the region whose boundary is tested (non-empty).
+    band_px : int, half-width of the band (px).
+
+    Returns
+    -------
+    float, unitless.
+    """
+    import cv2
+    a, b, m = _images(output, photo, mask)
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
+    mu = m.astype(np.uint8)
+    band = (cv2.dilate(mu, k) > 0) & ~(cv2.erode(mu, k) > 0)
+    go, gp = _grad_mag(a), _grad_mag(b)
+    return float(go[band].mean() / max(float(gp[band].mean()), 1e-6))

@@ -21,9 +21,9 @@ from ..fitting import fit_landmarks
 from ..fitting.dense import fit_dense
 from ..landmarks import LandmarkResult, detect_landmarks, read_landmarks
 from ..model import MorphableModel, load_model
-from .composite import METHODS, composite
-from .params import FaceParams, normalise_regions, transfer_parameters
-from .render import render_transfer
+from .composite import composite
+from .params import FaceParams, check_options, transfer_parameters
+from .formation import render_transfer
 
 #: Stage keys and labels of the timing table (the seed's Table 1 plus the details).
 STAGE_LABELS = {
@@ -283,7 +283,7 @@ def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0,
     mouth_fill : ``"model"`` (default here, as no source photo is needed) or ``"source"`` (needs
         ``source_image``); :func:`transfer_expression` defaults to ``"source"``.
     source_image : the source photo (path or image), for ``mouth_fill="source"``.
-    outline : the target's (68, 2) landmarks, see :func:`fxlab.transfer.render.render_transfer`.
+    outline : the target's (68, 2) landmarks, see :func:`fxlab.transfer.formation.render_transfer`.
     timings : dict to fill, optional.
 
     Returns
@@ -321,25 +321,6 @@ def transfer_fits(model, target_image, target_fit, source_fit, *, intensity=1.0,
     t3 = time.perf_counter()
     timings.update(transfer=(t1 - t0) * 1e3, render=(t2 - t1) * 1e3, composite=(t3 - t2) * 1e3)
     return out, rend, dil, params, timings
-
-
-def check_options(*, intensity=1.0, regions=None, mode="replace", composite_method="pyramid",
-                  mouth_fill="source"):
-    """Refuse bad transfer options at the door (InvalidInputError naming the argument)."""
-    try:
-        ok = bool(np.isfinite(float(intensity))) and float(intensity) >= 0
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise InvalidInputError(f"intensity must be a finite number >= 0, got {intensity!r}")
-    if mode not in ("replace", "relative"):
-        raise InvalidInputError(f"mode must be 'replace' or 'relative', got {mode!r}")
-    if composite_method not in METHODS:
-        raise InvalidInputError(f"composite_method must be one of {', '.join(METHODS)}, got {composite_method!r}")
-    if mouth_fill not in ("model", "source"):
-        raise InvalidInputError(f"mouth_fill must be 'model' or 'source', got {mouth_fill!r}")
-    if regions is not None:
-        normalise_regions(regions)  # raises on an unknown name
 
 
 @dataclass
@@ -452,9 +433,9 @@ def transfer_expression(source_image, target_image, *, model=None, landmarks_sou
     shading : apply the change of shading (default True).
     mouth_fill : ``"source"`` (default: a newly visible mouth interior comes from the source photo
         where it shows it, from the model elsewhere) or ``"model"`` (see
-        :func:`fxlab.transfer.render.render_transfer`).
+        :func:`fxlab.transfer.formation.render_transfer`).
     use_outline : let the target's landmarks bound the face (default True; see ``outline`` of
-        :func:`fxlab.transfer.render.render_transfer`). With *fitted* meshes it helps: on four
+        :func:`fxlab.transfer.formation.render_transfer`). With *fitted* meshes it helps: on four
         data_synth Mitsuba pairs +0.1 to +2.3 dB over the changed region (the fitted outline is
         not the face's); with the *true* mesh (oracle) it costs 1.6 dB (outline changes beyond
         the landmark contour are lost).

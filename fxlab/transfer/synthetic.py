@@ -18,7 +18,7 @@ from ..core.images import linear_to_srgb
 from ..model.morphable import vertex_normals
 from ..render.sh import random_lighting, shade
 from .params import FaceParams
-from .render import render_mesh
+from .mesh import render_mesh
 
 
 def uv_texture(seed=0, size=256, strength=0.25):
@@ -70,7 +70,7 @@ def render_face(model, params, *, background=None, texture=None, supersample=2, 
     W, H = cam.width, cam.height
     s = int(supersample)
     cs = cam.scaled(s) if s > 1 else cam
-    F, _, _ = render_mesh(model)
+    F = render_mesh(model).triangles
     V = cs.to_camera(model.geometry(p.alpha, p.beta))
     r = rasterize(V, F, focal_px=cs.focal_px, cx=cs.cx, cy=cs.cy, width=cs.width, height=cs.height,
                   backend=backend)
@@ -110,7 +110,7 @@ def _subset_to_full(model):
     hit = _FULL.get(id(model))
     if hit is not None and hit[0] is model:
         return hit[1]
-    F, _, _ = render_mesh(model)
+    F = render_mesh(model).triangles
     T = model.triangles.astype(np.int64)
     n = model.n_vertices
     key_full = (T[:, 0] * n + T[:, 1]) * n + T[:, 2]

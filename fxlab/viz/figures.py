@@ -104,7 +104,7 @@ def transfer_figure(model, source, target, result, height=384):
     -------
     (height, W, 3) float32 sRGB.
     """
-    from ..transfer.render import draw_fit
+    from .fits import draw_fit
 
     panels = [draw_fit(model, source, result.fit_source), draw_fit(model, target, result.fit_target),
               result.image, draw_fit(model, result.image, result.params, colour=(0.9, 0.6, 0.3))]

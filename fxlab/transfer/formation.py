@@ -1,0 +1,501 @@
+"""The image formation of a transfer: the target photo with a new expression.
+
+One equation gives every output pixel (linear RGB, ``lin``/``srgb``: :mod:`fxlab.core.images`)::
+
+    O(x) = T(x) + c(x) [ srgb( (1 - a(x)) r(x) lin(S(q(x))) + a(x) I(x) ) - T(x) ]
+
+* ``q(x)`` -- **where the pixel comes from** (:mod:`fxlab.transfer.warp`): the backward warp of the
+  new mesh's surface point to the target photo through the old mesh; ``S`` is the photo itself for
+  the mouth interior it shows, and for skin and eyes the photo with its invalid places (outside
+  the face's silhouette, its old mouth opening, the outermost pixel ring) filled smoothly from
+  the valid ones (:func:`~fxlab.transfer.warp.fill_invalid`).
+* ``r(x)`` -- **the change of lighting** (:mod:`fxlab.transfer.shading`): the SH shading ratio of
+  the new and the old normals.
+* ``I(x)``, ``a(x)`` -- **what the photo never showed** (:mod:`fxlab.transfer.interior`): the mouth
+  interior and newly visible eyeball, with ``a`` its weight (1 inside, feathered over
+  :data:`LIP_EDGE_MM` at the lip edge), plus grain to the target's noise level.
+* ``c(x)`` -- **what changes**: 1 where the pixel moved by more than :data:`CHANGE_EPS_PX`, its
+  shading changed or it shows an interior; 0 elsewhere, so the photo's own pixels are kept bit
+  for bit. :func:`fxlab.transfer.composite.composite` then blends the result into the photo.
+
+**Bounded cost**: the fields ``q, r, a, I, c`` are formed on the face's box at most
+:data:`WORK_MAX_SIDE` px long (the fits' resolution), brought back to full resolution by bilinear
+interpolation, and the photo is sampled at full resolution at ``q`` (so its sharpness is kept);
+time and memory beyond the face box grow linearly with the pixel count (a few copies of the
+photo). Photos above :data:`MAX_IMAGE_PIXELS` are refused.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..camera import Camera
+from ..core.errors import InvalidInputError
+from ..core.images import as_rgb_float, linear_to_srgb, srgb_to_linear
+from ..model.morphable import vertex_normals
+from ..render import rasterize
+from ..render.sh import shade
+from . import interior as itr
+from .mesh import EYE, MOUTH, SKIN, render_mesh
+from .params import FaceParams
+from .shading import LUMA, RATIO_RANGE, frontal_lighting, shading_ratio
+from .warp import backward_warp, face_outline, fill_invalid, fill_polygon, inner_lip, sample_image, valid_source_mask
+
+#: Longest side (px) of the grid the fields are formed on: the fits' resolution
+#: (:data:`fxlab.transfer.pipeline.FIT_MAX_SIDE`); the face is not known more finely than that.
+WORK_MAX_SIDE = 1024
+#: Largest photo accepted (pixels): 120 MP is ~1.4 GB per float32 RGB copy; the transfer keeps
+#: about four (photo, render, output, the caller's), i.e. ~6 GB on a 24 GB machine.
+MAX_IMAGE_PIXELS = 120_000_000
+#: Margin of the face box (fraction of its diagonal, each side): room for the compositing margin
+#: (3 % of the diagonal, :func:`fxlab.transfer.composite.face_blend_mask`) and its feather.
+BOX_MARGIN = 0.08
+#: A pixel whose source moved less than this (px) and whose shading ratio is within
+#: :data:`CHANGE_EPS_RATIO` of 1 is unchanged: 1/64 px moves an edge of contrast 1 by 1/64,
+#: about 4 of 255 grey levels, and skin (contrast < 0.25) by less than one.
+CHANGE_EPS_PX = 1.0 / 64.0
+#: See :data:`CHANGE_EPS_PX`: a ratio this close to 1 changes a pixel by < 1/255.
+CHANGE_EPS_RATIO = 1.0 / 255.0
+#: A skin sample this close (px) to its own pixel reads the photo directly, valid place or not:
+#: the bilinear footprint cannot cross a silhouette by more than a pixel, and the head's
+#: hardly moving parts (neck, ears, hair line) keep their own colours.
+RAW_READ_PX = 1.0
+#: Width (mm on the face) of the ramp inside the moved face outline over which the change fades
+#: in: the jaw contour of photos is known to a few mm (landmark error 2-4 mm), so the change
+#: ends softly there; 4 mm halved the seam score (1.18 -> 1.11) on deca_exp_6 -> d3d_000055.
+OUTLINE_RAMP_MM = 4.0
+#: Feather (Gaussian sigma, mm on the face) of the interior's edge: about half the radius of the
+#: lip's rounded inner edge (~1 mm), so the cavity meets the lips softly, as in photos.
+LIP_EDGE_MM = 0.5
+
+@dataclass
+class TransferRender:
+    """The re-rendered face and the fields of its image formation.
+
+    Full-size images are made on access from the face box (``box``); the fields on the working
+    grid (``work_*``) are what the image formation computed.
+
+    Attributes
+    ----------
+    image : (H, W, 3) float32 sRGB, the photo with the changed pixels replaced; all others are the
+        photo's, bit for bit.
+    mask : (H, W) bool, the changed pixels ``c > 0`` (what compositing blends in).
+    box : (y0, y1, x0, x1) full-resolution face box (exclusive ends); scale : working px per px.
+    work_kind : (h, w) int8 kind (:data:`~fxlab.transfer.mesh.SKIN` ...) of the new render, -1 empty.
+    work_q : (h, w, 2) float32 full-resolution source point ``q`` (NaN where not covered).
+    work_ratio : (h, w) float32 shading ratio ``r``; work_interior : (h, w) float32 weight ``a``.
+    work_change : (h, w) bool ``c``; work_seen : (h, w) bool, covered and shown by the old view.
+    work_valid : (h, w) bool, valid source places of skin (:func:`~fxlab.transfer.warp.valid_source_mask`).
+    interior_rgb : (h, w, 3) float32 sRGB interior colour ``I`` (0 where ``a = 0``).
+    interior_source : ``"source"``, ``"model"`` or None (nothing newly visible in the mouth).
+    grayscale : the target was treated as (near-)grayscale.
+    vertices_old, vertices_new : (N, 3) camera-frame vertices (mm).
+    raster_old, raster_new : the two :class:`fxlab.render.Raster` on the working grid.
+    opening_mm : inner-lip gap of the new mesh (mm).
+    info : dict of the matching (colour gain, blur, noise).
+    timings_ms : dict of step timings.
+    """
+
+    image: np.ndarray
+    mask: np.ndarray
+    box: tuple
+    scale: float
+    work_kind: np.ndarray
+    work_q: np.ndarray
+    work_ratio: np.ndarray
+    work_interior: np.ndarray
+    work_change: np.ndarray
+    work_seen: np.ndarray
+    work_valid: np.ndarray
+    interior_rgb: np.ndarray
+    vertices_old: np.ndarray
+    vertices_new: np.ndarray
+    raster_old: object = None
+    raster_new: object = None
+    interior_source: str = None
+    grayscale: bool = False
+    opening_mm: float = 0.0
+    lighting: str = "fit"
+    info: dict = field(default_factory=dict)
+    timings_ms: dict = field(default_factory=dict)
+
+    def full(self, work, fill=0, interpolation=cv2.INTER_NEAREST):
+        """A working-grid field at the photo's full size (``fill`` outside the face box)."""
+        H, W = self.image.shape[:2]
+        y0, y1, x0, x1 = self.box
+        a = np.asarray(work)
+        dt = np.float32 if a.dtype == np.float64 else a.dtype
+        out = np.full((H, W) + a.shape[2:], fill, dt)
+        src = a.astype(np.uint8) if a.dtype == bool else a.astype(dt)
+        up = src if src.shape[:2] == (y1 - y0, x1 - x0) else cv2.resize(src, (x1 - x0, y1 - y0),
+                                                                         interpolation=interpolation)
+        out[y0:y1, x0:x1] = up.astype(dt) if a.dtype != bool else up > 0
+        return out
+
+    @property
+    def kind(self):
+        """(H, W) int8 kind of the new render (-1: not covered)."""
+        return self.full(self.work_kind, -1)
+
+    @property
+    def covered(self):
+        """(H, W) bool, pixels the new mesh covers."""
+        return self.full(self.work_kind >= 0, False)
+
+    @property
+    def warped(self):
+        """(H, W) bool, covered pixels whose colour comes from the photo (``a < 1``)."""
+        return self.full((self.work_kind >= 0) & (self.work_interior < 1), False)
+
+    @property
+    def filled(self):
+        """(H, W) bool, covered pixels that show an interior (``a > 0``)."""
+        return self.full((self.work_kind >= 0) & (self.work_interior > 0), False)
+
+    @property
+    def shading_ratio(self):
+        """(H, W, 3) float32 shading ratio (grey; 1 where not covered)."""
+        r = self.full(self.work_ratio, 1.0, cv2.INTER_LINEAR)
+        return np.repeat(r[..., None], 3, axis=2)
+
+    @property
+    def flow_px(self):
+        """(H, W) float32 length of the backward warp (full-resolution px; 0 where not covered)."""
+        h, w = self.work_kind.shape
+        y0, y1, x0, x1 = self.box
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        X = (xx + 0.5) / self.scale - 0.5 + x0
+        Y = (yy + 0.5) / self.scale - 0.5 + y0
+        f = np.hypot(self.work_q[..., 0] - X, self.work_q[..., 1] - Y)
+        return self.full(np.nan_to_num(f, nan=0.0), 0.0, cv2.INTER_LINEAR)
+
+    @property
+    def source_xy(self):
+        """(H, W, 2) float32 full-resolution source point of each pixel (NaN where not covered)."""
+        return self.full(self.work_q, np.nan)
+
+
+def _work_camera(cam, box, s, w, h):
+    y0, y1, x0, x1 = box
+    return Camera(cam.rvec, cam.t, cam.focal_px * s, (cam.cx - x0 + 0.5) * s - 0.5,
+                  (cam.cy - y0 + 0.5) * s - 0.5, w, h)
+
+
+def _face_box(cam, pts_cam, H, W):
+    z = pts_cam[:, 2] > 1e-6
+    p = cam.project_camera(pts_cam[z])
+    lo, hi = np.floor(p.min(0)), np.ceil(p.max(0))
+    pad = BOX_MARGIN * float(np.hypot(*(hi - lo)))
+    x0, y0 = int(max(0, lo[0] - pad)), int(max(0, lo[1] - pad))
+    x1, y1 = int(min(W, hi[0] + pad + 1)), int(min(H, hi[1] + pad + 1))
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return None
+    return (y0, y1, x0, x1)
+
+
+def _albedo(model, p):
+    if p.albedo is not None and np.shape(p.albedo) == (model.n_vertices, 3):
+        return np.clip(np.asarray(p.albedo, np.float64), 0, 1)
+    if model.albedo_mean is not None:
+        return model.albedo(p.gamma)
+    return np.full((model.n_vertices, 3), 0.5)
+
+
+def _occlusion(model, rm, opening_mm):
+    """Per-vertex occlusion of the model interior (:data:`~fxlab.transfer.interior.MOUTH_OCCLUSION`)."""
+    occ = np.ones(model.n_vertices)
+    for nm, f in {**itr.MOUTH_OCCLUSION, **itr.EYE_OCCLUSION}.items():
+        if nm in rm.vertex_regions:
+            occ[rm.vertex_regions[nm]] = f
+    return occ
+
+
+def mouth_opening_mm(model, vertices):
+    """Mean inner-lip gap (mm) of a mesh: landmark pairs 61-67, 62-66, 63-65."""
+    if model.landmark_ids is None:
+        return 0.0
+    ids = model.landmark_ids
+    v = np.asarray(vertices)
+    return float(np.mean([np.linalg.norm(v[ids[a]] - v[ids[b]]) for a, b in ((61, 67), (62, 66), (63, 65))]))
+
+
+def _median3(mask):
+    return cv2.medianBlur(mask.astype(np.uint8), 3) > 0
+
+
+def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio_range=RATIO_RANGE,
+                    mouth_fill="source", source_image=None, source_fit=None, source_landmarks=None,
+                    outline=None, work_max_side=WORK_MAX_SIDE, seed=0, backend="numba"):
+    """Render the target photo's face with a new expression (see the module docstring).
+
+    Parameters
+    ----------
+    model : MorphableModel
+    image : (H, W, 3) float32 sRGB [0, 1], the target photo (any size up to
+        :data:`MAX_IMAGE_PIXELS`).
+    target_fit : fit of ``image`` (camera at the photo's resolution, alpha, beta, optional gamma,
+        sh_coeffs).
+    new_params : fit-like with the new ``beta`` (:func:`fxlab.transfer.transfer_parameters`).
+    shading : apply the shading ratio ``r`` (default True).
+    ratio_range : (lo, hi) clamp of ``r`` (see :data:`fxlab.transfer.shading.RATIO_RANGE`).
+    mouth_fill : ``"source"`` (default: the source photo's interior where its mouth is open, the
+        model's otherwise) or ``"model"``.
+    source_image, source_fit : the source photo and its fit (for ``mouth_fill="source"``).
+    source_landmarks : (68, 2) px in the source photo (default: its fit's projected landmarks).
+    outline : (68, 2) px, the target's detected landmarks: its face outline and mouth opening
+        (default: the target fit's projected landmarks).
+    work_max_side : longest side (px) of the working grid.
+    seed : seed of the grain added to the interior.
+    backend : rasteriser backend.
+
+    Returns
+    -------
+    TransferRender
+
+    Raises
+    ------
+    InvalidInputError
+        A photo larger than :data:`MAX_IMAGE_PIXELS`, a fit for another image size, bad options.
+
+    Examples
+    --------
+    >>> new = transfer_parameters(model, fit_t, fit_s)                  # doctest: +SKIP
+    >>> r = render_transfer(model, photo_t, fit_t, new)                 # doctest: +SKIP
+    >>> r.image.shape == photo_t.shape                                  # doctest: +SKIP
+    True
+    """
+    t0 = time.perf_counter()
+    timings = {}
+    img = as_rgb_float(image)
+    H, W = img.shape[:2]
+    if H * W > MAX_IMAGE_PIXELS:
+        raise InvalidInputError(f"the target photo has {H * W / 1e6:.0f} MP, more than the {MAX_IMAGE_PIXELS / 1e6:.0f} MP "
+                                "fxlab renders; downscale it first")
+    old = FaceParams.from_fit(target_fit, model)
+    new = FaceParams.from_fit(new_params, model)
+    cam = old.camera
+    if (cam.width, cam.height) != (W, H):
+        raise InvalidInputError(f"the target fit's camera is for a {cam.width}x{cam.height} image but the "
+                                f"photo is {W}x{H}; fit the photo at this resolution (or use camera.scaled)")
+    if mouth_fill not in ("model", "source"):
+        raise InvalidInputError(f"mouth_fill must be 'model' or 'source', got {mouth_fill!r}")
+    lo, hi = float(ratio_range[0]), float(ratio_range[1])
+    if not (0 < lo <= 1 <= hi):
+        raise InvalidInputError(f"ratio_range must satisfy 0 < lo <= 1 <= hi, got {ratio_range}")
+    if int(work_max_side) < 16:
+        raise InvalidInputError(f"work_max_side must be at least 16 px, got {work_max_side}")
+    rm = render_mesh(model)
+    F, kind_t = rm.triangles, rm.kind
+    Vo = cam.to_camera(model.geometry(old.alpha, old.beta))
+    same_shape = np.array_equal(new.beta, old.beta) and np.array_equal(new.alpha, old.alpha)
+    Vn = Vo if same_shape else cam.to_camera(model.geometry(new.alpha, new.beta))
+    lighting = "fit" if old.sh_coeffs is not None else "frontal"
+    L = old.sh_coeffs if old.sh_coeffs is not None else frontal_lighting()
+
+    box = _face_box(cam, np.vstack([Vo[rm.used], Vn[rm.used]]), H, W)
+    if box is None:
+        box = (0, min(H, 2), 0, min(W, 2))
+    y0, y1, x0, x1 = box
+    bh, bw = y1 - y0, x1 - x0
+    s = min(1.0, float(work_max_side) / max(bh, bw))
+    w, h = max(2, int(round(bw * s))), max(2, int(round(bh * s)))
+    camw = _work_camera(cam, box, s, w, h)
+    off = np.array([x0, y0], np.float64)
+
+    def to_work(q):
+        return (q - off + 0.5) * s - 0.5
+
+    def to_full(q):
+        return (q + 0.5) / s - 0.5 + off
+
+    kw = dict(focal_px=camw.focal_px, cx=camw.cx, cy=camw.cy, width=w, height=h, backend=backend)
+    r_new = rasterize(Vn, F, **kw)
+    r_old = r_new if Vn is Vo else rasterize(Vo, F, **kw)
+    timings["rasterise"] = (time.perf_counter() - t0) * 1e3
+
+    # --- warp: where each pixel comes from ---------------------------------------------------
+    t1 = time.perf_counter()
+    wp = backward_warp(r_new, r_old, Vo, F, cam, to_work)
+    rows, cols, tri = wp["rows"], wp["cols"], wp["tri"]
+    kind_px = kind_t[tri]
+    Lt = np.asarray(outline, np.float64) if outline is not None else \
+        cam.project(model.landmark_geometry(old.alpha, old.beta))
+    if Lt.shape != (68, 2) or not np.all(np.isfinite(Lt)):
+        raise InvalidInputError(f"outline must be 68 finite landmarks (x, y), got shape {Lt.shape}")
+    Lw = to_work(Lt)
+    valid = valid_source_mask(r_old, kind_t, Lw)
+    old_mouth_w = fill_polygon(inner_lip(Lw), (h, w))
+    qw = wp["q_work"]
+    qi = np.clip(np.rint(np.nan_to_num(qw, nan=-1)).astype(np.int64), 0, [w - 1, h - 1])
+    in_old_mouth = old_mouth_w[qi[:, 1], qi[:, 0]] & wp["inside"]
+    # interior: a mouth point the photo does not show in its own mouth opening, an eye point the
+    # old view hides; everything else reads the photo
+    interior = np.where(kind_px == MOUTH, ~(wp["seen"] & in_old_mouth), (kind_px == EYE) & ~wp["seen"])
+    raw = (kind_px == MOUTH) & ~interior  # the photo's own interior, read unfilled
+    a_bin = np.zeros((h, w), np.uint8)
+    a_bin[rows, cols] = interior
+    a_bin = _median3(a_bin).astype(np.float32)
+    px_per_mm = camw.focal_px / max(float(np.median(Vn[rm.used, 2])), 1e-6)
+    sig = max(0.5, LIP_EDGE_MM * px_per_mm)
+    a_img = np.clip(cv2.GaussianBlur(a_bin, (0, 0), sig), 0, 1) if a_bin.any() else a_bin
+    cov = r_new.mask
+    a_img[~cov] = 0.0
+    a_px = a_img[rows, cols]
+
+    # --- shading: the change of lighting ----------------------------------------------------
+    n_old = vertex_normals(Vo, F)
+    n_new = n_old if Vn is Vo else vertex_normals(Vn, F)
+    if shading and Vn is not Vo:
+        r_v = shading_ratio(n_old, n_new, L, apply=rm.vertex_kind == SKIN, ratio_range=(lo, hi))
+    else:
+        r_v = np.ones(model.n_vertices)
+    r_px = np.einsum("mk,mk->m", wp["bary"], r_v[F[tri]]).astype(np.float32)
+    timings["warp_shade"] = (time.perf_counter() - t1) * 1e3
+
+    # --- interior: what the photo never showed --------------------------------------------
+    t2 = time.perf_counter()
+    T_work = cv2.resize(img[y0:y1, x0:x1], (w, h), interpolation=cv2.INTER_AREA) if s < 1 else img[y0:y1, x0:x1]
+    skin_seen = wp["seen"] & (kind_px == SKIN) & valid[np.clip(qi[:, 1], 0, h - 1), np.clip(qi[:, 0], 0, w - 1)]
+    gray = itr.is_grayscale(T_work, valid)
+    skin_lin = itr.skin_colour(T_work, Lw)
+    info = {}
+    need = a_px > 0
+    I_px = np.zeros((len(rows), 3), np.float32)
+    interior_source = None
+    if need.any():
+        # the model's colours (fallback and eyes): albedo x target light x occlusion, gain on the skin
+        occ = _occlusion(model, rm, mouth_opening_mm(model, model.geometry(new.alpha, new.beta)))
+        col_v = _albedo(model, old) * np.maximum(shade(n_new, L), 0) * occ[:, None]
+        model_px = np.einsum("mk,mkc->mc", wp["bary"], col_v[F[tri]]).astype(np.float32)
+        photo_skin = srgb_to_linear(T_work[np.clip(qi[skin_seen, 1], 0, h - 1), np.clip(qi[skin_seen, 0], 0, w - 1)])
+        gain = itr.model_colour_gain(model_px[skin_seen], photo_skin)
+        I_px[need] = model_px[need] * gain.astype(np.float32)
+        info["model_gain"] = gain
+        mouth_need = need & (kind_px == MOUTH)
+        interior_source = "model" if mouth_need.any() else None
+        if mouth_need.any() and mouth_fill == "source" and source_image is not None and source_fit is not None:
+            src = as_rgb_float(source_image)
+            sp = FaceParams.from_fit(source_fit, model)
+            Ls = np.asarray(source_landmarks, np.float64) if source_landmarks is not None else \
+                sp.camera.project(model.landmark_geometry(sp.alpha, sp.beta))
+            if itr.mouth_is_open(Ls):
+                Ln = cam.project(model.landmark_geometry(new.alpha, new.beta))
+                pts = to_full(np.column_stack([cols[mouth_need], rows[mouth_need]]).astype(np.float64))
+                ratio_t = itr.detail_ratio(T_work @ LUMA.astype(np.float32), valid)
+                vals, inf = itr.source_interior(src, Ls, Ln, pts, target_skin_lin=skin_lin,
+                                                target_detail_ratio=ratio_t, scale=s)
+                I_px[mouth_need] = vals
+                info.update(source=inf)
+                interior_source = "source"
+        eye_need = need & (kind_px == EYE)
+        if eye_need.any():
+            tid = r_old.triangle_id
+            em = tid >= 0
+            em[em] = kind_t[tid[em]] == EYE
+            ref = itr.sclera_colour(srgb_to_linear(T_work[em]))
+            if ref is not None:
+                mean, ymax = ref
+                ym = model_px[eye_need].astype(np.float64) @ LUMA
+                g = np.clip(ym / max(float(np.mean(ym)), 1e-6), 0.5, 1.25)[:, None]
+                col = g * mean
+                col *= np.minimum(1.0, ymax / np.maximum(col @ LUMA, 1e-9))[:, None]
+                I_px[eye_need] = col.astype(np.float32)
+        if gray:
+            tint = skin_lin / max(float(skin_lin @ LUMA), 1e-6)
+            I_px[need] = itr.colour_mode(I_px[need], tint)
+    timings["interior"] = (time.perf_counter() - t2) * 1e3
+
+    # --- what changes -----------------------------------------------------------------------
+    t3 = time.perf_counter()
+    # motion of the surface point in the photo: old vs new projection (full-resolution px)
+    Xn = np.einsum("mk,mkc->mc", wp["bary"], Vn[F[tri]])
+    flow = np.hypot(*(wp["q"] - cam.project_camera(Xn)).T)
+    raw = raw | (flow <= RAW_READ_PX)
+    change_px = (flow > CHANGE_EPS_PX) | (np.abs(r_px - 1) > CHANGE_EPS_RATIO) | (a_px > 0)
+    # skin outside the *moved* face outline (the landmarks displaced with the mesh) keeps the
+    # photo: the fitted head is not the photo's head, and only the face is known to move
+    ids = model.landmark_ids
+    if ids is not None:
+        moved = camw.project_camera(Vn[ids]) - camw.project_camera(Vo[ids])
+        inside_new = fill_polygon(face_outline(Lw + moved), (h, w))
+        change_px &= (kind_px != SKIN) | inside_new[rows, cols]
+        # the change fades in over OUTLINE_RAMP_MM inside the moved outline: no step at its edge
+        d_in = cv2.distanceTransform(inside_new.astype(np.uint8), cv2.DIST_L2, 3)
+        x = np.clip(d_in / max(1.0, OUTLINE_RAMP_MM * px_per_mm), 0.0, 1.0)
+        ramp = x * x * (3 - 2 * x)
+    else:
+        ramp = np.ones((h, w), np.float32)
+    C = np.zeros((h, w), bool)
+    C[rows, cols] = change_px
+    cw = np.zeros((h, w), np.float32)
+    cw[rows, cols] = np.where(kind_px == SKIN, ramp[rows, cols], 1.0) * change_px
+    qimg = np.full((h, w, 2), np.nan, np.float32)
+    qimg[rows, cols] = wp["q"]
+    rimg = np.ones((h, w), np.float32)
+    rimg[rows, cols] = r_px
+    Iimg = np.zeros((h, w, 3), np.float32)
+    Iimg[rows, cols] = I_px
+    rawimg = np.zeros((h, w), bool)
+    rawimg[rows, cols] = raw
+
+    # --- assemble at full resolution ----------------------------------------------------------
+    out = img.copy()
+    Tb = img[y0:y1, x0:x1]
+    if s < 1:
+        up = lambda a, ip=cv2.INTER_LINEAR: cv2.resize(a, (bw, bh), interpolation=ip)  # noqa: E731
+        cw_full = np.clip(up(cw), 0.0, 1.0)
+        c_full = cw_full > 0
+        # q away from the covered pixels: the pixel itself (so bilinear upsampling stays sane)
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        qfill = np.where(np.isnan(qimg), np.stack([(xx + 0.5) / s - 0.5 + x0, (yy + 0.5) / s - 0.5 + y0], -1), qimg)
+        q_full = up(qfill)
+        r_full, a_full, I_full = up(rimg), up(a_img), up(Iimg)
+        raw_full = up(rawimg.astype(np.uint8), cv2.INTER_NEAREST) > 0
+        v_full = up(valid.astype(np.uint8), cv2.INTER_NEAREST) > 0
+        Tfill = fill_invalid(T_work, valid)
+        S_skin = np.where(v_full[..., None], Tb, up(Tfill))
+    else:
+        cw_full, q_full, r_full, a_full, I_full, raw_full = cw, qimg, rimg, a_img, Iimg, rawimg
+        c_full = cw > 0
+        S_skin = fill_invalid(Tb, valid)
+    cy, cx = np.nonzero(c_full)
+    if len(cy):
+        q = q_full[cy, cx] - off.astype(np.float32)
+        samp = sample_image(S_skin, q)
+        rw = raw_full[cy, cx]
+        if rw.any():
+            samp[rw] = sample_image(Tb, q[rw])
+        a = a_full[cy, cx][:, None]
+        lin = (1 - a) * r_full[cy, cx][:, None] * srgb_to_linear(samp) + a * I_full[cy, cx]
+        vals = linear_to_srgb(lin).astype(np.float32)
+        # grain: grey noise up to the target's level on the interior (its own noise subtracted)
+        sig_t = itr.noise_sigma(Tb @ LUMA.astype(np.float32), c_full & ~(a_full > 0)) if (a > 0).any() else 0.0
+        if (a > 0).any():
+            sig_i = info.get("source", {}).get("noise", 0.0) if interior_source == "source" else 0.0
+            add = math.sqrt(max(0.0, sig_t ** 2 - sig_i ** 2))
+            if add > 0:
+                n = np.random.default_rng(seed).normal(0.0, add, len(cy)).astype(np.float32)
+                vals = np.clip(vals + a * n[:, None], 0.0, 1.0)
+            info["noise_target"], info["noise_added"] = sig_t, add
+        cc = cw_full[cy, cx][:, None]
+        out[y0 + cy, x0 + cx] = Tb[cy, cx] + cc * (vals - Tb[cy, cx])
+    mask = np.zeros((H, W), bool)
+    mask[y0:y1, x0:x1] = c_full
+    info["colour_gain"] = info.get("model_gain", np.ones(3))
+    timings["assemble"] = (time.perf_counter() - t3) * 1e3
+    timings["total"] = (time.perf_counter() - t0) * 1e3
+    seen_img = np.zeros((h, w), bool)
+    seen_img[rows, cols] = wp["seen"]
+    kind_img = np.full((h, w), -1, np.int8)
+    kind_img[rows, cols] = kind_px
+    Irgb = np.where(a_img[..., None] > 0, linear_to_srgb(Iimg), 0).astype(np.float32)
+    return TransferRender(image=out, mask=mask, box=box, scale=s, work_kind=kind_img, work_q=qimg,
+                          work_ratio=rimg, work_interior=a_img, work_change=C, work_seen=seen_img,
+                          work_valid=valid, interior_rgb=Irgb, vertices_old=Vo, vertices_new=Vn,
+                          raster_old=r_old, raster_new=r_new, interior_source=interior_source,
+                          grayscale=gray, opening_mm=mouth_opening_mm(model, model.geometry(new.alpha, new.beta)),
+                          lighting=lighting, info=info, timings_ms=timings)

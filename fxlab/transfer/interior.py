@@ -1,0 +1,247 @@
+"""What the target photo never showed: the mouth interior and newly visible eyeball.
+
+An output pixel whose surface point the target photo does not show -- the inside of a mouth that
+opens, a strip of eyeball under a lid that opens -- gets its colour ``I(x)`` here:
+
+* **mouth, from the source photo** (default where the source's mouth is open): the source's
+  interior is carried across along the lip contours. A thin-plate spline maps the output's lip
+  landmarks (the new mesh's 48-67, projected) onto the source's (detected, or its fit's), so the
+  inner-lip contour goes onto the inner-lip contour and the cavity, teeth and tongue follow.
+  The carried pixels are matched to the target: colour and brightness by the ratio of the two
+  photos' median skin colours (linear RGB; this carries the light's level and colour, so the
+  interior takes the target's lighting), sharpness by a Gaussian blur chosen so that the
+  source's skin around the mouth has the target's ratio of fine to coarse detail, and grain by
+  adding grey noise up to the target's measured noise level (:func:`noise_sigma`).
+* **mouth, from the model** (the source's mouth is closed, or ``mouth_fill="model"``): albedo
+  times the SH shading of the target's light times an occlusion factor
+  (:data:`MOUTH_OCCLUSION`), scaled per channel to the photo by a gain fitted on the visible skin.
+* **eyeball**: the colour of the sclera the target photo shows (its brightest, least saturated
+  eye pixels) times the model's relative shading.
+
+A grayscale (or near-grayscale) target gets a grayscale interior, tinted like its skin
+(:func:`colour_mode`), so the output keeps the target's colour mode.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from scipy.interpolate import RBFInterpolator
+
+from .shading import LUMA
+from .warp import sample_image
+
+#: Fraction of the unoccluded SH shading the model's mouth interior gets (light the local SH model
+#: ignores: the lips and cheeks shadow the cavity). Not measured: set by eye on open-mouth photos;
+#: used only when the source shows no interior.
+MOUTH_OCCLUSION = {"teeth": 0.7, "gums_and_tongue": 0.4, "mouth_socket": 0.2}
+#: The same for a newly visible eyeball (the lids and lashes shadow it); set by eye.
+EYE_OCCLUSION = {"eyeball_left": 0.65, "eyeball_right": 0.65, "eye_socket_left": 0.3,
+                 "eye_socket_right": 0.3}
+#: Visible-sclera reference: the brightest, least saturated fraction of the photo's eye pixels
+#: (about the share of an open eye that is sclera rather than iris and lid shadow).
+SCLERA_FRACTION = 0.3
+#: A mouth counts as open when its inner-lip polygon's area exceeds this fraction of the squared
+#: mouth width (48-54): 0.02 is a gap of ~3 % of the width, about one tooth row's edge.
+OPEN_AREA_FRACTION = 0.02
+#: Chroma (mean of (max - min) / max over the skin, sRGB) below which a photo is near-grayscale:
+#: skin in colour photos has 0.15-0.5, JPEG chroma noise on a gray photo stays under ~0.02.
+GRAY_CHROMA = 0.05
+#: Candidate blur sigmas (px) when matching the source's sharpness to the target's.
+BLUR_STEPS = np.arange(0.0, 3.01, 0.25)
+
+_IMMERKAER = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+
+
+def noise_sigma(gray, mask=None):
+    """Standard deviation of a photo's pixel noise (Immerkaer 1996), in the image's units.
+
+    ``sigma = sqrt(pi / 2) / 6 * mean |I * N|`` with ``N`` the 3x3 difference of two Laplacians,
+    which cancels smooth image structure (and most texture) and keeps white noise.
+
+    Parameters
+    ----------
+    gray : (H, W) float; mask : (H, W) bool (where to measure) or None.
+
+    Returns
+    -------
+    float (>= 0); 0 for fewer than 16 pixels.
+    """
+    r = np.abs(cv2.filter2D(np.asarray(gray, np.float32), -1, _IMMERKAER, borderType=cv2.BORDER_REFLECT))
+    if mask is not None:
+        m = cv2.erode(np.asarray(mask, np.uint8), np.ones((3, 3), np.uint8)) > 0
+        r = r[m]
+    if r.size < 16:
+        return 0.0
+    return float(math.sqrt(math.pi / 2.0) / 6.0 * r.mean())
+
+
+def detail_ratio(gray, mask=None):
+    """Fine-to-coarse detail ratio ``var(I - G_1 I) / var(I - G_2 I)`` (G_s: Gaussian, sigma s px).
+
+    Falls with blur and hardly depends on the texture's contrast: a measure of sharpness for
+    comparing the same material (skin) in two photos.
+    """
+    g = np.asarray(gray, np.float32)
+    d1 = g - cv2.GaussianBlur(g, (0, 0), 1.0)
+    d2 = g - cv2.GaussianBlur(g, (0, 0), 2.0)
+    if mask is not None:
+        m = np.asarray(mask, bool)
+        d1, d2 = d1[m], d2[m]
+    if d1.size < 16:
+        return float("nan")
+    return float(np.var(d1) / max(float(np.var(d2)), 1e-12))
+
+
+def match_blur(gray, mask, target_ratio):
+    """Blur sigma (px, from :data:`BLUR_STEPS`) giving ``gray`` the ``target_ratio`` of detail."""
+    if not np.isfinite(target_ratio):
+        return 0.0
+    best, best_err = 0.0, float("inf")
+    for s in BLUR_STEPS:
+        g = gray if s == 0 else cv2.GaussianBlur(gray, (0, 0), float(s))
+        r = detail_ratio(g, mask)
+        if not np.isfinite(r):
+            return 0.0
+        err = abs(math.log(max(r, 1e-9) / max(target_ratio, 1e-9)))
+        if err < best_err:
+            best, best_err = float(s), err
+        if r < target_ratio:  # the ratio falls with blur: further steps only move away
+            break
+    return best
+
+
+def is_grayscale(image, mask=None):
+    """Is a photo (sRGB, (H, W, 3)) grayscale or nearly so over ``mask``? (see :data:`GRAY_CHROMA`)."""
+    a = np.asarray(image, np.float32)
+    if mask is not None:
+        a = a[np.asarray(mask, bool)]
+    a = a.reshape(-1, 3)
+    if len(a) == 0:
+        return False
+    mx = a.max(1)
+    c = (mx - a.min(1)) / np.maximum(mx, 1e-3)
+    return bool(float(np.mean(c)) < GRAY_CHROMA)
+
+
+def colour_mode(colours_lin, tint):
+    """Grey colours with the photo's tint: ``Y(c) * tint`` (linear RGB, (M, 3))."""
+    y = np.asarray(colours_lin, np.float32) @ LUMA.astype(np.float32)
+    return y[:, None] * np.asarray(tint, np.float32)[None, :]
+
+
+def mouth_is_open(landmarks):
+    """Does a 68-point face show its mouth interior? (:data:`OPEN_AREA_FRACTION`)."""
+    L = np.asarray(landmarks, np.float64)
+    p = L[60:68]
+    area = 0.5 * abs(np.dot(p[:, 0], np.roll(p[:, 1], 1)) - np.dot(p[:, 1], np.roll(p[:, 0], 1)))
+    width = np.linalg.norm(L[54] - L[48])
+    return bool(area > OPEN_AREA_FRACTION * width * width)
+
+
+def lip_map(points_from, points_to):
+    """Thin-plate spline mapping the lip landmarks 48-67 of one face onto another's.
+
+    Parameters
+    ----------
+    points_from, points_to : (68, 2) px.
+
+    Returns
+    -------
+    callable ``(M, 2) px -> (M, 2) px`` (exact on the 20 lip points, affine far away).
+    """
+    a = np.asarray(points_from, np.float64)[48:68]
+    b = np.asarray(points_to, np.float64)[48:68]
+    return RBFInterpolator(a, b, kernel="thin_plate_spline", degree=1)
+
+
+def skin_colour(image, landmarks, shape=None):
+    """Median linear RGB (3,) of a photo's cheeks: between the jaw and the eyes, nose and mouth."""
+    from ..core.images import srgb_to_linear
+    L = np.asarray(landmarks, np.float64)
+    img = np.asarray(image, np.float32)
+    polys = [np.array([L[1], L[2], L[3], L[48], L[31], L[39], L[40], L[41], L[36]]),
+             np.array([L[15], L[14], L[13], L[54], L[35], L[42], L[47], L[46], L[45]])]
+    m = np.zeros(img.shape[:2], np.uint8)
+    cv2.fillPoly(m, [np.round(p).astype(np.int32) for p in polys], 1)
+    px = img[m > 0]
+    if len(px) < 10:
+        px = img.reshape(-1, 3)
+    return np.median(srgb_to_linear(px), axis=0)
+
+
+def sclera_colour(image_lin_eye):
+    """Mean linear RGB (3,) and max luminance of the sclera among a photo's eye pixels (K, 3)."""
+    ref = np.asarray(image_lin_eye, np.float64)
+    if len(ref) < 10:
+        return None
+    y = ref @ LUMA
+    score = y - 0.5 * (ref.max(1) - ref.min(1))  # sclera: bright and grey
+    k = max(5, int(round(SCLERA_FRACTION * len(ref))))
+    top = ref[np.argsort(score)[-k:]]
+    return top.mean(0), float((top @ LUMA).max())
+
+
+def model_colour_gain(model_lin, photo_lin):
+    """Per-channel least-squares gain (3,) taking model colours (M, 3) to photo colours (M, 3).
+
+    Clamped to [0.2, 5]: beyond it the albedo model, not the light, is off (a factor 5 either way
+    is more than any camera exposure difference in the development photos).
+    """
+    m, p = np.asarray(model_lin, np.float64), np.asarray(photo_lin, np.float64)
+    if len(m) < 50:
+        return np.ones(3)
+    return np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), 0.2, 5.0)
+
+
+def source_interior(source_image, source_landmarks, target_landmarks_new, target_points, *,
+                    target_skin_lin, target_detail_ratio, scale):
+    """The source photo's mouth interior carried onto target pixels (linear RGB, matched).
+
+    Parameters
+    ----------
+    source_image : (Hs, Ws, 3) sRGB float32.
+    source_landmarks : (68, 2) px in the source.
+    target_landmarks_new : (68, 2) px, the output face's landmarks (new mesh, target photo px).
+    target_points : (M, 2) target px to colour.
+    target_skin_lin : (3,) the target's median skin colour (:func:`skin_colour`).
+    target_detail_ratio : the target skin's :func:`detail_ratio` at the working resolution.
+    scale : working px per target px (<= 1).
+
+    Returns
+    -------
+    colours (M, 3) float32 linear RGB; info dict (``gain``, ``blur_px``, ``noise``).
+    """
+    from ..core.images import srgb_to_linear
+    Ls = np.asarray(source_landmarks, np.float64)
+    Lt = np.asarray(target_landmarks_new, np.float64)
+    # source px per working px, from the mouth widths
+    k = np.linalg.norm(Ls[54] - Ls[48]) / max(np.linalg.norm(Lt[54] - Lt[48]) * scale, 1e-6)
+    Hs, Ws = source_image.shape[:2]
+    lo, hi = Ls[48:68].min(0), Ls[48:68].max(0)
+    pad = 0.6 * (hi - lo).max()
+    x0, y0 = int(max(0, math.floor(lo[0] - pad))), int(max(0, math.floor(lo[1] - pad)))
+    x1, y1 = int(min(Ws, math.ceil(hi[0] + pad) + 1)), int(min(Hs, math.ceil(hi[1] + pad) + 1))
+    patch = np.asarray(source_image[y0:y1, x0:x1], np.float32)
+    f = 1.0 / k  # resample the patch to the working scale (area filter: no aliasing)
+    pw, ph = max(2, int(round(patch.shape[1] * f))), max(2, int(round(patch.shape[0] * f)))
+    small = cv2.resize(patch, (pw, ph), interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
+    fx, fy = pw / patch.shape[1], ph / patch.shape[0]
+    Lp = np.column_stack([(Ls[:, 0] - x0 + 0.5) * fx - 0.5, (Ls[:, 1] - y0 + 0.5) * fy - 0.5])
+    # sharpness: the source's skin around the mouth (outside the outer lip) vs the target's skin
+    ring = np.zeros((ph, pw), np.uint8)
+    cv2.fillPoly(ring, [np.round(Lp[48:60] + 0.6 * (Lp[48:60] - Lp[48:60].mean(0))).astype(np.int32)], 1)
+    cv2.fillPoly(ring, [np.round(Lp[48:60]).astype(np.int32)], 0)
+    gray = small @ LUMA.astype(np.float32)
+    blur = match_blur(gray, ring > 0, target_detail_ratio)
+    if blur > 0:
+        small = cv2.GaussianBlur(small, (0, 0), blur)
+    noise = noise_sigma(small @ LUMA.astype(np.float32), ring > 0)
+    # map the target points to the source patch
+    tps = lip_map(Lt, Lp)
+    q = tps(np.asarray(target_points, np.float64)).astype(np.float32)
+    vals = sample_image(small, q)
+    gain = np.clip(np.asarray(target_skin_lin) / np.maximum(skin_colour(source_image, Ls), 1e-4), 0.2, 5.0)
+    lin = srgb_to_linear(vals) * gain
+    return lin.astype(np.float32), {"gain": gain, "blur_px": blur, "noise": noise}

@@ -1,0 +1,62 @@
+"""The change of lighting on the moved surface: a shading ratio from the fitted SH light.
+
+A Lambertian surface point of albedo ``rho`` under the low-order (9-term SH) light ``L`` has the
+linear colour ``rho * s(n)``; the photo shows it with the old normal, the output must show it with
+the new one. So the warped photo colour is multiplied by
+
+    r = (Y(s(n_new)) + eps) / (Y(s(n_old)) + eps),   clamped to [lo, hi],
+
+per vertex and interpolated per pixel, on skin only (eyeballs are rigid, the mouth interior has
+its own shading in :mod:`fxlab.transfer.interior`). ``Y`` is the luminance, so a coloured light
+does not tint the skin.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..render.sh import ambient, shade
+
+#: Rec. 709 luminance weights of linear RGB.
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+#: ``eps`` of the ratio as a fraction of the median old shading: near grazing normals both
+#: shadings are small and their ratio is noise; 0.25 keeps a fold at most ~4x darker than it would
+#: be with no floor, which the clamp bounds anyway.
+RATIO_FLOOR = 0.25
+#: Default clamp of the ratio: a fitted 9-term SH light is only a low-order guess of the real light,
+#: so a change of more than 1.5x (or 1/1.5) is not trusted.
+RATIO_RANGE = (1 / 1.5, 1.5)
+
+
+def frontal_lighting(level=1.0, directional=0.35):
+    """Generic SH shading (9, 3): ambient ``level`` plus a light from the camera's direction.
+
+    Used for the shading ratio when a fit has no lighting; white, camera frame.
+    """
+    L = ambient(level)
+    L[2] = -directional * level / 0.488602511902920  # Y10 ~ z: light towards -z (from the camera)
+    return L
+
+
+def shading_ratio(normals_old, normals_new, lighting, *, apply=None, ratio_range=RATIO_RANGE,
+                  floor=RATIO_FLOOR):
+    """Per-vertex grey shading ratio ``r`` (see the module docstring).
+
+    Parameters
+    ----------
+    normals_old, normals_new : (N, 3) unit camera-frame normals.
+    lighting : (9, 3) SH coefficients (camera frame).
+    apply : (N,) bool, vertices that get the ratio (others 1), default all.
+    ratio_range : (lo, hi) with ``0 < lo <= 1 <= hi``.
+    floor : ``eps`` as a fraction of the median old luminance shading.
+
+    Returns
+    -------
+    (N,) float64, unitless.
+    """
+    yo = np.maximum(shade(normals_old, lighting) @ LUMA, 0.0)
+    yn = np.maximum(shade(normals_new, lighting) @ LUMA, 0.0)
+    sel = np.ones(len(yo), bool) if apply is None else np.asarray(apply, bool)
+    eps = floor * max(float(np.median(yo[sel])) if sel.any() else 1.0, 1e-3)
+    r = np.clip((yn + eps) / (yo + eps), ratio_range[0], ratio_range[1])
+    r[~sel] = 1.0
+    return r

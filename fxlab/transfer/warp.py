@@ -1,0 +1,193 @@
+"""Where each output pixel comes from in the target photo: the backward warp.
+
+For an output pixel ``x`` covered by the *new* mesh (target identity and camera, new expression)
+the rasteriser gives the surface point ``p`` (triangle, barycentrics). The same surface point on
+the *old* mesh (the target's fitted expression), ``X_old(p)``, projects through the target's
+camera (:meth:`fxlab.camera.Camera.project_camera`) to ``q(x)`` in the target photo: the photo
+there is what that point looked like. Only some photo pixels are a valid place to read *skin*
+from (:func:`valid_source_mask`): inside the photo, inside the face's outline (not across the
+silhouette into hair or background), and outside the photo's own mouth opening (the old teeth
+must not reappear on lips that now close). :func:`fill_invalid` gives every other pixel a
+smooth continuation of the valid ones, so a sample that falls there reads a plausible colour
+instead of a background pixel (smear) or an isolated outlier (speckle).
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from ..render.raster import MAX_INCIDENCE_DEG
+from .mesh import INNER_LIP, MOUTH
+
+
+def face_outline(landmarks, forehead=0.9):
+    """Polygon (K, 2) px of a face from 68 landmarks: the jaw contour 0-16, closed above the brows.
+
+    The brow points 26..17 are pushed away from the nose tip (30) by ``forehead`` times their
+    distance to it, so that the polygon holds the forehead too (0.9: the hairline lies about as
+    far above the brows as the brows above the nose tip).
+    """
+    L = np.asarray(landmarks, np.float64)
+    c = L[30]
+    top = L[26:16:-1] + forehead * (L[26:16:-1] - c)
+    return np.concatenate([L[0:17], top])
+
+
+def fill_polygon(poly, shape):
+    """(H, W) bool mask of a polygon (K, 2) px (sub-pixel vertices, pixel centres inside)."""
+    m = np.zeros(shape, np.uint8)
+    cv2.fillPoly(m, [np.round(np.asarray(poly) * 4).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=2)
+    return m.astype(bool)
+
+
+def seen_in(raster, X, tri, q):
+    """Does ``raster`` show the surface point ``X`` (camera frame, mm) of triangle ``tri`` at ``q``?
+
+    The occlusion rule of :func:`fxlab.render.vertex_visibility` for points: at the nearest pixel
+    of ``q`` the raster shows ``tri`` itself, or a surface at most
+    ``tol = (sqrt(2) / 2) tan(MAX_INCIDENCE_DEG) z / f`` in front of the point.
+
+    Parameters
+    ----------
+    raster : fxlab.render.Raster (with its camera: ``focal_px``).
+    X : (M, 3) camera-frame points (mm); tri : (M,) int triangle of each; q : (M, 2) px in raster.
+
+    Returns
+    -------
+    seen : (M,) bool; inside : (M,) bool, ``q`` lies in the raster's image.
+    """
+    H, W = raster.shape
+    ok = np.isfinite(q).all(1)
+    qi = np.rint(np.where(ok[:, None], q, -1)).astype(np.int64)
+    inside = ok & (qi[:, 0] >= 0) & (qi[:, 0] < W) & (qi[:, 1] >= 0) & (qi[:, 1] < H)
+    qx, qy = np.clip(qi[:, 0], 0, W - 1), np.clip(qi[:, 1], 0, H - 1)
+    t_old = raster.triangle_id[qy, qx]
+    d_old = raster.depth[qy, qx].astype(np.float64)
+    tol = (math.sqrt(2.0) / 2.0) * math.tan(math.radians(MAX_INCIDENCE_DEG)) * X[:, 2] / raster.focal_px
+    return inside & ((t_old == tri) | (X[:, 2] <= d_old + tol)), inside
+
+
+#: Inset (fraction of the outer-eye-corner distance) of the face outline that bounds the valid
+#: places: the contour's own pixels mix skin with hair or background, and the jaw contour's
+#: landmark error on photos is about this size.
+OUTLINE_INSET = 0.08
+
+
+def valid_source_mask(raster_old, kind, landmarks, *, inset=OUTLINE_INSET):
+    """Photo pixels a skin or eye sample may be read from, on the raster's grid.
+
+    Parameters
+    ----------
+    raster_old : Raster of the old mesh.
+    kind : (T',) int8 triangle kinds (:class:`fxlab.transfer.mesh.RenderMesh`).
+    landmarks : (68, 2) px, the photo's landmarks in the raster's grid.
+    inset : the outline's inset (:data:`OUTLINE_INSET`).
+
+    Returns
+    -------
+    (H, W) bool: covered by the old mesh with skin or eye; not in the photo's mouth opening
+    (inner lip 60-67); inside the face's outline (:func:`face_outline`: a moved skin point read
+    beyond it would drag hair or background into the face); not on the image's outermost
+    pixel ring (a sample there would need neighbours the photo does not have: the stripe at the
+    bottom edge).
+    """
+    H, W = raster_old.shape
+    L = np.asarray(landmarks, np.float64)
+    tid = raster_old.triangle_id
+    v = tid >= 0
+    v[v] = kind[tid[v]] != MOUTH
+    v &= ~fill_polygon(L[INNER_LIP], (H, W))
+    face = fill_polygon(face_outline(L), (H, W)).astype(np.uint8)
+    b = int(round(inset * float(np.linalg.norm(L[45] - L[36]))))
+    if b > 0:
+        face = cv2.erode(face, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * b + 1, 2 * b + 1)))
+    v &= face > 0
+    v[0, :] = v[-1, :] = False
+    v[:, 0] = v[:, -1] = False
+    return v
+
+
+def fill_invalid(image, valid):
+    """Pull-push fill: every invalid pixel gets a smooth continuation of the valid ones.
+
+    Valid pixels keep their values exactly; an invalid one gets the valid pixels' normalised
+    average at the finest pyramid level where it has any (Gortler et al. 1996, "pull-push").
+
+    Parameters
+    ----------
+    image : (H, W, C) float32; valid : (H, W) bool.
+
+    Returns
+    -------
+    (H, W, C) float32.
+    """
+    img = np.asarray(image, np.float32)
+    v = np.asarray(valid, np.float32)
+    if v.all() or not v.any():
+        return img.copy() if v.any() else np.broadcast_to(img.reshape(-1, img.shape[-1]).mean(0), img.shape).copy()
+    cs, ws = [img * v[..., None]], [v]
+    while min(ws[-1].shape) > 4:
+        cs.append(cv2.pyrDown(cs[-1]))
+        ws.append(cv2.pyrDown(ws[-1]))
+    w = ws[-1][..., None]
+    top = cs[-1] / np.maximum(w, 1e-6)
+    mean = cs[-1].reshape(-1, img.shape[-1]).sum(0) / max(float(ws[-1].sum()), 1e-6)
+    F = np.where(w > 1e-6, top, mean)
+    for lv in range(len(cs) - 2, -1, -1):
+        h, wd = ws[lv].shape
+        up = cv2.pyrUp(F, dstsize=(wd, h))
+        if up.ndim == 2:
+            up = up[..., None]
+        wl = ws[lv][..., None]
+        if lv == 0:
+            F = np.where(wl > 0.5, img, up)
+        else:
+            F = np.where(wl > 1e-3, cs[lv] / np.maximum(wl, 1e-6), up)
+    return F.astype(np.float32)
+
+
+def sample_image(img, q):
+    """Bilinear samples (M, C) of an (H, W, C) float32 image at points ``q`` (M, 2) px (x, y).
+
+    Edges replicated; ``cv2.remap`` in rows of 1024 points (it takes at most 32767 per side).
+    """
+    n = len(q)
+    k = 1024
+    m = -(-n // k) * k
+    qq = np.zeros((m, 2), np.float32)
+    qq[:n] = q
+    v = cv2.remap(img, qq[:, 0].reshape(-1, k), qq[:, 1].reshape(-1, k), cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_REPLICATE)
+    return v.reshape(m, -1)[:n]
+
+
+def backward_warp(raster_new, raster_old, V_old, triangles, cam, to_work):
+    """Source points of the new render's pixels in the target photo.
+
+    Parameters
+    ----------
+    raster_new, raster_old : Rasters of the new and the old mesh on the work grid.
+    V_old : (N, 3) camera-frame vertices of the old mesh (mm).
+    triangles : (T', 3) the rendered triangles.
+    cam : the target's full-resolution Camera; ``to_work`` : callable, full-res px -> work-grid px.
+
+    Returns
+    -------
+    dict with ``rows``, ``cols`` (M,) work-grid pixels covered by the new mesh, ``tri`` (M,),
+    ``bary`` (M, 3), ``X_old`` (M, 3) mm, ``q`` (M, 2) full-resolution photo px, ``q_work``
+    (M, 2) work-grid px, ``seen`` (M,) bool (the old view shows the point there), ``inside``.
+    """
+    rows, cols, tri, bary = raster_new.pixels()
+    b = bary.astype(np.float64)
+    X_old = np.einsum("mk,mkc->mc", b, V_old[triangles[tri]])
+    q = cam.project_camera(np.column_stack([X_old[:, :2], np.maximum(X_old[:, 2], 1e-6)]))
+    qw = to_work(q)
+    seen, inside = seen_in(raster_old, X_old, tri, qw)
+    return dict(rows=rows, cols=cols, tri=tri, bary=b, X_old=X_old, q=q, q_work=qw, seen=seen, inside=inside)
+
+
+def inner_lip(landmarks):
+    """The inner-lip contour (8, 2) of 68 landmarks (points 60-67)."""
+    return np.asarray(landmarks, np.float64)[INNER_LIP]
