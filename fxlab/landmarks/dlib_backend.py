@@ -28,14 +28,33 @@ class LandmarkModelError(FxlabError):
     """A landmark or face-detection model file is missing, unreadable or of the wrong kind."""
 
 
+#: the predictor file inside the ``face-recognition-models`` package
+PREDICTOR_FILE = ("models", "shape_predictor_68_face_landmarks.dat")
+
+
 def default_predictor_path():
-    """Path of ``shape_predictor_68_face_landmarks.dat`` from ``face-recognition-models``."""
+    """Path of ``shape_predictor_68_face_landmarks.dat`` from ``face-recognition-models``.
+
+    Found with :func:`importlib.util.find_spec`, which locates the package without importing it:
+    its ``__init__`` imports ``pkg_resources`` (about 1.3 s of a cold command line).
+    """
+    import importlib.util
+
     try:
-        import face_recognition_models
-    except ImportError:
+        spec = importlib.util.find_spec("face_recognition_models")
+    except (ImportError, ValueError):
+        spec = None
+    locations = list(spec.submodule_search_locations or []) if spec is not None else []
+    for folder in locations:
+        p = Path(folder).joinpath(*PREDICTOR_FILE)
+        if p.is_file():
+            return p
+    if spec is None:
         raise LandmarkModelError("the dlib 68-point model ships in the package 'face-recognition-models': "
-                                 "pip install face-recognition-models (or pass model_path=...)") from None
-    return Path(face_recognition_models.pose_predictor_model_location())
+                                 "pip install face-recognition-models (or pass model_path=...)")
+    raise LandmarkModelError(f"face-recognition-models is installed ({', '.join(locations) or spec.origin}) but "
+                             f"{'/'.join(PREDICTOR_FILE)} is not in it; reinstall it: "
+                             "pip install --force-reinstall face-recognition-models (or pass model_path=...)")
 
 
 def _import_dlib():
