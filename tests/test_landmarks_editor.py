@@ -108,3 +108,22 @@ def test_reads_files_and_checks_the_image_size(tmp_path):
     assert json.loads(p.read_text())["landmarks"][0] == [10.0, 10.0]
     with pytest.raises(InvalidInputError, match="200x180"):
         LandmarkEditor(np.zeros((50, 50, 3), np.uint8), read_landmarks(p))
+
+
+def test_dense_478_points_edit_and_save(tmp_path):
+    rng = np.random.default_rng(5)
+    img = np.zeros((300, 320, 3), np.uint8)
+    res = LandmarkResult(points=rng.uniform(60, 240, (478, 2)), points_z=rng.normal(0, 5, 478),
+                         blendshapes={"jawOpen": 0.3}, image_size=(320, 300), backend="mediapipe")
+    ed = LandmarkEditor(img, res)
+    assert ed.points.shape == (478, 2) and ed.select(477) == 477
+    ed.set_point(100.0, 120.0)
+    assert ed.render().shape[2] == 3
+    p = ed.save(tmp_path / "d.json")
+    back = read_landmarks(p)
+    assert back.scheme == "mediapipe478" and np.allclose(back.points[477], [100.0, 120.0])
+    assert back.backend == "manual" and back.blendshapes == {"jawOpen": 0.3}
+    with pytest.raises(InvalidInputError, match="0-477"):
+        ed.select(478)
+    ed.widget()
+    assert len(ed._ui["point"].options) == 478

@@ -23,13 +23,14 @@ from ..core.errors import InvalidInputError
 
 
 class LandmarkEditor:
-    """Edit the 68 landmarks of one face.
+    """Edit the landmarks of one face: 68 iBUG points or MediaPipe's 478.
 
     Parameters
     ----------
     image : ndarray (H, W[, C]) or path
         The photo (uint8 or float [0, 1]).
-    landmarks : LandmarkResult, (68, 2) array, or path of a landmark JSON / .pts file
+    landmarks : LandmarkResult, (68, 2) or (478, 2) array, or path of a landmark JSON / .pts file
+        (either scheme; saved in the scheme it came in)
         The points to correct (copied; the original is kept for :meth:`reset`).
     path : str or Path, optional
         Where :meth:`save` (and the Save button) writes the corrected JSON.
@@ -40,21 +41,23 @@ class LandmarkEditor:
     """
 
     def __init__(self, image, landmarks, *, path=None, margin=0.35, display_width=480):
+        from ..core.errors import LandmarkFileError
         from ..landmarks import LandmarkResult, read_landmarks
         from ..landmarks.detect import load_image
 
         self.image, self.image_name = load_image(image)
-        if isinstance(landmarks, (str, os.PathLike)):
-            landmarks = read_landmarks(landmarks)
-        if not isinstance(landmarks, LandmarkResult):
-            landmarks = LandmarkResult(points=landmarks, backend="manual")
-        self.result = landmarks.copy()
         H, W = self.image.shape[:2]
+        try:
+            if isinstance(landmarks, (str, os.PathLike)):
+                landmarks = read_landmarks(landmarks)
+            if not isinstance(landmarks, LandmarkResult):
+                landmarks = LandmarkResult(points=landmarks, backend="manual")
+            landmarks.check_image_size((W, H), name=f"the image ({self.image_name})")
+        except LandmarkFileError as e:
+            raise InvalidInputError(str(e)) from None
+        self.result = landmarks.copy()
         if self.result.image_size is None:
             self.result.image_size = (W, H)
-        elif tuple(self.result.image_size) != (W, H):
-            raise InvalidInputError(f"the landmarks are for an image of {self.result.image_size[0]}x"
-                                    f"{self.result.image_size[1]} pixels, the image is {W}x{H}")
         self.original = self.result.points.copy()
         self.path = Path(path) if path is not None else None
         self.margin = float(margin)
@@ -66,14 +69,14 @@ class LandmarkEditor:
     # -- logic ---------------------------------------------------------------------------------
     @property
     def points(self):
-        """The current points, (68, 2) float64 pixels (a view: edit through the methods)."""
+        """The current points, (n, 2) float64 pixels (n = 68 or 478; a view: edit through the methods)."""
         return self.result.points
 
     def select(self, index):
         """Make point ``index`` (0-67) the one being edited."""
         i = int(index)
-        if not 0 <= i < 68:
-            raise InvalidInputError(f"a landmark index is 0-67, got {index}")
+        if not 0 <= i < len(self.result.points):
+            raise InvalidInputError(f"a landmark index is 0-{len(self.result.points) - 1}, got {index}")
         self.index = i
         self._refresh()
         return i
@@ -89,8 +92,8 @@ class LandmarkEditor:
     def set_point(self, x, y, index=None):
         """Move point ``index`` (default: the selected one) to (x, y) pixels; returns its index."""
         i = self.index if index is None else int(index)
-        if not 0 <= i < 68:
-            raise InvalidInputError(f"a landmark index is 0-67, got {index}")
+        if not 0 <= i < len(self.result.points):
+            raise InvalidInputError(f"a landmark index is 0-{len(self.result.points) - 1}, got {index}")
         x, y = float(x), float(y)
         W, H = self.result.image_size
         if not (np.isfinite(x) and np.isfinite(y)):
@@ -178,7 +181,13 @@ class LandmarkEditor:
         from ..landmarks import group_of
 
         ui = {}
-        ui["point"] = w.Dropdown(options=[(f"{i}: {group_of(i)}", i) for i in range(68)], value=self.index,
+        if len(self.points) == 68:
+            options = [(f"{i}: {group_of(i)}", i) for i in range(68)]
+        else:
+            from ..landmarks.scheme import MEDIAPIPE_GROUPS
+            where = {int(j): g for g, idx in MEDIAPIPE_GROUPS.items() for j in idx}
+            options = [(f"{i}: {where.get(i, 'mesh')}", i) for i in range(len(self.points))]
+        ui["point"] = w.Dropdown(options=options, value=self.index,
                                  description="point")
         ui["x"] = w.FloatText(value=float(self.points[self.index, 0]), description="x (px)", step=0.5)
         ui["y"] = w.FloatText(value=float(self.points[self.index, 1]), description="y (px)", step=0.5)
