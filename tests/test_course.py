@@ -100,5 +100,8 @@ def test_record_and_claims(capsys):
     bad = course.check_claims(md, recs)
     assert bad == ["<!-- claim: missing > 0 -->: nothing recorded under 'missing'"]
     assert course.check_claims("<!-- claim: a >= 3.5 -->", recs) == ["<!-- claim: a >= 3.5 -->: recorded 3"]
+    assert course.check_claims("<!-- claim: a > b.c --> <!-- claim: b.c > a -->", recs) == [
+        "<!-- claim: b.c > a -->: recorded -0.0015"]                      # one record against another
+    assert "nothing recorded under 'zz'" in course.check_claims("<!-- claim: a < zz -->", recs)[0]
     with pytest.raises(course.ExerciseFailed.__mro__[1]):  # FxlabError
         course.record("not a name", 1.0)

@@ -42,7 +42,7 @@ from .exercises import (EXERCISES, check, check_alpha_blend, check_backward_warp
 #: values recorded by :func:`record` in this process, name -> float
 RECORDS: dict = {}
 
-_CLAIM = re.compile(r"<!--\s*claim:\s*([A-Za-z_][\w.]*)\s*(<=|>=|<|>|==|~)\s*([-+0-9.eE]+)"
+_CLAIM = re.compile(r"<!--\s*claim:\s*([A-Za-z_][\w.]*)\s*(<=|>=|<|>|==|~)\s*([-+0-9.eE]+|[A-Za-z_][\w.]*)"
                     r"(?:\s*(?:\+-|±)\s*([0-9.eE]+)(%?))?\s*-->")
 
 
@@ -80,12 +80,17 @@ def parse_claims(markdown):
     Returns
     -------
     list of ``(name, op, value, tol, text)``; ``op`` one of ``< <= > >= == ~`` (``~``: within
-    ``tol``, absolute or in % of ``value``).
+    ``tol``, absolute or in % of ``value``); ``value`` is a number, or the name of another record
+    (a str) to compare two recorded values.
     """
     out = []
     for m in _CLAIM.finditer(markdown):
         name, op, val, tol, pct = m.groups()
-        val = float(val)
+        try:
+            val = float(val)
+        except ValueError:  # another record's name
+            out.append((name, op, val, 0.0, m.group(0)))
+            continue
         t = 0.0 if tol is None else float(tol) * (abs(val) / 100.0 if pct else 1.0)
         out.append((name, op, val, t, m.group(0)))
     return out
@@ -103,6 +108,11 @@ def check_claims(markdown, records):
     """Messages for the claims in ``markdown`` that the ``records`` contradict or lack (empty: all hold)."""
     bad = []
     for name, op, val, tol, text in parse_claims(markdown):
+        if isinstance(val, str):
+            if val not in records:
+                bad.append(f"{text}: nothing recorded under {val!r}")
+                continue
+            val = records[val]
         if name not in records:
             bad.append(f"{text}: nothing recorded under {name!r}")
         elif not claim_holds(op, records[name], val, tol):
