@@ -78,7 +78,7 @@ def test_cli_bad_landmark_file_and_output_name(files, tmp_path, capsys):
                "--landmarks-source", str(bad), "--landmarks-target", str(d / "target.json")])
     assert rc == 2 and "68" in capsys.readouterr().err
     rc = main(["transfer", str(d / "source.png"), str(d / "target.png"), "-o", str(tmp_path / "o.txt")] + _lm(d))
-    assert rc == 2 and "suffix" in capsys.readouterr().err
+    assert rc == 2 and "must end in .png" in capsys.readouterr().err
     rc = main(["transfer", str(d / "source.png"), str(d / "target.png"), "-o", str(tmp_path / "o.png"),
                "--intensity", "-1"] + _lm(d))
     assert rc == 2 and "intensity" in capsys.readouterr().err

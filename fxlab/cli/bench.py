@@ -20,6 +20,7 @@ import tempfile
 from pathlib import Path
 
 from ..core.errors import InvalidInputError
+from ..core.outputs import check_output_dir
 
 
 def add_arguments(p):
@@ -78,6 +79,8 @@ def _check(args):
         args.scheduler = "dask"
     if args.no_speed and args.no_accuracy:
         raise InvalidInputError("--no-speed and --no-accuracy together leave nothing to do")
+    if args.out is not None:
+        check_output_dir(args.out, option="--out")
 
 
 def make_synthetic(out, n, size, seed, *, model=None, progress=True):

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..core.errors import InvalidInputError
+from ..core.outputs import check_output_file
 
 
 def add_arguments(parser):
@@ -25,10 +26,9 @@ def add_arguments(parser):
 def run(args):
     from ..model.convert_ict import convert_ict
 
+    check_output_file(args.out, option="OUT", suffixes=(".h5", ".hdf5"))
     if args.out.exists() and not args.force:
         raise InvalidInputError(f"{args.out} exists; pass --force to overwrite it")
-    if args.out.suffix.lower() not in (".h5", ".hdf5"):
-        raise InvalidInputError(f"OUT should end in .h5, got {args.out}")
     convert_ict(args.checkout, args.out, compression=None if args.compression == "none" else args.compression,
                 log=None if args.quiet else print)
     return 0

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.errors import InvalidInputError, LandmarkFileError
-from ..core.io import read_json
+from ..core.errors import InvalidInputError
+from ..core.outputs import check_output_file
 
 
 def add_arguments(p):
@@ -37,62 +37,44 @@ def add_arguments(p):
                    help="known focal length in pixels (default: estimated)")
 
 
-def read_landmark_json(path):
-    """``(landmarks (68, 2), weights (68,) or None, image_size or None)`` from fxlab's landmark JSON.
-
-    An iBUG ``.pts`` file (1-based coordinates) is accepted too and converted to 0-based pixels.
-    """
-    if str(path).lower().endswith(".pts"):
-        from ..landmarks import read_pts
-        return read_pts(path), None, None
-    d = read_json(path, what="landmark file")
-    if isinstance(d, list):
-        d = {"landmarks": d}
-    if not isinstance(d, dict) or "landmarks" not in d:
-        raise LandmarkFileError(f"{path}: expected a JSON object with a 'landmarks' list of 68 [x, y] pairs")
-    try:
-        L = np.asarray(d["landmarks"], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise LandmarkFileError(f"{path}: 'landmarks' must be 68 numeric [x, y] pairs") from None
-    if L.shape != (68, 2):
-        raise LandmarkFileError(f"{path}: expected 68 landmarks of 2 coordinates, got an array of shape {L.shape}")
-    w = None
-    if "weights" in d:
-        try:
-            w = np.asarray(d["weights"], dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError):
-            raise LandmarkFileError(f"{path}: 'weights' must be 68 numbers") from None
-        if w.shape != (68,):
-            raise LandmarkFileError(f"{path}: 'weights' must hold 68 numbers, got {w.shape[0]}")
-    if "visible" in d:
-        vis = np.asarray(d["visible"], dtype=bool).reshape(-1)
-        if vis.shape != (68,):
-            raise LandmarkFileError(f"{path}: 'visible' must hold 68 booleans")
-        w = (np.ones(68) if w is None else w) * vis
-    return L, w, d.get("image_size")
+#: Largest accepted ``--image-size`` side (pixels) and focal-length range relative to the image.
+MAX_SIDE = 100_000
+FOCAL_RANGE = (0.05, 100.0)
 
 
 def run(args):
-    from ..fitting import fit_landmarks
-    from ..model import load_model
-
     W, H = args.image_size
     if W < 8 or H < 8:
         raise InvalidInputError(f"--image-size {W} {H}: the image must be at least 8x8 pixels")
-    if args.landmark_sigma is not None and not args.landmark_sigma > 0:
-        raise InvalidInputError(f"--landmark-sigma must be positive (pixels), got {args.landmark_sigma}")
-    L, w, size_in_file = read_landmark_json(args.landmarks)
-    if size_in_file is not None and tuple(int(v) for v in size_in_file) != (W, H):
-        raise InvalidInputError(f"{args.landmarks} says the image is {size_in_file[0]}x{size_in_file[1]}, "
-                                f"but --image-size is {W} {H}")
+    if max(W, H) > MAX_SIDE:
+        raise InvalidInputError(f"--image-size {W} {H}: sides above {MAX_SIDE} pixels are not supported")
+    if args.landmark_sigma is not None and not (args.landmark_sigma > 0 and np.isfinite(args.landmark_sigma)):
+        raise InvalidInputError(f"--landmark-sigma must be a positive number of pixels, got {args.landmark_sigma}")
+    if args.focal_px is not None:
+        lo, hi = (k * max(W, H) for k in FOCAL_RANGE)
+        if not (np.isfinite(args.focal_px) and lo <= args.focal_px <= hi):
+            raise InvalidInputError(f"--focal-px {args.focal_px:g}: expected a focal length between {lo:g} and "
+                                    f"{hi:g} pixels for a {W}x{H} image ({FOCAL_RANGE[0]:g} to {FOCAL_RANGE[1]:g} "
+                                    "times its longer side)")
+    out = check_output_file(args.out, "json", option="--out")
+    from ..fitting import fit_landmarks
+    from ..landmarks import read_landmarks
+    from ..model import load_model
+
+    res = read_landmarks(args.landmarks, image_size=(W, H), image_name=f"--image-size {W} {H}", scheme="ibug68")
+    pts = np.asarray(res.points, np.float64)
+    w = None if res.weights is None else np.asarray(res.weights, np.float64)
+    if np.any(pts < -0.5 * max(W, H)) or np.any(pts > 1.5 * max(W, H)):
+        raise InvalidInputError(f"{args.landmarks}: the landmarks lie far outside a {W}x{H} image; "
+                                "is --image-size right?")
     model = load_model(args.model)
     kw = {}
     if args.landmark_sigma is not None:
         kw["landmark_sigma"] = args.landmark_sigma
     if args.focal_px is not None:
         kw["focal_px"] = args.focal_px
-    fit = fit_landmarks(model, L, (W, H), jaw=args.jaw, init=args.init, robust=args.robust, weights=w, **kw)
-    fit.save(args.out)
+    fit = fit_landmarks(model, pts, (W, H), jaw=args.jaw, init=args.init, robust=args.robust, weights=w, **kw)
+    fit.save(out)
     print(fit.summary())
-    print(f"wrote {args.out}")
+    print(f"wrote {out}")
     return 0

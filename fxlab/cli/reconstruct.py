@@ -118,9 +118,6 @@ def _publish(tmp, out):
 
 def run(args):
     from ..core.images import read_image, write_image
-    from ..fitting.dense import fit_dense
-    from ..model import load_model
-    from ..viz.figures import face_box, render_views
 
     t0 = time.perf_counter()
     if args.max_side < 64:
@@ -134,6 +131,10 @@ def run(args):
     H, W = image.shape[:2]
     if min(H, W) < 32:
         raise InvalidInputError(f"{args.image} is {W}x{H}; the face fit needs an image of at least 32x32 pixels")
+    from ..fitting.dense import fit_dense
+    from ..model import load_model
+    from ..viz.figures import face_box, render_views
+
     if args.landmarks is not None:  # a bad landmark file fails before the model is loaded
         pts, w = _landmarks(args, image)
     model = load_model(args.model)

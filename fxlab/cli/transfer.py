@@ -69,7 +69,7 @@ def _options(args):
 
 
 def _check_common(args):
-    from ..transfer.pipeline import check_options
+    from ..transfer.params import check_options
 
     check_options(intensity=args.intensity, regions=args.regions, mode=args.mode,
                   composite_method=args.composite, mouth_fill=args.mouth_fill)
@@ -102,9 +102,6 @@ def run(args):
 
 # -- one pair ---------------------------------------------------------------------------------
 def _run_single(args):
-    from ..core.images import write_image
-    from ..transfer.pipeline import STAGE_LABELS, check_model, load_photo, prepare_photo, transfer_photos
-
     if args.jobs != 1:
         raise InvalidInputError("--jobs is for batches (several targets or --pairs)")
     out = check_output_file(args.output, "image", option="-o")
@@ -112,6 +109,9 @@ def _run_single(args):
         fig_path = check_output_file(args.figure, "image", option="--figure")
         if fig_path.resolve() == out.resolve():
             raise InvalidInputError("--figure and -o name the same file")
+    from ..core.images import write_image
+    from ..transfer.pipeline import STAGE_LABELS, check_model, load_photo, prepare_photo, transfer_photos
+
     log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     t_start = time.perf_counter()
     src_path, tgt_path = args.photos

@@ -88,12 +88,12 @@ def check_output_file(path, kind=None, *, option="output", suffixes=None):
         raise InvalidInputError(f"{option}: give a file name")
     p = Path(path).expanduser()
     ok = suffixes or (KINDS[kind] if kind else None)
-    if ok and p.suffix.lower() not in ok:
-        what = " or ".join(ok) if len(ok) <= 2 else ", ".join(ok)
-        raise InvalidInputError(f"{option} {path}: the file name must end in {what}")
     if p.is_dir():
         raise InvalidInputError(f"{option} {path} is a folder; give a file name such as "
                                 f"{(p / ('out' + (ok[0] if ok else ''))).as_posix()}")
+    if ok and p.suffix.lower() not in ok:
+        what = " or ".join(ok) if len(ok) <= 2 else ", ".join(ok)
+        raise InvalidInputError(f"{option} {path}: the file name must end in {what}")
     if p.exists() and not os.access(p, os.W_OK) and not os.access(p.parent, os.W_OK):
         raise InvalidInputError(f"{option} {path}: the file exists and cannot be replaced")
     _check_folder_writable(p.parent, option, path)

@@ -33,6 +33,7 @@ import numpy as np
 
 from ..camera import Camera
 from ..core.errors import InvalidInputError
+from .composite import METHODS
 
 #: Expression groups and the blendshape-name prefixes (lower case) that belong to them.
 REGION_PREFIXES = {
@@ -214,3 +215,27 @@ def transfer_parameters(model, target_fit, source_fit, *, intensity=1.0, regions
     out.meta.update(beta_target=t.beta.copy(), beta_source=s.beta.copy(), mode=mode,
                     intensity=float(intensity), regions=normalise_regions(regions))
     return out
+
+
+def check_options(*, intensity=1.0, regions=None, mode="replace", composite_method="pyramid",
+                  mouth_fill="source"):
+    """Refuse bad transfer options at the door (InvalidInputError naming the argument).
+
+    Checks ``intensity`` (finite, >= 0), ``regions`` (names of :data:`REGION_PREFIXES` or
+    aliases), ``mode``, ``composite_method`` (:data:`fxlab.transfer.composite.METHODS`) and
+    ``mouth_fill`` without importing the fitting stack (the command line calls it first).
+    """
+    try:
+        ok = bool(np.isfinite(float(intensity))) and float(intensity) >= 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise InvalidInputError(f"intensity must be a finite number >= 0, got {intensity!r}")
+    if mode not in ("replace", "relative"):
+        raise InvalidInputError(f"mode must be 'replace' or 'relative', got {mode!r}")
+    if composite_method not in METHODS:
+        raise InvalidInputError(f"composite_method must be one of {', '.join(METHODS)}, got {composite_method!r}")
+    if mouth_fill not in ("model", "source"):
+        raise InvalidInputError(f"mouth_fill must be 'model' or 'source', got {mouth_fill!r}")
+    if regions is not None:
+        normalise_regions(regions)  # raises on an unknown name
