@@ -7,6 +7,7 @@ tests that need them are skipped when they are absent. The benchmark is ``slow``
 """
 import json
 import math
+import os
 import time
 from pathlib import Path
 
@@ -421,21 +422,28 @@ def test_benchmark_ms_per_512_photo():
         imgs.append(c)
 
     def med(fn, n=7):
+        """Median wall and CPU (this process) milliseconds of ``fn`` after one warm-up call."""
         fn()
-        ts = []
+        wall, cpu = [], []
         for _ in range(n):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             fn()
-            ts.append(1e3 * (time.perf_counter() - t))
-        return float(np.median(ts))
-    mp_ms, dl_ms, parts = [], [], []
-    for img in imgs:
-        mp_ms.append(med(lambda: lm(img)))
-        parts.append((med(lambda: lm.detect(img)), ))
-        dl_ms.append(med(lambda: predict_points(img, detect_faces(img)[0][0]) if len(detect_faces(img)[0]) else None, n=3))
-    print(f"\nMediaPipe (detection + 478 points + 52 blendshapes), {len(imgs)} photos at 512 x 512, "
-          f"onnxruntime threads {lm.threads}: median {np.median(mp_ms):.1f} ms (min {min(mp_ms):.1f}, "
-          f"max {max(mp_ms):.1f}); of it detection {np.median([p[0] for p in parts]):.1f} ms")
-    print(f"dlib (HOG detection, upsample 1 + 68 points), same photos, same run: median {np.median(dl_ms):.1f} ms "
-          f"(min {min(dl_ms):.1f}, max {max(dl_ms):.1f})")
-    print("target: MediaPipe <= 30 ms per photo")
+            wall.append(1e3 * (time.perf_counter() - t))
+            cpu.append(1e3 * (time.process_time() - c))
+        return float(np.median(wall)), float(np.median(cpu))
+
+    def dlib_run(img):
+        boxes, _ = detect_faces(img)
+        return predict_points(img, boxes[0]) if len(boxes) else None
+
+    rows = [(med(lambda: lm(img)), med(lambda: lm.detect(img)), med(lambda: dlib_run(img), n=3)) for img in imgs]
+    mp_w, mp_c = np.array([r[0] for r in rows]).T
+    det_w = np.array([r[1][0] for r in rows])
+    dl_w, dl_c = np.array([r[2] for r in rows]).T
+    print(f"\nMediaPipe (detection + 478 points + 52 blendshapes), {len(imgs)} photos at 512 x 512, onnxruntime "
+          f"{lm.threads} thread(s): median {np.median(mp_w):.1f} ms wall (min {mp_w.min():.1f}, max {mp_w.max():.1f}), "
+          f"{np.median(mp_c):.1f} ms CPU; detection alone {np.median(det_w):.1f} ms wall")
+    print(f"dlib (HOG detection at upsample 1 + 68 points), same photos, same run: median {np.median(dl_w):.1f} ms wall "
+          f"(min {dl_w.min():.1f}, max {dl_w.max():.1f}), {np.median(dl_c):.1f} ms CPU")
+    print(f"target: MediaPipe <= 30 ms per photo; ratio dlib / MediaPipe {np.median(dl_w) / np.median(mp_w):.1f} (wall); "
+          f"load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (wall times grow with it)")
