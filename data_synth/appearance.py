@@ -411,10 +411,9 @@ def make_textures(atlas, app, vertex_albedo):
         pores = (rng.random((H, W)) < (0.06 if name == "face" else 0.02)).astype(np.float32)
         pores = cv2.GaussianBlur(pores, (0, 0), 0.7)
         logd -= skin["pores"] * 0.9 * pores
-        logd -= logd[reg["valid"]].mean()
-        detail = np.exp(logd)[..., None] * np.ones(3, np.float32)
+        logd = logd[..., None] * np.ones(3, np.float32)
         # chroma noise: a little blotchiness
-        detail *= np.exp(0.015 * _value_noise(rng, (H, W), max(2, int(30 * W / 1024)))[..., None] * [1.0, -0.3, -0.5])
+        logd += 0.015 * _value_noise(rng, (H, W), max(2, int(30 * W / 1024)))[..., None] * np.array([1.0, -0.3, -0.5], np.float32)
         rough = np.full((H, W), skin["roughness"], np.float32)
         if name == "face":
             tex = lambda j: atlas.texel_of_vertex("face", model.landmark_ids[j])[0]
@@ -424,7 +423,7 @@ def make_textures(atlas, app, vertex_albedo):
                    + 0.8 * _blob(q, (tex(14) + tex(35) + tex(54)) / 3, 16 * mm)
                    + 0.7 * _blob(q, (tex(51) + tex(57)) / 2, 10 * mm) + 0.3 * _blob(q, tex(8), 10 * mm))
             red *= skin["redness"] * np.exp(0.5 * _value_noise(rng, (H, W), max(2, int(20 * W / 1024))))
-            detail *= np.exp(red[..., None] * np.array([0.06, -0.12, -0.1], np.float32))
+            logd += red[..., None] * np.array([0.06, -0.12, -0.1], np.float32)
             if skin["freckles"] > 0:
                 nf = int(600 * skin["freckles"])
                 c = tex(27) * 0.5 + tex(30) * 0.5
@@ -434,7 +433,7 @@ def make_textures(atlas, app, vertex_albedo):
                     cv2.circle(fr, (int(px * 16), int(py * 16)), max(1, int(rr * 16)), rng.uniform(0.4, 1.0), -1,
                                cv2.LINE_AA, shift=4)
                 fr = cv2.GaussianBlur(fr, (0, 0), 0.5 * mm)
-                detail *= np.exp(-fr[..., None] * skin["freckles"] * np.array([0.25, 0.4, 0.55]))
+                logd -= fr[..., None] * skin["freckles"] * np.array([0.25, 0.4, 0.55], np.float32)
             oil = skin["oil"] * (_blob(q, (tex(27) + tex(30)) / 2, 12 * mm)
                                  + _blob(q, (tex(21) + tex(22)) / 2 + [0, -25 * mm], 20 * mm))
             rough -= oil.astype(np.float32)
@@ -448,8 +447,9 @@ def make_textures(atlas, app, vertex_albedo):
                 cv2.circle(mo, (int((k % W) * 16), int((k // W) * 16)), max(1, int(rng.uniform(0.7, 1.8) * mm * 16)),
                            1.0, -1, cv2.LINE_AA, shift=4)
             mo = cv2.GaussianBlur(mo, (0, 0), 0.4 * mm)
-            detail *= np.exp(-mo[..., None] * np.array([1.0, 1.3, 1.5]))
-        alb = base * detail
+            logd -= mo[..., None] * np.array([1.0, 1.3, 1.5], np.float32)
+        logd -= logd[reg["valid"]].mean(0)  # log-mean 0 per channel: the generic albedo keeps the mean colour
+        alb = base * np.exp(logd)
         # hair over the scalp (mean-shape positions, so the line moves with the mesh)
         jitter = 0.8 * _value_noise(rng, (H, W), max(2, int(6 * W / 1024))) + 1.5 * _value_noise(rng, (H, W), max(4, int(90 * W / 1024)))
         cov = hair_coverage(reg["pos"], hair, jitter) * hair["density"]

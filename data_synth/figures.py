@@ -1,4 +1,4 @@
-"""Matplotlib figures of synthetic faces (used by notebook 02): landmark grids and transfer pairs."""
+"""Matplotlib figures of synthetic faces (used by notebook 02): landmark grids, transfer pairs, old vs new look."""
 from __future__ import annotations
 
 import numpy as np
@@ -77,3 +77,51 @@ def mesh_view(model, sample, *, window_size=None, same_view=True):
     img = mesh3d.screenshot(pl)
     pl.close()
     return img
+
+
+def render_old_and_new(model, seed=0, indices=(0, 1, 2), size=256, spp=16, settings=None):
+    """Render faces ``indices`` of dataset seed ``seed`` in the old untextured look and the realistic one.
+
+    Same identity, expression, albedo, pose, camera and SH lighting (the appearance is drawn after
+    everything else); the old look has ``appearance=None``.
+
+    Returns
+    -------
+    list of (old (H, W, 3) float32 sRGB, new (H, W, 3) float32 sRGB, FaceParams) per face.
+    """
+    from .render import FaceRenderer, RenderSettings
+    from .sampler import face_rng, sample_face
+    r = FaceRenderer(model, RenderSettings(spp=spp))
+    out = []
+    for i in indices:
+        p = sample_face(model, face_rng(seed, i), size, settings=settings)
+        new = r.render(p, maps=False).image
+        app, p.appearance = p.appearance, None
+        old = r.render(p, maps=False).image
+        p.appearance = app
+        out.append((old, new, p))
+    return out
+
+
+def old_new_figure(renders, size=3.0, numbers=None):
+    """Old and new looks side by side: one column pair per face of :func:`render_old_and_new`.
+
+    ``numbers`` (optional) maps a row label (``"old"``, ``"new"``) to a text (e.g. detection rate,
+    NME, blendshape r) shown as the row's y label.
+    """
+    import matplotlib.pyplot as plt
+    n = len(renders)
+    fig, axes = plt.subplots(2, n, figsize=(n * size, 2 * size), squeeze=False)
+    for j, (old, new, p) in enumerate(renders):
+        for i, (img, label) in enumerate(((old, "old"), (new, "new"))):
+            ax = axes[i, j]
+            ax.imshow(img)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if j == 0:
+                ax.set_ylabel(label + ("\n" + numbers[label] if numbers and label in numbers else ""), fontsize=8)
+        hair = p.appearance["hair"] if p.appearance else {}
+        axes[0, j].set_title(f"{p.expression}, yaw {p.camera.pose_angles()[0]:+.0f}\n"
+                             f"{hair.get('style', '')} {hair.get('name', '')}", fontsize=8)
+    fig.tight_layout()
+    return fig

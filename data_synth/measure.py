@@ -1,0 +1,167 @@
+"""How face analysis trained on real photos reads the synthetic renders (``python -m data_synth.measure``).
+
+On ``n`` realistic renders (yaw within +-40 degrees by default) this measures:
+
+* dlib's HOG detector: detection rate, and the 68-point NME of its landmarks against the true
+  ``detector_like`` landmarks, normalised by the true outer-eye-corner distance
+  (:func:`fxlab.landmarks.nme`);
+* MediaPipe's Face Landmarker (``fxlab.landmarks`` backend ``"mediapipe"``): detection rate, and
+  the Pearson r over the faces between its blendshape scores and the true ICT weights, for every
+  ICT shape with an ARKit name (``X_L`` -> ``XLeft``: both use the subject's side) whose true
+  weight varies, plus the pooled pairs of :data:`KEY_SHAPES` (mean of both sides);
+* the Mitsuba render time per face (wall and CPU).
+
+Faces are drawn exactly as a dataset's (:func:`data_synth.sampler.sample_face` from
+:func:`data_synth.sampler.face_rng` ``(seed, i)``), so face ``i`` here is ``face_i`` of a dataset
+with the same seed and settings.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+#: The shapes the issue's targets name: reported name -> (ICT names, ARKit names), each averaged.
+KEY_SHAPES = {
+    "jawOpen": (("jawOpen",), ("jawOpen",)),
+    "mouthSmile": (("mouthSmile_L", "mouthSmile_R"), ("mouthSmileLeft", "mouthSmileRight")),
+    "eyeBlink": (("eyeBlink_L", "eyeBlink_R"), ("eyeBlinkLeft", "eyeBlinkRight")),
+    "browInnerUp": (("browInnerUp_L", "browInnerUp_R"), ("browInnerUp",)),
+    "mouthPucker": (("mouthPucker",), ("mouthPucker",)),
+}
+
+
+def arkit_name(ict_name):
+    """The ARKit (MediaPipe) name of an ICT-FaceKit blendshape (``mouthSmile_L`` -> ``mouthSmileLeft``)."""
+    if ict_name.endswith("_L"):
+        return ict_name[:-2] + "Left"
+    if ict_name.endswith("_R"):
+        return ict_name[:-2] + "Right"
+    return ict_name
+
+
+def pearson(a, b):
+    """Pearson r of two 1-D samples (nan when either is constant or fewer than 3 values)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if len(a) < 3 or np.std(a) < 1e-9 or np.std(b) < 1e-9:
+        return float("nan")
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=True, mediapipe=True,
+                  model=None, renderer=None, start=0, appearance=True):
+    """Render ``n`` realistic faces and run the detectors on them.
+
+    Parameters
+    ----------
+    n, seed, start : faces ``start .. start + n - 1`` of dataset seed ``seed``.
+    size : image width = height, pixels.
+    spp : samples per pixel (default :data:`data_synth.render.DEFAULT_SPP`).
+    yaw : (lo, hi) degrees.
+    dlib, mediapipe : which detectors to run (``fxlab.landmarks.detect_landmarks`` backends).
+    model, renderer : reuse a loaded model / :class:`data_synth.render.FaceRenderer`.
+    appearance : False renders the old, untextured realistic look (the baseline).
+
+    Returns
+    -------
+    list of dict, one per face: ``index``, ``expression``, ``yaw_deg``, ``render_s``,
+    ``render_cpu_s``, ``truth`` (ICT name -> weight), ``dlib`` (``found``, ``nme``),
+    ``mediapipe`` (``found``, ``blendshapes``, ``nme``).
+    """
+    import fxlab
+    from fxlab.core.errors import FxlabError
+    from fxlab.landmarks import detect_landmarks, nme
+
+    from .landmarks import landmark_ground_truth
+    from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
+    from .sampler import SamplerSettings, face_rng, sample_face
+    model = fxlab.load_model() if model is None else model
+    r = renderer or FaceRenderer(model, RenderSettings(spp=DEFAULT_SPP if spp is None else int(spp)))
+    st = SamplerSettings(yaw=tuple(yaw), appearance=bool(appearance))
+    out = []
+    for i in range(start, start + n):
+        p = sample_face(model, face_rng(seed, i), size, settings=st)
+        res = r.render(p)
+        lm = landmark_ground_truth(r, r._last_scene, p, res.vertices_cam)
+        true = np.asarray(lm["detector_like"], float)
+        img = np.round(res.image * 255).astype(np.uint8)
+        rec = {"index": i, "expression": p.expression, "yaw_deg": float(p.camera.pose_angles()[0]),
+               "render_s": res.seconds["render"], "render_cpu_s": res.seconds["render_cpu"],
+               "truth": {nm: float(b) for nm, b in zip(model.expression_names, p.beta)}}
+        for name, on in (("dlib", dlib), ("mediapipe", mediapipe)):
+            if not on:
+                continue
+            try:
+                det = detect_landmarks(img, backend=name)
+                rec[name] = {"found": True, "nme": float(nme(det.points, true)),
+                             "blendshapes": dict(det.blendshapes) if det.blendshapes else None}
+            except FxlabError as e:
+                rec[name] = {"found": False, "error": str(e)[:200]}
+        out.append(rec)
+    return out
+
+
+def summarise(records):
+    """Detection rates, NME statistics, blendshape correlations and render times of :func:`measure_faces` records.
+
+    Returns
+    -------
+    dict with ``n``, ``dlib`` / ``mediapipe`` (``rate``, ``nme_median``, ``nme_mean``), ``r_key``
+    (:data:`KEY_SHAPES` name -> Pearson r), ``r_all`` (ICT name -> r, where the true weight varies),
+    ``render_s_median`` and ``render_cpu_s_median``.
+    """
+    out = {"n": len(records)}
+    for name in ("dlib", "mediapipe"):
+        rs = [r[name] for r in records if name in r]
+        if not rs:
+            continue
+        found = [x for x in rs if x["found"]]
+        e = np.array([x["nme"] for x in found]) if found else np.array([np.nan])
+        out[name] = {"rate": len(found) / len(rs), "nme_median": float(np.median(e)), "nme_mean": float(np.mean(e))}
+    mp = [r for r in records if r.get("mediapipe", {}).get("found") and r["mediapipe"].get("blendshapes")]
+    if mp:
+        key = {}
+        for k, (ict, ark) in KEY_SHAPES.items():
+            t = [np.mean([r["truth"][a] for a in ict]) for r in mp]
+            s = [np.mean([r["mediapipe"]["blendshapes"].get(a, np.nan) for a in ark]) for r in mp]
+            key[k] = pearson(t, s)
+        out["r_key"] = key
+        allr = {}
+        for nm in mp[0]["truth"]:
+            a = arkit_name(nm)
+            if a not in mp[0]["mediapipe"]["blendshapes"]:
+                continue
+            t = [r["truth"][nm] for r in mp]
+            if np.ptp(t) < 0.05:
+                continue
+            allr[nm] = pearson(t, [r["mediapipe"]["blendshapes"][a] for r in mp])
+        out["r_all"] = allr
+    out["render_s_median"] = float(np.median([r["render_s"] for r in records]))
+    out["render_cpu_s_median"] = float(np.median([r["render_cpu_s"] for r in records]))
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m data_synth.measure", description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--spp", type=int, default=None)
+    ap.add_argument("--records", default=None, help="also write the per-face records (JSON)")
+    ap.add_argument("--old-look", action="store_true", help="the untextured look of earlier versions (baseline)")
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    rec = measure_faces(a.n, a.seed, a.size, spp=a.spp, appearance=not a.old_look)
+    s = summarise(rec)
+    s["wall_s"] = time.perf_counter() - t0
+    if a.records:
+        from fxlab.core.io import write_json
+        write_json(a.records, rec)
+    print(json.dumps(s, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
