@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.errors import FxlabError, LandmarkFileError
 from ..core.io import atomic_write, read_json
-from .scheme import (IBUG68, MEDIAPIPE478, N_POINTS, SCHEMES, default_point_weights, default_weights_for,
+from .scheme import (IBUG68, SCHEMES, default_point_weights, default_weights_for,
                      mediapipe_to_ibug68, scheme_for_count)
 
 #: version tag written into landmark JSON files
@@ -245,7 +245,8 @@ class LandmarkResult:
 
     def copy(self):
         """A deep copy (arrays copied)."""
-        return dataclasses.replace(self, **{f.name: (getattr(self, f.name).copy() if isinstance(getattr(self, f.name), np.ndarray) else getattr(self, f.name))
+        return dataclasses.replace(self, **{f.name: (getattr(self, f.name).copy() if isinstance(getattr(self, f.name), (np.ndarray, dict))
+                                                     else getattr(self, f.name))
                                             for f in dataclasses.fields(self)})
 
 

@@ -204,7 +204,7 @@ def default_weights_for(scheme, jaw_weight=0.5):
     if scheme == IBUG68:
         return default_point_weights(jaw_weight)
     n = n_points_of(scheme)
-    w = default_point_weights(jaw_weight)  # validates jaw_weight
+    default_point_weights(jaw_weight)  # the same check of jaw_weight
     w = np.ones(n)
     w[MEDIAPIPE_FACE_OVAL] = float(jaw_weight)
     return w
