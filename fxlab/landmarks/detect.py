@@ -117,7 +117,8 @@ def detect_landmarks(image_or_path, *, backend="auto", face_index=None, model_pa
         Folder with MediaPipe's ONNX files.
     refine : bool
         ``mediapipe``: a second landmark pass on the region re-centred on the first pass's points
-        (MediaPipe's IMAGE mode does one; the second moves the points about 1 px from it).
+        (MediaPipe's IMAGE mode does one; a second moves the points 0.4-1.7 px from its results on
+        most shared photos, up to 8 px on a small turned face, and helps on strongly rotated faces).
 
     Returns
     -------
