@@ -14,6 +14,7 @@ from fxlab.cli import main
     (["--synthetic", "/nonexistent/synth"], "no such folder"),
     (["--no-speed", "--no-accuracy"], "nothing to do"),
     (["--n-synthetic", "1"], "at least 2"),
+    (["--cold-runs", "-1"], "--cold-runs"),
 ])
 def test_bad_arguments_are_clean_errors(argv, message, capsys):
     assert main(["bench", *argv]) == 2
@@ -54,3 +55,26 @@ def test_speed_arguments(tmp_path):
     if speed.PHOTOS_DIR.is_dir():
         src, tgt = speed.default_pair()
         assert src.is_file() and tgt.is_file() and src != tgt
+
+
+def test_cold_table_and_report(tmp_path):
+    from fxlab.bench import cold, report
+    res = {"transfer": [1.9, 2.5, 1.7, 2.0, 2.2], "landmarks": [0.4, 0.45, 0.5, 0.41, 0.6]}
+    t = cold.cold_table(res)
+    rows = {r[0]: r for r in t["rows"]}
+    assert rows["fxlab transfer"][1:] == ["2.00", "1.70 - 2.50", "2", "yes"]
+    assert rows["fxlab landmarks"][1] == "0.45" and rows["fxlab landmarks"][4] == "yes"
+    assert "median of 5 fresh processes" in t["caption"]
+    paths = report.write_report(tmp_path, timings=[{"total": 0.5}], cold=res)
+    md = paths["report_md"].read_text()
+    assert "Cold command line" in md and "Table 1" in md
+    assert paths["cold_csv"].read_text().splitlines()[1].startswith("fxlab transfer,2.00,")
+
+
+@pytest.mark.slow
+def test_bench_cold_command_line(tmp_path):
+    """Cold wall time per command, fresh processes, median of 5; prints the table."""
+    from fxlab.bench import cold, report
+    res = cold.benchmark_cold(tmp_path, runs=5, progress=False)
+    print("\n" + report.to_text(cold.cold_table(res)))
+    assert set(res) == set(cold.TARGETS) and all(len(v) == 5 and min(v) > 0 for v in res.values())

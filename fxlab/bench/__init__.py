@@ -1,6 +1,8 @@
 """The benchmark: speed per stage (the seed's Table 1) and accuracy on synthetic faces.
 
-- :mod:`fxlab.bench.speed`: time every stage of one transfer on a real photo pair, several runs.
+- :mod:`fxlab.bench.speed`: time every stage of one transfer on a real photo pair, several runs
+  (warm: after a warm-up run in the same process).
+- :mod:`fxlab.bench.cold`: wall time of each ``fxlab`` command in a fresh process (cold start).
 - :mod:`fxlab.bench.accuracy`: :func:`~fxlab.bench.accuracy.evaluate_sample`, a pure function
   ``(sample path, settings) -> dict of metrics`` for one synthetic face with ground truth.
 - :mod:`fxlab.bench.parallel`: :func:`~fxlab.bench.parallel.map_samples` maps such a function over
@@ -27,6 +29,8 @@ _EXPORTS = {
     "to_markdown": "report",
     "to_text": "report",
     "write_report": "report",
+    "benchmark_cold": "cold",
+    "cold_table": "cold",
     "time_pipeline": "speed",
     "benchmark_speed": "speed",
     "evaluate_sample": "accuracy",

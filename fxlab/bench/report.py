@@ -324,7 +324,7 @@ def plot_error_vs_yaw(metrics, path=None):
     return fig
 
 
-def write_report(out_dir, *, timings=None, metrics=None, cores=None, extra=None):
+def write_report(out_dir, *, timings=None, metrics=None, cores=None, extra=None, cold=None):
     """Write the whole report into ``out_dir``: Markdown, CSV, JSON and PNG files.
 
     Parameters
@@ -339,6 +339,9 @@ def write_report(out_dir, *, timings=None, metrics=None, cores=None, extra=None)
         Core count for the caption (default ``os.cpu_count()``).
     extra : dict, optional
         Settings and notes stored in ``results.json`` beside the raw timings and metrics.
+    cold : dict command -> list of seconds, optional
+        Cold command-line wall times (:func:`fxlab.bench.cold.benchmark_cold`), shown beside
+        Table 1 (``cold_csv``).
 
     Returns
     -------
@@ -367,6 +370,12 @@ def write_report(out_dir, *, timings=None, metrics=None, cores=None, extra=None)
         plot_speed(timings, out / "speed_per_stage.png")
         paths["speed_png"] = out / "speed_per_stage.png"
         md += ["![speed per stage](speed_per_stage.png)", ""]
+    if cold:
+        from .cold import cold_table
+        ct = cold_table(cold)
+        md += [to_markdown(ct, title="Cold command line: what one call costs"), ""]
+        write_csv(out / "cold_cli.csv", ct)
+        paths["cold_csv"] = out / "cold_cli.csv"
     if metrics:
         at = accuracy_table(metrics)
         md += [to_markdown(at, title="Accuracy on synthetic faces"), ""]
@@ -381,7 +390,7 @@ def write_report(out_dir, *, timings=None, metrics=None, cores=None, extra=None)
         if plot_error_vs_yaw(metrics, out / "error_vs_yaw.png") is not None:
             paths["error_vs_yaw_png"] = out / "error_vs_yaw.png"
             md += ["![error versus yaw](error_vs_yaw.png)", ""]
-    write_json(out / "results.json", {"cores": cores or os.cpu_count(), "timings": timings or [],
+    write_json(out / "results.json", {"cores": cores or os.cpu_count(), "timings": timings or [], "cold_cli_s": cold or {},
                                       "metrics": metrics or [], "settings": extra or {}})
     paths["results_json"] = out / "results.json"
     with atomic_write(out / "report.md", "w") as f:

@@ -3,6 +3,7 @@
 Examples:
   fxlab bench                                   # default real pair + a small generated synthetic set
   fxlab bench --out report/ --runs 5            # Markdown, CSV and PNG report in report/
+  fxlab bench --no-accuracy --cold-runs 5       # warm per-stage table and cold command-line times
   fxlab bench --source smile.jpg --target me.jpg --no-accuracy
   fxlab bench --synthetic synth/ --limit 100 --jobs 8 --no-speed
   fxlab bench --synthetic /shared/synth --scheduler dask --dask-address tcp://HEAD:8786
@@ -31,7 +32,9 @@ def add_arguments(p):
                    "(default ../shared/photos/deca_exp_6.jpg)")
     g.add_argument("--target", metavar="PHOTO", help="photo that receives it (default ../shared/photos/d3d_000055.jpg)")
     g.add_argument("--runs", type=int, default=3, help="timed runs, the table shows their median (default 3)")
-    g.add_argument("--no-speed", action="store_true", help="skip the speed benchmark")
+    g.add_argument("--no-speed", action="store_true", help="skip the speed benchmarks (warm and cold)")
+    g.add_argument("--cold-runs", type=int, default=5, metavar="N",
+                   help="cold command-line wall time: N fresh processes per command, median (default 5; 0 skips)")
     a = p.add_argument_group("accuracy (synthetic faces with ground truth)")
     a.add_argument("--synthetic", metavar="DIR", help="a data_synth dataset (default: generate a small one)")
     a.add_argument("--n-synthetic", type=int, default=6, metavar="N",
@@ -58,6 +61,8 @@ def add_arguments(p):
 def _check(args):
     if args.runs < 1:
         raise InvalidInputError(f"--runs must be at least 1, got {args.runs}")
+    if args.cold_runs < 0:
+        raise InvalidInputError(f"--cold-runs must be >= 0, got {args.cold_runs}")
     if args.jobs is not None and args.jobs < 1:
         raise InvalidInputError(f"--jobs must be at least 1, got {args.jobs}")
     if args.n_synthetic < 2:
@@ -96,7 +101,7 @@ def run(args):
     _check(args)
     progress = not args.no_progress
     out = Path(args.out) if args.out else None
-    timings = metrics = None
+    timings = metrics = cold = None
     extra = {"cores": os.cpu_count(), "refine": bool(args.refine), "scheduler": args.scheduler,
              "jobs": args.jobs or os.cpu_count()}
     model = None
@@ -110,6 +115,14 @@ def run(args):
         extra.update(source=sp["source"], target=sp["target"], warmup=sp["warmup"])
         print(report.to_text(report.speed_table(timings)))
         print()
+        if args.cold_runs:
+            from ..bench import cold as cold_bench
+            with tempfile.TemporaryDirectory(prefix="fxlab-cold-") as tmpd:
+                cold = cold_bench.benchmark_cold(tmpd, runs=args.cold_runs, source=args.source, target=args.target,
+                                                 model=args.model, progress=progress)
+            extra["cold_cli_s"] = cold
+            print(report.to_text(cold_bench.cold_table(cold)))
+            print()
         if out is not None:
             from ..core.images import read_image, write_image
             write_image(out / "transfer_result.png", sp["result"].image)
@@ -141,6 +154,6 @@ def run(args):
         for m in failed[:5]:
             print(f"  failed: {m['item']}: {m['error']}")
     if out is not None:
-        paths = report.write_report(out, timings=timings, metrics=metrics, extra=extra)
+        paths = report.write_report(out, timings=timings, metrics=metrics, extra=extra, cold=cold)
         print(f"\nreport written to {paths['report_md']}")
     return 0
