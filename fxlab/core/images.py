@@ -220,8 +220,10 @@ def write_image(path, image):
 
 
 def srgb_to_linear(c):
-    """sRGB-encoded values in [0, 1] -> linear RGB (IEC 61966-2-1)."""
-    c = np.asarray(c, dtype=np.float64)
+    """sRGB-encoded values in [0, 1] -> linear RGB (IEC 61966-2-1); float32 stays float32 (images),
+    anything else becomes float64."""
+    c = np.asarray(c)
+    c = c if c.dtype == np.float32 else c.astype(np.float64)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 

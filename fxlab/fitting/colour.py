@@ -22,18 +22,26 @@ the albedo prior ``N(0, 1)`` on ``gamma`` pins it near the model's mean albedo.
 
 :func:`fit_vertex_colours` is the seed's variant: the per-vertex colour is the sampled colour
 itself, no lighting (shading 1), and the albedo model only fills in the vertices nobody sees.
+
+This module holds the linear solves and their result; the skin and drawn-triangle selections live
+with the model (:func:`fxlab.model.morphable.skin_vertex_ids`, :func:`~fxlab.model.morphable.render_triangles`),
+visibility, occlusion-safe sampling and rendering in :mod:`fxlab.render.visibility`, ambient
+occlusion in :mod:`fxlab.render.occlusion` (their names stay importable from here).
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
 from ..core.errors import InvalidInputError
-from ..core.images import as_rgb_float, linear_to_srgb, srgb_to_linear
+from ..core.images import as_rgb_float, srgb_to_linear
+from ..model.morphable import render_triangles, skin_vertex_ids  # noqa: F401  (re-exported for callers)
 from ..render import sh as _sh
+from ..render.occlusion import ambient_occlusion  # noqa: F401  (re-exported for callers)
+from ..render.visibility import (SATURATION, camera_normals, render_colours, sample_vertices,  # noqa: F401
+                                 visibility)
 
 #: Default weight of the albedo prior (per sample; see the module docstring).
 W_ALBEDO = 1e-6
@@ -42,80 +50,15 @@ W_ALBEDO = 1e-6
 W_LIGHT = 1e-7
 
 
+def linearize(image):
+    """sRGB image (H, W, 3) in [0, 1] (any layout :func:`~fxlab.core.images.as_rgb_float` takes) ->
+    linear RGB float32 (H, W, 3)."""
+    return srgb_to_linear(as_rgb_float(image))
+
+
 # --------------------------------------------------------------------------------------------
-# Model helpers: which triangles to draw, which vertices are skin
+# Albedo basis structure
 # --------------------------------------------------------------------------------------------
-def render_triangles(model):
-    """Triangle ids (T',) drawn when rendering ``model``: all but the transparent overlay regions
-    (``model.meta['overlay_regions']``, e.g. ICT's eye blend / occlusion / lacrimal shells)."""
-    key = ("render_triangles",)
-    cache = model.meta.setdefault("_fxlab_cache", {})
-    if key not in cache:
-        over = [r for r in model.meta.get("overlay_regions", []) if r in model.triangle_regions]
-        keep = np.ones(model.n_triangles, bool)
-        if over:
-            keep[model.region_triangles(*over)] = False
-        cache[key] = np.nonzero(keep)[0]
-    return cache[key]
-
-
-def skin_vertex_ids(model, *, eye_margin_mm=4.0, brow_margin_mm=6.0, mouth_margin_mm=1.0,
-                    regions=("narrow_face", "face")):
-    """Vertex ids (k,) of skin that the colour and photometric terms use.
-
-    The first of ``regions`` present in the model (the whole mesh if none), restricted to vertices
-    that the albedo basis covers, minus, on the model's mean shape seen from the front (x, y in mm):
-
-    * the eyes: inside the eye contours (landmarks 36-41, 42-47) grown by ``eye_margin_mm``;
-    * the eyebrows: within ``brow_margin_mm`` of the brow polylines (landmarks 17-21, 22-26);
-    * the mouth interior: inside the inner lip contour (landmarks 60-67) grown by ``mouth_margin_mm``
-      (the lips themselves stay in).
-
-    Hair, beards and glasses are not modelled; the photometric term's robust weight handles them.
-    """
-    key = ("skin", eye_margin_mm, brow_margin_mm, mouth_margin_mm, tuple(regions))
-    cache = model.meta.setdefault("_fxlab_cache", {})
-    if key in cache:
-        return cache[key]
-    reg = next((r for r in regions if r in model.vertex_regions), None)
-    ids = model.region_vertices(reg) if reg else np.arange(model.n_vertices)
-    if model.albedo_basis is not None and model.n_albedo:
-        B = model.albedo_basis.reshape(model.n_vertices, 3, -1)
-        covered = np.abs(B).reshape(model.n_vertices, -1).max(axis=1) > 0
-        if covered[ids].any():
-            ids = ids[covered[ids]]
-    if model.landmark_ids is not None and len(model.landmark_ids) == 68:
-        from matplotlib.path import Path as MplPath
-        lm = model.mean[model.landmark_ids].astype(np.float64)[:, :2]
-        xy = model.mean[ids].astype(np.float64)[:, :2]
-        drop = np.zeros(len(ids), bool)
-        for poly, margin in ((lm[36:42], eye_margin_mm), (lm[42:48], eye_margin_mm),
-                             (lm[60:68], mouth_margin_mm)):
-            drop |= MplPath(poly).contains_points(xy, radius=0.0)
-            drop |= _dist_to_polyline(xy, np.vstack([poly, poly[:1]])) < margin
-        for seg in (lm[17:22], lm[22:27]):
-            drop |= _dist_to_polyline(xy, seg) < brow_margin_mm
-        ids = ids[~drop]
-    lash = [r for r in ("eyelashes_left", "eyelashes_right") if r in model.vertex_regions]
-    if lash:  # skin that eyelashes hang over (seen from the front) gets their colour mixed in
-        from scipy.spatial import cKDTree
-        L = model.mean[model.region_vertices(*lash)].astype(np.float64)[:, :2]
-        d, _ = cKDTree(L).query(model.mean[ids].astype(np.float64)[:, :2])
-        ids = ids[d > eye_margin_mm]
-    cache[key] = np.asarray(ids, np.int64)
-    return cache[key]
-
-
-def _dist_to_polyline(p, poly):
-    """Distance (k,) from points p (k, 2) to a polyline (m, 2)."""
-    d = np.full(len(p), np.inf)
-    for a, b in zip(poly[:-1], poly[1:]):
-        ab = b - a
-        t = np.clip(((p - a) @ ab) / max(ab @ ab, 1e-12), 0.0, 1.0)
-        d = np.minimum(d, np.linalg.norm(p - (a + t[:, None] * ab), axis=1))
-    return d
-
-
 def _channel_separable(model):
     """True when albedo column ``3 m + c`` only touches channel ``c`` (the generic basis)."""
     cache = model.meta.setdefault("_fxlab_cache", {})
@@ -155,146 +98,6 @@ def _channel_blocks(A, M):
 def _unmix(g, M):
     """Unmixed coefficients ``g`` (L,) -> the model's ``gamma`` (L,): ``gamma_k = M^-1 g_k``."""
     return np.linalg.solve(M, np.asarray(g, np.float64).reshape(-1, 3).T).T.reshape(-1)
-
-
-# --------------------------------------------------------------------------------------------
-# Geometry -> visibility and samples
-# --------------------------------------------------------------------------------------------
-def linearize(image):
-    """sRGB image (H, W, 3) in [0, 1] -> linear RGB float32 (H, W, 3)."""
-    c = as_rgb_float(image)
-    # float32 throughout (the float64 reference is fxlab.core.images.srgb_to_linear)
-    return np.where(c <= np.float32(0.04045), c / np.float32(12.92),
-                    ((c + np.float32(0.055)) / np.float32(1.055)) ** np.float32(2.4)).astype(np.float32)
-
-
-def fast_vertex_normals(vertices, triangles):
-    """Area-weighted unit vertex normals (N, 3), as :func:`fxlab.model.vertex_normals` (bincount
-    accumulation instead of ``np.add.at``, several times faster)."""
-    v = np.asarray(vertices, np.float64)
-    t = np.asarray(triangles)
-    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-    idx = t.reshape(-1)
-    n = np.empty_like(v)
-    for c in range(3):
-        n[:, c] = np.bincount(idx, weights=np.repeat(fn[:, c], 3), minlength=len(v))
-    ln = np.linalg.norm(n, axis=1, keepdims=True)
-    return n / np.where(ln > 0, ln, 1.0)
-
-
-def camera_normals(model, vertices, camera):
-    """Unit vertex normals (N, 3) of ``vertices`` (model frame, mm) rotated into the camera frame."""
-    return fast_vertex_normals(vertices, model.triangles) @ camera.R.T
-
-
-def visibility(model, vertices, camera, *, min_cos=0.0):
-    """Visible vertices of a fitted mesh and the raster that decided it.
-
-    Parameters
-    ----------
-    model : MorphableModel
-    vertices : (N, 3) float, model frame, mm.
-    camera : fxlab.camera.Camera
-    min_cos : float
-        Also require ``cos(angle between normal and line of sight) > min_cos`` (0: front-facing).
-
-    Returns
-    -------
-    visible : (N,) bool
-    raster : fxlab.render.Raster of the drawn triangles (:func:`render_triangles`); its
-        ``triangle_id`` indexes ``model.triangles[render_triangles(model)]``.
-    vertices_cam : (N, 3) float64 camera-frame vertices, mm.
-    normals_cam : (N, 3) float64 camera-frame unit normals.
-    """
-    from ..render import rasterize, vertex_visibility
-
-    V = np.asarray(vertices, np.float64)
-    Vc = camera.to_camera(V)
-    tri = model.triangles[render_triangles(model)]
-    r = rasterize(Vc, tri, focal_px=camera.focal_px, cx=camera.cx, cy=camera.cy,
-                  width=camera.width, height=camera.height)
-    n_c = camera_normals(model, V, camera)
-    vis = vertex_visibility(Vc, tri, r)
-    view = Vc / np.linalg.norm(Vc, axis=1, keepdims=True)
-    vis &= -np.sum(n_c * view, axis=1) > min_cos
-    return vis, r, Vc, n_c
-
-
-def _fibonacci_directions(n):
-    """(n, 3) unit vectors spread evenly over the sphere (Fibonacci lattice)."""
-    k = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * k / n
-    phi = np.pi * (1.0 + 5.0 ** 0.5) * k
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-
-
-def ambient_occlusion(model, vertices=None, *, n_directions=96, size=320):
-    """Cosine-weighted ambient visibility (N,) of every vertex, in [0, 1] (1: nothing occludes it).
-
-    ``ao_i = sum_d vis_i(d) max(n_i . d, 0) / sum_d max(n_i . d, 0)`` over ``n_directions``
-    directions ``d`` spread over the sphere, where ``vis_i(d)`` is the z-buffer visibility
-    (:func:`fxlab.render.vertex_visibility`) of vertex ``i`` seen from far away along ``d``
-    (all drawn triangles, eyeballs and teeth included). It is the fraction of a uniform sky's
-    irradiance that reaches the vertex: eye sockets, nostrils, the crease under the nose, mouth
-    corners and the jaw's underside score low. Those are where a path-traced (or real) face is
-    self-shadowed and lit by interreflection, which the fit's unshadowed SH shading cannot
-    express; :func:`fxlab.fitting.photometric.refine` down-weights them.
-
-    Parameters
-    ----------
-    model : MorphableModel.
-    vertices : (N, 3) mm or None, the mesh (default: the model's mean shape, computed once per
-        model and cached).
-    n_directions : int (default 96), size : int (default 320) px of each z-buffer (about 1 mm per
-        pixel for a head).
-
-    Returns
-    -------
-    (N,) float64 in [0, 1]; vertices no direction reaches (e.g. degenerate normals) get 1.
-
-    Examples
-    --------
-    >>> ao = ambient_occlusion(model)          # doctest: +SKIP
-    >>> ao[skin_vertex_ids(model)].min() < 0.5  # doctest: +SKIP
-    """
-    from ..render import rasterize, vertex_visibility
-
-    cache = model.meta.setdefault("_fxlab_cache", {})
-    key = ("ambient_occlusion", int(n_directions), int(size))
-    if vertices is None and key in cache:
-        return cache[key]
-    V = np.asarray(model.mean if vertices is None else vertices, np.float64)
-    tri = model.triangles[render_triangles(model)]
-    nrm = fast_vertex_normals(V, model.triangles)
-    centre = 0.5 * (V.min(axis=0) + V.max(axis=0))
-    radius = float(np.linalg.norm(V - centre, axis=1).max())
-    dist = 20.0 * radius                              # nearly orthographic views
-    focal = 0.5 * size * dist / (1.05 * radius)
-    num = np.zeros(len(V))
-    den = np.zeros(len(V))
-    for d in _fibonacci_directions(int(n_directions)):
-        cos = nrm @ d
-        front = cos > 0
-        if not front.any():
-            continue
-        zc = -d                                       # the camera looks back along d
-        up = np.array([0.0, 1.0, 0.0]) if abs(d[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
-        xc = np.cross(up, zc)
-        xc /= np.linalg.norm(xc)
-        yc = np.cross(zc, xc)
-        R = np.stack([xc, yc, zc])                    # right-handed, so culling keeps its sense
-        Vc = (V - centre) @ R.T + np.array([0.0, 0.0, dist])
-        c = (size - 1) / 2.0
-        r = rasterize(Vc, tri, focal_px=focal, cx=c, cy=c, width=size, height=size)
-        vis = vertex_visibility(Vc, tri, r, normals=nrm @ R.T)
-        w = np.where(front, cos, 0.0)
-        num += w * vis
-        den += w
-    ao = np.where(den > 0, num / np.maximum(den, 1e-12), 1.0)
-    if vertices is None:
-        cache[key] = ao
-    return ao
 
 
 # --------------------------------------------------------------------------------------------
@@ -357,36 +160,6 @@ def albedo_unclipped(model, gamma):
 def shaded_colours(albedo, normals_cam, sh_coeffs):
     """Linear colour (N, 3) = ``albedo * shade(normals_cam, sh_coeffs)``."""
     return np.asarray(albedo, np.float64) * _sh.shade(normals_cam, sh_coeffs)
-
-
-def render_colours(model, vertices, camera, colours_linear, *, background=None, srgb=True):
-    """Render per-vertex linear colours with the fitted mesh (Gouraud, perspective-correct).
-
-    Parameters
-    ----------
-    model, vertices (N, 3) mm, camera : the fitted mesh.
-    colours_linear : (N, 3) linear RGB per vertex.
-    background : None or (H, W, 3) image (sRGB if ``srgb`` else linear) to draw over.
-    srgb : bool, return sRGB-encoded values (default) or linear.
-
-    Returns
-    -------
-    image : (H, W, 3) float32; mask : (H, W) bool pixels covered by the mesh.
-    """
-    from ..render import rasterize
-
-    Vc = camera.to_camera(vertices)
-    tri = model.triangles[render_triangles(model)]
-    r = rasterize(Vc, tri, focal_px=camera.focal_px, cx=camera.cx, cy=camera.cy,
-                  width=camera.width, height=camera.height)
-    img = r.interpolate(np.asarray(colours_linear, np.float64))
-    if srgb:
-        img = linear_to_srgb(img)
-    img = img.astype(np.float32)
-    if background is not None:
-        bg = np.asarray(background, np.float32)
-        img = np.where(r.mask[..., None], img, bg)
-    return img, r.mask
 
 
 # --------------------------------------------------------------------------------------------
@@ -541,38 +314,6 @@ def _check_inputs(model, image, vertices, camera):
         raise InvalidInputError(f"camera is for {camera.width}x{camera.height} images but the image is "
                                 f"{img.shape[1]}x{img.shape[0]}; use camera.scaled(...)")
     return V
-
-
-#: Samples brighter than this (sRGB, any channel) are treated as clipped and not used.
-SATURATION = 0.995
-
-
-def sample_vertices(image_linear, camera, vertices, ids, raster=None, *, depth_tolerance=None):
-    """Bilinear samples (k, 3) of a linear image at projected vertices ``ids`` and their validity (k,).
-
-    With a ``raster`` of the same mesh, a sample is also invalid when any of the four pixels it
-    interpolates shows something other than the vertex's own surface: background, or a depth more
-    than ``depth_tolerance`` mm (default ``max(2, 4 z / f)``, about 4 pixels of a 45-degree slope)
-    away from the vertex's depth. Such samples mix colours across silhouettes and occlusions.
-    Samples at or above :data:`SATURATION` (clipped highlights) are invalid as well.
-    """
-    from ..render import sample_bilinear
-
-    P = np.asarray(vertices, np.float64)[ids]
-    uv = camera.project(P)
-    vals, ok = sample_bilinear(image_linear, uv)
-    ok &= np.all(vals < srgb_to_linear(SATURATION), axis=1)
-    if raster is not None:
-        z = camera.to_camera(P)[:, 2]
-        tol = np.maximum(2.0, 4.0 * z / camera.focal_px) if depth_tolerance is None else depth_tolerance
-        H, W = raster.depth.shape
-        x0 = np.clip(np.floor(uv[:, 0]).astype(np.int64), 0, W - 1)
-        y0 = np.clip(np.floor(uv[:, 1]).astype(np.int64), 0, H - 1)
-        for dy in (0, 1):
-            for dx in (0, 1):
-                d = raster.depth[np.minimum(y0 + dy, H - 1), np.minimum(x0 + dx, W - 1)]
-                ok &= np.abs(d - z) < tol
-    return vals, ok
 
 
 def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_ALBEDO,

@@ -17,14 +17,22 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ..core.errors import FxlabError, InvalidInputError
-from ..core.images import as_rgb_float
+from ..core.images import as_rgb_float, linear_to_srgb
 from ..core.io import read_json, write_json
+from ..model.morphable import render_triangles, skin_vertex_ids
+from ..render import sh as _sh
+from ..render.raster import rasterize
+from ..render.visibility import camera_normals, render_colours
 from . import colour as _colour
 from . import photometric as _photo
+from .blas import blas_threads as _blas_threads
 from .result import SparseFit
+from .sparse import fit_landmarks
+from .synthetic import synthetic_face
 
 FORMAT = "fxlab.dense_fit/1"
 
@@ -80,13 +88,13 @@ class DenseFit(SparseFit):
         if self.colour_variant == "seed" and self.vertex_colours is not None:
             return self.vertex_colours
         V = self.geometry(model) if vertices is None else vertices
-        return _colour.shaded_colours(self.albedo(model), _colour.camera_normals(model, V, self.camera),
+        return _colour.shaded_colours(self.albedo(model), camera_normals(model, V, self.camera),
                                       self.sh_coeffs)
 
     def render(self, model, background=None):
         """The fitted face rendered (sRGB (H, W, 3) float32) over ``background`` and its (H, W) mask."""
         V = self.geometry(model)
-        return _colour.render_colours(model, V, self.camera, self.colours(model, V), background=background)
+        return render_colours(model, V, self.camera, self.colours(model, V), background=background)
 
     # -- JSON -----------------------------------------------------------------------------------
     def to_dict(self):
@@ -137,8 +145,8 @@ def skin_mask(model, raster):
     """(H, W) bool: pixels of a raster (of :func:`~fxlab.fitting.colour.render_triangles`) that show
     skin triangles (all three corners in :func:`~fxlab.fitting.colour.skin_vertex_ids`)."""
     skin = np.zeros(model.n_vertices, bool)
-    skin[_colour.skin_vertex_ids(model)] = True
-    tri_ok = np.all(skin[model.triangles[_colour.render_triangles(model)]], axis=1)
+    skin[skin_vertex_ids(model)] = True
+    tri_ok = np.all(skin[model.triangles[render_triangles(model)]], axis=1)
     m = raster.triangle_id >= 0
     out = np.zeros(raster.triangle_id.shape, bool)
     out[m] = tri_ok[raster.triangle_id[m]]
@@ -162,19 +170,15 @@ def residual_image(model, fit, image, *, mask=None, erode_px=1):
     mask : (H, W) bool skin mask; rendered : (H, W, 3) the face drawn over the photo;
     psnr_db : float (peak 1); rmse : float.
     """
-    from ..render import rasterize
-
     img = as_rgb_float(image)
     V = fit.geometry(model)
     Vc = fit.camera.to_camera(V)
     cam = fit.camera
-    r = rasterize(Vc, model.triangles[_colour.render_triangles(model)], focal_px=cam.focal_px, cx=cam.cx,
+    r = rasterize(Vc, model.triangles[render_triangles(model)], focal_px=cam.focal_px, cx=cam.cx,
                   cy=cam.cy, width=cam.width, height=cam.height)
-    from ..core.images import linear_to_srgb
     rend = linear_to_srgb(r.interpolate(fit.colours(model, V))).astype(np.float32)
     m = skin_mask(model, r)
     if erode_px > 0:
-        import cv2
         m = cv2.erode(m.astype(np.uint8), np.ones((2 * erode_px + 1,) * 2, np.uint8)) > 0
     mask = m if mask is None else (m & np.asarray(mask, bool))
     res = np.where(mask[..., None], rend - img, 0.0).astype(np.float32)
@@ -182,16 +186,6 @@ def residual_image(model, fit, image, *, mask=None, erode_px=1):
     psnr = 10.0 * np.log10(1.0 / mse) if mse > 0 else float("inf")
     over = np.where(r.mask[..., None], rend, img)
     return res, mask, over, psnr, float(np.sqrt(mse))
-
-
-def _blas_limit(n):
-    """A context limiting BLAS threads (``fxlab.fitting.blas`` when available; else a no-op)."""
-    import contextlib
-    try:
-        from .blas import blas_threads
-    except ImportError:
-        return contextlib.nullcontext()
-    return blas_threads(n)
 
 
 def fit_dense(model, image, landmarks, *, blas_threads=1, **kwargs):
@@ -208,7 +202,7 @@ def fit_dense(model, image, landmarks, *, blas_threads=1, **kwargs):
     ``blas_threads`` (default 1) limits BLAS threads during the fit: its linear systems are small,
     and on a busy machine multi-threaded BLAS made them 10-40x slower; None leaves BLAS alone.
     """
-    with _blas_limit(blas_threads):
+    with _blas_threads(blas_threads):
         return _fit_dense(model, image, landmarks, **kwargs)
 
 
@@ -257,7 +251,6 @@ def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=No
             raise InvalidInputError(f"the sparse fit is for {sp.camera.width}x{sp.camera.height} images, "
                                     f"the image is {W}x{H}")
     else:
-        from .sparse import fit_landmarks
         ts = time.perf_counter()
         sp = fit_landmarks(model, landmarks, (W, H), weights=landmark_weights, **(sparse_settings or {}))
         timings["sparse"] = 1e3 * (time.perf_counter() - ts)
@@ -344,19 +337,14 @@ def synthetic_photo(model, seed, *, size=256, noise_px=0.0, albedo_scale=0.5, **
     -------
     SyntheticPhoto
     """
-    from ..render import rasterize
-    from ..render import sh as _sh
-    from ..core.images import linear_to_srgb
-    from .synthetic import synthetic_face
-
     face = synthetic_face(model, seed, noise_px=noise_px, width=size, height=size, **camera_kw)
     rng = np.random.default_rng([seed, 7])
     gamma = albedo_scale * rng.standard_normal(model.n_albedo)
     L = _sh.random_lighting(rng)
     V = model.geometry(face.alpha, face.beta)
     cam = face.camera
-    cols = _colour.shaded_colours(_colour.albedo_unclipped(model, gamma), _colour.camera_normals(model, V, cam), L)
-    r = rasterize(cam.to_camera(V), model.triangles[_colour.render_triangles(model)], focal_px=cam.focal_px,
+    cols = _colour.shaded_colours(_colour.albedo_unclipped(model, gamma), camera_normals(model, V, cam), L)
+    r = rasterize(cam.to_camera(V), model.triangles[render_triangles(model)], focal_px=cam.focal_px,
                   cx=cam.cx, cy=cam.cy, width=cam.width, height=cam.height)
     img = linear_to_srgb(r.interpolate(cols)).astype(np.float32)
     return SyntheticPhoto(image=img, face=face, gamma=gamma, sh_coeffs=L, vertices=V, colours=cols,

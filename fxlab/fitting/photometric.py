@@ -46,14 +46,20 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 
+import cv2
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 
 from ..camera import FLIP, Camera
 from ..camera.rotation import rodrigues, rodrigues_jacobian, skew
 from ..core.errors import InvalidInputError
 from ..core.settings import make_settings
+from ..model.morphable import skin_vertex_ids
 from ..render import sh as _sh
+from ..render.occlusion import ambient_occlusion
+from ..render.sampling import image_gradients, sample_bilinear
+from ..render.visibility import sample_vertices, visibility
 from . import colour as _colour
 
 
@@ -218,8 +224,6 @@ def image_pyramid(image_linear, scales):
     list of (h, w, 3) float32 with ``h = round(H s)``, ``w = round(W s)`` (the sizes
     :meth:`fxlab.camera.Camera.scaled` gives).
     """
-    import cv2
-
     H, W = image_linear.shape[:2]
     out = []
     for s in scales:
@@ -374,16 +378,13 @@ class PhotometricProblem:
 
     def __init__(self, model, layout, camera0, image_level, scale, sample_ids, landmarks, landmark_ids,
                  landmark_weights, settings):
-        from ..render import image_gradients
-
         self.model, self.lay, self.cam0, self.scale, self.s = model, layout, camera0, scale, settings
         im = np.asarray(image_level)
         # float32 keeps sampling cheap; a float64 image stays float64 (exact derivative checks)
         self.img = np.ascontiguousarray(im, np.float64 if im.dtype == np.float64 else np.float32)
         g_img = self.img
         if settings.grad_blur_px > 0:
-            import cv2
-            g_img = cv2.GaussianBlur(self.img, (0, 0), settings.grad_blur_px)
+                    g_img = cv2.GaussianBlur(self.img, (0, 0), settings.grad_blur_px)
         gx, gy = image_gradients(g_img)
         self.grad = np.ascontiguousarray(np.concatenate([gx, gy], axis=2))  # (h, w, 6)
         self.samples = _SampleSet(model, sample_ids, np.r_[np.arange(layout.K), model.n_identity + np.arange(layout.M)])
@@ -397,7 +398,7 @@ class PhotometricProblem:
         self.w_photo = float(settings.w_photo)
         self.vweight = np.ones(len(self.samples.ids))
         if settings.ao_power > 0:
-            ao = _colour.ambient_occlusion(model)[self.samples.ids]
+            ao = ambient_occlusion(model)[self.samples.ids]
             self.vweight = np.clip(ao, 0.0, 1.0) ** settings.ao_power
         self.last = {}
 
@@ -411,8 +412,6 @@ class PhotometricProblem:
         return cam.scaled(self.scale) if self.scale != 1.0 else cam
 
     def __call__(self, x, jacobian=True):
-        from ..render import sample_bilinear
-
         lay, S, st = self.lay, self.samples, self.s
         cam = lay.camera(x, self.cam0)
         camL = self.level_camera(cam)
@@ -535,11 +534,11 @@ def choose_samples(model, vertices, camera, n, *, min_cos=0.2, rng=None, candida
     -------
     ids : (k,) sorted vertex ids; visible : (N,) bool.
     """
-    vis, raster, Vc, nc = _colour.visibility(model, vertices, camera, min_cos=min_cos)
-    cand = _colour.skin_vertex_ids(model) if candidates is None else np.asarray(candidates, np.int64)
+    vis, raster, Vc, nc = visibility(model, vertices, camera, min_cos=min_cos)
+    cand = skin_vertex_ids(model) if candidates is None else np.asarray(candidates, np.int64)
     cand = cand[vis[cand]]
     img_dummy = np.zeros((camera.height, camera.width, 3), np.float32)
-    _, ok = _colour.sample_vertices(img_dummy, camera, vertices, cand, raster)
+    _, ok = sample_vertices(img_dummy, camera, vertices, cand, raster)
     cand = cand[ok]
     rng = np.random.default_rng(0) if rng is None else rng
     if len(cand) > n:
@@ -560,8 +559,6 @@ def _prefilter(image, uv, sigma_px, min_noise):
     -------
     image (h, w, 3) float32, noise : float (the relative high-frequency content).
     """
-    import cv2
-
     bl = cv2.GaussianBlur(image, (0, 0), sigma_px)
     h, w = image.shape[:2]
     x = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, w - 1)
@@ -596,8 +593,6 @@ def bounded_lm(fun, x0, prior_weight, prior_mean, linear, lower, upper, *, max_i
     -------
     LMOutcome with the energy at the start and after every accepted step.
     """
-    import scipy.linalg
-
     p, m, lin = prior_weight, prior_mean, linear
     lo, hi = lower, upper
     x = np.clip(np.asarray(x0, np.float64), lo, hi)
@@ -752,8 +747,8 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
         n_s = max(st.min_samples, int(round(st.n_samples * s)))
         cand = None
         if st.ao_min > 0:
-            sk = _colour.skin_vertex_ids(model)
-            cand = sk[_colour.ambient_occlusion(model)[sk] >= st.ao_min]
+            sk = skin_vertex_ids(model)
+            cand = sk[ambient_occlusion(model)[sk] >= st.ao_min]
         ids, _ = choose_samples(model, V, camL, n_s, min_cos=st.min_cos, rng=rng, candidates=cand)
         if len(ids) < 30:
             raise InvalidInputError(f"only {len(ids)} skin vertices are visible at scale {s}; "

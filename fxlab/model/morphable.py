@@ -40,19 +40,129 @@ def _fresh_meta(meta, **extra):
 def vertex_normals(vertices, triangles):
     """Area-weighted unit vertex normals (N, 3) of a triangle mesh (outward for CCW triangles).
 
+    Each triangle adds its cross product ``(V1 - V0) x (V2 - V0)`` (twice its area times its unit
+    normal) to its three corners; the sums are normalised (zero-length sums stay zero).
+    Accumulated with ``np.bincount``, several times faster than ``np.add.at``.
+
     Parameters
     ----------
     vertices : (N, 3) float, any unit.
     triangles : (T, 3) int.
+
+    Returns
+    -------
+    (N, 3) float64 unit normals.
     """
     v = np.asarray(vertices, dtype=np.float64)
-    tri = np.asarray(triangles)
-    fn = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, tri[:, k], fn)
+    t = np.asarray(triangles)
+    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    idx = t.reshape(-1)
+    n = np.empty_like(v)
+    for c in range(3):
+        n[:, c] = np.bincount(idx, weights=np.repeat(fn[:, c], 3), minlength=len(v))
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     return n / np.where(ln > 0, ln, 1.0)
+
+
+def _inside_polygon(p, poly):
+    """(k,) bool: points p (k, 2) strictly inside the closed polygon (m, 2) (even-odd rule)."""
+    inside = np.zeros(len(p), bool)
+    x, y = p[:, 0], p[:, 1]
+    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
+        crosses = (a[1] > y) != (b[1] > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = a[0] + (y - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
+        inside ^= crosses & (x < xc)
+    return inside
+
+
+def _dist_to_polyline(p, poly):
+    """Distance (k,) from points p (k, 2) to a polyline (m, 2)."""
+    d = np.full(len(p), np.inf)
+    for a, b in zip(poly[:-1], poly[1:]):
+        ab = b - a
+        t = np.clip(((p - a) @ ab) / max(ab @ ab, 1e-12), 0.0, 1.0)
+        d = np.minimum(d, np.linalg.norm(p - (a + t[:, None] * ab), axis=1))
+    return d
+
+
+def _nearest_distance(p, q, chunk=2048):
+    """Distance (k,) from each point p (k, 2) to the nearest of the points q (m, 2)."""
+    out = np.empty(len(p))
+    for i in range(0, len(p), chunk):
+        dx = p[i:i + chunk, 0, None] - q[None, :, 0]
+        dy = p[i:i + chunk, 1, None] - q[None, :, 1]
+        out[i:i + chunk] = np.sqrt(np.min(dx * dx + dy * dy, axis=1))
+    return out
+
+
+def render_triangles(model):
+    """Triangle ids (T',) drawn when rendering ``model``: all but the transparent overlay regions
+    (``model.meta['overlay_regions']``, e.g. ICT's eye blend / occlusion / lacrimal shells).
+    Cached on the model."""
+    key = ("render_triangles",)
+    cache = model.meta.setdefault("_fxlab_cache", {})
+    if key not in cache:
+        over = [r for r in model.meta.get("overlay_regions", []) if r in model.triangle_regions]
+        keep = np.ones(model.n_triangles, bool)
+        if over:
+            keep[model.region_triangles(*over)] = False
+        cache[key] = np.nonzero(keep)[0]
+    return cache[key]
+
+
+def skin_vertex_ids(model, *, eye_margin_mm=4.0, brow_margin_mm=6.0, mouth_margin_mm=1.0,
+                    regions=("narrow_face", "face")):
+    """Vertex ids (k,) of skin that the colour and photometric terms use (cached on the model).
+
+    The first of ``regions`` present in the model (the whole mesh if none), restricted to vertices
+    that the albedo basis covers, minus, on the model's mean shape seen from the front (x, y in mm):
+
+    * the eyes: inside the eye contours (landmarks 36-41, 42-47) grown by ``eye_margin_mm``;
+    * the eyebrows: within ``brow_margin_mm`` of the brow polylines (landmarks 17-21, 22-26);
+    * the mouth interior: inside the inner lip contour (landmarks 60-67) grown by ``mouth_margin_mm``
+      (the lips themselves stay in);
+    * skin that the eyelashes hang over (within ``eye_margin_mm`` of an eyelash vertex).
+
+    Hair, beards and glasses are not modelled; the photometric term's robust weight handles them.
+
+    Returns
+    -------
+    (k,) int64 sorted vertex ids.
+    """
+    key = ("skin", eye_margin_mm, brow_margin_mm, mouth_margin_mm, tuple(regions))
+    cache = model.meta.setdefault("_fxlab_cache", {})
+    if key in cache:
+        return cache[key]
+    reg = next((r for r in regions if r in model.vertex_regions), None)
+    ids = model.region_vertices(reg) if reg else np.arange(model.n_vertices)
+    if model.albedo_basis is not None and model.n_albedo:
+        B = model.albedo_basis.reshape(model.n_vertices, 3, -1)
+        covered = np.abs(B).reshape(model.n_vertices, -1).max(axis=1) > 0
+        if covered[ids].any():
+            ids = ids[covered[ids]]
+    if model.landmark_ids is not None and len(model.landmark_ids) == 68:
+        lm = model.mean[model.landmark_ids].astype(np.float64)[:, :2]
+        xy = model.mean[ids].astype(np.float64)[:, :2]
+        drop = np.zeros(len(ids), bool)
+        for poly, margin in ((lm[36:42], eye_margin_mm), (lm[42:48], eye_margin_mm),
+                             (lm[60:68], mouth_margin_mm)):
+            drop |= _inside_polygon(xy, poly)
+            drop |= _dist_to_polyline(xy, np.vstack([poly, poly[:1]])) < margin
+        for seg in (lm[17:22], lm[22:27]):
+            drop |= _dist_to_polyline(xy, seg) < brow_margin_mm
+        ids = ids[~drop]
+    lash = [r for r in ("eyelashes_left", "eyelashes_right") if r in model.vertex_regions]
+    if lash:  # skin that eyelashes hang over (seen from the front) gets their colour mixed in
+        L = model.mean[model.region_vertices(*lash)].astype(np.float64)[:, :2]
+        xy = model.mean[ids].astype(np.float64)[:, :2]
+        # only points in the lashes' bounding box grown by the margin can be near one
+        near = np.all((xy >= L.min(axis=0) - eye_margin_mm) & (xy <= L.max(axis=0) + eye_margin_mm), axis=1)
+        keep = np.ones(len(ids), bool)
+        keep[near] = _nearest_distance(xy[near], L) > eye_margin_mm
+        ids = ids[keep]
+    cache[key] = np.asarray(ids, np.int64)
+    return cache[key]
 
 
 @dataclass(frozen=True, eq=False)
@@ -381,6 +491,14 @@ class MorphableModel:
         if missing:
             raise InvalidInputError(f"unknown region(s) {missing}; the model has: {sorted(self.triangle_regions)}")
         return np.unique(np.concatenate([self.triangle_regions[n] for n in names]))
+
+    def render_triangles(self):
+        """Triangle ids drawn when rendering (all but the overlay regions); see :func:`render_triangles`."""
+        return render_triangles(self)
+
+    def skin_vertex_ids(self, **margins):
+        """Skin vertex ids of the colour and photometric terms; see :func:`skin_vertex_ids`."""
+        return skin_vertex_ids(self, **margins)
 
     def vertex_mask(self, *names):
         """(N,) bool mask of the named regions' vertices."""

@@ -335,6 +335,29 @@ def render_attributes(raster: Raster, vertex_attributes, background=0.0) -> np.n
 MAX_INCIDENCE_DEG = 75.0
 
 
+def occlusion_tolerance(z, focal_px, *, reach_px=math.sqrt(2.0) / 2.0, max_incidence_deg=MAX_INCIDENCE_DEG,
+                    min_mm=0.0):
+    """The occlusion test's depth tolerance (mm): ``max(min_mm, reach_px tan(theta) z / f)``.
+
+    Parameters
+    ----------
+    z : float or array, depth of the tested points (mm, camera frame).
+    focal_px : float, focal length (px).
+    reach_px : float (default sqrt(2)/2: the nearest pixel centre), how far (px) from the point's
+        projection the z-buffer sample lies.
+    max_incidence_deg : float (default :data:`MAX_INCIDENCE_DEG`, 75), the
+        steepest surface (angle between normal and line of sight) that must still pass.
+    min_mm : float (default 0), a floor in mm.
+
+    Returns
+    -------
+    float or array (mm), like ``z``. With the defaults ``2.64 z / f`` (1.6 mm at 600 mm, f = 1000 px),
+    the rule of :func:`vertex_visibility`.
+    """
+    return np.maximum(min_mm, reach_px * math.tan(math.radians(max_incidence_deg)) * np.asarray(z) / focal_px)
+
+
+
 def vertex_visibility(vertices_cam, triangles, raster: Raster, *, focal_px=None, cx=None,
                       cy=None, depth_tolerance=None, normals=None) -> np.ndarray:
     """Which vertices the camera sees: front-facing, inside the image, and not occluded.
@@ -406,7 +429,7 @@ def vertex_visibility(vertices_cam, triangles, raster: Raster, *, focal_px=None,
             "were given; pass the mesh that was rasterised.")
     if depth_tolerance is None:
         tol_abs = 0.0
-        tol_rel = (math.sqrt(2.0) / 2.0) * math.tan(math.radians(MAX_INCIDENCE_DEG)) / focal_px
+        tol_rel = float(occlusion_tolerance(1.0, focal_px))  # mm per mm of depth
     else:
         if not np.isscalar(depth_tolerance) or not depth_tolerance >= 0:
             raise InvalidInputError(
