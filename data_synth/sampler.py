@@ -69,8 +69,8 @@ class FaceParams:
     directional : None or a dict with ``"direction"`` ((3,) unit, camera frame, light travel
     direction) and ``"irradiance"`` ((3,) linear RGB); background : dict (``kind``, colours, ``seed``);
     seed : int entropy the face was drawn from (for the record); render_seed : int for Mitsuba.
-    appearance : None (the old, untextured realistic look) or the dict of
-    :func:`data_synth.appearance.sample_appearance` (skin detail, eyebrows, hair, clothing, key
+    appearance : None (the old, untextured realistic look) or the dict that
+    ``data_synth.appearance.sample_appearance`` returns (skin detail, eyebrows, hair, clothing, key
     light, structured background, camera effects), drawn after every other parameter so that the
     identity, expression, pose, camera and lighting of a seed are those of earlier versions.
     """
