@@ -1,9 +1,9 @@
-"""The Levenberg-Marquardt solver and the box-constrained QP step (fxlab.fitting.lm)."""
+"""The Levenberg-Marquardt solver and the box-constrained QP step (fxlab.fitting.solver)."""
 import numpy as np
 import pytest
 from scipy.optimize import least_squares, lsq_linear
 
-from fxlab.fitting.lm import box_qp, levenberg_marquardt
+from fxlab.fitting.solver import box_qp, levenberg_marquardt
 
 
 @pytest.mark.parametrize("seed", range(5))

@@ -1,5 +1,5 @@
 """Model fitting: the sparse (landmark) fit, and the dense (colour, lighting, photometric) fit."""
-from .lm import LMResult, box_qp, levenberg_marquardt
+from .solver import LMResult, box_qp, levenberg_marquardt
 from .blas import blas_threads
 from .camera_init import pnp_camera, reprojection_rmse, seed_camera
 from ..model.morphable import LandmarkCorrespondence

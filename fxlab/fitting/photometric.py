@@ -27,8 +27,9 @@ and ``I`` is the image pre-filtered by a Gaussian of ``blur_px`` pixels at each 
 * Coarse to fine: the image is reduced by ``levels`` (area averaging; the camera follows with
   :meth:`fxlab.camera.Camera.scaled`), a few LM iterations per level; visibility and the vertex
   sample are recomputed at each level.
-* Bounded blendshape weights ``0 <= beta <= 1`` are honoured exactly by the solver's box-constrained
-  steps (:func:`bounded_lm`: active set at the bounds, then clipping).
+* Bounded blendshape weights ``0 <= beta <= 1`` are kept by the solver's clipped steps
+  (:func:`fxlab.fitting.solver.levenberg_marquardt` with ``bounds="clip"``: active set at the
+  bounds, then clipping).
 
 Jacobians, all analytic: the image term chains the image gradient (central differences, sampled
 bilinearly) through the projection (:meth:`~fxlab.camera.Camera.jacobians`) and the bases; the
@@ -48,7 +49,6 @@ from dataclasses import asdict, dataclass, field
 
 import cv2
 import numpy as np
-import scipy.linalg
 import scipy.sparse as sp
 
 from ..camera import FLIP, Camera
@@ -61,6 +61,7 @@ from ..render.occlusion import ambient_occlusion
 from ..render.sampling import image_gradients, sample_bilinear
 from ..render.visibility import sample_vertices, visibility
 from . import colour as _colour
+from .solver import levenberg_marquardt
 
 
 @dataclass
@@ -570,84 +571,6 @@ def _prefilter(image, uv, sigma_px, min_noise):
 
 
 @dataclass
-class LMOutcome:
-    """What :func:`bounded_lm` returns."""
-
-    x: np.ndarray
-    energy: list
-    n_iter: int
-    n_eval: int
-    message: str
-
-
-def bounded_lm(fun, x0, prior_weight, prior_mean, linear, lower, upper, *, max_iter=5,
-                        damping=1e-3, ftol=1e-6, max_tries=8):
-    """Bounded Levenberg-Marquardt for ``E = e(x) + sum p (x - m)^2 + lin . x`` (few, costly steps).
-
-    ``fun(x, jacobian)`` returns ``(r, J, e)``: IRLS-weighted residuals, their Jacobian (``None``
-    when ``jacobian`` is False) and the robust data energy ``e``. A trial point is evaluated with
-    its Jacobian (most trials are accepted, and the Jacobian is then ready for the next step). Bounds: variables at a bound whose gradient pushes outwards are held for the
-    step (active set); the step is then clipped to the box. Damping is Marquardt's ``mu diag(H)``.
-
-    Returns
-    -------
-    LMOutcome with the energy at the start and after every accepted step.
-    """
-    p, m, lin = prior_weight, prior_mean, linear
-    lo, hi = lower, upper
-    x = np.clip(np.asarray(x0, np.float64), lo, hi)
-
-    def energy(v, e):
-        d = v - m
-        return e + float(p @ (d * d)) + float(lin @ v)
-
-    r, J, e = fun(x, True)
-    E = energy(x, e)
-    hist = [E]
-    mu = damping
-    n_eval, msg = 1, "max_iter reached"
-    pinned = hi <= lo
-    it = 0
-    for it in range(1, max_iter + 1):
-        H = J.T @ J
-        H[np.diag_indices_from(H)] += p
-        g = J.T @ r + p * (x - m) + 0.5 * lin
-        free = ~(pinned | ((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
-        Hf = H[np.ix_(free, free)]
-        gf = g[free]
-        D = np.maximum(np.diag(Hf), 1e-12 * max(np.max(np.diag(Hf)), 1e-300))
-        accepted = False
-        for _ in range(max_tries):
-            A = Hf + mu * np.diag(D)
-            try:
-                dxf = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(A), gf)
-            except np.linalg.LinAlgError:
-                mu *= 10.0
-                continue
-            xn = x.copy()
-            xn[free] += dxf
-            xn = np.clip(xn, lo, hi)
-            rn, Jn, en = fun(xn, True)
-            n_eval += 1
-            En = energy(xn, en)
-            if En < E:
-                accepted = True
-                mu = max(mu / 3.0, 1e-9)
-                break
-            mu *= 4.0
-        if not accepted:
-            msg = "no further decrease"
-            break
-        dec = E - En
-        x, r, J, E = xn, rn, Jn, En
-        hist.append(E)
-        if dec <= ftol * max(E, 1e-300):
-            msg = "relative decrease below ftol"
-            break
-    return LMOutcome(x=x, energy=hist, n_iter=it, n_eval=n_eval, message=msg)
-
-
-@dataclass
 class RefineResult:
     """Output of :func:`refine`: the refined parameters and what happened on the way."""
 
@@ -767,7 +690,8 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
 
         lo_f = np.where(frozen, x, lo)
         hi_f = np.where(frozen, x, hi)
-        res = bounded_lm(prob, x, p, m, lin, lo_f, hi_f, max_iter=n_it)
+        res = levenberg_marquardt(prob, x, prior_weight=p, prior_mean=m, linear=lin, lower=lo_f, upper=hi_f,
+                                  max_iter=n_it, damping=1e-3, ftol=1e-6, bounds="clip")
         x = res.x
         prob(x, jacobian=False)
         info = dict(prob.last)

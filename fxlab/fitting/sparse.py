@@ -27,7 +27,7 @@ Stages, usable one by one (each takes and returns a :class:`~fxlab.fitting.resul
    seed's frontal 40 cm / 60 degree guess).
 2. :func:`fit_shape` - identity and expression with the camera fixed: Gauss-Newton on the
    linearised projection (``d_points`` Jacobian times the landmark bases), bounded blendshape
-   weights handled exactly by a box-constrained step (:func:`fxlab.fitting.lm.box_qp`).
+   weights handled exactly by a box-constrained step (:func:`fxlab.fitting.solver.box_qp`).
 3. :func:`fit_joint` - camera, identity and expression together (bounded LM).
 
 :func:`fit_landmarks` runs all three. The contour points (the jaw points 0-16 by default) either
@@ -56,7 +56,7 @@ from ..model.morphable import LandmarkCorrespondence  # noqa: E402
 from . import contour as _contour  # noqa: E402
 from .blas import with_blas_threads  # noqa: E402
 from .camera_init import pnp_camera, seed_camera  # noqa: E402
-from .lm import levenberg_marquardt, warmup as _lm_warmup  # noqa: E402
+from .solver import levenberg_marquardt, warmup as _lm_warmup  # noqa: E402
 from .result import SparseFit  # noqa: E402
 
 N_LANDMARKS = 68
@@ -113,7 +113,7 @@ class SparseSettings:
     contour_rounds : int (default 4), re-choice rounds of the jaw correspondences per stage.
     ftol : float (default 1e-4), relative energy decrease at which a stage stops (each solver run
         also stops once the decrease still expected from the last two is below ftol / 10;
-        :func:`fxlab.fitting.lm.levenberg_marquardt`, ``extrapolate``). 1e-6 gave the same
+        :func:`fxlab.fitting.solver.levenberg_marquardt`, ``extrapolate``). 1e-6 gave the same
         landmark and pose errors on the benchmark faces with about 40 % more iterations.
     blas_threads : int or None (default 1), BLAS threads while fitting (:mod:`fxlab.fitting.blas`;
         more threads only slow these small solves down); None leaves the process setting.

@@ -1,16 +1,30 @@
-"""A small Levenberg-Marquardt solver with box bounds, diagonal priors and an energy history.
+"""The least-squares solver of every fit: Levenberg-Marquardt with box bounds, diagonal priors,
+robust (re-weighted) data terms and an energy history.
 
 The objective it minimises is
 
-    E(x) = ||r(x)||^2 + sum_i p_i (x_i - m_i)^2 + sum_i l_i x_i ,
+    E(x) = e(x) + sum_i p_i (x_i - m_i)^2 + sum_i l_i x_i ,      e(x) = ||r(x)||^2 by default,
 
 with the residual vector ``r(x)`` and its Jacobian given by the caller (analytic, never by finite
 differences here), ``p`` a diagonal quadratic prior (Tikhonov weights), ``m`` its centre and ``l``
-an optional linear term (an L1 penalty for variables that are kept non-negative). Bounds
-``lower <= x <= upper`` are honoured exactly: every step solves the damped Gauss-Newton model as a
-box-constrained quadratic program (:func:`box_qp`), so a bounded variable never leaves its box.
+an optional linear term (an L1 penalty for variables that are kept non-negative). A robust loss
+enters through the caller: ``fun`` returns iteratively re-weighted residuals and the robust energy
+``e`` itself, whose gradient ``2 J^T r`` the re-weighted residuals give exactly.
 
-The sparse landmark fit (:mod:`fxlab.fitting.sparse`) and the dense fit use it.
+Two step rules, chosen by the caller:
+
+* ``bounds="exact"`` (default): every step solves the damped Gauss-Newton model as a
+  box-constrained quadratic program (:func:`box_qp`), so a bounded variable never leaves its box,
+  and the damping follows the gain ratio (Nielsen's update). The sparse fit
+  (:mod:`fxlab.fitting.sparse`) uses it: many cheap evaluations, tens of bounded variables.
+* ``bounds="clip"``: variables at a bound whose gradient pushes outwards are held, the others take
+  the damped Newton step (Cholesky), and the result is clipped to the box; damping ``/3`` after an
+  accepted step, ``x4`` after a rejected one, at most ``max_tries`` trials per iteration. The
+  photometric refinement (:mod:`fxlab.fitting.photometric`) uses it: few, costly evaluations
+  with hundreds of variables.
+
+The colour fit's Gauss-Newton steps (:mod:`fxlab.fitting.colour`) exploit the per-channel block
+structure of their normal equations and are solved there.
 """
 from __future__ import annotations
 
@@ -18,6 +32,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 from scipy.linalg.blas import dtrsm as _trsm
 
 from ..core.numba_cache import configure_numba_cache
@@ -262,7 +277,7 @@ class LMResult:
 
 def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=None, lower=None,
                         upper=None, max_iter=50, ftol=1e-9, xtol=1e-10, gtol=1e-10, damping=1e-4,
-                        callback=None, extrapolate=False):
+                        callback=None, extrapolate=False, bounds="exact", max_tries=8):
     """Minimise ``||r(x)||^2 + sum p (x - m)^2 + l . x`` within box bounds (Levenberg-Marquardt).
 
     Parameters
@@ -287,6 +302,8 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
         run that converges fast, whose own decrease would have been far below ``ftol * E``. (With
         the threshold at ``ftol * E`` itself the sparse fit's pose error grew by 3 % on the benchmark
         faces; at a tenth of it, not measurably.)
+    bounds : ``"exact"`` (default) or ``"clip"``, the step rule (see the module docstring).
+    max_tries : int (default 8), trial steps per iteration with ``bounds="clip"``.
 
     Returns
     -------
@@ -300,6 +317,8 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
     >>> np.allclose(res.x, np.linalg.lstsq(A, b, rcond=None)[0])
     True
     """
+    if bounds not in ("exact", "clip"):
+        raise ValueError(f"bounds must be 'exact' or 'clip', got {bounds!r}")
     t0 = time.perf_counter()
     x = np.asarray(x0, dtype=np.float64).copy()
     n = x.shape[0]
@@ -319,6 +338,9 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
 
     r, J, E = evaluate(x)
     res = LMResult(x=x, energy=[E], n_eval=1)
+    if bounds == "clip":
+        return _clip_steps(evaluate, x, r, J, E, p, m, lin, lo, hi, res, max_iter, ftol, damping, max_tries,
+                           callback, t0)
     mu = None
     nu = 2.0
     dec_prev = None
@@ -377,6 +399,54 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
             break
     else:
         res.message = "max_iter reached"
+    res.x = x
+    res.time_ms = 1e3 * (time.perf_counter() - t0)
+    return res
+
+
+def _clip_steps(evaluate, x, r, J, E, p, m, lin, lo, hi, res, max_iter, ftol, damping, max_tries, callback, t0):
+    """The ``bounds="clip"`` iterations of :func:`levenberg_marquardt` (see the module docstring)."""
+    mu = damping
+    pinned = hi <= lo
+    res.message = "max_iter reached"
+    for it in range(1, max_iter + 1):
+        res.n_iter = it
+        H = J.T @ J
+        H[np.diag_indices_from(H)] += p
+        g = J.T @ r + p * (x - m) + 0.5 * lin
+        free = ~(pinned | ((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
+        Hf = H[np.ix_(free, free)]
+        gf = g[free]
+        D = np.maximum(np.diag(Hf), 1e-12 * max(np.max(np.diag(Hf)), 1e-300))
+        accepted = False
+        for _ in range(max_tries):
+            A = Hf + mu * np.diag(D)
+            try:
+                dxf = -scipy.linalg.cho_solve(scipy.linalg.cho_factor(A), gf)
+            except np.linalg.LinAlgError:
+                mu *= 10.0
+                continue
+            xn = x.copy()
+            xn[free] += dxf
+            xn = np.clip(xn, lo, hi)
+            rn, Jn, En = evaluate(xn)
+            res.n_eval += 1
+            if En < E:
+                accepted = True
+                mu = max(mu / 3.0, 1e-9)
+                break
+            mu *= 4.0
+        if not accepted:
+            res.message = "no further decrease"
+            break
+        dec = E - En
+        x, r, J, E = xn, rn, Jn, En
+        res.energy.append(E)
+        if callback is not None:
+            callback(it, x, E)
+        if dec <= ftol * max(E, 1e-300):
+            res.converged, res.message = True, "relative decrease below ftol"
+            break
     res.x = x
     res.time_ms = 1e3 * (time.perf_counter() - t0)
     return res
