@@ -151,3 +151,41 @@ def test_export_face_ict(tmp_path):
     o = read_obj(po)
     assert o.uv.shape == m.uv.shape and len(o.triangle_uv) == len(r.triangles)
     np.testing.assert_allclose(o.vertices, m.geometry(None, beta), atol=6e-7)
+
+
+@pytest.mark.slow
+def test_bench_mesh_io_against_libraries(tmp_path):
+    """Why fxlab keeps its own OBJ/PLY writers: a mesh library's import alone costs most of what
+    ``fxlab reconstruct`` may spend cold. Prints import and write/read times for the model's mesh."""
+    import importlib.util
+    import subprocess
+    import sys
+    import time
+
+    import fxlab
+    m = fxlab.load_model()
+    V, F = m.geometry(), m.triangles.astype(np.int64)
+    rng = np.random.default_rng(0)
+    uv, col = rng.random((len(V), 2)), (rng.random((len(V), 3)) * 255).astype(np.uint8)
+
+    def med(f, n=3):
+        ts = []
+        for _ in range(n):
+            t = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t)
+        return float(np.median(ts))
+
+    rows = [("fxlab.model.export", 0.0, med(lambda: write_obj(tmp_path / "a.obj", V, F, uv=uv)),
+             med(lambda: write_ply(tmp_path / "a.ply", V, F, colors=col)), med(lambda: read_obj(tmp_path / "a.obj")))]
+    for mod in ("pyvista", "trimesh", "meshio"):
+        if importlib.util.find_spec(mod) is None:
+            print(f"\n{mod}: not installed")
+            continue
+        r = subprocess.run([sys.executable, "-c", f"import time; t = time.perf_counter(); import {mod}; "
+                            "print(time.perf_counter() - t)"], capture_output=True, text=True)
+        rows.append((mod, float(r.stdout.strip()), float("nan"), float("nan"), float("nan")))
+    print(f"\n{'library':22s} {'import (s)':>10s} {'OBJ+uv write':>13s} {'PLY write':>10s} {'OBJ read':>9s}")
+    for name, imp, wo, wp, ro in rows:
+        print(f"{name:22s} {imp:10.3f} {wo:13.3f} {wp:10.3f} {ro:9.3f}")
+    assert rows[0][2] > 0

@@ -35,6 +35,8 @@ import numpy as np
 
 from ..core.errors import FxlabError, ModelFileError
 from ..core.io import atomic_write
+from .export import MeshFileError
+from .export import read_obj_polygons as _read_obj_polygons
 
 __all__ = ["convert_ict", "read_obj_polygons", "read_obj_vertices", "find_model_folder", "ICT_REGIONS",
            "ICT_IBUG68", "ICT_N_VERTICES", "ICT_N_POLYGONS"]
@@ -115,78 +117,25 @@ def read_obj_vertices(path):
 def read_obj_polygons(path):
     """Read an OBJ's full polygon mesh in the layout of fxlab's ICT file.
 
-    Parameters
-    ----------
-    path : str or Path
+    :func:`fxlab.model.export.read_obj_polygons` (fxlab's one OBJ parser) with ICT's checks and
+    dtypes: ``vertices`` (N, 3) float64 (file unit), ``polygons`` (P, 4) int32 (-1 pads
+    triangles), ``uv`` (U, 2) float64, ``polygon_uv`` (P, 4) int32, ``polygon_material`` (P,)
+    int16 into ``material_names``.
 
-    Returns
-    -------
-    dict with ``vertices`` (N, 3) float64 (file unit), ``polygons`` (P, 4) int32 (0-based, -1 pads
-    triangles; polygons with more than 4 corners are fanned into triangles), ``uv`` (U, 2)
-    float64, ``polygon_uv`` (P, 4) int32 (-1 where a corner has no uv), ``polygon_material``
-    (P,) int16 into ``material_names`` (sorted ``usemtl`` names; -1 before any ``usemtl``).
+    Raises
+    ------
+    ModelFileError
     """
-    path = Path(path)
     try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise ModelFileError(f"cannot read {path}: {e}") from None
-    verts, uvs, polys, puvs, pmat = [], [], [], [], []
-    mats = {}
-    current = -1
-    for lineno, line in enumerate(text.splitlines(), 1):
-        if not line or line[0] == "#":
-            continue
-        p = line.split()
-        if not p:
-            continue
-        key = p[0]
-        try:
-            if key == "v":
-                verts.append((float(p[1]), float(p[2]), float(p[3])))
-            elif key == "vt":
-                uvs.append((float(p[1]), float(p[2])))
-            elif key == "usemtl":
-                name = p[1] if len(p) > 1 else ""
-                current = mats.setdefault(name, len(mats))
-            elif key == "f":
-                vi, ti = [], []
-                for c in p[1:]:
-                    s = c.split("/")
-                    a = int(s[0])
-                    vi.append(a - 1 if a > 0 else len(verts) + a)
-                    if len(s) > 1 and s[1]:
-                        b = int(s[1])
-                        ti.append(b - 1 if b > 0 else len(uvs) + b)
-                    else:
-                        ti.append(-1)
-                if len(vi) < 3:
-                    raise ValueError("a face needs at least 3 corners")
-                if len(vi) <= 4:
-                    polys.append(vi + [-1] * (4 - len(vi)))
-                    puvs.append(ti + [-1] * (4 - len(ti)))
-                    pmat.append(current)
-                else:
-                    for k in range(1, len(vi) - 1):
-                        polys.append([vi[0], vi[k], vi[k + 1], -1])
-                        puvs.append([ti[0], ti[k], ti[k + 1], -1])
-                        pmat.append(current)
-        except (ValueError, IndexError) as e:
-            raise ModelFileError(f"{path}:{lineno}: malformed OBJ line {line[:60]!r} ({e})") from None
-    if not verts or not polys:
-        raise ModelFileError(f"{path} has no {'vertices' if not verts else 'faces'}; expected the ICT neutral mesh")
-    v = np.asarray(verts, np.float64)
-    P = np.asarray(polys, np.int64)
-    used = P[P >= 0]
-    if used.min() < 0 or used.max() >= len(v):
-        raise ModelFileError(f"{path}: face vertex ids out of range [1, {len(v)}]")
-    # materials renumbered in sorted-name order (stable across exporters)
-    names = sorted(mats)
-    remap = np.array([names.index(n) for n in sorted(mats, key=mats.get)] + [-1], np.int64)
-    pm = remap[np.asarray(pmat, np.int64)]  # -1 -> last entry -> -1
-    return {"vertices": v, "polygons": P.astype(np.int32), "uv": np.asarray(uvs, np.float64).reshape(-1, 2),
-            "polygon_uv": np.asarray(puvs, np.int32), "polygon_material": pm.astype(np.int16),
-            "material_names": names}
+        d = _read_obj_polygons(path)
+    except MeshFileError as e:
+        raise ModelFileError(str(e)) from None
+    if not len(d["vertices"]) or not len(d["polygons"]):
+        raise ModelFileError(f"{path} has no {'vertices' if not len(d['vertices']) else 'faces'}; "
+                             "expected the ICT neutral mesh")
+    return {"vertices": d["vertices"], "polygons": d["polygons"].astype(np.int32), "uv": d["uv"],
+            "polygon_uv": d["polygon_uv"].astype(np.int32), "polygon_material": d["polygon_material"],
+            "material_names": d["material_names"]}
 
 
 def find_model_folder(path):

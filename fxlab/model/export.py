@@ -30,7 +30,7 @@ from ..core.errors import FxlabError, InvalidInputError
 from ..core.images import linear_to_srgb, to_uint8, write_image
 from ..core.io import atomic_write
 
-__all__ = ["MeshData", "write_obj", "read_obj", "write_ply", "read_ply", "write_mesh", "read_mesh",
+__all__ = ["MeshData", "write_obj", "read_obj", "read_obj_polygons", "write_ply", "read_ply", "write_mesh", "read_mesh",
            "export_face", "MeshFileError"]
 
 
@@ -189,15 +189,93 @@ def write_obj(path, vertices, triangles, *, uv=None, triangle_uv=None, texture=N
     return path
 
 
-def _obj_index(tok, count, what, path, lineno):
+def _obj_index(tok, count):
     i = int(tok)
-    if i < 0:
-        i = count + i
-    else:
-        i -= 1
-    if not 0 <= i < count:
-        raise MeshFileError(f"{path}:{lineno}: {what} index {tok} out of range (have {count})")
-    return i
+    return count + i if i < 0 else i - 1
+
+
+def read_obj_polygons(path):
+    """Read an OBJ's polygons as they are (quads stay quads): fxlab's one OBJ parser.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    dict with ``vertices`` (N, 3) float64 (file unit), ``colors`` (N, 3) float64 or None (``v x y
+    z r g b`` lines), ``polygons`` (P, 4) int64 (0-based, -1 pads triangles; polygons with more than
+    4 corners are fanned into triangles), ``uv`` (U, 2) float64, ``polygon_uv`` (P, 4) int64 (-1
+    where a corner has no uv), ``polygon_material`` (P,) int16 into ``material_names`` (sorted
+    ``usemtl`` names; -1 before any ``usemtl``), ``material`` (the last ``usemtl`` name or None),
+    ``mtllib`` (str or None).
+
+    Raises
+    ------
+    MeshFileError
+        Missing or unreadable file, a malformed line, or an index out of range (the message gives
+        the line).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MeshFileError(f"mesh file not found: {path}")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise MeshFileError(f"cannot read {path} as an OBJ text file: {e}") from None
+    verts, cols, uvs, polys, puvs, pmat = [], [], [], [], [], []
+    mats = {}
+    current, material, mtllib = -1, None, None
+    for lineno, line in enumerate(text.splitlines(), 1):
+        p = line.split()
+        if not p or p[0][0] == "#":
+            continue
+        key = p[0]
+        try:
+            if key == "v":
+                verts.append((float(p[1]), float(p[2]), float(p[3])))
+                if len(p) >= 7:
+                    cols.append((float(p[4]), float(p[5]), float(p[6])))
+            elif key == "vt":
+                uvs.append((float(p[1]), float(p[2])))
+            elif key == "f":
+                nv, nt = len(verts), len(uvs)
+                vi, ti = [], []
+                for c in p[1:]:
+                    q = c.split("/")
+                    vi.append(_obj_index(q[0], nv))
+                    ti.append(_obj_index(q[1], nt) if len(q) > 1 and q[1] else -1)
+                if len(vi) < 3:
+                    raise ValueError("a face needs at least 3 corners")
+                if min(vi) < 0 or max(vi) >= nv:
+                    raise ValueError(f"vertex index out of range (have {nv})")
+                if max(ti) >= nt or (min(ti) < -1):
+                    raise ValueError(f"uv index out of range (have {nt})")
+                if len(vi) <= 4:
+                    polys.append(vi + [-1] * (4 - len(vi)))
+                    puvs.append(ti + [-1] * (4 - len(ti)))
+                    pmat.append(current)
+                else:
+                    for k in range(1, len(vi) - 1):
+                        polys.append([vi[0], vi[k], vi[k + 1], -1])
+                        puvs.append([ti[0], ti[k], ti[k + 1], -1])
+                        pmat.append(current)
+            elif key == "usemtl":
+                material = p[1] if len(p) > 1 else ""
+                current = mats.setdefault(material, len(mats))
+            elif key == "mtllib":
+                mtllib = line.split(None, 1)[1].strip()
+        except (ValueError, IndexError) as e:
+            raise MeshFileError(f"{path}:{lineno}: malformed OBJ line {line[:60]!r} ({e})") from None
+    names = sorted(mats)  # materials renumbered in sorted-name order (stable across exporters)
+    remap = np.array([names.index(n) for n in sorted(mats, key=mats.get)] + [-1], np.int64)
+    return {"vertices": np.asarray(verts, np.float64).reshape(-1, 3),
+            "colors": np.asarray(cols, np.float64) if cols and len(cols) == len(verts) else None,
+            "polygons": np.asarray(polys, np.int64).reshape(-1, 4),
+            "uv": np.asarray(uvs, np.float64).reshape(-1, 2),
+            "polygon_uv": np.asarray(puvs, np.int64).reshape(-1, 4),
+            "polygon_material": remap[np.asarray(pmat, np.int64)].astype(np.int16),
+            "material_names": names, "material": material, "mtllib": mtllib}
 
 
 def read_obj(path):
@@ -218,62 +296,28 @@ def read_obj(path):
         Missing file, malformed line, or an index out of range.
     """
     path = Path(path)
-    if not path.is_file():
-        raise MeshFileError(f"mesh file not found: {path}")
-    verts, cols, uvs, tris, tuvs = [], [], [], [], []
-    mtllib = material = None
-    has_uv_faces = True
-    try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise MeshFileError(f"cannot read {path} as an OBJ text file: {e}") from None
-    for lineno, line in enumerate(text.splitlines(), 1):
-        p = line.split()
-        if not p or p[0].startswith("#"):
-            continue
-        try:
-            if p[0] == "v":
-                verts.append([float(x) for x in p[1:4]])
-                if len(p) >= 7:
-                    cols.append([float(x) for x in p[4:7]])
-            elif p[0] == "vt":
-                uvs.append([float(x) for x in p[1:3]])
-            elif p[0] == "f":
-                corners = [c.split("/") for c in p[1:]]
-                if len(corners) < 3:
-                    raise ValueError("a face needs 3 corners")
-                vi = [_obj_index(c[0], len(verts), "vertex", path, lineno) for c in corners]
-                ti = [_obj_index(c[1], len(uvs), "uv", path, lineno) if len(c) > 1 and c[1] else -1
-                      for c in corners]
-                if min(ti) < 0:
-                    has_uv_faces = False
-                for k in range(1, len(vi) - 1):
-                    tris.append([vi[0], vi[k], vi[k + 1]])
-                    tuvs.append([ti[0], ti[k], ti[k + 1]])
-            elif p[0] == "mtllib":
-                mtllib = line.split(None, 1)[1].strip()
-            elif p[0] == "usemtl":
-                material = p[1] if len(p) > 1 else None
-        except (ValueError, IndexError) as e:
-            if isinstance(e, MeshFileError):
-                raise
-            raise MeshFileError(f"{path}:{lineno}: malformed OBJ line {line!r} ({e})") from None
-    if len(cols) not in (0, len(verts)):
-        cols = []
+    d = read_obj_polygons(path)
+    P, PU = d["polygons"], d["polygon_uv"]
+    quad = P[:, 3] >= 0
+    tris = np.concatenate([P[:, :3], P[quad][:, [0, 2, 3]]])
+    tuvs = np.concatenate([PU[:, :3], PU[quad][:, [0, 2, 3]]])
+    order = np.argsort(np.concatenate([np.arange(len(P)), np.nonzero(quad)[0]]), kind="stable")
+    tris, tuvs = tris[order], tuvs[order]  # both halves of a quad stay together, in file order
+    has_uv = len(d["uv"]) > 0
     texture = None
-    if mtllib:
-        mp = path.parent / mtllib
+    if d["mtllib"]:
+        mp = path.parent / d["mtllib"]
         if mp.is_file():
             for ln in mp.read_text().splitlines():
                 q = ln.split(None, 1)
                 if len(q) == 2 and q[0] == "map_Kd":
                     texture = path.parent / q[1].strip()
     return MeshData(
-        vertices=np.asarray(verts, dtype=np.float64).reshape(-1, 3),
-        triangles=np.asarray(tris, dtype=np.int64).reshape(-1, 3),
-        uv=np.asarray(uvs, dtype=np.float64).reshape(-1, 2) if uvs else None,
-        triangle_uv=np.asarray(tuvs, dtype=np.int64).reshape(-1, 3) if uvs and has_uv_faces and tris else None,
-        colors=to_uint8(np.asarray(cols)) if cols else None, texture=texture, material=material)
+        vertices=d["vertices"], triangles=tris,
+        uv=d["uv"] if has_uv else None,
+        triangle_uv=tuvs if has_uv and len(tris) and tuvs.min() >= 0 else None,
+        colors=to_uint8(d["colors"]) if d["colors"] is not None else None, texture=texture,
+        material=d["material"])
 
 
 # ---------------------------------------------------------------------------------------------
