@@ -135,7 +135,10 @@ def _pn_python(H, g, lo, hi, x0, max_iter, tol):
     """Bertsekas' projected Newton method on ``0.5 x^T H x + g^T x`` in a box (all bounds present).
 
     Written as plain loops so that numba compiles it (:data:`_pn_kernel`); the systems are small
-    (tens of unknowns) and the per-call overhead of NumPy's small operations dominated before.
+    (tens of unknowns) and the per-call overhead of NumPy's small operations dominated before. The
+    Cholesky factorisation of the free block is written out too: LAPACK's through numba
+    (``np.linalg.cholesky`` and ``solve`` on the gathered block) took 8.1 / 40.2 us per call against
+    4.3 / 17.3 us for these loops, on 20 / 57 bounded variables (one BLAS thread, 2-core machine).
     """
     n = g.shape[0]
     x = np.empty(n)
