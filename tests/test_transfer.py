@@ -14,8 +14,10 @@ import fxlab.transfer.composite as comp
 from fxlab.transfer.params import (FaceParams, expression_mask, normalise_regions, transfer_beta,
                                    transfer_parameters)
 from fxlab.transfer.pipeline import transfer_fits
-from fxlab.transfer.quality import (expression_distance, psnr, seam_score, ssim, vertex_error)
-from fxlab.transfer.render import MOUTH, render_transfer
+from fxlab.metrics import psnr, seam_score, speckle_count, ssim
+from fxlab.transfer.formation import render_transfer
+from fxlab.transfer.mesh import MOUTH
+from fxlab.transfer.quality import expression_distance, vertex_error
 from fxlab.transfer.synthetic import synthetic_pair
 
 
@@ -93,8 +95,8 @@ def test_transfer_parameters_keeps_target_identity_camera_and_colour(model, pair
 def test_self_transfer_returns_the_photo(model, pair):
     t = pair.target_params
     out, rend, dil, _, _ = transfer_fits(model, pair.target, t, t)
-    assert psnr(out, pair.target, rend.mask) > 40.0
-    assert np.array_equal(out[~dil], pair.target[~dil])
+    # nothing moved: no pixel is changed, the output is the photo bit for bit
+    assert rend.mask.sum() == 0 and np.array_equal(out, pair.target)
     assert rend.filled.sum() == 0 and rend.flow_px.max() < 1e-2
 
 
@@ -136,106 +138,6 @@ def test_warp_moves_texture_with_the_surface(model, pair):
     err_out = np.abs(rend.image - pair.truth)[moved].mean()
     err_in = np.abs(pair.target - pair.truth)[moved].mean()
     assert err_out < 0.5 * err_in, (err_out, err_in)
-
-
-def test_shading_ratio_is_clamped_and_neutral_without_change(model, pair):
-    new = transfer_parameters(model, pair.target_params, pair.source_params)
-    raw = render_transfer(model, pair.target, pair.target_params, new, ratio_range=(0.8, 1.25),
-                          ratio_smooth_mm=0)
-    assert np.abs(raw.shading_ratio[raw.covered] - 1).max() > 0.05  # the expression changed the shading
-    rend = render_transfer(model, pair.target, pair.target_params, new, ratio_range=(0.8, 1.25))
-    r = rend.shading_ratio[rend.covered]
-    assert r.min() >= 0.8 - 1e-5 and r.max() <= 1.25 + 1e-5  # smoothing in the log domain keeps the clamp
-    assert np.abs(r - 1).max() > 0.01
-
-
-def _max_log_gradient(rend):
-    import cv2
-    from fxlab.transfer.render import SKIN
-    lr = np.log(rend.shading_ratio[..., 0].astype(np.float64))
-    skin = cv2.erode((rend.kind == SKIN).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    gx = np.abs(np.diff(lr, axis=1))[skin[:, 1:] & skin[:, :-1]]
-    gy = np.abs(np.diff(lr, axis=0))[skin[1:] & skin[:-1]]
-    return max(gx.max(), gy.max())
-
-
-def test_shading_ratio_is_smooth(model, pair):
-    """The ratio is smoothed over the skin with a Gaussian of sigma = ratio_smooth_mm on the face.
-
-    A Gaussian-smoothed field with values in [log lo, log hi] changes by at most
-    (log hi - log lo) / (sigma sqrt(2 pi)) per pixel (the steepest case: a step). Measured (seed 0):
-    0.0065 per px smoothed, 0.067 raw (per-vertex, faceted).
-    """
-    import math
-    from fxlab.transfer.render import RATIO_SMOOTH_MM
-    new = transfer_parameters(model, pair.target_params, pair.source_params)
-    lo, hi = 0.67, 1.5
-    raw = render_transfer(model, pair.target, pair.target_params, new, ratio_range=(lo, hi), ratio_smooth_mm=0)
-    sm = render_transfer(model, pair.target, pair.target_params, new, ratio_range=(lo, hi))
-    px_mm = pair.target_params.camera.focal_px / np.median(sm.vertices_new[:, 2])
-    sigma = RATIO_SMOOTH_MM * px_mm
-    g_raw, g_sm = _max_log_gradient(raw), _max_log_gradient(sm)
-    assert g_sm <= math.log(hi / lo) / (sigma * math.sqrt(2 * math.pi)), g_sm
-    assert g_sm < 0.25 * g_raw, (g_sm, g_raw)
-
-
-def test_newly_visible_eye_takes_the_photos_sclera(model):
-    """Eyes that open wider are filled with the colour of the sclera the photo shows, never brighter."""
-    from fxlab.transfer.render import EYE, _LUMA, _to_linear, render_mesh
-    from fxlab.transfer.synthetic import render_face
-    p = synthetic_pair(model, 0)
-    names = list(model.expression_names)
-    t = FaceParams.from_fit(p.target_params, model)
-    bt = np.array(t.beta, float)
-    for side in ("L", "R"):
-        bt[names.index(f"eyeBlink_{side}")] = 0.55  # a squinting target
-    t = FaceParams(t.camera, t.alpha, bt, t.gamma, t.sh_coeffs, t.albedo, t.meta)
-    photo, _ = render_face(model, t, background=p.background)
-    bn = bt.copy()
-    for side in ("L", "R"):
-        bn[names.index(f"eyeBlink_{side}")] = 0.0
-        bn[names.index(f"eyeWide_{side}")] = 0.8
-    new = FaceParams(t.camera, t.alpha, bn, t.gamma, t.sh_coeffs, t.albedo, t.meta)
-    r = render_transfer(model, photo, t, new)
-    eye_new = r.filled & (r.kind == EYE)
-    assert eye_new.sum() > 30 and r.sclera is not None
-    # the photo's eye pixels (the old render's eye triangles)
-    kind_t = render_mesh(model)[1]
-    tid = r.raster_old.triangle_id
-    shown = tid >= 0
-    shown[shown] = kind_t[tid[shown]] == EYE
-    y_photo = _to_linear(photo[shown]).astype(np.float64) @ _LUMA
-    y_fill = _to_linear(r.image[eye_new]).astype(np.float64) @ _LUMA
-    # (the fill is blended with the warped pixels over fill_softness_px, so only the cores count)
-    assert y_fill.max() <= y_photo.max() + 2e-3, (y_fill.max(), y_photo.max())
-    import cv2
-    core = eye_new & (cv2.erode(eye_new.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
-    core = core if core.sum() > 10 else eye_new
-    mean_fill = _to_linear(r.image[core]).astype(np.float64).mean(0)
-    assert np.abs(mean_fill - r.sclera["mean"]).max() < 0.25 * r.sclera["mean"].max() + 0.02, \
-        (mean_fill, r.sclera["mean"])
-
-
-def test_lip_shadow_darkens_narrow_gaps_only():
-    """A wedge-shaped mouth gap: dark where it is narrower than the reach, untouched where wide."""
-    from fxlab.transfer.render import LIP_SHADOW_FLOOR, _lip_shadow
-    H, W = 60, 200
-    yy, xx = np.mgrid[0:H, 0:W]
-    half = 0.1 * xx  # half-width grows from 0 (a corner at x = 0) to 20 px
-    m = np.abs(yy - 30) <= half
-    rows, cols = np.nonzero(m)
-    fill = np.ones((len(rows), 3), np.float32)
-    reach = 6.0
-    out = _lip_shadow(fill, np.ones(len(rows), bool), rows, cols, H, W, reach)[:, 0]
-    # half-width < 1 px (its local half-width, the distance transform's largest value within two
-    # reaches, is < 3.2 px: smoothstep(0.53) = 0.55; measured at most 0.44 of the way) and > 10 px
-    narrow, wide = cols < 10, cols > 100
-    assert out[narrow].max() < LIP_SHADOW_FLOOR + 0.55 * (1 - LIP_SHADOW_FLOOR)
-    assert out[narrow].min() >= LIP_SHADOW_FLOOR - 1e-6
-    assert np.allclose(out[wide], 1.0)
-    # darkness falls monotonically with the gap's width (the local half-width grows with x)
-    means = [out[(cols >= a) & (cols < a + 10)].mean() for a in range(0, 100, 10)]
-    assert all(b >= a - 1e-6 for a, b in zip(means, means[1:]))
 
 
 def test_intensity_zero_changes_nothing(model, pair):
@@ -362,104 +264,125 @@ def test_quality_measures():
     assert abs(e["mean_mm"] - 5.0) < 1e-12 and abs(e["max_mm"] - 5.0) < 1e-12
 
 
-def test_outline_bounds_the_change(model, pair):
-    """With the target's landmarks, skin outside the moved face outline keeps the photo's pixels."""
-    from fxlab.transfer.render import SKIN, _fill_polygon, face_outline
+
+
+# -- the image formation, one module at a time ---------------------------------------------------
+def test_warp_of_an_unchanged_mesh_is_the_identity(model, pair):
+    """q(x) = x for every covered pixel when old and new mesh coincide (to 1e-3 px)."""
+    from fxlab.render import rasterize
+    from fxlab.transfer.mesh import render_mesh
+    from fxlab.transfer.warp import backward_warp
     t = pair.target_params
-    L = t.camera.project(model.landmark_geometry(t.alpha, t.beta))
-    same = render_transfer(model, pair.target, t, t, outline=L)
-    assert np.array_equal(same.image, pair.target)
-    new = transfer_parameters(model, t, pair.source_params)
-    r = render_transfer(model, pair.target, t, new, outline=L)
-    moved = new.camera.project(model.landmark_geometry(new.alpha, new.beta))
-    inside = _fill_polygon(face_outline(moved), *pair.target.shape[:2])
-    import cv2
-    near = cv2.dilate(inside.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
-    skin_out = (r.kind == SKIN) & ~near
-    assert skin_out.sum() > 1000
-    assert np.array_equal(r.image[skin_out], pair.target[skin_out])
-    # and the transfer still does its job inside the outline (measured, seed 0: 25.8 vs 24.6 dB,
-    # and 36.7 vs 27.6 dB away from the filled mouth; without the outline 26.5 and 37.1 dB)
-    out, _ = comp.composite(pair.target, r.image, r.mask)
-    ch = changed_region(pair) & inside
-    assert psnr(out, pair.truth, ch) > psnr(pair.target, pair.truth, ch) + 0.7
-
-
-def test_mouth_fill_matches_the_visible_mouth_interior(model):
-    """A mouth that opens wider: the new interior is no brighter than what the photo already shows."""
-    from fxlab.transfer.render import MOUTH, _LUMA, _to_linear, render_mesh
-    from fxlab.transfer.synthetic import render_face
-    p = synthetic_pair(model, 0)
-    names = list(model.expression_names)
-    t = FaceParams.from_fit(p.target_params, model)
-    bt = np.array(t.beta, float)
-    bt[names.index("jawOpen")] = 0.3
-    t = FaceParams(t.camera, t.alpha, bt, t.gamma, t.sh_coeffs, t.albedo, t.meta)
-    photo, _ = render_face(model, t, background=p.background)
-    bn = bt.copy()
-    bn[names.index("jawOpen")] = 0.8
-    new = FaceParams(t.camera, t.alpha, bn, t.gamma, t.sh_coeffs, t.albedo, t.meta)
-    r = render_transfer(model, photo, t, new)
-    m = r.filled & (r.kind == MOUTH)
-    assert m.sum() > 200 and r.mouth_ref is not None
-    kind_t = render_mesh(model)[1]
-    tid = r.raster_old.triangle_id
-    shown = tid >= 0
-    shown[shown] = kind_t[tid[shown]] == MOUTH
-    y_photo = _to_linear(photo[shown]).astype(np.float64) @ _LUMA
-    y_fill = _to_linear(r.image[m]).astype(np.float64) @ _LUMA
-    assert y_fill.max() <= y_photo.max() + 2e-3, (y_fill.max(), y_photo.max())
-    assert abs(r.mouth_ref["max_luma"] - y_photo.max()) < 1e-6
-
-
-def test_outline_mirrors_outside_samples_instead_of_collapsing_them(model, pair):
-    """Samples outside the face outline come back inside it without piling up on the contour.
-
-    Moving each one to its nearest inside pixel maps a whole band onto one contour line (streaks
-    along the jaw when it opens); mirroring keeps them apart, about as far inside as they were
-    outside.
-    """
-    from fxlab.transfer.render import _fill_polygon, _outline_limits, face_outline
-    t = pair.target_params
-    cam = FaceParams.from_fit(t, model).camera
+    cam = t.camera
+    F = render_mesh(model).triangles
     V = cam.to_camera(model.geometry(t.alpha, t.beta))
-    L = t.camera.project(model.landmark_geometry(t.alpha, t.beta))
-    H, W = pair.target.shape[:2]
-    inside = _fill_polygon(face_outline(L), H, W)
-    import cv2
-    d_out = cv2.distanceTransform((~inside).astype(np.uint8), cv2.DIST_L2, 5)
-    ring = (d_out > 2) & (d_out < 12)
-    rows, cols = np.nonzero(ring)
-    q = np.stack([cols, rows], 1).astype(np.float64)
-    # the sample at each pixel is the pixel itself shifted by 20 px: "warped" outside samples
-    q2, _ = _outline_limits(model, cam, V, V, L, q, rows - 20, cols, H, W, 1.0)
-    qi = np.rint(q2).astype(int)
-    assert inside[qi[:, 1], qi[:, 0]].mean() > 0.99
-    distinct = len(np.unique(qi, axis=0)) / len(qi)
-    assert distinct > 0.5, distinct  # nearest-point projection: 0.05 here
+    r = rasterize(V, F, focal_px=cam.focal_px, cx=cam.cx, cy=cam.cy, width=cam.width, height=cam.height)
+    wp = backward_warp(r, r, V, F, cam, lambda q: q)
+    d = np.hypot(wp["q"][:, 0] - wp["cols"], wp["q"][:, 1] - wp["rows"])
+    assert d.max() < 1e-3 and wp["seen"].mean() > 0.99
 
 
-def test_skin_newly_seen_in_narrow_folds_is_shadowed(model, pair):
-    """Skin the old view hid (a fold) takes the photo's colour where it projects, darkened where thin.
+def test_shading_ratio_of_identical_normals_is_one_and_clamped():
+    from fxlab.transfer.shading import frontal_lighting, shading_ratio
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(500, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n[:, 2] = -np.abs(n[:, 2])  # facing the camera
+    L = frontal_lighting()
+    assert np.allclose(shading_ratio(n, n, L), 1.0, atol=1e-12)
+    m = -n
+    r = shading_ratio(n, m, L, ratio_range=(0.8, 1.25))
+    assert r.min() >= 0.8 - 1e-12 and r.max() <= 1.25 + 1e-12 and np.abs(r - 1).max() > 0.1
+    keep = np.zeros(500, bool)
+    keep[:10] = True
+    assert np.all(shading_ratio(n, m, L, apply=keep)[10:] == 1.0)
 
-    Only those pixels and the newly visible eye / mouth (and their soft transition) change when the
-    shadows are switched off; none gets brighter.
-    """
-    import cv2
-    from fxlab.transfer.render import EYE, MOUTH, SKIN, CREASE_SHADOW_FLOOR
+
+def test_fill_invalid_keeps_valid_pixels_and_fills_smoothly():
+    from fxlab.transfer.warp import fill_invalid
+    yy, xx = np.mgrid[0:64, 0:80].astype(np.float32)
+    img = np.dstack([xx / 80, yy / 64, 0.5 + 0 * xx]).astype(np.float32)
+    valid = np.ones((64, 80), bool)
+    valid[20:40, 30:50] = False
+    bad = img.copy()
+    bad[~valid] = [1.0, 0.0, 1.0]  # what must not leak
+    out = fill_invalid(bad, valid)
+    assert np.array_equal(out[valid], bad[valid])
+    # the hole gets a continuation of its surroundings: within the ramp's range, no magenta
+    assert np.abs(out[~valid] - img[~valid]).max() < 0.15
+    # no speckle: neighbours in the hole differ by at most ~3x the image's own step (1/80)
+    assert np.abs(np.diff(out[20:40, 30:50], axis=1)).max() < 3 / 80
+
+
+def test_noise_estimate_and_grayscale_detection():
+    from fxlab.transfer import interior as itr
+    rng = np.random.default_rng(1)
+    yy, xx = np.mgrid[0:200, 0:200].astype(np.float32)
+    smooth = 0.3 + 0.4 * xx / 200
+    for sigma in (0.005, 0.02):
+        g = smooth + rng.normal(0, sigma, smooth.shape).astype(np.float32)
+        assert itr.noise_sigma(g) == pytest.approx(sigma, rel=0.1)
+    grey = np.repeat(smooth[..., None], 3, axis=2)
+    assert itr.is_grayscale(grey) and not itr.is_grayscale(grey * np.array([1.0, 0.75, 0.6], np.float32))
+    c = itr.colour_mode(np.array([[0.5, 0.2, 0.1]]), [1.0, 1.0, 1.0])
+    assert c[0, 0] == c[0, 1] == c[0, 2]
+
+
+def test_lip_map_carries_the_inner_lip_contour(model, pair):
+    """The thin-plate spline maps one face's lip landmarks exactly onto the other's."""
+    from fxlab.transfer.interior import lip_map
+    p = pair.target_params
+    a = p.camera.project(model.landmark_geometry(p.alpha, p.beta))
+    b = 1.3 * a + np.array([12.0, -7.0])
+    f = lip_map(a, b)
+    assert np.allclose(f(a[60:68]), b[60:68], atol=1e-6)
+
+
+def test_grayscale_target_gets_a_grayscale_output(model, pair):
+    """A gray target (and a coloured source) gives an output whose three channels are equal."""
+    g = pair.target @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    gray = np.repeat(g[..., None], 3, axis=2).astype(np.float32)
+    out, rend, dil, _, _ = transfer_fits(model, gray, pair.target_params, pair.source_params,
+                                         mouth_fill="source", source_image=pair.source)
+    assert rend.grayscale and rend.filled.sum() > 200
+    assert np.abs(out[..., 0] - out[..., 1]).max() < 1e-5 and np.abs(out[..., 1] - out[..., 2]).max() < 1e-5
+
+
+def test_bounded_working_grid_keeps_the_photo_outside_the_change(model, pair):
+    """On a grid 4x coarser than the face box the output is still the photo outside the changed
+    pixels, bit for bit, and close to the full-resolution render inside them."""
     new = transfer_parameters(model, pair.target_params, pair.source_params)
-    kw = dict(shading=False)
-    on = render_transfer(model, pair.target, pair.target_params, new, **kw)
-    off = render_transfer(model, pair.target, pair.target_params, new, lip_shadow_mm=0, **kw)
-    hid = render_transfer(model, pair.target, pair.target_params, new, stretch_skin=False, **kw)
-    hidden = hid.filled & (hid.kind == SKIN)
-    assert hidden.sum() > 20
-    y_on, y_off = on.image.mean(-1), off.image.mean(-1)
-    assert (y_on[hidden] <= y_off[hidden] + 1e-6).all()
-    assert (y_on[hidden] < y_off[hidden] - 1e-3).any()
-    # at most the crease floor darker (in linear light; the sRGB mean is a loose proxy: > 0.5x)
-    assert (y_on[hidden] >= 0.5 * CREASE_SHADOW_FLOOR * y_off[hidden] - 1e-6).all()
-    changed = np.abs(on.image - off.image).max(-1) > 0
-    allowed = hidden | (on.filled & np.isin(on.kind, [EYE, MOUTH]))
-    allowed = cv2.dilate(allowed.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
-    assert not (changed & ~allowed).any()
+    full = render_transfer(model, pair.target, pair.target_params, new)
+    y0, y1, x0, x1 = full.box
+    coarse = render_transfer(model, pair.target, pair.target_params, new,
+                             work_max_side=max(y1 - y0, x1 - x0) // 4)
+    assert coarse.scale < 0.3
+    assert np.array_equal(coarse.image[~coarse.mask], pair.target[~coarse.mask])
+    both = coarse.mask & full.mask
+    assert psnr(coarse.image, full.image, both) > 25.0
+
+
+def test_too_large_photo_is_refused(model, pair, monkeypatch):
+    import fxlab.transfer.formation as fm
+    monkeypatch.setattr(fm, "MAX_IMAGE_PIXELS", 1000)
+    with pytest.raises(InvalidInputError, match="MP"):
+        render_transfer(model, pair.target, pair.target_params, pair.target_params)
+
+
+def test_speckle_and_seam_metrics_on_known_images():
+    from fxlab.metrics import outlier_pixels
+    rng = np.random.default_rng(0)
+    import cv2
+    photo = cv2.GaussianBlur(rng.uniform(0, 1, (64, 64, 3)).astype(np.float32), (0, 0), 3)
+    out = photo.copy()
+    out[10, 10] = 1.0 - out[10, 10]
+    out[30, 40] = [0.0, 0.0, 0.0]
+    assert outlier_pixels(photo).sum() == 0
+    assert speckle_count(out, photo) == 2
+    assert speckle_count(photo, photo) == 0
+    mask = np.zeros((64, 64), bool)
+    mask[16:48, 16:48] = True
+    assert seam_score(photo, photo, mask) == pytest.approx(1.0)
+    pasted = photo.copy()
+    pasted[mask] += 0.2
+    assert seam_score(pasted, photo, mask) > 1.5

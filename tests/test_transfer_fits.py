@@ -25,7 +25,8 @@ import pytest
 
 import fxlab
 from fxlab.transfer.pipeline import fit_photo, transfer_fits
-from fxlab.transfer.quality import psnr, ssim, vertex_error
+from fxlab.metrics import psnr, ssim
+from fxlab.transfer.quality import vertex_error
 from fxlab.transfer.synthetic import synthetic_pair
 
 fitting = pytest.importorskip("fxlab.fitting")

@@ -43,7 +43,8 @@ import pytest
 import fxlab
 from fxlab.transfer.params import FaceParams
 from fxlab.transfer.pipeline import fit_photo, transfer_fits
-from fxlab.transfer.quality import psnr, ssim, vertex_error
+from fxlab.metrics import psnr, ssim
+from fxlab.transfer.quality import vertex_error
 
 pytestmark = pytest.mark.slow
 

@@ -1,11 +1,30 @@
-"""Errors shared by every stage: landmarks, pose, geometry, coefficients, expression, images."""
-from .landmarks import (OUTER_EYE_CORNERS, camera_errors, landmark_errors, landmark_rmse, nme,
-                        pose_error_deg)
+"""Errors shared by every stage: landmarks, pose, geometry, coefficients, expression, images.
+
+The image metrics (:mod:`fxlab.metrics.image`) need scikit-image and SciPy, about half a second
+to import; they load on first use, so that stages which only measure points (``fxlab landmarks``)
+start without them.
+"""
+import importlib
+
+from .landmarks import (OUTER_EYE_CORNERS, camera_errors, interocular_distance, landmark_errors,
+                        landmark_rmse, nme, point_errors, pose_error_deg)
 from .geometry import (coefficient_errors, expression_displacement_error, geometry_error, rigid_align,
                        vertex_errors)
-from .image import SPECKLE_THRESHOLD, mse, outlier_pixels, psnr, seam_score, speckle_count, ssim
 
-__all__ = ["OUTER_EYE_CORNERS", "camera_errors", "landmark_errors", "landmark_rmse", "nme", "pose_error_deg",
-           "coefficient_errors", "expression_displacement_error", "geometry_error", "rigid_align",
-           "vertex_errors", "mse", "psnr", "ssim", "SPECKLE_THRESHOLD", "outlier_pixels", "speckle_count",
-           "seam_score"]
+_IMAGE = ("SPECKLE_THRESHOLD", "mse", "outlier_pixels", "psnr", "seam_score", "speckle_count", "ssim")
+
+__all__ = ["OUTER_EYE_CORNERS", "camera_errors", "interocular_distance", "landmark_errors", "landmark_rmse",
+           "nme", "point_errors", "pose_error_deg", "coefficient_errors", "expression_displacement_error",
+           "geometry_error", "rigid_align", "vertex_errors", *_IMAGE]
+
+
+def __getattr__(name):
+    if name in _IMAGE:
+        value = getattr(importlib.import_module(".image", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -99,24 +99,42 @@ def outlier_pixels(image, *, threshold=SPECKLE_THRESHOLD):
     return out
 
 
-def speckle_count(output, reference, mask=None, *, threshold=SPECKLE_THRESHOLD):
-    """Outlier pixels the output has and the reference does not (isolated dots added by a render).
+def speckle_count(output, reference, mask=None, *, threshold=SPECKLE_THRESHOLD, reach_px=1):
+    """Isolated outlier pixels the output has and the reference does not (dots added by a render).
 
-    A pixel counts when :func:`outlier_pixels` marks it in ``output`` and not in ``reference``
-    (so the photo's own fine detail -- hair, catch lights -- is not counted), within ``mask``.
+    A pixel counts when :func:`outlier_pixels` marks it in ``output`` and no pixel within
+    ``reach_px`` in ``reference`` (so the photo's own fine detail -- hair, catch lights, a thin
+    line moved by up to a pixel -- is not counted), at most one of its 8
+    neighbours is marked in ``output`` too (a dot or a pair: speckle, not the thin line of an
+    edge that moved, such as a spectacle frame's), and it lies within ``mask``.
 
     Parameters
     ----------
     output, reference : (H, W, 3) float sRGB [0, 1], same shape.
     mask : (H, W) bool or None (all pixels): where to count.
     threshold : see :data:`SPECKLE_THRESHOLD`.
+    reach_px : int, how far (px, square neighbourhood) a reference outlier excuses one.
 
     Returns
     -------
     int, number of pixels.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> ref = np.full((9, 9, 3), 0.5, np.float32); out = ref.copy(); out[4, 4] = 1.0
+    >>> speckle_count(out, ref), speckle_count(ref, ref)
+    (1, 0)
     """
+    import cv2
     a, b, m = _images(output, reference, mask)
-    return int(np.count_nonzero(outlier_pixels(a, threshold=threshold) & ~outlier_pixels(b, threshold=threshold) & m))
+    oa = outlier_pixels(a, threshold=threshold)
+    n = cv2.filter2D(oa.astype(np.uint8), -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
+    isolated = oa & (n <= 2)  # itself plus at most one neighbour
+    ob = outlier_pixels(b, threshold=threshold).astype(np.uint8)
+    if reach_px > 0:
+        ob = cv2.dilate(ob, np.ones((2 * int(reach_px) + 1,) * 2, np.uint8))
+    return int(np.count_nonzero(isolated & (ob == 0) & m))
 
 
 def _grad_mag(img):

@@ -38,23 +38,79 @@ def landmark_rmse(pred, true, *, mask=None):
     return float(np.sqrt(np.mean(e * e)))
 
 
-def nme(pred, true, *, corners=OUTER_EYE_CORNERS):
-    """Normalised mean error: mean point distance divided by the true outer-eye-corner distance.
+def _points(x):
+    """Landmark coordinates of an array or of anything with ``.points`` (e.g. a LandmarkResult)."""
+    return np.asarray(getattr(x, "points", x), dtype=np.float64)
+
+
+def interocular_distance(points, *, corners=OUTER_EYE_CORNERS):
+    """Distance between the outer eye corners ``||p[36] - p[45]||`` in pixels.
 
     Parameters
     ----------
-    pred, true : (68, 2) pixels.
+    points : (N, 2) or (n, N, 2) array, or LandmarkResult
+        Landmarks in pixels (iBUG 68 order for the default ``corners``).
+    corners : pair of int
+        The two point indices whose distance is taken.
+
+    Returns
+    -------
+    float for one set, (n,) array for a batch, pixels.
+    """
+    p = _points(points)
+    d = np.linalg.norm(p[..., corners[0], :] - p[..., corners[1], :], axis=-1)
+    return float(d) if np.ndim(d) == 0 else d
+
+
+def point_errors(pred, true, *, corners=OUTER_EYE_CORNERS):
+    """Per-point distance divided by the outer-eye-corner distance of ``true``.
+
+    Parameters
+    ----------
+    pred, true : (N, 2) or (n, N, 2) arrays (or LandmarkResult), pixels
+        Same shape; ``N`` covers the ``corners`` indices (68 iBUG points by default).
+    corners : pair of int
+        The two landmark indices whose true distance normalises (default 36, 45).
+
+    Returns
+    -------
+    (N,) or (n, N) array, dimensionless (fraction of the outer interocular distance).
+    """
+    a, b = _points(pred), _points(true)
+    if a.shape != b.shape or a.ndim not in (2, 3) or a.shape[-1] != 2 or a.shape[-2] <= max(corners):
+        raise InvalidInputError(f"expected two landmark sets of the same shape (N, 2) or (n, N, 2) with "
+                                f"N > {max(corners)} (68 iBUG points), got {a.shape} and {b.shape}")
+    d = np.asarray(interocular_distance(b, corners=corners))
+    if np.any(~np.isfinite(d)) or np.any(d <= 0):
+        raise InvalidInputError(f"the reference landmarks have coincident outer eye corners (points "
+                                f"{corners[0]} and {corners[1]}); NME is undefined")
+    return np.linalg.norm(a - b, axis=-1) / d[..., None]
+
+
+def nme(pred, true, *, corners=OUTER_EYE_CORNERS):
+    """Normalised mean error: mean point distance divided by the true outer-eye-corner distance.
+
+    The 300-W "inter-ocular" normalisation: 0.05 means the points are off by 5 % of the distance
+    between the outer eye corners on average.
+
+    Parameters
+    ----------
+    pred, true : (68, 2) or (n, 68, 2) arrays (or LandmarkResult), pixels.
     corners : the two landmark indices whose true distance normalises (default 36, 45).
 
     Returns
     -------
-    float, dimensionless (multiply by 100 for percent).
+    float, or (n,) array for a batch; dimensionless (multiply by 100 for percent).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.zeros((68, 2)); t[45, 0] = 100.0
+    >>> round(float(nme(t + [3.0, 4.0], t)), 6)
+    0.05
     """
-    a, b = _pair(pred, true)
-    d = np.linalg.norm(b[corners[0]] - b[corners[1]])
-    if not d > 0:
-        raise InvalidInputError("the normalising eye corners coincide; NME is undefined")
-    return float(np.mean(np.linalg.norm(a - b, axis=1)) / d)
+    e = point_errors(pred, true, corners=corners).mean(axis=-1)
+    return float(e) if np.ndim(e) == 0 else e
 
 
 def pose_error_deg(R_pred, R_true):

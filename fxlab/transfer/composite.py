@@ -29,11 +29,6 @@ from ..core.errors import InvalidInputError
 METHODS = ("pyramid", "poisson", "alpha")
 
 
-def _odd(k):
-    k = int(max(1, round(k)))
-    return k + 1 - k % 2
-
-
 def face_blend_mask(mask, *, margin_px=None, feather_px=None, inner_px=0.0):
     """The soft blend weight and the dilated hard mask of a face mask.
 

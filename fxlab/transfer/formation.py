@@ -43,7 +43,8 @@ from . import interior as itr
 from .mesh import EYE, MOUTH, SKIN, render_mesh
 from .params import FaceParams
 from .shading import LUMA, RATIO_RANGE, frontal_lighting, shading_ratio
-from .warp import backward_warp, face_outline, fill_invalid, fill_polygon, inner_lip, sample_image, valid_source_mask
+from .warp import (backward_warp, face_outline, fill_invalid, fill_polygon, inner_lip, minification,
+                   sample_prefiltered, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
 #: (:data:`fxlab.transfer.pipeline.FIT_MAX_SIDE`); the face is not known more finely than that.
@@ -205,7 +206,7 @@ def _albedo(model, p):
     return np.full((model.n_vertices, 3), 0.5)
 
 
-def _occlusion(model, rm, opening_mm):
+def _occlusion(model, rm):
     """Per-vertex occlusion of the model interior (:data:`~fxlab.transfer.interior.MOUTH_OCCLUSION`)."""
     occ = np.ones(model.n_vertices)
     for nm, f in {**itr.MOUTH_OCCLUSION, **itr.EYE_OCCLUSION}.items():
@@ -221,6 +222,11 @@ def mouth_opening_mm(model, vertices):
     ids = model.landmark_ids
     v = np.asarray(vertices)
     return float(np.mean([np.linalg.norm(v[ids[a]] - v[ids[b]]) for a, b in ((61, 67), (62, 66), (63, 65))]))
+
+
+def _is_rgb32(a):
+    """An (H, W, 3) float32 array is used as given (the pipeline has checked it)."""
+    return isinstance(a, np.ndarray) and a.dtype == np.float32 and a.ndim == 3 and a.shape[2] == 3
 
 
 def _median3(mask):
@@ -246,8 +252,12 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         model's otherwise) or ``"model"``.
     source_image, source_fit : the source photo and its fit (for ``mouth_fill="source"``).
     source_landmarks : (68, 2) px in the source photo (default: its fit's projected landmarks).
-    outline : (68, 2) px, the target's detected landmarks: its face outline and mouth opening
-        (default: the target fit's projected landmarks).
+    outline : (68, 2) px, the target's detected landmarks: its mouth opening, and its face outline,
+        which then bounds both where skin is read (inset by
+        :data:`~fxlab.transfer.warp.OUTLINE_INSET`) and what changes (the outline moved with the
+        mesh, with a ramp of :data:`OUTLINE_RAMP_MM`): a fitted head is not the photo's head.
+        Default None: the fit's projected landmarks give the mouth opening and the mesh is
+        trusted as the face (synthetic data, true fits).
     work_max_side : longest side (px) of the working grid.
     seed : seed of the grain added to the interior.
     backend : rasteriser backend.
@@ -270,7 +280,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     """
     t0 = time.perf_counter()
     timings = {}
-    img = as_rgb_float(image)
+    img = image if _is_rgb32(image) else as_rgb_float(image)
     H, W = img.shape[:2]
     if H * W > MAX_IMAGE_PIXELS:
         raise InvalidInputError(f"the target photo has {H * W / 1e6:.0f} MP, more than the {MAX_IMAGE_PIXELS / 1e6:.0f} MP "
@@ -292,7 +302,12 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     F, kind_t = rm.triangles, rm.kind
     Vo = cam.to_camera(model.geometry(old.alpha, old.beta))
     same_shape = np.array_equal(new.beta, old.beta) and np.array_equal(new.alpha, old.alpha)
-    Vn = Vo if same_shape else cam.to_camera(model.geometry(new.alpha, new.beta))
+    if same_shape:
+        Vn = Vo
+    elif np.array_equal(new.alpha, old.alpha):  # only the expression changed: one product, not two
+        Vn = Vo + model.expression_displacement(np.asarray(new.beta) - np.asarray(old.beta)) @ cam.R.T
+    else:
+        Vn = cam.to_camera(model.geometry(new.alpha, new.beta))
     lighting = "fit" if old.sh_coeffs is not None else "frontal"
     L = old.sh_coeffs if old.sh_coeffs is not None else frontal_lighting()
 
@@ -327,7 +342,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     if Lt.shape != (68, 2) or not np.all(np.isfinite(Lt)):
         raise InvalidInputError(f"outline must be 68 finite landmarks (x, y), got shape {Lt.shape}")
     Lw = to_work(Lt)
-    valid = valid_source_mask(r_old, kind_t, Lw)
+    valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=outline is not None)
     old_mouth_w = fill_polygon(inner_lip(Lw), (h, w))
     qw = wp["q_work"]
     qi = np.clip(np.rint(np.nan_to_num(qw, nan=-1)).astype(np.int64), 0, [w - 1, h - 1])
@@ -368,7 +383,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     interior_source = None
     if need.any():
         # the model's colours (fallback and eyes): albedo x target light x occlusion, gain on the skin
-        occ = _occlusion(model, rm, mouth_opening_mm(model, model.geometry(new.alpha, new.beta)))
+        occ = _occlusion(model, rm)
         col_v = _albedo(model, old) * np.maximum(shade(n_new, L), 0) * occ[:, None]
         model_px = np.einsum("mk,mkc->mc", wp["bary"], col_v[F[tri]]).astype(np.float32)
         photo_skin = srgb_to_linear(T_work[np.clip(qi[skin_seen, 1], 0, h - 1), np.clip(qi[skin_seen, 0], 0, w - 1)])
@@ -378,7 +393,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         mouth_need = need & (kind_px == MOUTH)
         interior_source = "model" if mouth_need.any() else None
         if mouth_need.any() and mouth_fill == "source" and source_image is not None and source_fit is not None:
-            src = as_rgb_float(source_image)
+            src = source_image if _is_rgb32(source_image) else as_rgb_float(source_image)
             sp = FaceParams.from_fit(source_fit, model)
             Ls = np.asarray(source_landmarks, np.float64) if source_landmarks is not None else \
                 sp.camera.project(model.landmark_geometry(sp.alpha, sp.beta))
@@ -419,7 +434,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # skin outside the *moved* face outline (the landmarks displaced with the mesh) keeps the
     # photo: the fitted head is not the photo's head, and only the face is known to move
     ids = model.landmark_ids
-    if ids is not None:
+    if ids is not None and outline is not None:
         moved = camw.project_camera(Vn[ids]) - camw.project_camera(Vo[ids])
         inside_new = fill_polygon(face_outline(Lw + moved), (h, w))
         change_px &= (kind_px != SKIN) | inside_new[rows, cols]
@@ -465,10 +480,11 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     cy, cx = np.nonzero(c_full)
     if len(cy):
         q = q_full[cy, cx] - off.astype(np.float32)
-        samp = sample_image(S_skin, q)
+        kmin = minification(q_full, 1.0)[cy, cx]
+        samp = sample_prefiltered(S_skin, q, kmin)
         rw = raw_full[cy, cx]
         if rw.any():
-            samp[rw] = sample_image(Tb, q[rw])
+            samp[rw] = sample_prefiltered(Tb, q[rw], kmin[rw])
         a = a_full[cy, cx][:, None]
         lin = (1 - a) * r_full[cy, cx][:, None] * srgb_to_linear(samp) + a * I_full[cy, cx]
         vals = linear_to_srgb(lin).astype(np.float32)
@@ -497,5 +513,5 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                           work_ratio=rimg, work_interior=a_img, work_change=C, work_seen=seen_img,
                           work_valid=valid, interior_rgb=Irgb, vertices_old=Vo, vertices_new=Vn,
                           raster_old=r_old, raster_new=r_new, interior_source=interior_source,
-                          grayscale=gray, opening_mm=mouth_opening_mm(model, model.geometry(new.alpha, new.beta)),
+                          grayscale=gray, opening_mm=mouth_opening_mm(model, (Vn - cam.t) @ cam.R),
                           lighting=lighting, info=info, timings_ms=timings)

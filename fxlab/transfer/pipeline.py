@@ -233,10 +233,15 @@ def fit_photo(model, image, landmarks, *, weights=None, dense=True, refine=False
     return _fit_photo(model, image, pts, weights, dense, refine, fit_max_side)
 
 
-def _fit_photo(model, image, landmarks, weights, dense, refine, fit_max_side):
+def _fit_photo(model, image, landmarks, weights, dense, refine, fit_max_side, sparse_kw=None):
     H, W = image.shape[:2]
     s = min(1.0, float(fit_max_side) / max(H, W)) if fit_max_side else 1.0
     img = image
+    # sparse_kw: more fit_landmarks arguments; its "landmarks" (N, 2) px and "weights" replace the
+    # 68 points for the fit (another scheme, e.g. MediaPipe's 478 with their correspondence)
+    sparse_kw = dict(sparse_kw or {})
+    if "landmarks" in sparse_kw:
+        landmarks, weights = sparse_kw.pop("landmarks"), sparse_kw.pop("weights", None)
     pts = np.asarray(landmarks, np.float64)
     if s < 1.0:
         img = cv2.resize(image, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
@@ -244,7 +249,7 @@ def _fit_photo(model, image, landmarks, weights, dense, refine, fit_max_side):
     h, w = img.shape[:2]
     timings = {}
     t0 = time.perf_counter()
-    sp = fit_landmarks(model, pts, (w, h), weights=weights)
+    sp = fit_landmarks(model, pts, (w, h), weights=weights, **sparse_kw)
     tt = sp.timings_ms or {}
     total_sparse = (time.perf_counter() - t0) * 1e3
     timings["camera"] = tt.get("init", 0.0) + tt.get("camera", 0.0)
@@ -363,7 +368,7 @@ def load_photo(image, landmarks=None, *, what="target"):
 
 
 def prepare_photo(model, image, landmarks=None, *, what="target", face_index=None, dense=True, refine=False,
-                  fit_max_side=FIT_MAX_SIDE):
+                  fit_max_side=FIT_MAX_SIDE, sparse_kw=None):
     """Landmarks (given or detected) and the fit of one photo; ``image`` and ``landmarks`` as
     returned by :func:`load_photo`. ``face_index``: which detected face (default: the largest)."""
     t0 = time.perf_counter()
@@ -372,7 +377,7 @@ def prepare_photo(model, image, landmarks=None, *, what="target", face_index=Non
     else:
         pts, w, res = landmarks
     t_lm = (time.perf_counter() - t0) * 1e3
-    params, tt, raw = _fit_photo(model, image, pts, w, dense, refine, fit_max_side)
+    params, tt, raw = _fit_photo(model, image, pts, w, dense, refine, fit_max_side, sparse_kw)
     tt["landmarks"] = t_lm
     return PhotoFit(image, np.asarray(pts, np.float64), w, res, params, tt, raw)
 

@@ -1,12 +1,12 @@
 """How good is a transfer: image errors, mesh error, identity and expression similarity, seams.
 
-With ground truth (synthetic pairs): :func:`psnr` / :func:`ssim` over the face region and
-:func:`vertex_error` of the transferred mesh. On real photos (no ground truth):
+With ground truth (synthetic pairs): PSNR / SSIM over the face region (:mod:`fxlab.metrics`,
+whose definitions every stage shares) and :func:`vertex_error` of the transferred mesh. On real photos (no ground truth):
 :func:`identity_distance` of output to target with dlib's face-recognition ResNet (128-d
 embeddings; dlib's rule of thumb: distance < 0.6 is the same person), :func:`expression_distance`
 of output to source (68 detected landmarks after similarity Procrustes alignment, in % of the
 inter-ocular distance), :func:`background_psnr` outside the dilated face mask (``inf``: untouched)
-and :func:`seam_score` along the mask boundary. :func:`transfer_report` gathers them and
+and :func:`fxlab.metrics.seam_score` along the mask boundary. :func:`transfer_report` gathers them and
 :func:`write_report` writes a Markdown report with the images.
 """
 from __future__ import annotations
@@ -17,54 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InvalidInputError
-
-
-def _pair(a, b):
-    a = np.asarray(a, np.float64)
-    b = np.asarray(b, np.float64)
-    if a.shape != b.shape:
-        raise InvalidInputError(f"images differ in shape: {a.shape} vs {b.shape}")
-    return a, b
-
-
-def psnr(image, reference, mask=None, *, peak=1.0):
-    """Peak signal-to-noise ratio (dB) over a region (``inf`` for identical pixels).
-
-    Parameters
-    ----------
-    image, reference : (H, W[, C]) float in [0, peak].
-    mask : (H, W) bool region, or None for all pixels.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> a = np.zeros((4, 4, 3)); b = a + 0.1
-    >>> round(psnr(a, b), 3)
-    20.0
-    """
-    a, b = _pair(image, reference)
-    d = (a - b) ** 2
-    if mask is not None:
-        m = np.asarray(mask, bool)
-        if not m.any():
-            return float("nan")
-        d = d[m]
-    mse = float(d.mean())
-    return float("inf") if mse == 0 else 10.0 * math.log10(peak * peak / mse)
-
-
-def ssim(image, reference, mask=None):
-    """Mean structural similarity (scikit-image, 7x7 window, per channel) over a region."""
-    from skimage.metrics import structural_similarity
-    a, b = _pair(image, reference)
-    _, full = structural_similarity(a, b, data_range=1.0, channel_axis=-1 if a.ndim == 3 else None,
-                                    full=True)
-    if full.ndim == 3:
-        full = full.mean(-1)
-    if mask is None:
-        return float(full.mean())
-    m = np.asarray(mask, bool)
-    return float(full[m].mean()) if m.any() else float("nan")
+from ..metrics.image import psnr, seam_score, ssim  # noqa: F401 - re-exported for reports
 
 
 def vertex_error(vertices, reference, vertex_ids=None):
@@ -88,35 +41,6 @@ def vertex_error(vertices, reference, vertex_ids=None):
 def background_psnr(output, photo, face_mask):
     """PSNR (dB) of the output against the photo outside ``face_mask`` (``inf``: untouched)."""
     return psnr(output, photo, ~np.asarray(face_mask, bool))
-
-
-def _grad_mag(img):
-    import cv2
-    g = np.asarray(img, np.float32)
-    if g.ndim == 3:
-        g = g.mean(-1)
-    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) / 8.0
-    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-    return np.hypot(gx, gy)
-
-
-def seam_score(output, photo, mask, *, band_px=3):
-    """Gradient energy along the mask boundary, output relative to the photo (1 = no added seam).
-
-    The band is the set of pixels within ``band_px`` of the boundary of ``mask`` (on both sides).
-    A visible seam adds gradient there: the score is ``mean |grad output| / mean |grad photo|``
-    over the band (gray, Sobel). Values near 1 mean no seam; a hard paste of a differently
-    coloured face gives clearly more.
-    """
-    import cv2
-    m = np.asarray(mask, np.uint8)
-    if not m.any():
-        return float("nan")
-    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
-    band = (cv2.dilate(m, k) > 0) & ~(cv2.erode(m, k) > 0)
-    go, gp = _grad_mag(output), _grad_mag(photo)
-    ref = float(gp[band].mean())
-    return float(go[band].mean() / max(ref, 1e-6))
 
 
 def _procrustes(X, Y):
@@ -209,10 +133,12 @@ def transfer_report(result, *, source_image, target_image, detect=True, landmark
     out = result.image
     lt = result.landmarks_target
     ls = result.landmarks_source
+    changed = np.asarray(result.face_mask, bool).any()
+    nan = float("nan")  # nothing changed: no boundary, no face region to compare
     rep = {"background_psnr_db": background_psnr(out, target_image, result.blend_mask),
-           "seam_score": seam_score(out, target_image, result.face_mask),
-           "seam_score_hard_paste": seam_score(result.render.image, target_image, result.face_mask),
-           "face_psnr_vs_target_db": psnr(out, target_image, result.face_mask)}
+           "seam_score": seam_score(out, target_image, result.face_mask) if changed else nan,
+           "seam_score_hard_paste": seam_score(result.render.image, target_image, result.face_mask) if changed else nan,
+           "face_psnr_vs_target_db": psnr(out, target_image, result.face_mask) if changed else nan}
     lo = landmarks_output
     if lo is None and detect:
         from ..landmarks import detect_landmarks

@@ -75,7 +75,7 @@ def seen_in(raster, X, tri, q):
 OUTLINE_INSET = 0.08
 
 
-def valid_source_mask(raster_old, kind, landmarks, *, inset=OUTLINE_INSET):
+def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET):
     """Photo pixels a skin or eye sample may be read from, on the raster's grid.
 
     Parameters
@@ -83,13 +83,15 @@ def valid_source_mask(raster_old, kind, landmarks, *, inset=OUTLINE_INSET):
     raster_old : Raster of the old mesh.
     kind : (T',) int8 triangle kinds (:class:`fxlab.transfer.mesh.RenderMesh`).
     landmarks : (68, 2) px, the photo's landmarks in the raster's grid.
+    bound_by_outline : the landmarks are the photo's own (detected): bound the valid places by
+        their face outline; False: the mesh is trusted (its coverage is the face).
     inset : the outline's inset (:data:`OUTLINE_INSET`).
 
     Returns
     -------
     (H, W) bool: covered by the old mesh with skin or eye; not in the photo's mouth opening
-    (inner lip 60-67); inside the face's outline (:func:`face_outline`: a moved skin point read
-    beyond it would drag hair or background into the face); not on the image's outermost
+    (inner lip 60-67); inside the face's outline, inset (:func:`face_outline`: a moved skin point
+    read beyond it would drag hair or background into the face); not on the image's outermost
     pixel ring (a sample there would need neighbours the photo does not have: the stripe at the
     bottom edge).
     """
@@ -99,11 +101,12 @@ def valid_source_mask(raster_old, kind, landmarks, *, inset=OUTLINE_INSET):
     v = tid >= 0
     v[v] = kind[tid[v]] != MOUTH
     v &= ~fill_polygon(L[INNER_LIP], (H, W))
-    face = fill_polygon(face_outline(L), (H, W)).astype(np.uint8)
-    b = int(round(inset * float(np.linalg.norm(L[45] - L[36]))))
-    if b > 0:
-        face = cv2.erode(face, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * b + 1, 2 * b + 1)))
-    v &= face > 0
+    if bound_by_outline:
+        face = fill_polygon(face_outline(L), (H, W)).astype(np.uint8)
+        b = int(round(inset * float(np.linalg.norm(L[45] - L[36]))))
+        if b > 0:
+            face = cv2.erode(face, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * b + 1, 2 * b + 1)))
+        v &= face > 0
     v[0, :] = v[-1, :] = False
     v[:, 0] = v[:, -1] = False
     return v
@@ -161,6 +164,82 @@ def sample_image(img, q):
     v = cv2.remap(img, qq[:, 0].reshape(-1, k), qq[:, 1].reshape(-1, k), cv2.INTER_LINEAR,
                   borderMode=cv2.BORDER_REPLICATE)
     return v.reshape(m, -1)[:n]
+
+
+#: Prefilter levels (Gaussian sigma, px) for minifying warps, and the largest: a warp that
+#: compresses the photo by a factor ``k`` samples it blurred by ``0.5 sqrt(k^2 - 1)`` px (the
+#: usual anti-aliasing prefilter), so thin edges (lid lines, spectacle frames) do not break up
+#: into dots; beyond 2 px (k ~ 4) the footprint is an occlusion boundary, not a compression.
+PREFILTER_SIGMAS = (0.0, 0.5, 1.0, 2.0)
+
+
+def minification(q_grid, step=1.0):
+    """Local compression factor of a warp field: the largest singular value of ``dq/dx``.
+
+    Parameters
+    ----------
+    q_grid : (h, w, 2) source points (px of the sampled image, NaN where undefined).
+    step : px of the sampled image per grid step of the output (1 at full resolution).
+
+    Returns
+    -------
+    (h, w) float32 >= 0 (1: no compression; 0 where undefined). One-sided differences, the
+    smaller of the two, so that a jump across an occlusion boundary does not count.
+    """
+    q = np.asarray(q_grid, np.float64)
+
+    def d(axis):
+        f = np.diff(q, axis=axis)
+        pad = [(0, 0)] * 3
+        pad[axis] = (1, 0)
+        b = np.pad(f, pad, constant_values=np.nan)
+        pad[axis] = (0, 1)
+        a = np.pad(f, pad, constant_values=np.nan)
+        return np.where(np.abs(a) <= np.abs(b), a, np.where(np.isnan(b), a, b))
+
+    gx, gy = d(1) / step, d(0) / step  # (h, w, 2): d(qx, qy)/dx and /dy
+    a, b, c, e = gx[..., 0], gy[..., 0], gx[..., 1], gy[..., 1]
+    # largest singular value of [[a, b], [c, e]]
+    s1 = a * a + b * b + c * c + e * e
+    s2 = np.sqrt(np.maximum(s1 * s1 - 4 * (a * e - b * c) ** 2, 0.0))
+    k = np.sqrt(np.maximum(0.5 * (s1 + s2), 0.0))
+    return np.nan_to_num(k, nan=0.0).astype(np.float32)
+
+
+def sample_prefiltered(img, q, k):
+    """Bilinear samples of ``img`` at ``q`` (M, 2), prefiltered for the compression ``k`` (M,).
+
+    The Gaussian sigma ``0.5 sqrt(k^2 - 1)`` is interpolated between the images blurred at
+    :data:`PREFILTER_SIGMAS`.
+
+    Returns
+    -------
+    (M, C) float32.
+    """
+    sig = np.clip(0.5 * np.sqrt(np.maximum(np.asarray(k, np.float64) ** 2 - 1.0, 0.0)), 0.0, PREFILTER_SIGMAS[-1])
+    out = sample_image(img, q)
+    levels = np.asarray(PREFILTER_SIGMAS)
+    if not (sig > 0).any():
+        return out
+    i = np.clip(np.searchsorted(levels, sig, side="right") - 1, 0, len(levels) - 2)
+    t = ((sig - levels[i]) / (levels[i + 1] - levels[i])).astype(np.float32)[:, None]
+    blurred = {0: img}
+
+    def level(j):
+        if j not in blurred:
+            blurred[j] = cv2.GaussianBlur(img, (0, 0), float(levels[j]))
+        return blurred[j]
+
+    base = out
+    out = out.copy()
+    for lv in range(len(levels) - 1):
+        sel = (i == lv) & (sig > 0)
+        if not sel.any():
+            continue
+        lo = base[sel] if lv == 0 else sample_image(level(lv), q[sel])
+        hi = sample_image(level(lv + 1), q[sel])
+        out[sel] = (1 - t[sel]) * lo + t[sel] * hi
+    return out
 
 
 def backward_warp(raster_new, raster_old, V_old, triangles, cam, to_work):
