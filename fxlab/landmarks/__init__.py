@@ -21,7 +21,7 @@ of the top-left pixel (x right, y down), the face box, a confidence, how many fa
 and per-point fit weights (the jaw contour 0-16 counts less, see
 :func:`default_point_weights`).
 """
-from .scheme import (GROUPS, CLOSED_GROUPS, CONTOUR, INNER, MIRROR, N_POINTS, OUTER_EYE_CORNERS,
+from .scheme import (GROUPS, CLOSED_GROUPS, CONTOUR, INNER, MIRROR, N_POINTS,
                      default_point_weights, group_of, SCHEMES, IBUG68, MEDIAPIPE478, MEDIAPIPE_TO_IBUG68,
                      mediapipe_to_ibug68, default_weights_for)
 from .result import LandmarkResult, read_landmarks, write_landmarks, read_pts, write_pts
@@ -29,7 +29,7 @@ from .dlib_backend import LandmarkModelError, detect_faces, map_to_full
 from .onnx_backend import OnnxLandmarkModel
 from .mediapipe_backend import MediaPipeFilesError, resolve_mediapipe_dir
 from .detect import detect_landmarks, BACKENDS, auto_backend
-from .quality import nme, point_errors, interocular_distance, match_face
+from .quality import OUTER_EYE_CORNERS, nme, point_errors, interocular_distance, match_face
 
 __all__ = ["GROUPS", "CLOSED_GROUPS", "CONTOUR", "INNER", "MIRROR", "N_POINTS", "OUTER_EYE_CORNERS",
            "default_point_weights", "group_of", "LandmarkResult", "read_landmarks", "write_landmarks",

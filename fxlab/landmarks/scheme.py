@@ -47,9 +47,6 @@ CONTOUR = GROUPS["jaw"]
 #: the inner points, 17-67
 INNER = np.arange(17, 68)
 
-#: outer eye corners used to normalise errors (:func:`fxlab.landmarks.nme`)
-OUTER_EYE_CORNERS = (36, 45)
-
 #: index permutation that maps the points of a horizontally mirrored face back to the scheme:
 #: if ``p`` are the landmarks of ``image[:, ::-1]``, then ``p[MIRROR]`` (with x -> W - 1 - x) are
 #: the landmarks of ``image``.
