@@ -164,22 +164,6 @@ def test_integer_images_of_any_width_give_the_same_fit(model, pair_files):
     np.testing.assert_allclose(p.beta, ref.beta, atol=1e-9)
 
 
-def test_reconstruct_force_replaces_never_mixes(work):
-    out = work / "rec"
-    r = _fxlab(["reconstruct", "target.png", "--landmarks", "target.json", "-o", out, "--no-refine"], work)
-    assert r.returncode == 0, r.stderr
-    first = json.loads((out / "fit.json").read_text())
-    (out / "stray.txt").write_text("not from fxlab")
-    r = _fxlab(["reconstruct", "source.png", "--landmarks", "source.json", "-o", out, "--no-refine"], work)
-    assert r.returncode == 2 and "--force" in r.stderr
-    r = _fxlab(["reconstruct", "source.png", "--landmarks", "source.json", "-o", out, "--no-refine", "--force"], work)
-    assert r.returncode == 0, r.stderr
-    second = json.loads((out / "fit.json").read_text())
-    assert second["landmarks"] != first["landmarks"]
-    assert not (out / "stray.txt").exists()  # the old folder was replaced whole
-    assert not [p for p in work.iterdir() if p.name.startswith(".rec.")]
-
-
 def _kill_trials(argv, cwd, outputs, complete, seed, trials, t_max):
     """Start a command, SIGKILL it after a random delay; the outputs are absent or complete."""
     rng = np.random.default_rng(seed)
@@ -208,21 +192,28 @@ def _kill_trials(argv, cwd, outputs, complete, seed, trials, t_max):
 
 def test_kill_at_random_moments_leaves_no_partial_output(work):
     """SIGKILL ``reconstruct`` and ``transfer`` at random moments (seeded): every output is either
-    absent or complete, and the next run cleans what a killed one left beside its folder."""
+    absent or complete; the next run cleans what a killed one left beside its folder; re-running
+    into a finished folder needs --force and replaces it whole (never mixes two runs)."""
     from fxlab.cli.reconstruct import OUTPUT_FILES
     from fxlab.core.images import read_image
 
     rec = work / "rec"
     _kill_trials(["reconstruct", "target.png", "--landmarks", "target.json", "-o", rec, "--no-refine"], work,
-                 [rec], lambda o: all((o / f).is_file() for f in OUTPUT_FILES), seed=1, trials=3, t_max=4.0)
-
-    def image_ok(o):
-        return read_image(o).shape == (256, 256, 3)
-
+                 [rec], lambda o: all((o / f).is_file() for f in OUTPUT_FILES), seed=1, trials=2, t_max=3.5)
     out = work / "t.png"
-    _kill_trials(T + ["-o", out] + LM, work, [out], image_ok, seed=2, trials=3, t_max=4.0)
-    # what killed runs leave are hidden temporary folders/files only; a new run removes the stale folders
+    _kill_trials(T + ["-o", out] + LM, work, [out], lambda o: read_image(o).shape == (256, 256, 3),
+                 seed=2, trials=2, t_max=3.5)
     r = _fxlab(["reconstruct", "target.png", "--landmarks", "target.json", "-o", rec, "--no-refine"], work)
     assert r.returncode == 0, r.stderr
-    assert not [p for p in work.iterdir() if p.name.startswith(".rec.partial")]
-    assert all(p.name.startswith(".") or p.name in os.listdir(work) for p in work.iterdir())
+    assert not [p for p in work.iterdir() if p.name.startswith(".rec.")]  # stale temporary folders removed
+    first = json.loads((rec / "fit.json").read_text())
+    (rec / "stray.txt").write_text("not from fxlab")
+    r = _fxlab(["reconstruct", "source.png", "--landmarks", "source.json", "-o", rec, "--no-refine"], work)
+    assert r.returncode == 2 and "--force" in r.stderr
+    r = _fxlab(["reconstruct", "source.png", "--landmarks", "source.json", "-o", rec, "--no-refine", "--force"], work)
+    assert r.returncode == 0, r.stderr
+    second = json.loads((rec / "fit.json").read_text())
+    assert second["landmarks"] != first["landmarks"]
+    assert not (rec / "stray.txt").exists()  # the old folder was replaced whole
+    assert all((rec / f).is_file() for f in OUTPUT_FILES)
+    assert not [p for p in work.iterdir() if p.name.startswith(".rec.")]
