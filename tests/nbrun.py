@@ -37,6 +37,7 @@ class Ran:
     checks: dict = field(default_factory=dict)     # exercise -> "PASSED" / "FAILED"
     mistakes: dict = field(default_factory=dict)   # exercise -> caught (bool)
     records: dict = field(default_factory=dict)    # fxlab.course.record values
+    scenes: int = 0                                 # turnable 3D scenes (fxlab.course.scene_html)
 
 
 def exercise_cells(nb):
@@ -109,7 +110,8 @@ def run_notebook(name, *, timeout=600, needs_photos=False, solutions=True, cours
               text=text, markdown="".join(c.source for c in nb.cells if c.cell_type == "markdown"), wall_s=wall,
               checks=dict(re.findall(r"^\[check\] (\w+): (PASSED|FAILED)", text, re.M)),
               mistakes={k: v == "caught" for k, v in re.findall(r"^\[mistake\] (\w+): (caught|MISSED)", text, re.M)},
-              records=parse_records(text))
+              records=parse_records(text),
+              scenes=sum("fxlab-scene" in str(o.get("data", {}).get("text/html", "")) for o in outputs))
     print(f"{name}: {wall:.1f} s wall")
     if course:
         expected = exercises_of(name)

@@ -7,3 +7,5 @@ def test_notebook_04_runs():
     # input, init, stage 1, stage 2, stage 3, many faces, widgets, meshes, seed vs pnp, photo x2
     assert ran.images >= 11, ran.images
     assert "reference (true cam)" in ran.text and "failures" in ran.text and "init=pnp" in ran.text
+    # the text explains stage 2's detour, and the joint stage ends below it (claims checked by nbrun)
+    assert ran.records["stage3_expression_rel"] < ran.records["stage2_expression_rel"]
