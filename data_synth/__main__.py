@@ -61,6 +61,9 @@ def build_parser():
                    help="standard deviation of the albedo coefficients (default 1: the model's prior)")
     g.add_argument("--eyelashes", action="store_true", default=None,
                    help="draw ICT's (opaque) eyelash cards in realistic mode too")
+    g.add_argument("--plain", action="store_true",
+                   help="realistic mode without the sampled appearance (no textures, hair, key light or camera "
+                        "effects): the untextured look of earlier versions")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -76,7 +79,7 @@ def main(argv=None):
         from .dataset import generate
         from .sampler import SamplerSettings
         st = SamplerSettings(fov=(args.fov_min, args.fov_max), directional_prob=args.directional,
-                             albedo_scale=args.albedo_scale)
+                             albedo_scale=args.albedo_scale, appearance=not args.plain)
         m = generate(args.out, args.n, args.seed, args.size, spp=args.spp, mode=args.mode, pairs=args.pairs,
                      model_path=args.model, sampler_settings=st, variant=args.variant, eyelashes=args.eyelashes,
                      progress=not args.no_progress)

@@ -350,7 +350,8 @@ def _brow_mask(shape, pts, app, mm, rng):
     cx = np.interp(s, s_knots, med_first[:, 0])
     cy = np.interp(s, s_knots, med_first[:, 1]) - (b["offset"] + b["arch"] * np.sin(np.pi * s)) * mm
     thick = (b["thick_medial"] * (1 - s) + b["thick_lateral"] * s) * mm
-    across = rng.uniform(-0.25, 0.75, n) * thick  # rows grow downwards: below the landmark line
+    # rows grow downwards: the landmark line is the brow's upper edge (as 68-point annotations mark it)
+    across = rng.uniform(-0.05, 0.95, n) * thick
     tang = np.stack([np.gradient(np.interp(np.linspace(0, 1, 50), s_knots, med_first[:, 0])),
                      np.gradient(np.interp(np.linspace(0, 1, 50), s_knots, med_first[:, 1]))], 1)
     tang_ang = np.arctan2(tang[:, 1], tang[:, 0])
@@ -373,7 +374,7 @@ def _brow_mask(shape, pts, app, mm, rng):
     by = np.interp(ss, s_knots, med_first[:, 1]) - (b["offset"] + b["arch"] * np.sin(np.pi * ss)) * mm
     bt = (b["thick_medial"] * (1 - ss) + b["thick_lateral"] * ss) * mm
     for k in range(40):
-        cv2.circle(body, (int(bx[k] * 16), int((by[k] + 0.25 * bt[k]) * 16)), int(0.45 * bt[k] * 16), 1.0,
+        cv2.circle(body, (int(bx[k] * 16), int((by[k] + 0.45 * bt[k]) * 16)), int(0.45 * bt[k] * 16), 1.0,
                    -1, cv2.LINE_AA, shift=4)
     body = cv2.GaussianBlur(body, (0, 0), 1.2 * mm)
     return np.clip(np.maximum(cov, 0.35 * body * b["density"]), 0, 1)
