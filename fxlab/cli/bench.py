@@ -33,6 +33,8 @@ def add_arguments(p):
     g.add_argument("--target", metavar="PHOTO", help="photo that receives it (default ../shared/photos/d3d_000055.jpg)")
     g.add_argument("--runs", type=int, default=3, help="timed runs, the table shows their median (default 3)")
     g.add_argument("--no-speed", action="store_true", help="skip the speed benchmarks (warm and cold)")
+    g.add_argument("--eos", action="store_true",
+                   help="also fit the same synthetic faces with eos (eos-py, optional) and compare speed and accuracy")
     g.add_argument("--cold-runs", type=int, default=5, metavar="N",
                    help="cold command-line wall time: N fresh processes per command, median (default 5; 0 skips)")
     a = p.add_argument_group("accuracy (synthetic faces with ground truth)")
@@ -104,9 +106,10 @@ def run(args):
     timings = metrics = cold = None
     extra = {"cores": os.cpu_count(), "refine": bool(args.refine), "scheduler": args.scheduler,
              "jobs": args.jobs or os.cpu_count()}
+    from ..model import load_model
+
     model = None
     if args.model:
-        from ..model import load_model
         model = load_model(args.model)
     if not args.no_speed:
         sp = speed.benchmark_speed(args.source, args.target, runs=args.runs, model=model, refine=args.refine,
@@ -115,6 +118,15 @@ def run(args):
         extra.update(source=sp["source"], target=sp["target"], warmup=sp["warmup"])
         print(report.to_text(report.speed_table(timings)))
         print()
+        if args.eos:
+            from ..bench import peers
+            try:
+                cmp = peers.compare_eos(model if model is not None else load_model(args.model))
+            except ImportError:
+                raise InvalidInputError("--eos needs eos-py (pip install eos-py, or the dev extras)") from None
+            extra["eos"] = cmp
+            print(report.to_text(peers.eos_table(cmp)))
+            print()
         if args.cold_runs:
             from ..bench import cold as cold_bench
             with tempfile.TemporaryDirectory(prefix="fxlab-cold-") as tmpd:
