@@ -36,6 +36,9 @@ from .warp import sample_image
 #: ignores: the lips and cheeks shadow the cavity). Not measured: set by eye on open-mouth photos;
 #: used only when the source shows no interior.
 MOUTH_OCCLUSION = {"teeth": 0.7, "gums_and_tongue": 0.4, "mouth_socket": 0.2}
+#: Inner-lip gap (mm) of the wide open mouth :data:`MOUTH_OCCLUSION` is for; narrower openings let
+#: in less light (:func:`fxlab.transfer.shading.aperture_light`). 20 mm: a wide open jaw.
+WIDE_OPEN_MM = 20.0
 #: The same for a newly visible eyeball (the lids and lashes shadow it); set by eye.
 EYE_OCCLUSION = {"eyeball_left": 0.65, "eyeball_right": 0.65, "eye_socket_left": 0.3,
                  "eye_socket_right": 0.3}

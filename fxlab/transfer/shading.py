@@ -60,3 +60,28 @@ def shading_ratio(normals_old, normals_new, lighting, *, apply=None, ratio_range
     r = np.clip((yn + eps) / (yo + eps), ratio_range[0], ratio_range[1])
     r[~sel] = 1.0
     return r
+
+
+#: Depth (mm) of the oral cavity behind the lips' opening that sets how fast light gets in: an
+#: opening this wide lets in half the light of a wide open mouth. About the distance from the lips
+#: to the back of the front teeth and tongue tip (~1 cm).
+APERTURE_MM = 10.0
+
+
+def aperture_light(gap_mm):
+    """Fraction of the outside light that reaches the mouth interior through a lip gap.
+
+    ``A(g) = g / (g + APERTURE_MM)``: 0 for closed lips, 1/2 at :data:`APERTURE_MM`, towards 1
+    for a wide open mouth. The ratio of ``A`` for two openings is the change of the interior's
+    shading when the mouth opens or closes (the local SH model ignores this occlusion).
+
+    Parameters
+    ----------
+    gap_mm : float or array, the inner-lip gap (mm, >= 0).
+
+    Returns
+    -------
+    float or array in [0, 1).
+    """
+    g = np.maximum(np.asarray(gap_mm, np.float64), 0.0)
+    return g / (g + APERTURE_MM)
