@@ -73,17 +73,41 @@ def _uid():
 
 
 def file_digest(path):
-    """SHA-256 (hex) of a file's bytes, remembered per process for an unchanged file (path, size, mtime)."""
+    """SHA-256 (hex) of a file's bytes.
+
+    Remembered for an unchanged file (same path, size, modification time and inode), in this
+    process and in the cache folder's ``digests/``, so that a later process need not read a large
+    model file again just to find its cache entry (hashing 30 MB takes 30-100 ms).
+    """
     p = Path(path).resolve()
     st = p.stat()
-    key = (str(p), st.st_size, st.st_mtime_ns)
-    if key not in _DIGESTS:
+    key = (str(p), st.st_size, st.st_mtime_ns, st.st_ino)
+    if key in _DIGESTS:
+        return _DIGESTS[key]
+    d = cache_dir("digests")
+    memo = None if d is None else d / (hashlib.sha256(repr(key).encode()).hexdigest()[:32] + ".txt")
+    digest = None
+    if memo is not None:
+        try:
+            text = memo.read_text().strip()
+            if len(text) == 64 and all(c in "0123456789abcdef" for c in text):
+                digest = text
+        except OSError:
+            pass
+    if digest is None:
         h = hashlib.sha256()
         with open(p, "rb") as f:
             for block in iter(lambda: f.read(1 << 20), b""):
                 h.update(block)
-        _DIGESTS[key] = h.hexdigest()
-    return _DIGESTS[key]
+        digest = h.hexdigest()
+        if memo is not None:
+            with contextlib.suppress(OSError):
+                fd, tmp = tempfile.mkstemp(dir=d, prefix=".digest.")
+                with os.fdopen(fd, "w") as f:
+                    f.write(digest)
+                os.replace(tmp, memo)
+    _DIGESTS[key] = digest
+    return digest
 
 
 def load_entry(folder, *, mmap=True):
