@@ -107,7 +107,7 @@ def sample_appearance(rng):
     key = {"direction": (d / np.linalg.norm(d)).tolist(), "radius_rad": _u(rng, 0.06, 0.3),
            "ratio": _u(rng, 0.4, 2.5), "colour": (kcol / kcol.mean()).tolist()}
     fx = {"exposure": _u(rng, 0.16, 0.3), "tone": _u(rng, 0.3, 1.0),
-          "noise": _u(rng, 0.0, 0.012), "jpeg": int(rng.integers(55, 96)) if rng.random() < 0.5 else None}
+          "noise": _u(rng, 0.0, 0.008), "jpeg": int(rng.integers(55, 96)) if rng.random() < 0.5 else None}
     bg = sample_background(rng)
     return {"version": 1, "seed": int(rng.integers(2 ** 31)), "hair": hair, "brows": brows, "lashes": lashes,
             "skin": skin, "clothing": clothing, "key_light": key, "ambient_scale": _u(rng, 0.35, 0.9),
@@ -411,7 +411,7 @@ def make_textures(atlas, app, vertex_albedo):
             logd += amp * skin["noise"] * _value_noise(rng, (H, W), max(1, int(cell * W / 1024)))
         pores = (rng.random((H, W)) < (0.06 if name == "face" else 0.02)).astype(np.float32)
         pores = cv2.GaussianBlur(pores, (0, 0), 0.7)
-        logd -= skin["pores"] * 0.9 * pores
+        logd -= skin["pores"] * 0.6 * pores
         logd = logd[..., None] * np.ones(3, np.float32)
         # chroma noise: a little blotchiness
         logd += 0.015 * _value_noise(rng, (H, W), max(2, int(30 * W / 1024)))[..., None] * np.array([1.0, -0.3, -0.5], np.float32)

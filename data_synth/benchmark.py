@@ -13,19 +13,24 @@ import time
 import numpy as np
 
 
-def benchmark(variant=None, size=512, spp=None, n=3, mode="realistic", seed=0):
-    """Time ``n`` renders of ``size`` x ``size`` faces; returns a dict of medians (seconds) and the variant."""
+def benchmark(variant=None, size=512, spp=None, n=3, mode="realistic", seed=0, plain=False):
+    """Time ``n`` renders of ``size`` x ``size`` faces; returns a dict of medians (seconds) and the variant.
+
+    ``plain=True`` times the untextured realistic look of earlier versions (no appearance); the
+    textured look's ``scene`` time includes making its textures.
+    """
     import fxlab
     from .landmarks import landmark_ground_truth
     from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
-    from .sampler import face_rng, sample_face
+    from .sampler import SamplerSettings, face_rng, sample_face
     spp = DEFAULT_SPP if spp is None else spp
     model = fxlab.load_model()
     r = FaceRenderer(model, RenderSettings(mode=mode, spp=spp, variant=variant))
-    r.render(sample_face(model, face_rng(seed, 10_000), size))  # warm-up (JIT kernels, caches)
+    st = SamplerSettings(appearance=not plain)
+    r.render(sample_face(model, face_rng(seed, 10_000), size, settings=st))  # warm-up (JIT kernels, caches)
     rows, first = [], None
     for i in range(n):
-        p = sample_face(model, face_rng(seed, i), size)
+        p = sample_face(model, face_rng(seed, i), size, settings=st)
         t0 = time.perf_counter()
         out = r.render(p)
         landmark_ground_truth(r, r._last_scene, p, out.vertices_cam)
@@ -34,7 +39,7 @@ def benchmark(variant=None, size=512, spp=None, n=3, mode="realistic", seed=0):
         if first is None:
             first = out.linear
     med = {k: float(np.median([row[k] for row in rows])) for k in rows[0]}
-    return {"variant": r.variant, "size": size, "spp": spp, "mode": mode, "n": n, "median_s": med,
+    return {"variant": r.variant, "size": size, "spp": spp, "mode": mode, "plain": plain, "n": n, "median_s": med,
             "first_linear": first}
 
 
@@ -46,8 +51,9 @@ def main(argv=None):
     ap.add_argument("--n", type=int, default=3)
     ap.add_argument("--mode", default="realistic", choices=("realistic", "exact"))
     ap.add_argument("--save", default=None, help="save the first face's linear image (.npy)")
+    ap.add_argument("--plain", action="store_true", help="the untextured look of earlier versions")
     a = ap.parse_args(argv)
-    res = benchmark(a.variant, a.size, a.spp, a.n, a.mode)
+    res = benchmark(a.variant, a.size, a.spp, a.n, a.mode, plain=a.plain)
     if a.save:
         np.save(a.save, res["first_linear"])
     res.pop("first_linear")

@@ -1,0 +1,100 @@
+"""Face analysis trained on real photos, run on realistic synthetic renders (data_synth.measure).
+
+Default run: a few faces, with tolerances from repeated small runs. The 100-face benchmark
+(``python3 -m pytest -m slow -s tests/test_synth_measure.py``) prints the issue's figures.
+"""
+import numpy as np
+import pytest
+
+import fxlab
+
+from data_synth.measure import KEY_SHAPES, arkit_name, measure_faces, pearson, summarise
+
+
+def _mediapipe_or_skip():
+    try:
+        from fxlab.landmarks import mediapipe_backend
+    except ImportError as e:
+        pytest.skip(f"fxlab.landmarks has no MediaPipe backend ({e})")
+    pytest.importorskip("onnxruntime")
+    if not mediapipe_backend.available():
+        pytest.skip("MediaPipe's ONNX files were not found (../shared/models/mediapipe or $FXLAB_MEDIAPIPE)")
+
+
+def _dlib_or_skip():
+    pytest.importorskip("dlib")
+
+
+@pytest.fixture(scope="module")
+def model():
+    return fxlab.load_model()
+
+
+def test_names_and_pearson():
+    assert arkit_name("mouthSmile_L") == "mouthSmileLeft" and arkit_name("jawOpen") == "jawOpen"
+    assert arkit_name("eyeBlink_R") == "eyeBlinkRight"
+    assert set(KEY_SHAPES) == {"jawOpen", "mouthSmile", "eyeBlink", "browInnerUp", "mouthPucker"}
+    assert abs(pearson([1, 2, 3, 4], [2, 4, 6, 8.5]) - 1) < 0.01
+    assert np.isnan(pearson([1, 1, 1], [1, 2, 3]))
+
+
+def test_mediapipe_reads_the_eyebrows(model):
+    """Raising the inner brows raises MediaPipe's browInnerUp on the textured look (eyebrows to read),
+    much more than on the untextured one. Measured (seed 7, faces 0-2, 384 px, 8 spp): +0.24 to +0.29
+    with the new look, +0.02 to +0.13 with the old."""
+    _mediapipe_or_skip()
+    from fxlab.landmarks import detect_landmarks
+    from data_synth.render import FaceRenderer, RenderSettings
+    from data_synth.sampler import SamplerSettings, face_rng, sample_face
+    r = FaceRenderer(model, RenderSettings(spp=8))
+    up = model.expression_vector(browInnerUp_L=0.9, browInnerUp_R=0.9)
+    gains = {"new": [], "old": []}
+    for i in (0, 2):
+        p = sample_face(model, face_rng(7, i), 384, settings=SamplerSettings(yaw=(-25, 25)))
+        app = p.appearance
+        for look in ("new", "old"):
+            p.appearance = app if look == "new" else None
+            s = []
+            for beta in (np.zeros(model.n_expression), up):
+                p.beta = beta
+                img = np.round(r.render(p, maps=False).image * 255).astype(np.uint8)
+                s.append(detect_landmarks(img, backend="mediapipe").blendshapes["browInnerUp"])
+            gains[look].append(s[1] - s[0])
+    print("browInnerUp gain from raising the brows:", {k: np.round(v, 3) for k, v in gains.items()})
+    assert min(gains["new"]) > 0.15
+    assert np.mean(gains["new"]) > np.mean(gains["old"]) + 0.1
+
+
+def test_detectors_find_realistic_faces(model):
+    """Four realistic 512-px faces (seed 1, yaw +-40): MediaPipe finds all, dlib at least 3, and
+    dlib's median NME against the detector-like truth stays under 8 % (measured at 16 spp: faces
+    0-3 at 5.2, 5.7, 25.8 (a strongly turned face), 4.8 %)."""
+    _dlib_or_skip()
+    _mediapipe_or_skip()
+    rec = measure_faces(4, seed=1, size=512, spp=8, model=model)
+    s = summarise(rec)
+    print(s)
+    assert s["mediapipe"]["rate"] == 1.0
+    assert s["dlib"]["rate"] >= 0.75
+    assert s["dlib"]["nme_median"] < 0.08
+    assert 0 < s["render_cpu_s_median"]
+
+
+@pytest.mark.slow
+def test_realism_benchmark(model):
+    """The issue's figures on 100 realistic 512-px renders (yaw +-40, default samples): dlib and
+    MediaPipe detection rates, dlib NME, blendshape r per shape, Mitsuba seconds per face."""
+    _dlib_or_skip()
+    _mediapipe_or_skip()
+    rec = measure_faces(100, seed=0, size=512, model=model)
+    s = summarise(rec)
+    print(f"dlib: found {s['dlib']['rate']:.0%}, NME median {s['dlib']['nme_median']:.2%}, "
+          f"mean {s['dlib']['nme_mean']:.2%} (targets >= 97 %, <= 5 %)")
+    print(f"MediaPipe: found {s['mediapipe']['rate']:.0%} (target >= 99 %); its 68-point NME median "
+          f"{s['mediapipe']['nme_median']:.2%}")
+    for k, v in s["r_key"].items():
+        print(f"  r {k:12s} {v:+.2f} (target >= 0.8)")
+    print("  every mappable shape whose truth varies:", {k: round(v, 2) for k, v in s["r_all"].items()})
+    print(f"Mitsuba render per face: median {s['render_s_median']:.2f} s wall, {s['render_cpu_s_median']:.2f} s CPU "
+          "(target <= 2 s)")
+    assert s["n"] == 100 and 0 <= s["dlib"]["rate"] <= 1
