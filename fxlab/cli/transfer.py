@@ -35,7 +35,8 @@ def add_arguments(p):
                    help="SOURCE TARGET [TARGET ...]: the photo whose expression is transferred, then the "
                         "photo(s) whose face receives it")
     p.add_argument("-o", "--output", required=True,
-                   help="output image (one pair), or output folder (several targets, --pairs)")
+                   help="output image (one pair), or output folder (several targets, --pairs, or a name "
+                        "without a suffix)")
     p.add_argument("--pairs", metavar="PAIRS.csv", help="transfer every pair listed in this CSV file (source,target[,output])")
     p.add_argument("--jobs", type=int, default=1, metavar="N", help="batch mode: run N processes (default 1)")
     p.add_argument("--intensity", type=float, default=1.0, help="amount of the source expression (default 1)")
