@@ -105,3 +105,24 @@ def test_record_and_claims(capsys):
     assert "nothing recorded under 'zz'" in course.check_claims("<!-- claim: a < zz -->", recs)[0]
     with pytest.raises(course.ExerciseFailed.__mro__[1]):  # FxlabError
         course.record("not a name", 1.0)
+
+
+def test_scene_html_is_self_contained_and_checks_its_input():
+    import base64
+    import re
+    V = np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]])
+    F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    a, b = course.scene_html(V, F, scalars=V[:, 0], clim=(0, 10), unit="mm"), course.scene_html(V, F)
+    assert "<canvas" in a and "http" not in a and "10 mm</div>" in a and "mm</div>" not in b  # colour bar with unit
+    assert re.search(r'id="(fxlab-scene-[^"]+)"', a).group(1) != re.search(r'id="(fxlab-scene-[^"]+)"', b).group(1)
+    tri = re.search(r'dec\("([A-Za-z0-9+/=]*)",Uint32Array\)', a).group(1)
+    assert np.array_equal(np.frombuffer(base64.b64decode(tri), np.uint32).reshape(-1, 3), F)   # the mesh itself
+    big = np.tile(F, (30, 1))
+    thin = course.scene_html(V, big, max_triangles=20)
+    tri = re.search(r'dec\("([A-Za-z0-9+/=]*)",Uint32Array\)', thin).group(1)
+    assert len(np.frombuffer(base64.b64decode(tri), np.uint32)) // 3 <= 20
+    from fxlab.core.errors import InvalidInputError
+    with pytest.raises(InvalidInputError, match="out of range"):
+        course.scene_html(V, F + 4)
+    with pytest.raises(InvalidInputError, match="one value per vertex"):
+        course.scene_html(V, F, scalars=[1.0, 2.0])
