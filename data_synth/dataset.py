@@ -78,8 +78,9 @@ def ground_truth(renderer, params, result, *, sample_id, seed_info, model_path):
     Keys: ``id``, ``format_version``, ``seed`` (dataset seed, index, stream), ``variant``,
     ``render`` (settings), ``model`` (file path, name), ``params`` (alpha, beta, beta_names,
     gamma, camera as :meth:`fxlab.camera.Camera.to_dict`, lighting (9, 3), directional,
-    background, render_seed), ``landmarks`` (see :func:`data_synth.landmarks.landmark_ground_truth`),
-    ``conventions`` (text).
+    background, render_seed, and for the realistic look ``appearance``), ``landmarks`` (see
+    :func:`data_synth.landmarks.landmark_ground_truth`), ``post`` (realistic look: the exposure
+    gain and JPEG quality applied), ``conventions`` (text; the realistic look adds the albedo split).
     """
     lm = landmark_ground_truth(renderer, renderer._last_scene, params, result.vertices_cam)
     mode = renderer.settings.mode
@@ -101,7 +102,7 @@ def ground_truth(renderer, params, result, *, sample_id, seed_info, model_path):
         "model": {"path": str(model_path), "name": renderer.model.name, "n_vertices": renderer.model.n_vertices},
         "params": params.to_dict(renderer.model),
         "landmarks": lm,
-        "post": {k: v for k, v in result.post.items()},
+        **({"post": dict(result.post)} if result.post else {}),  # exact mode: the files of earlier versions
         "conventions": {**conv_extra,
             "units": "mm, pixels, degrees in pose_deg/fov_deg",
             "image": "8-bit sRGB; linear colour = albedo * shading, composited over the background",
