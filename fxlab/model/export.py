@@ -203,8 +203,8 @@ def read_obj_polygons(path):
 
     Returns
     -------
-    dict with ``vertices`` (N, 3) float64 (file unit), ``colors`` (N, 3) float64 or None (``v x y
-    z r g b`` lines), ``polygons`` (P, 4) int64 (0-based, -1 pads triangles; polygons with more than
+    dict with ``vertices`` (N, 3) float64 (file unit), ``colors`` (N, 3) float64 or None
+    (``v x y z r g b`` lines), ``polygons`` (P, 4) int64 (0-based, -1 pads triangles; polygons with more than
     4 corners are fanned into triangles), ``uv`` (U, 2) float64, ``polygon_uv`` (P, 4) int64 (-1
     where a corner has no uv), ``polygon_material`` (P,) int16 into ``material_names`` (sorted
     ``usemtl`` names; -1 before any ``usemtl``), ``material`` (the last ``usemtl`` name or None),
