@@ -1,0 +1,35 @@
+"""Cold start: each command imports only what it uses (checked in a fresh process)."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+#: Heavy optional packages no command below needs.
+HEAVY = ("mitsuba", "drjit", "pyvista", "vtk", "matplotlib", "dlib", "face_recognition_models", "moderngl",
+         "dask", "skimage")
+PROBE = ("import sys, json; from fxlab.cli import main, build_parser; build_parser(); rc = main(sys.argv[1:]); "
+         "print(json.dumps({'rc': rc, 'mods': sorted(m for m in sys.modules if m.split('.')[0] in %r)}))" % (HEAVY,))
+
+
+def _modules(argv, cwd):
+    r = subprocess.run([sys.executable, "-c", PROBE] + [str(a) for a in argv], cwd=cwd, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["rc"] == 0, r.stderr[-2000:]
+    return out["mods"]
+
+
+@pytest.mark.parametrize("which", ["fit-landmarks", "transfer", "reconstruct"])
+def test_commands_import_no_heavy_extras(which, pair_files, tmp_path):
+    argv = {
+        "fit-landmarks": ["fit-landmarks", "--landmarks", pair_files / "target.json", "--image-size", "256", "256",
+                          "--out", tmp_path / "fit.json"],
+        "transfer": ["transfer", pair_files / "source.png", pair_files / "target.png", "-o", tmp_path / "o.png",
+                     "--landmarks-source", pair_files / "source.json", "--landmarks-target",
+                     pair_files / "target.json", "--quiet"],
+        "reconstruct": ["reconstruct", pair_files / "target.png", "--landmarks", pair_files / "target.json",
+                        "-o", tmp_path / "rec", "--no-refine"],
+    }[which]
+    assert _modules(argv, tmp_path) == []
