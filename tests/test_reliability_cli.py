@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from fxlab.core.errors import FxlabError, InvalidInputError, LandmarkFileError, ModelFileError
-from fxlab.core.images import write_image
 
 RUN = [sys.executable, "-c", "import sys; from fxlab.cli import main; sys.exit(main(sys.argv[1:]))"]
 
