@@ -148,3 +148,34 @@ def test_camera_effects_exposure():
     noisy, _ = camera_effects(lin, alpha, {"exposure": 0.18, "tone": 0.5, "noise": 0.01, "jpeg": 70}, 1)
     again, _ = camera_effects(lin, alpha, {"exposure": 0.18, "tone": 0.5, "noise": 0.01, "jpeg": 70}, 1)
     assert np.array_equal(noisy, again) and not np.array_equal(noisy, img)
+
+
+def test_exact_mode_ignores_the_appearance(model):
+    """The exact mode is the fit's image formation: the same pixels with or without an appearance."""
+    r = FaceRenderer(model, RenderSettings(mode="exact", spp=2))
+    p = sample_face(model, face_rng(6, 1), 48)
+    a = r.render(p)
+    app, p.appearance = p.appearance, None
+    b = r.render(p)
+    assert app is not None and np.array_equal(a.image, b.image) and np.array_equal(a.triangle_id, b.triangle_id)
+    assert a.post == {} and np.array_equal(a.skin_mask, b.skin_mask)
+
+
+def test_realistic_look_masks_and_hair_shell(model):
+    """Realistic look: hair-shell pixels are not model surface (triangle id -1, depth 0, no mask),
+    and the skin mask leaves out covered skin (brows, lashes, hair); the old look keeps it all."""
+    r = FaceRenderer(model, RenderSettings(spp=2))
+    p = sample_face(model, face_rng(0, 0), 128)
+    p.appearance["hair"].update(style="hair", volume_mm=15.0)
+    new = r.render(p)
+    app, p.appearance = p.appearance, None
+    old = r.render(p)
+    assert np.all(new.depth[new.triangle_id < 0] == 0)
+    # the shell covers scalp pixels that the bare head showed, and widens the outline a little
+    shell = (new.triangle_id < 0) & (new.alpha > 0.99)
+    was_head = (old.triangle_id[shell] >= 0).mean()
+    print(f"hair shell: {shell.sum()} px, {was_head:.0%} of them on the bare head")
+    assert shell.sum() > 200 and 0.5 < was_head < 0.99
+    face_new = new.face_mask & (new.triangle_id >= 0)
+    assert new.skin_mask.sum() < old.skin_mask.sum() - 20
+    assert not np.any(new.skin_mask & ~face_new)
