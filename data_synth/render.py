@@ -22,6 +22,14 @@ Two image-formation modes:
     integrator (``max_depth=3``: direct light with shadows, plus one indirect bounce) and the
     envmap hidden from camera rays (``hide_emitters``). Shadows, inter-reflections, specular
     highlights and the mouth interior are what the fitting meets on photos.
+    With an appearance (``params.appearance``, the default of :func:`data_synth.sampler.sample_face`;
+    :mod:`data_synth.appearance`) the ``face`` and ``head_and_neck`` meshes are split along their UV
+    seams and textured: ``principled`` skin whose ``base_color`` is the generic albedo times a
+    detail texture with eyebrows, painted eyelashes, scalp hair and clothing laid over it, a
+    roughness texture and a sampled ``specular``; a hair shell (the hair-covered triangles pushed
+    out along the normals, triangle id -1, not part of the model) gives the hair volume; the
+    envmap gains a sampled key-light lobe; the background is the structured one of the appearance,
+    and :func:`camera_effects` (exposure, tone curve, sensor noise, JPEG) makes the final image.
 ``exact``
     The image formation the fitting models, rendered by Mitsuba: every vertex gets the linear colour
     ``c_i = albedo_i * sh_basis(n_i) @ L`` (``albedo_i`` from ``albedo_mean + E_alb gamma`` without
@@ -184,7 +192,7 @@ class RenderSettings:
     variant : Mitsuba variant, or None for :func:`fxlab.render.mitsuba_setup.init_mitsuba`'s choice.
     eyelashes : draw ICT's eyelash cards (None: only in ``exact`` mode, which draws every triangle
         the fit's rasteriser draws; opaque, the cards look like a thick black eyeliner, so the
-        realistic mode leaves them out by default).
+        realistic mode leaves them out by default and its textured look paints lashes on the lids).
     """
 
     mode: str = "realistic"
