@@ -109,3 +109,26 @@ def test_bad_input(model):
         fit_dense(model, np.zeros((32, 32, 3), np.float32), sp)
     with pytest.raises(InvalidInputError, match="unknown photometric"):
         fit_dense(model, ph.image, sp, w_fhoto=3)
+
+
+def test_copy_keeps_the_dense_fields_and_settings_are_recorded(model):
+    from fxlab.fitting.colour import ColourSettings
+
+    ph = synthetic_photo(model, 2, size=128, noise_px=0.5)
+    fit = fit_dense(model, ph.image, ph.face.noisy, refine=False, colour_settings={"huber": 0.1},
+                    sparse_settings={"jaw": "fixed"})
+    c = fit.copy()
+    assert type(c) is DenseFit
+    np.testing.assert_array_equal(c.gamma, fit.gamma)
+    np.testing.assert_array_equal(c.sh_coeffs, fit.sh_coeffs)
+    c.gamma[0] += 1.0
+    c.sh_coeffs[0, 0] += 1.0
+    assert c.gamma[0] != fit.gamma[0] and c.sh_coeffs[0, 0] != fit.sh_coeffs[0, 0]
+    # the settings of every stage are recorded as plain values
+    assert fit.settings["colour"]["huber"] == 0.1
+    assert fit.settings["colour"]["w_albedo"] == ColourSettings().w_albedo
+    assert fit.settings["sparse"]["jaw"] == "fixed"
+    with pytest.raises(InvalidInputError, match="unknown colour setting"):
+        fit_dense(model, ph.image, ph.face.noisy, refine=False, colour_settings={"w_albdo": 1.0})
+    with pytest.raises(InvalidInputError, match="huber"):
+        ColourSettings(huber=-1.0).validate()

@@ -53,7 +53,7 @@ def test_full_normal_jacobian_exact(setup):
     model, ph, cam, ids, lay, x = setup
     img = np.full((cam.height, cam.width, 3), 0.4)  # float64: float32 sampling rounding would swamp the FD
     st = P.settings_from(huber=1e9, normals="full")
-    prob = P.PhotometricProblem(model, lay, cam, img, 1.0, ids, ph.face.landmarks + 0.7, model.landmark_ids,
+    prob = P.PhotometricProblem(model, lay, cam, img, 1.0, ids, ph.face.landmarks + 0.7, model.landmark_basis(),
                                 np.ones(68), st)
     _check(prob, lay, x, 1e-6, _columns(lay))
 
@@ -84,7 +84,7 @@ def test_image_chain_exact_on_ramp(setup, scale):
     if scale != 1.0:  # the area-reduced ramp is a ramp again (in the reduced pixel grid)
         img = P.image_pyramid(img.astype(np.float32), [scale])[0].astype(np.float64)
     st = P.settings_from(huber=1e9, normals="full")
-    prob = P.PhotometricProblem(model, lay, cam, img, scale, ids, ph.face.landmarks - 0.3, model.landmark_ids,
+    prob = P.PhotometricProblem(model, lay, cam, img, scale, ids, ph.face.landmarks - 0.3, model.landmark_basis(),
                                 np.ones(68), st)
     # the reduced level went through float32 (cv2.resize): about 1e-6 relative noise in the values
     _check(prob, lay, x, 1e-6 if scale == 1.0 else 1e-3, _columns(lay))

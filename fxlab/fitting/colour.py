@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import InvalidInputError
+from ..core.settings import make_settings
 from ..core.images import as_rgb_float, srgb_to_linear
 from ..model.morphable import render_triangles, skin_vertex_ids  # noqa: F401  (re-exported for callers)
 from ..render import sh as _sh
@@ -48,6 +49,49 @@ W_ALBEDO = 1e-6
 #: Default weight pulling the SH lighting towards its prior (per sample, tiny: keeps the 9x3 solve
 #: well posed when few normals are seen).
 W_LIGHT = 1e-7
+
+
+@dataclass(frozen=True)
+class ColourSettings:
+    """Named weights and switches of the colour and lighting solve (:func:`solve_colour`).
+
+    Attributes
+    ----------
+    w_albedo : float (default :data:`W_ALBEDO` = 1e-6), weight of the albedo prior ``|gamma|^2``
+        per sample.
+    w_light : float (default :data:`W_LIGHT` = 1e-7), weight of ``|L - L_prior|^2`` per sample.
+    n_iter : int (default 6), Gauss-Newton iterations after one alternation.
+    tol : float (default 1e-7), stop when the RMS residual changes less than this.
+    min_cos : float (default 0.2), skip grazing vertices, ``cos(normal, line of sight) <= min_cos``
+        (their colours mix with the background).
+    huber : float or None (default 0.05, linear RGB), robust threshold on each vertex's colour
+        residual: samples off by more (hair, shadows, highlights) get weight ``huber / |r|``.
+    """
+
+    w_albedo: float = W_ALBEDO
+    w_light: float = W_LIGHT
+    n_iter: int = 6
+    tol: float = 1e-7
+    min_cos: float = 0.2
+    huber: float | None = 0.05
+
+    def validate(self):
+        for nm in ("w_albedo", "w_light", "tol"):
+            v = getattr(self, nm)
+            if not (np.isfinite(v) and v >= 0):
+                raise InvalidInputError(f"{nm} must be a non-negative number, got {v}")
+        if int(self.n_iter) != self.n_iter or self.n_iter < 0:
+            raise InvalidInputError(f"n_iter must be a non-negative integer, got {self.n_iter}")
+        if not -1.0 <= self.min_cos < 1.0:
+            raise InvalidInputError(f"min_cos must be in [-1, 1), got {self.min_cos}")
+        if self.huber is not None and not (np.isfinite(self.huber) and self.huber > 0):
+            raise InvalidInputError(f"huber must be positive or None, got {self.huber}")
+        return self
+
+
+def colour_settings(settings=None, **overrides):
+    """A validated :class:`ColourSettings` from ``settings`` (object, dict or None) and overrides."""
+    return make_settings(ColourSettings, settings, what="colour setting", **overrides)
 
 
 def linearize(image):
@@ -316,9 +360,8 @@ def _check_inputs(model, image, vertices, camera):
     return V
 
 
-def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_ALBEDO,
-                 w_light=W_LIGHT, n_iter=6, min_cos=0.2, linear=False, light_init=None,
-                 visible=None, normals_cam=None, raster=None, tol=1e-7, huber=0.05):
+def solve_colour(model, image, vertices, camera, *, vertex_ids=None, linear=False, light_init=None,
+                 visible=None, normals_cam=None, raster=None, settings=None, **overrides):
     """Fit albedo coefficients and SH lighting to a photo for a fixed mesh and camera.
 
     Parameters
@@ -327,18 +370,11 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
     image : (H, W, 3) float in [0, 1], sRGB-encoded (``linear=True``: already linear RGB).
     vertices : (N, 3) fitted vertices (model frame, mm); camera : its Camera (image size = image's).
     vertex_ids : vertex ids to use (default :func:`skin_vertex_ids`); only the visible ones are sampled.
-    w_albedo : weight of the albedo prior ``|gamma|^2`` per sample (default :data:`W_ALBEDO`).
-    w_light : weight of ``|L - L_prior|^2`` per sample (default :data:`W_LIGHT`).
-    n_iter : Gauss-Newton iterations after one alternation; stops early when the RMS changes
-        less than ``tol``.
-    min_cos : skip grazing vertices, ``cos(normal, line of sight) <= min_cos`` (their colours mix
-        with the background).
     light_init : (9, 3) start lighting (default: ambient at the mean brightness).
     visible, normals_cam, raster : precomputed (N,) visibility, (N, 3) camera normals and the
         Raster from :func:`visibility` (all three skip the rasterisation).
-    huber : robust threshold (linear RGB, per-vertex colour distance) of the iteratively
-        reweighted solves: samples off by more (hair, shadows, specular highlights) get weight
-        ``huber / |r|``; ``None`` for plain least squares.
+    settings : :class:`ColourSettings` (or dict); ``**overrides`` change single fields
+        (``w_albedo``, ``w_light``, ``n_iter``, ``tol``, ``min_cos``, ``huber``).
 
     Returns
     -------
@@ -351,11 +387,13 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, w_albedo=W_
     True
     """
     t0 = time.perf_counter()
+    cs = colour_settings(settings, **overrides)
+    w_albedo, w_light, n_iter, tol, huber = cs.w_albedo, cs.w_light, int(cs.n_iter), cs.tol, cs.huber
     V = _check_inputs(model, image, vertices, camera)
     img = np.asarray(image, np.float32) if linear else linearize(image)
     t1 = time.perf_counter()
     if visible is None or normals_cam is None or raster is None:
-        visible, raster, _, normals_cam = visibility(model, V, camera, min_cos=min_cos)
+        visible, raster, _, normals_cam = visibility(model, V, camera, min_cos=cs.min_cos)
     t2 = time.perf_counter()
     ids = skin_vertex_ids(model) if vertex_ids is None else np.asarray(vertex_ids, np.int64)
     ids = ids[visible[ids]]

@@ -14,7 +14,7 @@ image and the face-mask PSNR).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import cv2
@@ -76,6 +76,17 @@ class DenseFit(SparseFit):
     rendered: np.ndarray = None
     vertex_colours: np.ndarray = None
     sparse: dict = field(default_factory=dict)
+
+    def copy(self):
+        """A copy with its own arrays (all fields kept)."""
+        out = super().copy()
+        for k in ("gamma", "sh_coeffs", "residual_image", "skin_mask", "rendered", "vertex_colours"):
+            v = getattr(self, k)
+            setattr(out, k, None if v is None else np.array(v, copy=True))
+        out.energy_history = [dict(e) for e in self.energy_history]
+        out.levels = [dict(lv) for lv in self.levels]
+        out.sparse = dict(self.sparse)
+        return out
 
     # -- colour ---------------------------------------------------------------------------------
     def albedo(self, model):
@@ -192,8 +203,8 @@ def fit_dense(model, image, landmarks, *, blas_threads=1, **kwargs):
     """Dense fit of a face photo: camera, identity, expression, albedo and SH lighting.
 
     Parameters are those of :func:`_fit_dense` (documented there: ``landmarks`` (68, 2) px or a
-    SparseFit, ``refine``, ``colour``, ``settings``, ``sparse_settings``, ``landmark_weights``,
-    ``residual``, ``colour_kw``, photometric setting overrides) plus ``blas_threads``.
+    SparseFit, ``refine``, ``colour``, ``settings``, ``sparse_settings``, ``colour_settings``,
+    ``landmark_weights``, ``residual``, photometric setting overrides) plus ``blas_threads``.
 
     Returns
     -------
@@ -207,7 +218,7 @@ def fit_dense(model, image, landmarks, *, blas_threads=1, **kwargs):
 
 
 def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=None, sparse_settings=None,
-               landmark_weights=None, residual=True, colour_kw=None, **overrides):
+               colour_settings=None, landmark_weights=None, residual=True, **overrides):
     """The dense fit (called by :func:`fit_dense`, which limits the BLAS threads).
 
     Parameters
@@ -223,10 +234,10 @@ def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=No
         without lighting; implies ``refine=False``).
     settings : :class:`~fxlab.fitting.photometric.PhotometricSettings` (or dict); ``**overrides``
         change single fields (``w_photo=..., levels=...``).
-    sparse_settings : dict of :func:`~fxlab.fitting.sparse.fit_landmarks` keywords.
+    sparse_settings : :class:`~fxlab.fitting.sparse.SparseSettings` (or dict of its fields).
+    colour_settings : :class:`~fxlab.fitting.colour.ColourSettings` (or dict of its fields).
     landmark_weights : (68,) per-point weights (detector confidences) or None.
     residual : bool, compute the residual image and PSNR (default True).
-    colour_kw : dict of :func:`~fxlab.fitting.colour.solve_colour` keywords (``w_albedo`` ...).
 
     blas_threads : int or None (default 1), see :func:`fit_dense`.
 
@@ -252,38 +263,39 @@ def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=No
                                     f"the image is {W}x{H}")
     else:
         ts = time.perf_counter()
-        sp = fit_landmarks(model, landmarks, (W, H), weights=landmark_weights, **(sparse_settings or {}))
+        sp = fit_landmarks(model, landmarks, (W, H), weights=landmark_weights, settings=sparse_settings)
         timings["sparse"] = 1e3 * (time.perf_counter() - ts)
     lin = _colour.linearize(img)
     tc = time.perf_counter()
     V = sp.geometry(model)
-    ckw = dict(colour_kw or {})
+    cs = _colour.colour_settings(colour_settings)
     if colour == "seed":
         cf = _colour.fit_vertex_colours(model, lin, V, sp.camera, linear=True)
         refine = False
     else:
-        cf = _colour.solve_colour(model, lin, V, sp.camera, linear=True, **ckw)
+        cf = _colour.solve_colour(model, lin, V, sp.camera, linear=True, settings=cs)
     timings["colour"] = 1e3 * (time.perf_counter() - tc)
     cam, alpha, beta, gamma, L = sp.camera, sp.alpha, sp.beta, cf.gamma, cf.sh_coeffs
     history, levels, st = [], [], {}
     if refine:
         tr = time.perf_counter()
         res = _photo.refine(model, lin, cam, alpha, beta, gamma, L, landmarks=sp.landmarks,
-                            landmark_ids=sp.correspondence, landmark_weights=sp.weights, settings=settings,
+                            landmark_rows=sp.landmark_rows(model), landmark_weights=sp.weights, settings=settings,
                             linear=True, **overrides)
         cam, alpha, beta, gamma, L = res.camera, res.alpha, res.beta, res.gamma, res.sh_coeffs
         history, levels, st = res.energy_history, res.levels, res.settings
         timings["refine"] = 1e3 * (time.perf_counter() - tr)
         tp = time.perf_counter()
         cf = _colour.solve_colour(model, lin, model.geometry(alpha, beta), cam, linear=True,
-                                  light_init=L, **ckw)
+                                  light_init=L, settings=cs)
         gamma, L = cf.gamma, cf.sh_coeffs
         timings["polish"] = 1e3 * (time.perf_counter() - tp)
-    lm_fit = cam.project(model.subset_geometry(sp.correspondence, alpha, beta))
+    lm_fit = cam.project(sp.landmark_geometry(model, alpha, beta))
     fit = DenseFit(camera=cam, alpha=alpha, beta=beta, expression_names=list(model.expression_names),
                    landmarks=sp.landmarks, landmarks_fit=lm_fit, correspondence=sp.correspondence,
+                   landmark_correspondence=sp.landmark_correspondence,
                    weights=sp.weights, energy=dict(sp.energy), iterations=dict(sp.iterations),
-                   timings_ms={}, settings={"sparse": sp.settings, "photometric": st, "colour": ckw},
+                   timings_ms={}, settings={"sparse": sp.settings, "photometric": st, "colour": asdict(cs)},
                    gamma=gamma, sh_coeffs=L, albedo_kind=model.albedo_kind or "", colour_variant=colour,
                    refined=bool(refine), energy_history=history, levels=levels,
                    vertex_colours=cf.vertex_colours if colour == "seed" else None,

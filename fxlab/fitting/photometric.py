@@ -5,7 +5,7 @@ Energy (``x`` = rotation ``rvec``, translation ``t``, focal ``f``, identity ``al
 ``beta``, albedo ``gamma``, SH lighting ``L`` (9 x 3))::
 
     E(x) = w_photo / sum_i o_i * sum_i o_i rho(|I(u_i) - a_i * s(n_i)|) / sigma_photo^2   photometric
-         + w_landmarks * sum_j c_j |Pi(v_j) - f_j|^2 / landmark_sigma^2           68 landmarks
+         + w_landmarks * sum_j c_j |Pi(v_j) - f_j|^2 / landmark_sigma^2           landmarks
          + lambda_identity |alpha|^2 + lambda_expression |beta|^2 + expression_l1 sum(beta)
          + trust_identity |alpha - alpha_0|^2 + trust_expression |beta - beta_0|^2  (stay near the start)
          + lambda_albedo |gamma|^2 + lambda_light |L - L_0|^2 + lambda_focal ((f - f_0) / f_0)^2
@@ -64,7 +64,7 @@ from . import colour as _colour
 from .solver import levenberg_marquardt
 
 
-@dataclass
+@dataclass(frozen=True)
 class PhotometricSettings:
     """Named weights and switches of the photometric refinement, with their defaults.
 
@@ -80,76 +80,64 @@ class PhotometricSettings:
         Huber threshold in units of ``sigma_photo`` on the per-vertex colour distance.
     adaptive_sigma : bool (default True)
         At the start of each level, raise ``sigma_photo`` to a robust estimate of the actual
-        residual level (median per-vertex distance / 1.538) when that is larger: on real photos
-        (hair, make-up, specular skin, a model that cannot fit exactly) the photometric term then
-        weighs what it can really explain, instead of overriding the priors and the landmarks.
+        residual level (median per-vertex distance / 1.538) when that is larger, so that on real
+        photos (hair, make-up, specular skin) the photometric term weighs what the model can
+        explain instead of overriding the priors and the landmarks.
     adaptive_weight : bool (default True)
         With ``adaptive_sigma``, also scale ``w_photo`` by ``(sigma_photo / sigma_hat)^2`` when the
         residual level ``sigma_hat`` exceeds ``sigma_photo``: residuals the model cannot explain
-        are spatially correlated (hair, shadows, make-up), so they are worth fewer independent
-        measurements. On real photos without it the identity drifted to ``|alpha|`` ~ 20-25 (the
-        prior expects about 10) and away from the landmarks.
+        are spatially correlated, so they are worth fewer independent measurements (without it the
+        identity drifts to ``|alpha|`` ~ 20-25 on real photos, where the prior expects about 10).
     w_landmarks : float (default 1.0) and landmark_sigma : float px (default 2.0, as the sparse fit).
-    lambda_identity, lambda_expression, expression_l1 : float (default 1, 1, 0.5, as the sparse fit).
+        Larger landmark weights (3, 10) made the geometry worse on synthetic renders: detector-like
+        landmarks disagree with the model's landmark vertices by 1-3 px.
+    lambda_identity : float (default 1.0, as the sparse fit), weight of ``|alpha|^2``.
+    lambda_expression, expression_l1 : float (default 1.0 and 0.5), the expression prior towards
+        neutral. Weaker than the sparse fit's (3 and 1) on purpose: the refinement starts from the
+        sparse solution and holds beta near it with ``trust_expression`` (9), so the combined
+        quadratic weight on beta is 10, centred at 0.9 ``beta_0``; and the photometric term observes
+        the expression much better than 68 landmarks do.
     lambda_albedo : float (default 1.0), weight of ``|gamma|^2`` (the albedo model's N(0, 1) prior).
     lambda_light : float (default 1e-3), weight of ``|L - L_0|^2`` (``L_0`` the colour solve's light).
     lambda_focal : float (default 100), weight of the relative focal change squared.
     refine_camera, refine_focal, refine_identity, refine_expression, refine_colour : bool
         Which blocks are optimised (all True by default).
-    levels : tuple of float (default (0.5, 1.0)), image scales coarse to fine; scales giving
-        an image smaller than ``min_size`` px are skipped. (A quarter-scale level made the
-        expression worse on 256 px test faces: vertex samples of a 64 px image mix too much.)
+    levels : tuple of float (default (0.5, 1.0)), image scales coarse to fine; scales giving an
+        image smaller than ``min_size`` px are skipped (a quarter-scale level mixes too much in each
+        vertex sample of a 256 px face).
     iterations : tuple of int (default (5, 4)), LM iterations per level.
     n_samples : int (default 1500), sampled skin vertices at full resolution (scaled with the level,
-        at least ``min_samples``). (On nine 256 px test faces, 1500 samples and (5, 4) iterations
-        were as accurate as 2000 and (6, 6), at less than half the time.)
+        at least ``min_samples``); 2000 samples and (6, 6) iterations were not more accurate.
     min_samples : int (default 400).
     min_size : int (default 48).
     min_cos : float (default 0.2), skip vertices seen at grazing angles (cos(normal, view) <= min_cos).
     normals : ``"full"`` (default) or ``"fixed"``, see the module docstring.
     seed : int (default 0), vertex sampling.
     ao_min : float (default 0.8) and ao_power : float (default 4)
-        Self-shadowing guard. :func:`fxlab.fitting.colour.ambient_occlusion` (cosine-weighted sky
-        visibility of the model's mean shape, computed once per model) is ``ao``; only skin
-        vertices with ``ao >= ao_min`` are sampled, and each sample's photometric weight is
-        ``ao ** ao_power``. Nostrils, the crease under the nose, the lip line, eye-socket corners
-        and the jaw's underside are self-shadowed and lit by interreflection in a path-traced or
-        real face; the unshadowed SH model explains their darkness by bending the normals, i.e.
-        reads shadow as shape. (``ao_min = 0`` and ``ao_power = 0`` switch it off.)
-    blur_px : float (default 1.0), Gaussian pre-filter (sigma, pixels of each pyramid level) of
-        the image the refinement samples and differentiates. A vertex sample is then an area
-        average (the projected vertex spacing is 1-2 px), so pixel noise (Monte-Carlo noise of
-        path-traced renders, sensor noise, pores) neither dominates the residual nor the image
-        gradients of the Jacobian. Applied only where the image has such noise: when the relative
-        high-frequency content at the samples exceeds ``blur_min_noise`` (default 0.015; see
-        ``_prefilter``: noise-free renders 0.002-0.008, path-traced renders and photos 0.025-0.08).
-        On noise-free exact-formation photos blurring cost accuracy (``test_dense.py``'s
-        landmark-noise ratios 0.56 / 0.45 / 0.51 without, 0.74 / 0.78 / 0.65 with it). 0 switches
-        it off.
-    grad_blur_px : float (default 0), an extra Gaussian blur of the image used for the gradients
-        only (an experiment; it did not help on top of ``blur_px``).
+        Self-shadowing guard, with ``ao`` the ambient visibility of the model's mean shape
+        (:func:`fxlab.render.occlusion.ambient_occlusion`): only skin vertices with ``ao >= ao_min``
+        are sampled, and each sample weighs ``ao ** ao_power``. Nostrils, the crease under the nose,
+        the lip line, eye-socket corners and the jaw's underside are self-shadowed in a path-traced
+        or real face; the unshadowed SH model would explain their darkness by bending the normals
+        (shadow read as shape). ``ao_min = 0`` and ``ao_power = 0`` switch it off.
+    blur_px : float (default 1.0), Gaussian pre-filter (sigma, pixels of each pyramid level) of the
+        image the refinement samples and differentiates, so that pixel noise (Monte-Carlo noise,
+        sensor noise, pores) dominates neither the residual nor the image gradients. Applied only
+        where the image has such noise: when the relative high-frequency content at the samples
+        exceeds ``blur_min_noise`` (default 0.015; noise-free renders give 0.002-0.008, path-traced
+        renders and photos 0.025-0.08), since blurring a noise-free image only loses detail. 0
+        switches it off.
     trust_identity : float (default 2) and trust_expression : float (default 9)
         Trust region towards the start (the sparse fit): ``trust_identity |alpha - alpha_0|^2 +
         trust_expression |beta - beta_0|^2`` on top of the priors towards the mean. The
         photometric term cannot tell shading the model lacks (shadows, interreflection, make-up)
-        from shape; without this, on path-traced renders it moved the geometry away from a
-        better sparse solution, and on photos the identity drifted (``|alpha|`` 5 -> 12-20).
+        from shape; without it the geometry moved away from a better sparse solution on
+        path-traced renders, and the identity drifted on photos.
 
-    How the defaults of the last three groups were chosen: over 12 realistic (``data_synth``
-    ``--mode realistic --spp 8``, seed 0, 256 px) and 8 exact renders, aligned face error
-    dense / sparse (mean over faces). Before (all off): realistic 1.20, exact 0.69. Each alone on
-    realistic: blur 1.19, AO (0.7, 2) 1.22, priors x3 / x10 1.09; AO (0.8, 4) + priors, no
-    blur 0.88; AO (0.8, 4) + blur + priors x3 / x10 0.74 (exact 0.51), with the priors as this
-    trust region 0.77 (exact 0.61; landmark error on the four annotated photos rose less).
-    Held out (not used to choose): realistic seed 1 (8 faces) 1.02 -> 0.83, seed 2 at 32 spp
-    (6) 1.14 -> 0.83, seed 3 at 512 px (6) 1.04 -> 0.95 (a 2 px blur gave 0.89 there: the
-    pre-filter is in pixels, not in mm on the face); exact seed 1 (8) 0.73 -> 0.76. At 512 px the
-    refinement takes about 12 % longer (median 537 vs 479 ms, same run). After the sparse fit's
-    change in 5ebe6ce (stronger prior on unobservable blendshapes), seed 0: realistic 1.23 ->
-    0.79, exact 0.59 -> 0.69 (the self-shadow weights also drop vertices the exact renders
-    could use; the blur is not applied there, see ``blur_min_noise``).
-    ``w_landmarks`` 3 or 10 made the geometry worse (0.99, 1.52): the landmark
-    annotations disagree with the model's landmark vertices by 1-3 px even on synthetic faces.
+    The self-shadowing guard, the pre-filter and the trust region were chosen together on
+    realistic ``data_synth`` renders (aligned face error dense / sparse 1.20 with all three off,
+    0.77 with the defaults) and checked on held-out seeds and image sizes; the test suite
+    (``tests/test_dense*.py``) holds the accuracy figures they must keep.
     """
 
     w_photo: float = 2000.0
@@ -182,14 +170,13 @@ class PhotometricSettings:
     ao_power: float = 4.0
     blur_px: float = 1.0
     blur_min_noise: float = 0.015
-    grad_blur_px: float = 0.0
     trust_identity: float = 2.0
     trust_expression: float = 9.0
 
     def validate(self):
         for nm in ("w_photo", "sigma_photo", "huber", "w_landmarks", "landmark_sigma", "lambda_identity",
                    "lambda_expression", "expression_l1", "lambda_albedo", "lambda_light", "lambda_focal",
-                   "ao_min", "ao_power", "blur_px", "blur_min_noise", "grad_blur_px", "trust_identity",
+                   "ao_min", "ao_power", "blur_px", "blur_min_noise", "trust_identity",
                    "trust_expression"):
             v = getattr(self, nm)
             if not (np.isfinite(v) and v >= 0):
@@ -371,27 +358,31 @@ class PhotometricProblem:
 
     Parameters
     ----------
-    model : MorphableModel; layout : Layout; camera0 : the full-resolution Camera (intrinsics
-    template); image_level : (h, w, 3) linear image at ``scale``; scale : float;
-    sample_ids : (S,) skin vertex ids; landmarks : (68, 2) px at full resolution or None;
-    landmark_ids : (68,) vertex ids; landmark_weights : (68,); settings : PhotometricSettings.
+    model : MorphableModel
+    layout : Layout
+    camera0 : Camera, the full-resolution camera (intrinsics template).
+    image_level : (h, w, 3) linear image at ``scale``.
+    scale : float
+    sample_ids : (S,) skin vertex ids.
+    landmarks : (N, 2) px at full resolution, or None.
+    landmark_rows : tuple ``(mean (N, 3), E_id (N, 3, K), E_exp (N, 3, M))`` of the landmark
+        points (:meth:`fxlab.fitting.result.SparseFit.landmark_rows`).
+    landmark_weights : (N,)
+    settings : PhotometricSettings
     """
 
-    def __init__(self, model, layout, camera0, image_level, scale, sample_ids, landmarks, landmark_ids,
+    def __init__(self, model, layout, camera0, image_level, scale, sample_ids, landmarks, landmark_rows,
                  landmark_weights, settings):
         self.model, self.lay, self.cam0, self.scale, self.s = model, layout, camera0, scale, settings
         im = np.asarray(image_level)
         # float32 keeps sampling cheap; a float64 image stays float64 (exact derivative checks)
         self.img = np.ascontiguousarray(im, np.float64 if im.dtype == np.float64 else np.float32)
-        g_img = self.img
-        if settings.grad_blur_px > 0:
-                    g_img = cv2.GaussianBlur(self.img, (0, 0), settings.grad_blur_px)
-        gx, gy = image_gradients(g_img)
+        gx, gy = image_gradients(self.img)
         self.grad = np.ascontiguousarray(np.concatenate([gx, gy], axis=2))  # (h, w, 6)
         self.samples = _SampleSet(model, sample_ids, np.r_[np.arange(layout.K), model.n_identity + np.arange(layout.M)])
         self.lmk = None
         if landmarks is not None and settings.w_landmarks > 0:
-            mu, Ei, Ee = model.subset(landmark_ids)
+            mu, Ei, Ee = landmark_rows
             self.lmk = (np.asarray(landmarks, np.float64), mu,
                         np.concatenate([Ei[:, :, :layout.K], Ee[:, :, :layout.M]], axis=2),
                         np.sqrt(np.asarray(landmark_weights, np.float64)))
@@ -468,7 +459,7 @@ class PhotometricProblem:
             return rr, None, E_photo + E_lmk
         # ---- Jacobian of the photometric rows (S, 3, n) ----
         n = lay.n
-        n_l = 136 if self.lmk is not None else 0
+        n_l = 2 * len(self.lmk[0]) if self.lmk is not None else 0
         J_all = np.zeros((3 * len(Vs) + n_l, n))       # photometric rows, then landmark rows
         J = J_all[:3 * len(Vs)].reshape(len(Vs), 3, n)
         G = np.stack([sample_bilinear(self.grad[..., :3], uv)[0],
@@ -507,7 +498,7 @@ class PhotometricProblem:
             J[:, :, lay.light] = Jl.reshape(len(Vs), 3, 27)
         J *= sw[:, None, None]
         if self.lmk is not None:
-            Jl_ = J_all[3 * len(Vs):].reshape(68, 2, n)
+            Jl_ = J_all[3 * len(Vs):].reshape(-1, 2, n)
             if st.refine_camera:
                 Jl_[:, :, lay.rvec] = jl["d_rvec"]
                 Jl_[:, :, lay.t] = jl["d_t"]
@@ -586,7 +577,7 @@ class RefineResult:
 
 
 def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=None, landmark_ids=None,
-           landmark_weights=None, settings=None, linear=False, **overrides):
+           landmark_rows=None, landmark_weights=None, settings=None, linear=False, **overrides):
     """Photometric refinement of a fitted face (see the module docstring for the energy).
 
     Parameters
@@ -595,8 +586,10 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
     image : (H, W, 3) float in [0, 1] sRGB (``linear=True``: linear RGB).
     camera : Camera at the image's resolution; alpha (K,), beta (M,), gamma (Lg,), sh_coeffs (9, 3):
         the start (e.g. the sparse fit and :func:`fxlab.fitting.colour.solve_colour`).
-    landmarks : (68, 2) px or None (no landmark term); landmark_ids : (68,) vertex ids (default
-        the model's); landmark_weights : (68,) (default 1).
+    landmarks : (N, 2) px or None (no landmark term); landmark_ids : (N,) vertex ids (default
+        the model's 68), or landmark_rows : ``(mean (N, 3), E_id (N, 3, K), E_exp (N, 3, M))`` of
+        surface points (:meth:`fxlab.fitting.result.SparseFit.landmark_rows`); landmark_weights :
+        (N,) (default 1).
     settings : PhotometricSettings or dict; ``**overrides`` change single fields.
 
     Returns
@@ -618,9 +611,14 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
     x = lay.pack(camera, a0, b0, g0, L0)
     f0 = camera.focal_px
     if landmarks is not None:
-        landmarks = np.asarray(landmarks, np.float64).reshape(68, 2)
-        landmark_ids = model.landmark_ids if landmark_ids is None else np.asarray(landmark_ids, np.int64)
-        landmark_weights = np.ones(68) if landmark_weights is None else np.asarray(landmark_weights, np.float64)
+        landmarks = np.asarray(landmarks, np.float64).reshape(-1, 2)
+        if landmark_rows is None:
+            ids = model.landmark_ids if landmark_ids is None else np.asarray(landmark_ids, np.int64)
+            landmark_rows = model.subset(ids)
+        if len(landmark_rows[0]) != len(landmarks):
+            raise InvalidInputError(f"{len(landmarks)} landmarks but {len(landmark_rows[0])} landmark points")
+        landmark_weights = (np.ones(len(landmarks)) if landmark_weights is None
+                            else np.asarray(landmark_weights, np.float64))
     # priors, bounds, L1
     p = np.zeros(lay.n)
     m = np.zeros(lay.n)
@@ -679,7 +677,7 @@ def refine(model, image, camera, alpha, beta, gamma, sh_coeffs, *, landmarks=Non
         noise = None
         if st.blur_px > 0:
             im_l, noise = _prefilter(im_l, camL.project(V[ids]), st.blur_px, st.blur_min_noise)
-        prob = PhotometricProblem(model, lay, camera, im_l, s, ids, landmarks, landmark_ids,
+        prob = PhotometricProblem(model, lay, camera, im_l, s, ids, landmarks, landmark_rows,
                                   landmark_weights, st)
         if st.adaptive_sigma:
             sig = prob.robust_sigma(x)

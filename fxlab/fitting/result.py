@@ -1,7 +1,7 @@
 """The result of a sparse (landmark) fit, with JSON save / load (``FIT.json``)."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -73,14 +73,34 @@ class SparseFit:
         """Fitted vertices (N, 3) in mm, model frame."""
         return model.geometry(self.alpha, self.beta)
 
+    def landmark_rows(self, model):
+        """The model's rows at the landmark points this fit used: ``(mean (N, 3), E_id (N, 3, K),
+        E_exp (N, 3, M))`` (vertex rows where ``correspondence`` names a vertex, the surface point's
+        barycentric rows elsewhere)."""
+        ids = np.asarray(self.correspondence, np.int64)
+        if self.landmark_correspondence is None or np.all(ids >= 0):
+            return model.subset(ids)
+        mu, Ei, Ee = model.correspondence_basis(self.landmark_correspondence)
+        on = ids >= 0
+        if on.any():
+            mu[on], Ei[on], Ee[on] = model.subset(ids[on])
+        return mu, Ei, Ee
+
+    def landmark_geometry(self, model, alpha=None, beta=None):
+        """The landmark points (N, 3) mm of this fit's correspondence for ``alpha``, ``beta``
+        (default the fit's own)."""
+        a, b = model.check_coefficients(self.alpha if alpha is None else alpha, self.beta if beta is None else beta)
+        mu, Ei, Ee = self.landmark_rows(model)
+        return mu + Ei @ a + Ee @ b
+
     def copy(self):
-        return SparseFit(camera=self.camera.copy(), alpha=self.alpha.copy(), beta=self.beta.copy(),
-                         expression_names=list(self.expression_names), landmarks=self.landmarks.copy(),
-                         landmarks_fit=self.landmarks_fit.copy(), correspondence=self.correspondence.copy(),
-                         weights=self.weights.copy(),
-                         energy={k: list(v) for k, v in self.energy.items()},
-                         iterations=dict(self.iterations), timings_ms=dict(self.timings_ms),
-                         settings=dict(self.settings), landmark_correspondence=self.landmark_correspondence)
+        """A copy with its own arrays, of the same class (a DenseFit stays a DenseFit)."""
+        return replace(self, camera=self.camera.copy(), alpha=self.alpha.copy(), beta=self.beta.copy(),
+                       expression_names=list(self.expression_names), landmarks=self.landmarks.copy(),
+                       landmarks_fit=self.landmarks_fit.copy(), correspondence=self.correspondence.copy(),
+                       weights=self.weights.copy(), energy={k: list(v) for k, v in self.energy.items()},
+                       iterations=dict(self.iterations), timings_ms=dict(self.timings_ms),
+                       settings=dict(self.settings))
 
     # -- JSON -----------------------------------------------------------------------------------
     def to_dict(self):

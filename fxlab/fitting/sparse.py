@@ -69,7 +69,7 @@ N_LANDMARKS = 68
 LANDMARK_UNOBSERVABLE = ("cheekPuff", "cheekRaiser", "eyeLook", "PupilDilate")
 
 
-@dataclass
+@dataclass(frozen=True)
 class SparseSettings:
     """Named weights and switches of the sparse fit, with their defaults.
 
