@@ -4,6 +4,12 @@ Build (warnings are errors)::
 
     python3 -m sphinx -W -b html docs docs/_build/html
     python3 -m sphinx -W -b doctest docs docs/_build/doctest   # run the examples
+
+The gallery (``docs/gallery/``) is the course notebooks, rendered by myst-nb without executing
+them. They are copied in at configuration time from, in this order: ``$FXLAB_GALLERY_DIR``;
+``build/notebooks/`` when it holds all of them (the executed copies the notebook tests write,
+worked solutions filled in: ``python3 -m pytest tests/test_notebook_*.py``); else ``notebooks/``
+(code and text, no outputs).
 """
 import os
 import sys
@@ -28,7 +34,7 @@ release = fxlab.__version__
 version = release
 
 extensions = [
-    "myst_parser",
+    "myst_nb",  # Markdown pages (it includes myst_parser) and the notebook gallery
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
     "sphinx.ext.autosummary",
@@ -40,11 +46,45 @@ extensions = [
     "fxlab_docstrings",
 ]
 
-source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
 exclude_patterns = ["_build", "**.ipynb_checkpoints", "_ext", "_templates"]
+
+# -- the notebook gallery ------------------------------------------------------------------------
+GALLERY = HERE / "gallery"
+
+
+def _gallery_source():
+    names = sorted(p.name for p in (ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
+    env = os.environ.get("FXLAB_GALLERY_DIR")
+    if env:
+        return Path(env), names
+    executed = ROOT / "build" / "notebooks"
+    if names and all((executed / n).is_file() for n in names):
+        return executed, names
+    return ROOT / "notebooks", names
+
+
+def _copy_gallery():
+    import shutil
+    src, names = _gallery_source()
+    GALLERY.mkdir(exist_ok=True)
+    for old in GALLERY.glob("*.ipynb"):
+        if old.name not in names:
+            old.unlink()
+    for n in names:  # a notebook missing from the chosen folder comes from notebooks/ (no outputs)
+        shutil.copyfile(src / n if (src / n).is_file() else ROOT / "notebooks" / n, GALLERY / n)
+    return src
+
+
+GALLERY_SOURCE = _copy_gallery()
+nb_execution_mode = "off"          # executed by the notebook tests, not by the docs build
+nb_merge_streams = True
+nb_output_stderr = "remove"        # kernel warnings are not part of the course
+# notebooks link to each other as "01_face_model.ipynb"; in the gallery they are siblings
 templates_path = ["_templates"]
 
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+html_context = {"gallery_source": str(GALLERY_SOURCE)}
 myst_heading_anchors = 3
 
 autosummary_generate = True

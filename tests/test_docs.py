@@ -2,7 +2,11 @@
 
 * ``sphinx -W -b html``: warnings are errors (broken references, bad docstrings, missing pages);
 * ``sphinx -W -b doctest``: the ``>>>`` examples of every docstring the API pages pull in;
-* the `````python`` blocks of the Markdown pages, executed page by page.
+* the `````python`` blocks of the Markdown pages, executed page by page;
+* the notebook gallery: by default built from the committed notebooks (myst-nb never executes
+  them at build time, so this stays fast); the slow test runs all eight notebooks first (worked
+  solutions filled in, as the notebook tests do) and checks that their figures, check results and
+  turnable 3D scenes reach the HTML.
 """
 import os
 import re
@@ -24,10 +28,14 @@ def _copy_docs(tmp_path):
     return src
 
 
-def _sphinx(builder, src, out):
-    env = dict(os.environ, MPLBACKEND="Agg")
+NOTEBOOKS = DOCS.parent / "notebooks"
+GALLERY = sorted(p.stem for p in NOTEBOOKS.glob("[0-9][0-9]_*.ipynb"))
+
+
+def _sphinx(builder, src, out, gallery=NOTEBOOKS):
+    env = dict(os.environ, MPLBACKEND="Agg", FXLAB_GALLERY_DIR=str(gallery))
     return subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", builder,
-                           str(src), str(out)], capture_output=True, text=True, env=env, timeout=600)
+                           str(src), str(out)], capture_output=True, text=True, env=env, timeout=900)
 
 
 def test_html_build_has_no_warnings(tmp_path):
@@ -36,9 +44,16 @@ def test_html_build_has_no_warnings(tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "WARNING" not in r.stderr and "ERROR" not in r.stderr, r.stderr
     html = tmp_path / "html"
-    for page in ("index", "quickstart", "notebooks", "method", "conventions", "formats", "models", "benchmark",
-                 "troubleshooting", "api"):
+    for page in ("index", "quickstart", "notebooks", "course", "method", "conventions", "formats", "models",
+                 "benchmark", "troubleshooting", "api"):
         assert (html / f"{page}.html").is_file(), page
+    # the gallery: every notebook is a page, with its maths and its exercises
+    assert len(GALLERY) == 8, GALLERY
+    for nb in GALLERY:
+        assert (html / "gallery" / f"{nb}.html").is_file(), nb
+    dense = (html / "gallery" / "05_dense_fit.html").read_text()
+    assert "E_\\text{photo}" in dense and "EXERCISE sh_lighting" in dense
+    assert 'href="gallery/04_sparse_fit.html"' in (html / "notebooks.html").read_text()
     gen = {p.stem for p in (html / "generated").glob("*.html")}
     for mod in ("fxlab.core.io", "fxlab.model.morphable", "fxlab.camera.pinhole", "fxlab.landmarks.result",
                 "fxlab.render.sh", "fxlab.bench.parallel", "fxlab.bench.report"):
@@ -106,3 +121,27 @@ def test_plain_text_norms_in_docstrings_are_not_substitutions():
     err = io.StringIO()
     publish_doctree("weight of |gamma|^2", settings_overrides={"warning_stream": err, "report_level": 2})
     assert "substitution" in err.getvalue()  # what the hook prevents
+
+
+@pytest.mark.slow
+def test_gallery_shows_the_executed_notebooks(tmp_path):
+    """Run the eight notebooks (solutions filled in), then build: figures, checks and 3D scenes are in the pages."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import nbrun
+    executed = tmp_path / "executed"
+    nbrun.EXECUTED = executed
+    try:
+        for nb in GALLERY:
+            nbrun.run_notebook(f"{nb}.ipynb", needs_photos=True)
+    finally:
+        nbrun.EXECUTED = Path(os.environ.get("FXLAB_EXECUTED_NOTEBOOKS", nbrun.ROOT / "build" / "notebooks"))
+    src = _copy_docs(tmp_path)
+    r = _sphinx("html", src, tmp_path / "html", gallery=executed)
+    assert r.returncode == 0, r.stdout + r.stderr
+    for nb in GALLERY:
+        page = (tmp_path / "html" / "gallery" / f"{nb}.html").read_text()
+        assert page.count("<img") >= 5, nb                       # the figures are there
+        if nb[:2] != "00":
+            assert "PASSED" in page and "FAILED" not in page, nb  # the checks ran on the solutions
+    scene = (tmp_path / "html" / "gallery" / "06_transfer.html").read_text()
+    assert "fxlab-scene" in scene and "<canvas" in scene           # a 3D view that turns without a kernel
