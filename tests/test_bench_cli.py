@@ -59,11 +59,12 @@ def test_speed_arguments(tmp_path):
 
 def test_cold_table_and_report(tmp_path):
     from fxlab.bench import cold, report
-    res = {"transfer": [1.9, 2.5, 1.7, 2.0, 2.2], "landmarks": [0.4, 0.45, 0.5, 0.41, 0.6]}
+    res = {"transfer": {"wall": [1.9, 2.5, 1.7, 2.0, 2.2], "cpu": [1.5, 1.6, 1.4, 1.5, 1.7]},
+           "landmarks": {"wall": [0.4, 0.45, 0.5, 0.41, 0.6], "cpu": [0.3] * 5}}
     t = cold.cold_table(res)
     rows = {r[0]: r for r in t["rows"]}
-    assert rows["fxlab transfer"][1:] == ["2.00", "1.70 - 2.50", "2", "yes"]
-    assert rows["fxlab landmarks"][1] == "0.45" and rows["fxlab landmarks"][4] == "yes"
+    assert rows["fxlab transfer"][1:] == ["2.00", "1.70 - 2.50", "1.50", "2", "yes"]
+    assert rows["fxlab landmarks"][1] == "0.45" and rows["fxlab landmarks"][5] == "yes"
     assert "median of 5 fresh processes" in t["caption"]
     paths = report.write_report(tmp_path, timings=[{"total": 0.5}], cold=res)
     md = paths["report_md"].read_text()
@@ -77,4 +78,5 @@ def test_bench_cold_command_line(tmp_path):
     from fxlab.bench import cold, report
     res = cold.benchmark_cold(tmp_path, runs=5, progress=False)
     print("\n" + report.to_text(cold.cold_table(res)))
-    assert set(res) == set(cold.TARGETS) and all(len(v) == 5 and min(v) > 0 for v in res.values())
+    assert set(res) == set(cold.TARGETS)
+    assert all(len(v["wall"]) == 5 and min(v["wall"]) > 0 and min(v["cpu"]) > 0 for v in res.values())

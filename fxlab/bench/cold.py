@@ -9,6 +9,7 @@ call costs. Photos are square copies of the default pair at 512 x 512 pixels.
 """
 from __future__ import annotations
 
+import resource
 import subprocess
 import sys
 import time
@@ -58,14 +59,25 @@ def commands(workdir, a, b, model=None):
 
 
 def time_command(argv, *, cwd=None, timeout=600):
-    """Wall seconds of one ``fxlab`` call in a fresh process (raises FxlabError if it fails)."""
+    """``(wall seconds, CPU seconds)`` of one ``fxlab`` call in a fresh process.
+
+    CPU time (user + system of the child) says what the call costs on an idle machine; wall time
+    is what the user waits, and grows when the machine is shared.
+
+    Raises
+    ------
+    FxlabError
+        The command failed.
+    """
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-c", _RUN] + list(argv), cwd=cwd, capture_output=True, text=True,
                        timeout=timeout)
     dt = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
         raise FxlabError(f"fxlab {' '.join(argv[:1])} failed (exit {r.returncode}): {r.stderr.strip()[-500:]}")
-    return dt
+    return dt, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def benchmark_cold(workdir, *, runs=5, source=None, target=None, model=None, names=None, progress=True):
@@ -84,7 +96,7 @@ def benchmark_cold(workdir, *, runs=5, source=None, target=None, model=None, nam
 
     Returns
     -------
-    dict command -> list of ``runs`` wall times in seconds.
+    dict command -> ``{"wall": [runs seconds], "cpu": [runs seconds]}``.
     """
     from tqdm.auto import tqdm
 
@@ -101,9 +113,11 @@ def benchmark_cold(workdir, *, runs=5, source=None, target=None, model=None, nam
         for n in names:
             time_command(cmds[n], cwd=w)  # fills the caches
             bar.update(1)
-            out[n] = []
+            out[n] = {"wall": [], "cpu": []}
             for _ in range(int(runs)):
-                out[n].append(time_command(cmds[n], cwd=w))
+                wall, cpu = time_command(cmds[n], cwd=w)
+                out[n]["wall"].append(wall)
+                out[n]["cpu"].append(cpu)
                 bar.update(1)
     finally:
         bar.close()
@@ -111,15 +125,19 @@ def benchmark_cold(workdir, *, runs=5, source=None, target=None, model=None, nam
 
 
 def cold_table(results):
-    """Table (the report's format) of cold wall times: median, min - max, the target."""
+    """Table (the report's format) of cold times: wall median and range, CPU median, the target."""
     rows = []
-    for n, vals in results.items():
-        med = float(np.median(vals))
+    for n, r in results.items():
+        wall, cpu = r["wall"], r.get("cpu") or []
+        med = float(np.median(wall))
         tgt = TARGETS.get(n)
-        rows.append([f"fxlab {n}", f"{med:.2f}", f"{min(vals):.2f} - {max(vals):.2f}",
-                     "n.a." if tgt is None else f"{tgt:g}", "yes" if tgt and med <= tgt else "no"])
-    n_runs = max((len(v) for v in results.values()), default=0)
-    return {"columns": ["Command (cold, fresh process)", "median (s)", "min - max (s)", "target (s)", "met"],
+        rows.append([f"fxlab {n}", f"{med:.2f}", f"{min(wall):.2f} - {max(wall):.2f}",
+                     f"{np.median(cpu):.2f}" if cpu else "n.a.", "n.a." if tgt is None else f"{tgt:g}",
+                     "yes" if tgt and med <= tgt else "no"])
+    n_runs = max((len(r["wall"]) for r in results.values()), default=0)
+    return {"columns": ["Command (cold, fresh process)", "wall median (s)", "wall min - max (s)", "CPU median (s)",
+                        "target (s)", "met"],
             "rows": rows,
             "caption": f"Process start to output written, 512 x 512 photos, median of {n_runs} fresh processes "
-                       "each (after one untimed call that fills the model and numba caches)."}
+                       "each (after one untimed call that fills the model and numba caches); CPU = user + "
+                       "system time of the process (what the call costs on an idle machine)."}
