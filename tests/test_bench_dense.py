@@ -18,7 +18,8 @@ import pytest
 import fxlab
 from fxlab.fitting import colour as C
 from fxlab.fitting import photometric as P
-from fxlab.fitting.dense import fit_dense, synthetic_photo
+from fxlab.data.synthetic import synthetic_photo
+from fxlab.fitting.dense import fit_dense
 from fxlab.fitting.sparse import fit_landmarks
 
 

@@ -13,7 +13,7 @@ import pytest
 import fxlab
 from fxlab.core.errors import InvalidInputError
 from fxlab.fitting import colour as C
-from fxlab.fitting.dense import synthetic_photo
+from fxlab.data.synthetic import synthetic_photo
 from fxlab.render import sh
 
 

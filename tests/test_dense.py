@@ -23,7 +23,9 @@ import pytest
 
 import fxlab
 from fxlab.core.errors import InvalidInputError
-from fxlab.fitting.dense import DenseFit, fit_dense, residual_image, synthetic_photo
+from fxlab.data.synthetic import synthetic_photo
+from fxlab.fitting.colour import ColourSettings
+from fxlab.fitting.dense import DenseFit, fit_dense, residual_image
 from fxlab.fitting.sparse import fit_landmarks
 
 
@@ -112,8 +114,6 @@ def test_bad_input(model):
 
 
 def test_copy_keeps_the_dense_fields_and_settings_are_recorded(model):
-    from fxlab.fitting.colour import ColourSettings
-
     ph = synthetic_photo(model, 2, size=128, noise_px=0.5)
     fit = fit_dense(model, ph.image, ph.face.noisy, refine=False, colour_settings={"huber": 0.1},
                     sparse_settings={"jaw": "fixed"})

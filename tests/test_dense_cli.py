@@ -7,7 +7,8 @@ import pytest
 import fxlab
 from fxlab.cli import main
 from fxlab.core.images import read_image, write_image
-from fxlab.fitting.dense import DenseFit, synthetic_photo
+from fxlab.data.synthetic import synthetic_photo
+from fxlab.fitting.dense import DenseFit
 
 
 @pytest.fixture(scope="module")

@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 import fxlab
+from fxlab.data import load_dataset
 from fxlab.fitting.dense import fit_dense, residual_image
 from fxlab.fitting.sparse import fit_landmarks
 
@@ -44,7 +45,6 @@ def datasets(tmp_path_factory):
                            capture_output=True, text=True, timeout=600)
         if r.returncode != 0:
             pytest.skip(f"data_synth could not render ({r.stderr.strip()[-300:]})")
-        from fxlab.data.synthetic import load_dataset
         out[mode] = load_dataset(d)
     return out
 

@@ -13,7 +13,7 @@ import pytest
 
 import fxlab
 from fxlab.fitting import photometric as P
-from fxlab.fitting.dense import synthetic_photo
+from fxlab.data.synthetic import synthetic_photo
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,7 @@
 
 Faces: identity alpha ~ N(0, I), 2-6 random blendshapes with weights U(0, 1), yaw in [-30, 30],
 pitch in [-15, 15], roll in [-10, 10] degrees, 45-90 cm away, 15-35 degree fov, 512 x 512 pixels
-(``fxlab.fitting.synthetic_face``). Tolerances for the 1 px noise runs come from 20 seeds measured
+(``fxlab.data.synthetic.synthetic_face``). Tolerances for the 1 px noise runs come from 20 seeds measured
 once (mean, standard deviation): each asserted mean over N seeds is the measured mean plus four
 standard errors (sd / sqrt(N)), rounded up; the figures are in the comments.
 """

@@ -194,11 +194,9 @@ class ColourFit:
 
 
 def albedo_unclipped(model, gamma):
-    """``albedo_mean + E_alb gamma`` (N, 3) without clipping (what the fit models)."""
-    a = model.albedo_mean.astype(np.float64)
-    if model.n_albedo and gamma is not None and len(gamma):
-        a = a + (model.albedo_basis @ np.asarray(gamma, np.float32)).reshape(-1, 3)
-    return a
+    """``albedo_mean + E_alb gamma`` (N, 3) without clipping (what the fit models):
+    ``model.albedo(gamma, clip=False)``."""
+    return model.albedo(None if gamma is None or not len(gamma) else gamma, clip=False)
 
 
 def shaded_colours(albedo, normals_cam, sh_coeffs):

@@ -23,16 +23,15 @@ import numpy as np
 from ..core.errors import FxlabError, InvalidInputError
 from ..core.images import as_rgb_float, linear_to_srgb
 from ..core.io import read_json, write_json
-from ..model.morphable import render_triangles, skin_vertex_ids
-from ..render import sh as _sh
+from ..data.synthetic import SyntheticPhoto, synthetic_photo  # noqa: F401  (re-exported for callers)
+from ..model.morphable import render_triangles
 from ..render.raster import rasterize
-from ..render.visibility import camera_normals, render_colours
+from ..render.visibility import camera_normals, render_colours, skin_mask  # noqa: F401  (skin_mask re-exported)
 from . import colour as _colour
 from . import photometric as _photo
 from .blas import blas_threads as _blas_threads
 from .result import SparseFit
 from .sparse import fit_landmarks
-from .synthetic import synthetic_face
 
 FORMAT = "fxlab.dense_fit/1"
 
@@ -150,18 +149,6 @@ class DenseFit(SparseFit):
         t = ", ".join(f"{k} {v:.0f} ms" for k, v in self.timings_ms.items())
         return (f"DenseFit ({self.colour_variant}{', refined' if self.refined else ''}): landmark rmse "
                 f"{self.rmse_px:.2f} px, face PSNR {self.psnr_db:.1f} dB; {t}")
-
-
-def skin_mask(model, raster):
-    """(H, W) bool: pixels of a raster (of :func:`~fxlab.fitting.colour.render_triangles`) that show
-    skin triangles (all three corners in :func:`~fxlab.fitting.colour.skin_vertex_ids`)."""
-    skin = np.zeros(model.n_vertices, bool)
-    skin[skin_vertex_ids(model)] = True
-    tri_ok = np.all(skin[model.triangles[render_triangles(model)]], axis=1)
-    m = raster.triangle_id >= 0
-    out = np.zeros(raster.triangle_id.shape, bool)
-    out[m] = tri_ok[raster.triangle_id[m]]
-    return out
 
 
 def residual_image(model, fit, image, *, mask=None, erode_px=1):
@@ -308,56 +295,3 @@ def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=No
     timings["total"] = 1e3 * (time.perf_counter() - t0)
     fit.timings_ms = timings
     return fit
-
-
-@dataclass
-class SyntheticPhoto:
-    """A synthetic face photo with exactly the dense fit's image formation (for tests and teaching).
-
-    Attributes
-    ----------
-    image : (H, W, 3) float32 sRGB; face : :class:`~fxlab.fitting.synthetic.SyntheticFace`
-    (alpha, beta, camera, landmarks, noisy landmarks); gamma : (L,); sh_coeffs : (9, 3);
-    vertices : (N, 3) mm; colours : (N, 3) linear per-vertex colour; mask : (H, W) bool coverage;
-    skin_mask : (H, W) bool true skin pixels.
-    """
-
-    image: np.ndarray
-    face: object
-    gamma: np.ndarray
-    sh_coeffs: np.ndarray
-    vertices: np.ndarray
-    colours: np.ndarray
-    mask: np.ndarray
-    skin_mask: np.ndarray
-
-
-def synthetic_photo(model, seed, *, size=256, noise_px=0.0, albedo_scale=0.5, **camera_kw):
-    """Render a random face with the fit's own image formation: per-vertex ``albedo * SH shading``
-    (camera-frame normals), Gouraud-interpolated, sRGB-encoded, no shadows, black background.
-
-    The same image formation as ``data_synth``'s ``exact`` mode; a fit that finds the true
-    parameters reproduces the image up to the pixel grid.
-
-    Parameters
-    ----------
-    model : MorphableModel; seed : int (the only randomness); size : image width = height (px);
-    noise_px : landmark noise (px, per coordinate); albedo_scale : standard deviation of ``gamma``;
-    camera_kw : ranges for :func:`fxlab.fitting.synthetic.random_camera`.
-
-    Returns
-    -------
-    SyntheticPhoto
-    """
-    face = synthetic_face(model, seed, noise_px=noise_px, width=size, height=size, **camera_kw)
-    rng = np.random.default_rng([seed, 7])
-    gamma = albedo_scale * rng.standard_normal(model.n_albedo)
-    L = _sh.random_lighting(rng)
-    V = model.geometry(face.alpha, face.beta)
-    cam = face.camera
-    cols = _colour.shaded_colours(_colour.albedo_unclipped(model, gamma), camera_normals(model, V, cam), L)
-    r = rasterize(cam.to_camera(V), model.triangles[render_triangles(model)], focal_px=cam.focal_px,
-                  cx=cam.cx, cy=cam.cy, width=cam.width, height=cam.height)
-    img = linear_to_srgb(r.interpolate(cols)).astype(np.float32)
-    return SyntheticPhoto(image=img, face=face, gamma=gamma, sh_coeffs=L, vertices=V, colours=cols,
-                          mask=r.mask, skin_mask=skin_mask(model, r))

@@ -466,8 +466,9 @@ class MorphableModel:
         return b
 
     # -- colour -------------------------------------------------------------------------------
-    def albedo(self, gamma=None):
-        """Per-vertex linear-RGB albedo (N, 3): ``albedo_mean + E_alb gamma`` (clipped to [0, 1])."""
+    def albedo(self, gamma=None, *, clip=True):
+        """Per-vertex linear-RGB albedo (N, 3): ``albedo_mean + E_alb gamma``, clipped to [0, 1]
+        unless ``clip=False`` (what the colour fit models)."""
         if self.albedo_mean is None:
             raise InvalidInputError(f"model {self.name!r} has no albedo model; use "
                                     "fxlab.model.with_generic_albedo(model)")
@@ -475,7 +476,7 @@ class MorphableModel:
         a = self.albedo_mean.astype(np.float64)
         if self.n_albedo:
             a = a + (self.albedo_basis @ g.astype(np.float32)).reshape(-1, 3)
-        return np.clip(a, 0.0, 1.0)
+        return np.clip(a, 0.0, 1.0) if clip else a
 
     # -- regions ------------------------------------------------------------------------------
     def region_vertices(self, *names):

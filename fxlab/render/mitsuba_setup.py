@@ -103,8 +103,8 @@ def init_mitsuba(variant=None):
             return variant
         err = _try(mi, variant)
         if err:
-            hint = (f" (the llvm variants need libLLVM: install Debian's libllvm19 or set "
-                    f"DRJIT_LIBLLVM_PATH)" if variant.startswith("llvm") else "")
+            hint = (" (the llvm variants need libLLVM: install Debian's libllvm19 or set "
+                    "DRJIT_LIBLLVM_PATH)" if variant.startswith("llvm") else "")
             raise MitsubaError(f"Mitsuba variant {variant!r} does not work here: {err}{hint}")
         return variant
     current = mi.variant()

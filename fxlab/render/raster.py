@@ -46,8 +46,7 @@ from . import raster_gl
 
 configure_numba_cache()
 
-import numba  # noqa: E402  (after the cache folder is set)
-from numba import njit  # noqa: E402
+from numba import njit  # noqa: E402  (after the cache folder is set)
 
 BACKENDS = ("numba", "opengl", "python")
 _BACKEND_ALIASES = {"numba": "numba", "opengl": "opengl", "gl": "opengl", "moderngl": "opengl",

@@ -17,8 +17,8 @@ import math
 import numpy as np
 
 from ..core.images import linear_to_srgb, srgb_to_linear
-from ..model.morphable import render_triangles, vertex_normals
-from .raster import MAX_INCIDENCE_DEG, occlusion_tolerance, rasterize, vertex_visibility  # noqa: F401
+from ..model.morphable import render_triangles, skin_vertex_ids, vertex_normals
+from .raster import occlusion_tolerance, rasterize, vertex_visibility
 from .sampling import sample_bilinear
 
 #: bilinear samples read four pixels up to sqrt(2) px away; ``tan = 2 sqrt 2`` (70.5 degrees) gives
@@ -130,3 +130,15 @@ def render_colours(model, vertices, camera, colours_linear, *, background=None, 
         bg = np.asarray(background, np.float32)
         img = np.where(r.mask[..., None], img, bg)
     return img, r.mask
+
+
+def skin_mask(model, raster):
+    """(H, W) bool: pixels of a raster (of :func:`~fxlab.model.morphable.render_triangles`) that show
+    skin triangles (all three corners in :func:`~fxlab.model.morphable.skin_vertex_ids`)."""
+    skin = np.zeros(model.n_vertices, bool)
+    skin[skin_vertex_ids(model)] = True
+    tri_ok = np.all(skin[model.triangles[render_triangles(model)]], axis=1)
+    m = raster.triangle_id >= 0
+    out = np.zeros(raster.triangle_id.shape, bool)
+    out[m] = tri_ok[raster.triangle_id[m]]
+    return out
