@@ -9,3 +9,4 @@ def test_notebook_04_runs():
     assert "reference (true cam)" in ran.text and "failures" in ran.text and "init=pnp" in ran.text
     # the text explains stage 2's detour, and the joint stage ends below it (claims checked by nbrun)
     assert ran.records["stage3_expression_rel"] < ran.records["stage2_expression_rel"]
+    assert ran.scenes == 1  # a mesh that turns in the saved notebook and the docs (fxlab.course.scene_html)
