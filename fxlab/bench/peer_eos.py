@@ -157,7 +157,7 @@ def fit_eos_once(emodel, landmarks, vertex_ids, *, settings=None):
     mesh, pose, alpha, beta = eos.fitting.fit_shape_and_pose(emodel, lms, mapper, W, H, **kw)
     wall, cpu = 1e3 * (time.perf_counter() - t0), 1e3 * (time.process_time() - c0)
     P = np.asarray(eos.fitting.get_3x4_affine_camera_matrix(pose, W, H), np.float64)
-    V = np.asarray([mesh.vertices[int(v)] for v in vertex_ids], np.float64)
+    V = np.asarray(mesh.vertices, np.float64)[np.asarray(vertex_ids)]  # one conversion of the whole list
     projected = (np.c_[V, np.ones(len(V))] @ P.T)[:, :2]
     return np.asarray(alpha, np.float64), np.asarray(beta, np.float64), projected, wall, cpu
 
