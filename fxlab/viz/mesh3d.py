@@ -62,7 +62,9 @@ def setup_pyvista(notebook=None):
 
     Without a display: off-screen rendering through VTK's OSMesa window (no X server needed) and
     ``pyvista.OFF_SCREEN = True``. In a notebook: the ``"static"`` backend when headless or in
-    CI / tests, else ``"trame"`` (interactive) when trame is installed, else ``"static"``.
+    CI / tests, else ``"trame"`` (interactive) when trame is installed, else ``"static"``. Under
+    JupyterHub (``$JUPYTERHUB_SERVICE_PREFIX`` set) without a display, ``"trame"`` through
+    ``jupyter-server-proxy``. ``$FXLAB_PYVISTA_BACKEND`` overrides the choice.
 
     Parameters
     ----------
@@ -85,13 +87,19 @@ def setup_pyvista(notebook=None):
     if not notebook:
         return "none"
     backend = "static"
-    if has_display() and not _in_ci():
+    # a JupyterHub / remote lab has no display but can reach trame's server through jupyter-server-proxy
+    hub = os.environ.get("JUPYTERHUB_SERVICE_PREFIX")
+    if (has_display() or hub) and not _in_ci():
         try:
             import trame  # noqa: F401
             import trame_vtk  # noqa: F401
             backend = "trame"
         except ImportError:
             backend = "static"
+    if backend == "trame" and hub and not has_display():
+        pv.global_theme.trame.server_proxy_enabled = True
+        pv.global_theme.trame.server_proxy_prefix = hub.rstrip("/") + "/proxy/"
+    backend = os.environ.get("FXLAB_PYVISTA_BACKEND", backend)  # explicit choice wins (static, trame, ...)
     try:
         pv.set_jupyter_backend(backend)
     except Exception:  # an unusable trame set-up: fall back to images
