@@ -8,16 +8,17 @@ import pytest
 #: Heavy optional packages no command below needs.
 HEAVY = ("mitsuba", "drjit", "pyvista", "vtk", "matplotlib", "dlib", "face_recognition_models", "moderngl",
          "dask", "skimage")
-PROBE = ("import sys, json; from fxlab.cli import main, build_parser; build_parser(); rc = main(sys.argv[1:]); "
-         "print(json.dumps({'rc': rc, 'mods': sorted(m for m in sys.modules if m.split('.')[0] in %r)}))" % (HEAVY,))
+PROBE = ("import sys, json; from fxlab.cli import main; rc = main(sys.argv[2:]); "
+         "print(json.dumps({'rc': rc, 'mods': sorted(m for m in sys.modules if m.split('.')[0] in sys.argv[1].split(',') "
+         "or m in sys.argv[1].split(','))}))")
 
 
-def _modules(argv, cwd):
-    r = subprocess.run([sys.executable, "-c", PROBE] + [str(a) for a in argv], cwd=cwd, capture_output=True,
-                       text=True, timeout=300)
+def _modules(argv, cwd, watch=HEAVY, rc=0):
+    r = subprocess.run([sys.executable, "-c", PROBE, ",".join(watch)] + [str(a) for a in argv], cwd=cwd,
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
-    assert out["rc"] == 0, r.stderr[-2000:]
+    assert out["rc"] == rc, r.stderr[-2000:]
     return out["mods"]
 
 
@@ -33,3 +34,13 @@ def test_commands_import_no_heavy_extras(which, pair_files, tmp_path):
                         "-o", tmp_path / "rec", "--no-refine"],
     }[which]
     assert _modules(argv, tmp_path) == []
+
+
+def test_a_refused_call_imports_no_fitting_stack(pair_files, tmp_path):
+    """Bad options fail before the fitting stack (numba, scipy.linalg) is imported: only the
+    invoked command's module is loaded, and its checks come first."""
+    watch = ("numba", "scipy", "fxlab.fitting", "fxlab.transfer.pipeline", "cv2")
+    for argv in (["fit-landmarks", "--landmarks", pair_files / "target.json", "--image-size", "256", "256",
+                  "--out", tmp_path / "fit.png"],
+                 ["transfer", pair_files / "source.png", pair_files / "target.png", "-o", tmp_path / "o.txt"]):
+        assert _modules(argv, tmp_path, watch=watch, rc=2) == [], argv[0]

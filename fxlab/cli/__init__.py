@@ -25,10 +25,22 @@ COMMANDS = {
 }
 
 
-def build_parser():
+def build_parser(only=None):
+    """The ``fxlab`` argument parser.
+
+    Parameters
+    ----------
+    only : str, optional
+        A command name: only its module is imported (the others get a help line from
+        :data:`COMMANDS`), so that a call pays for the imports of its own command alone.
+        None imports every command's module.
+    """
     parser = argparse.ArgumentParser(prog="fxlab", description="fxlab: facial expression transfer with a 3D morphable model")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (modname, helptext) in COMMANDS.items():
+        if only is not None and name != only:
+            sub.add_parser(name, help=helptext, add_help=False)
+            continue
         try:
             mod = importlib.import_module(f"{__name__}.{modname}")
         except ModuleNotFoundError as e:
@@ -41,8 +53,17 @@ def build_parser():
     return parser
 
 
+def _command_of(argv):
+    """The command named in ``argv`` (its first word that is not an option), or None."""
+    for a in argv:
+        if not a.startswith("-"):
+            return a if a in COMMANDS else None
+    return None
+
+
 def main(argv=None):
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(only=_command_of(argv) or "")
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
         parser.print_help()
