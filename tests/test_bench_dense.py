@@ -86,3 +86,13 @@ def test_bench_dense_stages():
     print(f"mean ratio dense/sparse: geometry {np.mean(a[:, 2] / a[:, 1]):.2f}, aligned {np.mean(a[:, 5] / a[:, 4]):.2f}, "
           f"expression {np.mean(a[:, 8] / a[:, 7]):.2f}")
     assert np.all(np.isfinite(a))
+    # accuracy must not get worse (deterministic: fixed seeds). Measured on these 5 faces at 512 px:
+    # mean ratios dense / sparse 0.46 (geometry), 0.48 (aligned), 0.40 (expression), the dense fit
+    # better than the sparse start on every face and every measure; dense PSNR 33-52 dB (mean 44.8)
+    # against the seed variant's 31-48 (mean 39.3)
+    assert np.all(a[:, 2] < a[:, 1]) and np.all(a[:, 5] < a[:, 4]) and np.all(a[:, 8] < a[:, 7])
+    assert np.mean(a[:, 2] / a[:, 1]) < 0.55
+    assert np.mean(a[:, 5] / a[:, 4]) < 0.6
+    assert np.mean(a[:, 8] / a[:, 7]) < 0.5
+    assert np.mean(a[:, 11]) > np.mean(a[:, 10]) + 3.0
+    assert np.median(a[:, 11]) > 40.0

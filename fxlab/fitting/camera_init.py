@@ -13,11 +13,6 @@ from ..camera.rotation import rotation_to_rvec
 #: Fields of view (degrees, horizontal) tried by :func:`pnp_camera`.
 DEFAULT_FOV_CANDIDATES = (8.0, 12.0, 18.0, 25.0, 35.0, 50.0, 70.0)
 
-#: landmarks used for PnP: all 68 (on synthetic faces with random expressions, all points gave a
-#: median pose error of 2.4 deg against 6.6 for the inner points 17-67 and 3.7 without the mouth:
-#: the jaw carries the face's depth and width)
-PNP_POINTS = np.arange(68)
-
 
 def seed_camera(image_size, *, distance_mm=400.0, fov_deg=60.0):
     """The seed's initial camera: frontal head (``rvec = 0``), 40 cm away on the optical axis, 60 deg fov.
