@@ -2,6 +2,23 @@
 
 Run the benchmark with ``python3 -m pytest -m slow -s tests/test_bench_peer_eos.py``; it needs
 eos-py (dev extras) and is skipped without it.
+
+Measured on the 2-core development machine at load average 10-12 (so wall time is about 3.5 x
+CPU time), eos-py 1.5.0, 20 faces per scheme, medians::
+
+    scheme / method               ms/fit  CPU ms  x fxlab wall/CPU  RMS true px  face mm  expr rel
+    ibug68 fxlab fixed              93.4    26.5     1.0 / 1.0          0.96       2.36     0.716
+    ibug68 fxlab default           102.0    30.9     1.1 / 1.2          1.57       3.11     0.968
+    ibug68 eos blendshapes         615.3   166.1     6.6 / 6.3          2.77       4.78     1.948
+    ibug68 eos PCA expr            366.3   102.0     3.9 / 3.8          2.59       4.40     1.591
+    mediapipe478 fxlab fixed       161.1    42.7     1.0 / 1.0          0.52       1.17     0.317
+    mediapipe478 fxlab default     213.0    60.9     1.3 / 1.4          1.94       4.11     0.975
+    mediapipe478 eos blendshapes   658.1   179.4     4.1 / 4.2          2.74       4.49     0.931
+    mediapipe478 eos PCA expr      440.1   116.2     2.7 / 2.7          2.59       4.49     1.514
+
+fxlab (fixed correspondences, as eos) is 3-6 x faster (CPU) and more accurate on every measure;
+the issue's target of 10 x is not reached. The synthetic points are fixed surface points, so the
+default sliding contour costs accuracy here that it gains on photos.
 """
 import numpy as np
 import pytest
@@ -39,6 +56,17 @@ def test_faces_share_truth_across_schemes(model):
         assert fb["noisy"].shape == (478, 2)
         # noise of 1 px per coordinate: the RMS point offset is sqrt(2) px, within 10 % for 478 points
         assert np.sqrt(np.mean(np.sum((fb["noisy"] - fb["points"]) ** 2, 1))) == pytest.approx(np.sqrt(2), rel=0.1)
+
+
+def test_peer_table_medians_and_ratios():
+    r = {"ms": [10.0, 30.0, 20.0], "cpu_ms": [5.0, 5.0, 5.0], "rms_input_px": [1.0] * 3, "rms_true_px": [0.5] * 3,
+         "face_mm": [2.0] * 3, "expression_rel": [0.25] * 3}
+    slow = {**r, "ms": [100.0] * 3, "cpu_ms": [40.0] * 3}
+    t = peer_eos.peer_table({"n_faces": 3, "noise_px": 1.0, "ibug68": {"fxlab fixed": r, "eos PCA expr": slow}})
+    assert [row[0] for row in t["rows"]] == ["ibug68 fxlab fixed", "ibug68 eos PCA expr"]
+    assert t["rows"][0][1:4] == ["20.0", "5.0", "1.0 / 1.0"]
+    assert t["rows"][1][1:4] == ["100.0", "40.0", "5.0 / 8.0"]
+    assert t["rows"][1][-1] == "0.250"
 
 
 @pytest.mark.slow  # building the eos model from the 26719-vertex one takes ~10 s here

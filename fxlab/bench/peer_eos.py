@@ -221,23 +221,25 @@ def run_peer_benchmark(model=None, *, n_faces=20, seed=1000, noise_px=1.0, schem
 def peer_table(result):
     """Medians of :func:`run_peer_benchmark` as a table dict (``fxlab.bench.report.to_text``).
 
-    Each eos row's ``x fxlab`` is its median wall time over that of ``fxlab fixed`` on the same faces.
+    Each row's ``x fxlab`` is its median wall time, and its median CPU time, over those of
+    ``fxlab fixed`` on the same faces (on a busy machine the CPU ratio is the steadier one).
     """
     rows = []
     for scheme in SCHEMES:
         if scheme not in result:
             continue
         res = result[scheme]
-        base = float(np.median(res["fxlab fixed"]["ms"]))
+        base, base_cpu = (float(np.median(res["fxlab fixed"][k])) for k in ("ms", "cpu_ms"))
         for m, r in res.items():
             med = {k: float(np.median(v)) for k, v in r.items()}
-            rows.append([f"{scheme} {m}", f"{med['ms']:.1f}", f"{med['cpu_ms']:.1f}", f"{med['ms'] / base:.1f}",
+            rows.append([f"{scheme} {m}", f"{med['ms']:.1f}", f"{med['cpu_ms']:.1f}",
+                         f"{med['ms'] / base:.1f} / {med['cpu_ms'] / base_cpu:.1f}",
                          f"{med['rms_input_px']:.2f}", f"{med['rms_true_px']:.2f}", f"{med['face_mm']:.2f}",
                          f"{med['expression_rel']:.3f}"])
-    return {"columns": ["scheme / method", "ms/fit", "CPU ms", "x fxlab", "RMS input px", "RMS true px",
+    return {"columns": ["scheme / method", "ms/fit", "CPU ms", "x fxlab wall / CPU", "RMS input px", "RMS true px",
                         "face mm", "expr rel"],
             "rows": rows,
             "caption": (f"Medians over the same {result['n_faces']} synthetic faces per scheme (512 x 512 px, "
                         f"{result['noise_px']:g} px noise), same model, warm, one process. face mm: RMS over the "
                         "face region after a similarity alignment; expr rel: ||E(beta - beta_true)|| / "
-                        "||E beta_true||; x fxlab: wall time over fxlab fixed's.")}
+                        "||E beta_true||; x fxlab: wall and CPU time over fxlab fixed's.")}
