@@ -126,3 +126,31 @@ def test_scene_html_is_self_contained_and_checks_its_input():
         course.scene_html(V, F + 4)
     with pytest.raises(InvalidInputError, match="one value per vertex"):
         course.scene_html(V, F, scalars=[1.0, 2.0])
+
+
+def test_notebook_stubs_match_the_solutions_and_fail_politely(capsys):
+    """Each notebook's stub cell and the check cell under it, run as a student finds them: the check
+    says 'not written yet' instead of raising; the stub's signature is the worked solution's."""
+    import inspect
+    from pathlib import Path
+    nbformat = pytest.importorskip("nbformat")
+    root = Path(__file__).resolve().parents[1] / "notebooks"
+    seen = set()
+    for path in sorted(root.glob("[0-9][0-9]_*.ipynb")):
+        nb = nbformat.read(path, as_version=4)
+        for i, cell in enumerate(nb.cells):
+            if "exercise" not in cell.get("metadata", {}).get("tags", []):
+                continue
+            name = cell.source.split("EXERCISE", 1)[1].split()[0]
+            assert EXERCISES[name].notebook == path.stem, (name, path.name)
+            ns = {}
+            exec(cell.source, ns)
+            stub = ns[f"my_{name}"]
+            assert inspect.signature(stub).parameters.keys() == inspect.signature(getattr(solutions, name)).parameters.keys()
+            check_cell = nb.cells[i + 1].source
+            assert f"check_{name}(my_{name})" in check_cell, (path.name, i)
+            exec(check_cell, ns)
+            out = capsys.readouterr().out
+            assert f"[check] {name}: FAILED" in out and "not written yet" in out, out
+            seen.add(name)
+    assert seen == set(EXERCISES)
