@@ -5,6 +5,8 @@ Synthetic pairs are rendered with fxlab's rasteriser from known parameters
 known; the "oracle" tests transfer with the true fits, which isolates the renderer and compositor
 from fitting errors.
 """
+import os
+
 import numpy as np
 import pytest
 
@@ -386,3 +388,54 @@ def test_speckle_and_seam_metrics_on_known_images():
     pasted = photo.copy()
     pasted[mask] += 0.2
     assert seam_score(pasted, photo, mask) > 1.5
+
+
+# -- bounded cost (slow benchmark: python3 -m pytest -m slow -s tests/test_transfer.py) ----------
+def _scaled_pair(model, megapixels, seed=11):
+    """A synthetic pair whose target is upscaled to ``megapixels`` (fit camera scaled with it)."""
+    import cv2
+    from fxlab.transfer.params import FaceParams
+    p = synthetic_pair(model, seed, width=512, height=512)
+    side = int(round((megapixels * 1e6) ** 0.5))
+    s = side / 512
+    big = np.clip(cv2.resize(p.target, (side, side), interpolation=cv2.INTER_CUBIC), 0.0, 1.0)
+    t = p.target_params
+    ft = FaceParams(t.camera.scaled(s), t.alpha, t.beta, t.gamma, t.sh_coeffs)
+    lm = ft.camera.project(model.landmark_geometry(ft.alpha, ft.beta))
+    return p, big, ft, lm
+
+
+@pytest.mark.slow
+def test_benchmark_render_composite_sizes(model):
+    """Render + composite: two 512x512 photos (target <= 150 ms), 24 MP (<= 5 s warm, <= 2 GB
+    peak), 80 MP (finishes); prints time and peak traced memory (tracemalloc: NumPy's buffers)."""
+    import time
+    import tracemalloc
+    rows = []
+    for mp in (0.262144, 6.0, 24.0, 80.0):
+        if mp > 30 and os.environ.get("FXLAB_BENCH_80MP", "1") == "0":
+            continue
+        p, big, ft, lm = _scaled_pair(model, mp)
+        run = lambda: transfer_fits(model, big, ft, p.source_params, mouth_fill="source",  # noqa: E731
+                                    source_image=p.source, outline=lm)
+        run()  # warm
+        ts = []
+        for _ in range(5 if mp < 1 else 1):
+            t0 = time.perf_counter()
+            out, rend, dil, _, _ = run()
+            ts.append(time.perf_counter() - t0)
+        tracemalloc.start()
+        run()
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert np.array_equal(out[~dil], big[~dil])
+        rows.append((big.shape[1], big.shape[0], float(np.median(ts)), peak / 2 ** 30, rend.scale))
+        del big, out, rend, dil
+    print("\n=== render + composite (transfer_fits), warm; peak: tracemalloc during one more run ===")
+    for w, h, t, gb, s in rows:
+        print(f"{w}x{h} ({w * h / 1e6:5.1f} MP): {t * 1e3:8.0f} ms, peak {gb:5.2f} GB, working grid scale {s:.3f}",
+              flush=True)
+    print("targets: 512^2 <= 150 ms, 24 MP <= 5 s and <= 2 GB, 80 MP finishes")
+    # linear beyond the face box: time per megapixel from 6 to 24 MP grows by less than 2x
+    t6, t24 = rows[1][2] / 6.0, rows[2][2] / 24.0
+    assert t24 < 2.0 * t6, (t6, t24)

@@ -51,6 +51,7 @@ def _run(model, seed, dense):
     out, rend, dil, par, _ = transfer_fits(model, p.target, ft, fs)
     ch = cv2.dilate((np.abs(p.truth - p.target).max(-1) > 0.03).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     warped = ch & ~(cv2.dilate(rend.filled.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0)
+    face = (np.abs(p.target - p.background).max(-1) > 0) | (np.abs(p.truth - p.background).max(-1) > 0)
     fv = model.region_vertices("face")
     tp = p.truth_params
     e_expr = vertex_error(model.expression_displacement(par.beta), model.expression_displacement(tp.beta), fv)
@@ -58,7 +59,7 @@ def _run(model, seed, dense):
     res = {
         "psnr_changed": (psnr(out, p.truth, ch), psnr(p.target, p.truth, ch)),
         "psnr_warped": (psnr(out, p.truth, warped), psnr(p.target, p.truth, warped)),
-        "ssim_face": (ssim(out, p.truth, rend.mask), ssim(p.target, p.truth, rend.mask)),
+        "ssim_face": (ssim(out, p.truth, face), ssim(p.target, p.truth, face)),
         "expr_mm": e_expr["mean_mm"], "mesh_mm": e_mesh["mean_mm"],
     }
     print(f"seed {seed} {'dense' if dense else 'sparse'}: " +

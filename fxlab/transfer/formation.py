@@ -43,7 +43,7 @@ from . import interior as itr
 from .mesh import EYE, MOUTH, SKIN, render_mesh
 from .params import FaceParams
 from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, shading_ratio
-from .warp import (OUTLINE_INSET, backward_warp, face_outline, fill_invalid, fill_polygon, inner_lip, minification,
+from .warp import (backward_warp, face_outline, fill_invalid, fill_polygon, inner_lip, minification,
                    sample_prefiltered, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
@@ -224,28 +224,6 @@ def mouth_opening_mm(model, vertices):
     return float(np.mean([np.linalg.norm(v[ids[a]] - v[ids[b]]) for a, b in ((61, 67), (62, 66), (63, 65))]))
 
 
-def _receded_jaw(L, inside_new, iod):
-    """Pixels the lower face left: inside the photo's jaw outline, outside the moved one.
-
-    Only below the line through the jaw's ends (landmarks 0 and 16): the outline's top is made up
-    (pushed above the brows) and no surroundings are known there. Grown by
-    :data:`~fxlab.transfer.warp.OUTLINE_INSET` so that the old contour's own pixels go too.
-    """
-    h, w = inside_new.shape
-    old_face = fill_polygon(face_outline(L), (h, w))
-    a, b = L[0], L[16]
-    n = np.array([-(b - a)[1], (b - a)[0]])
-    n = n if np.dot(n, L[8] - a) > 0 else -n  # towards the chin
-    yy, xx = np.mgrid[0:h, 0:w]
-    below = (xx - a[0]) * n[0] + (yy - a[1]) * n[1] > 0
-    r = max(1, int(round(OUTLINE_INSET * iod)))
-    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    rec = (old_face & ~inside_new & below).astype(np.uint8)
-    if not rec.any():
-        return rec > 0
-    return (cv2.dilate(rec, disk) > 0) & ~inside_new & below
-
-
 def _is_rgb32(a):
     """An (H, W, 3) float32 array is used as given (the pipeline has checked it)."""
     return isinstance(a, np.ndarray) and a.dtype == np.float32 and a.ndim == 3 and a.shape[2] == 3
@@ -367,7 +345,6 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         raise InvalidInputError(f"outline must be 68 finite landmarks (x, y), got shape {Lt.shape}")
     Lw = to_work(Lt)
     valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=outline is not None)
-    iod = float(np.linalg.norm(Lw[45] - Lw[36]))
     old_mouth_w = fill_polygon(inner_lip(Lw), (h, w))
     qw = wp["q_work"]
     qi = np.clip(np.rint(np.nan_to_num(qw, nan=-1)).astype(np.int64), 0, [w - 1, h - 1])
@@ -475,10 +452,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         d_in = cv2.distanceTransform(inside_new.astype(np.uint8), cv2.DIST_L2, 3)
         x = np.clip(d_in / max(1.0, OUTLINE_RAMP_MM * px_per_mm), 0.0, 1.0)
         ramp = x * x * (3 - 2 * x)
-        receded = _receded_jaw(Lw, inside_new, iod)
     else:
         ramp = np.ones((h, w), np.float32)
-        receded = np.zeros((h, w), bool)
     C = np.zeros((h, w), bool)
     C[rows, cols] = change_px
     cw = np.zeros((h, w), np.float32)
@@ -508,27 +483,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         v_full = up(valid.astype(np.uint8), cv2.INTER_NEAREST) > 0
         Tfill = fill_invalid(T_work, valid)
         S_skin = np.where(v_full[..., None], Tb, up(Tfill))
-        rec_full = up(receded.astype(np.uint8), cv2.INTER_NEAREST) > 0
     else:
         cw_full, q_full, r_full, a_full, I_full, raw_full = cw, qimg, rimg, a_img, Iimg, rawimg
         c_full = cw > 0
         S_skin = fill_invalid(Tb, valid)
-        rec_full = receded
-    # the base the change is laid on: the photo, and where the jaw receded, the photo's
-    # surroundings (neck, background) continued into the old face (pull-push from outside it)
-    base = Tb
-    if rec_full.any():
-        r = max(1, int(round(OUTLINE_INSET * iod)))
-        old_face = fill_polygon(face_outline(Lw), (h, w)).astype(np.uint8)
-        outside = cv2.dilate(old_face, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1,) * 2)) == 0
-        U = fill_invalid(T_work, outside)
-        Uf = cv2.resize(U, (bw, bh), interpolation=cv2.INTER_LINEAR) if s < 1 else U
-        # a soft edge (1 px) between the photo and its continuation: no staircase
-        wr = np.clip(cv2.GaussianBlur(rec_full.astype(np.float32), (0, 0), 1.0), 0, 1)
-        rec_full = wr > 1e-3
-        base = Tb.copy()
-        base[rec_full] = Tb[rec_full] + wr[rec_full][:, None] * (Uf[rec_full] - Tb[rec_full])
-        out[y0:y1, x0:x1][rec_full] = base[rec_full]
     cy, cx = np.nonzero(c_full)
     if len(cy):
         q = q_full[cy, cx] - off.astype(np.float32)
@@ -550,9 +508,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                 vals = np.clip(vals + a * n[:, None], 0.0, 1.0)
             info["noise_target"], info["noise_added"] = sig_t, add
         cc = cw_full[cy, cx][:, None]
-        out[y0 + cy, x0 + cx] = base[cy, cx] + cc * (vals - base[cy, cx])
+        out[y0 + cy, x0 + cx] = Tb[cy, cx] + cc * (vals - Tb[cy, cx])
     mask = np.zeros((H, W), bool)
-    mask[y0:y1, x0:x1] = c_full | rec_full
+    mask[y0:y1, x0:x1] = c_full
     info["colour_gain"] = info.get("model_gain", np.ones(3))
     timings["assemble"] = (time.perf_counter() - t3) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3
