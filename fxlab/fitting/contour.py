@@ -164,6 +164,9 @@ def candidate_cache(model, correspondence=None):
     landmark vertices), computed on first use, then stored on the model."""
     corr = LandmarkCorrespondence.ibug68(model) if correspondence is None else correspondence
     store = model.__dict__.setdefault("_fxlab_contour_caches", {})
+    cache = store.get(id(corr))  # the same correspondence object: no need to compare its arrays
+    if cache is not None and cache.correspondence is corr:
+        return cache
     key = _key(corr)
     cache = store.get(key)
     if cache is not None:
@@ -201,7 +204,7 @@ def candidate_cache(model, correspondence=None):
                            outward=_outward(corr, P), landmark_index=np.arange(n),
                            rows=rows, sides={k: v[np.isin(v, list(rows))] for k, v in _sides(corr, P).items()},
                            correspondence=corr)
-    store[key] = cache
+    store[key] = store[id(corr)] = cache
     return cache
 
 

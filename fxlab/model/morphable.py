@@ -251,11 +251,16 @@ class LandmarkCorrespondence:
 
     @classmethod
     def ibug68(cls, model):
-        """The model's own 68 landmark vertices, jaw points 0-16 as an open contour."""
+        """The model's own 68 landmark vertices, jaw points 0-16 as an open contour (cached on the model)."""
         if model.landmark_ids is None:
             raise InvalidInputError(f"model {model.name!r} has no 68-landmark vertex ids; give them to the "
                                     "loader (landmarks=...) to fit landmarks")
-        return cls.from_vertices(model.triangles, model.landmark_ids, contour=np.arange(17), name="ibug68")
+        hit = model.__dict__.get("_ibug68")
+        if hit is None or hit[0] is not model.landmark_ids:
+            hit = (model.landmark_ids,
+                   cls.from_vertices(model.triangles, model.landmark_ids, contour=np.arange(17), name="ibug68"))
+            model.__dict__["_ibug68"] = hit
+        return hit[1]
 
     def vertex_ids(self, triangles):
         """(N,) vertex id of each point that sits on a vertex (one barycentric coordinate 1), -1 elsewhere."""
