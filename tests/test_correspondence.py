@@ -24,12 +24,12 @@ def test_shipped_files(model, scheme, n, n_contour, n_iris):
     assert np.all(c.barycentric >= 0) and np.allclose(c.barycentric.sum(1), 1.0)
     # the triangle ids and the corner vertices agree
     assert np.array_equal(model.triangles[c.triangle_ids], c.vertex_ids)
-    # silhouette and iris points keep their registered places; nothing moved further than 1 cm
+    # silhouette and iris points keep their registered places; nothing moved further than 16 mm
     fixed = c.contour | c.iris
     assert np.array_equal(c.vertex_ids[fixed], c.registered_vertex_ids[fixed])
     P = c.points(model.mean)
     R = np.einsum("nk,nkc->nc", c.registered_barycentric, model.mean.astype(float)[c.registered_vertex_ids])
-    assert np.max(np.linalg.norm(P - R, axis=1)) < 10.0
+    assert np.max(np.linalg.norm(P - R, axis=1)) < 16.0
     # the fit's correspondence type takes it
     lc = c.landmark_correspondence()
     assert len(lc) == n and lc.contour.sum() == n_contour

@@ -2,7 +2,9 @@
 
 Registers MediaPipe's canonical face mesh to the face model (``mediapipe478``), starts ``ibug68``
 from the model's landmark vertices, and calibrates both on ``data_synth`` Mitsuba renders with
-known geometry, running each scheme's detector on them (see :mod:`fxlab.model.correspondence`).
+known geometry, running each scheme's detector on them (see :mod:`fxlab.model.correspondence`);
+on the same renders it fits the gains from MediaPipe's blendshape scores to the model's
+expression weights (``blendshape_gain.json``, :func:`fxlab.fitting.expression_prior.calibrate_gain`).
 The same arguments give the same files.
 """
 from __future__ import annotations
@@ -12,11 +14,14 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from ..core.errors import InvalidInputError
+from ..fitting import expression_prior as EP
 
 #: The calibration renders of the shipped files: ``python -m data_synth generate`` with these.
 RENDER_SEED = 1201
-RENDER_COUNT = 36
+RENDER_COUNT = 96
 RENDER_SIZE = 512
 RENDER_SPP = 8
 
@@ -42,8 +47,9 @@ def make_renders(folder, *, n=RENDER_COUNT, seed=RENDER_SEED, size=RENDER_SIZE, 
 
 
 def detector_for(scheme, mediapipe=None):
-    """``detect(image) -> (n, 2) px or None`` for a scheme: dlib for ``ibug68``, MediaPipe's
-    landmarker for ``mediapipe478`` (the largest face in either case)."""
+    """``detect(image) -> (points (n, 2) px, scores (52,) or None) or None`` for a scheme: dlib for
+    ``ibug68``, MediaPipe's landmarker (points and blendshape scores) for ``mediapipe478``; the
+    largest face in either case."""
     from ..core.errors import NoFaceError
     from ..core.images import to_uint8
     from ..landmarks import detect_landmarks
@@ -51,7 +57,7 @@ def detector_for(scheme, mediapipe=None):
     if scheme == "ibug68":
         def detect(image):
             try:
-                return detect_landmarks(image, backend="dlib").points
+                return detect_landmarks(image, backend="dlib").points, None
             except NoFaceError:
                 return None
         return detect
@@ -59,11 +65,11 @@ def detector_for(scheme, mediapipe=None):
     lm = get_landmarker(mediapipe)
 
     def detect(image):
-        faces = lm(to_uint8(image), blendshapes=False)
+        faces = lm(to_uint8(image))
         if not faces:
             return None
         big = max(faces, key=lambda f: (f["box"][2] - f["box"][0]) * (f["box"][3] - f["box"][1]))
-        return big["points"][:, :2]
+        return big["points"][:, :2], big["blendshapes"]
     return detect
 
 
@@ -88,8 +94,17 @@ def run(args):
         for scheme in schemes:
             corr = C.registered_correspondence(model, scheme, mediapipe=args.mediapipe)
             if ds is not None:
-                samples = C.render_samples(ds, detector_for(scheme, args.mediapipe))
+                detect = detector_for(scheme, args.mediapipe)
+                found = [(s, detect(s.image)) for s in ds]
+                found = [(s, d) for s, d in found if d is not None]
+                samples = [(s.camera, s.alpha_id, s.beta, d[0], np.all(np.isfinite(d[0]), axis=1)) for s, d in found]
                 corr, info = C.calibrated_correspondence(model, corr, samples)
+                if scheme == "mediapipe478":
+                    table = EP.calibrate_gain(model.expression_names, np.array([d[1] for _, d in found]),
+                                              np.array([s.beta for s, _ in found]))
+                    g = EP.write_gain(table, out / EP.GAIN_PATH.name, renders=str(len(found)),
+                                      procedure="data_synth realistic renders, MediaPipe scores vs true beta")
+                    print(f"blendshape gains from {len(found)} renders -> {g}")
             path = corr.save(out / f"correspondence_{scheme}.npz")
             print(f"{scheme}: {corr.n_points} points, {corr.meta} -> {path}")
     finally:

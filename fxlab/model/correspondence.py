@@ -79,6 +79,9 @@ IRIS_RADIUS_MM = 5.85
 CALIBRATION_TRIM = 2.5
 #: Largest distance (mm) over which a hit on another surface is carried to the allowed one.
 CALIBRATION_SNAP_MM = 3.0
+#: A render's ray hit is left out when it lies more than this (mm) in front of the point's
+#: current place (the place is hidden in that render).
+CALIBRATION_DEPTH_MM = 10.0
 #: Fewest calibration hits a point needs to be moved.
 CALIBRATION_MIN_HITS = 5
 
@@ -557,7 +560,7 @@ def ray_hits(camera, vertices, triangles, pixels, triangle_ids=None):
 
 def calibrate(model, vertex_ids, barycentric, samples, *, movable, allowed_triangles,
               occluder_triangles=None, trim=CALIBRATION_TRIM, min_hits=CALIBRATION_MIN_HITS,
-              max_snap_mm=CALIBRATION_SNAP_MM):
+              max_snap_mm=CALIBRATION_SNAP_MM, max_depth_mm=CALIBRATION_DEPTH_MM):
     """Move each movable point to where a detector puts it on average on renders of known geometry.
 
     Parameters
@@ -571,7 +574,8 @@ def calibrate(model, vertex_ids, barycentric, samples, *, movable, allowed_trian
     occluder_triangles : triangle ids the rays can hit (default every triangle of the model).
         A hit on a triangle that is not allowed (an eyelid point seen on the eyeball just below the
         lid margin, an inner-lip point on the teeth) is carried to the closest allowed surface
-        point if that lies within ``max_snap_mm``, else left out of that render.
+        point if that lies within ``max_snap_mm``, else left out of that render. A hit more than
+        ``max_depth_mm`` in front of the point's current place (hidden there) is left out.
     trim, min_hits : see :data:`CALIBRATION_TRIM`, :data:`CALIBRATION_MIN_HITS`.
 
     Returns
@@ -591,9 +595,14 @@ def calibrate(model, vertex_ids, barycentric, samples, *, movable, allowed_trian
         V = model.geometry(alpha, beta)
         sel = mov[np.asarray(valid, bool)[mov]]
         hit, b = ray_hits(cam, V, model.triangles[occ], np.asarray(pts, np.float64)[sel], triangle_ids=occ)
+        # a point whose current place is hidden in this render (the ray meets a surface well in
+        # front of it, e.g. the far temple of a turned head) says nothing about its place
+        z_own = cam.to_camera(np.einsum("nk,nkc->nc", barycentric[sel], V[vertex_ids[sel]]))[:, 2]
         far = []
-        for j, h, bb in zip(sel, hit, b):
+        for j, h, bb, z in zip(sel, hit, b, z_own):
             if h < 0:
+                continue
+            if cam.to_camera((bb @ V[model.triangles[h]])[None])[0, 2] < z - max_depth_mm:
                 continue
             if allowed[h]:
                 places[j].append(bb @ mean[model.triangles[h]])
@@ -692,24 +701,27 @@ def registered_correspondence(model, scheme, *, mediapipe=None):
                                  registered_vertex_ids=vids.copy(), registered_barycentric=bary.copy(), meta=meta)
 
 
-#: iBUG points whose image features the calibration renders show: nose, eyes and mouth (27-67).
-#: The renders have no eyebrows and no hair line, so the brows (17-26) are not calibrated, nor
-#: (for ``mediapipe478``) points further than :data:`CALIBRATION_NEAR_MM` from these features.
+#: iBUG points the calibration moves: nose, eyes and mouth (27-67). The calibration renders have
+#: no eyebrows, so a detector can only guess the brows there (17-26 stay where the model puts them).
 CALIBRATION_FEATURES = np.arange(27, 68)
-CALIBRATION_NEAR_MM = 5.0
+#: MediaPipe's eyebrow points (upstream ``FACEMESH_RIGHT_EYEBROW`` and ``FACEMESH_LEFT_EYEBROW``).
+MEDIAPIPE_BROWS = np.array([70, 63, 105, 66, 107, 55, 65, 52, 53, 46,
+                            336, 296, 334, 293, 300, 276, 283, 282, 295, 285])
+#: MediaPipe points within this distance (mm, on the mean face) of a brow point are not calibrated.
+CALIBRATION_BROW_MM = 6.0
 
 
-def calibration_mask(model, corr, *, near_mm=CALIBRATION_NEAR_MM):
-    """(n,) bool: the points :func:`calibrate` may move (inner points near the nose, eyes and mouth)."""
-    P = corr.points(model.mean, None) if corr.registered_vertex_ids is None else np.einsum(
-        "nk,nkc->nc", corr.registered_barycentric, model.mean.astype(np.float64)[corr.registered_vertex_ids])
-    F = model.mean.astype(np.float64)[np.asarray(model.landmark_ids)[CALIBRATION_FEATURES]]
-    d = np.min(np.linalg.norm(P[:, None, :] - F[None], axis=2), axis=1)
-    m = (d <= near_mm) & ~corr.contour & ~corr.iris
+def calibration_mask(model, corr, *, brow_mm=CALIBRATION_BROW_MM):
+    """(n,) bool: the points :func:`calibrate` may move: every point but the silhouette, the iris
+    and the brows (and, for ``mediapipe478``, points within ``brow_mm`` of a brow point)."""
+    m = ~corr.contour & ~corr.iris
     if corr.scheme == "ibug68":
         m[:] = False
         m[CALIBRATION_FEATURES] = True
-    return m
+        return m
+    P = np.einsum("nk,nkc->nc", corr.registered_barycentric, model.mean.astype(np.float64)[corr.registered_vertex_ids])
+    d = np.min(np.linalg.norm(P[:, None, :] - P[MEDIAPIPE_BROWS][None], axis=2), axis=1)
+    return m & (d > brow_mm)
 
 
 def calibrated_correspondence(model, corr, samples):

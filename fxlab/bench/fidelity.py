@@ -1,0 +1,358 @@
+"""Expression fidelity: does the source's expression arrive in the output?
+
+Two measurements, one with ground truth and one without:
+
+* :func:`evaluate_synthetic` - ``data_synth`` Mitsuba renders (realistic mode) with known
+  geometry: each :data:`METHODS` entry fits the detector's landmarks (and scores), and the fit is
+  compared with the truth: the **expression relative error** (RMS over the face region of the
+  fitted minus the true expression displacement ``E_exp beta``, relative to the true
+  displacement's RMS: :func:`fxlab.metrics.expression_displacement_error`) and the **face vertex
+  error** (RMS over the face region after a similarity alignment, mm, as in
+  ``tests/test_dense_mitsuba.py``).
+* :func:`evaluate_photos` - real photos, every ordered pair of distinct people (dlib identity
+  distance >= :data:`SAME_PERSON`) whose expressions clearly differ: the transfer's output is
+  measured with MediaPipe's blendshape scores (gaze left out) and with an independent detector's
+  geometry (dlib's 68 points: mouth opening and width, eye opening, brow height, each over the
+  inter-ocular distance, :func:`expression_features`). **Expression moved** is
+  ``1 - |out - src| / |tgt - src|`` in either space (1: the source's expression arrived, 0: the
+  output looks like the target); the **identity distance** of output to target is dlib's
+  face-recognition distance (:func:`fxlab.transfer.quality.identity_distance`); the background
+  outside the blend mask must be the target's, bit for bit.
+
+:func:`synthetic_table` and :func:`photo_table` print the tables; ``tests/test_expression_fidelity.py``
+asserts the floors and holds a slow benchmark that prints both.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core.errors import NoFaceError
+from ..fitting import expression_prior as EP
+from ..fitting import fit_landmarks
+from ..metrics.geometry import expression_displacement_error, geometry_error
+
+#: The fits compared. ``dlib68``: dlib's 68 points at the model's landmark vertices (fxlab's
+#: fit before MediaPipe); ``dlib68-calibrated``: the same points at their calibrated places;
+#: ``mp478``: MediaPipe's 478 points with their correspondence; ``mp478+prior``: plus the
+#: blendshape scores as the expression prior.
+METHODS = ("dlib68", "dlib68-calibrated", "mp478", "mp478+prior")
+#: The best combination measured (the default transfer path uses it).
+DEFAULT_METHOD = "mp478+prior"
+#: dlib face-recognition distance below which two faces are the same person (dlib's rule).
+SAME_PERSON = 0.6
+#: Least L2 distance between the source's and the target's (non-gaze) blendshape scores for a
+#: pair to count as having clearly different expressions.
+MIN_SCORE_GAP = 0.3
+#: Least distance of the geometric features (over the inter-ocular distance) for the geometric
+#: moved score of a pair (smaller gaps make the ratio noise).
+MIN_GEOMETRY_GAP = 0.04
+
+
+@dataclass
+class Detection:
+    """Both detectors' results on one image (None where a detector found no face).
+
+    Attributes
+    ----------
+    dlib68 : (68, 2) px or None; mp478 : (478, 3) px or None; scores : (52,) or None.
+    """
+
+    dlib68: np.ndarray = None
+    mp478: np.ndarray = None
+    scores: np.ndarray = None
+
+
+def detect(image):
+    """dlib's 68 points and MediaPipe's 478 points and scores on an image (dlib's largest face, and
+    MediaPipe's face nearest to it).
+
+    Parameters
+    ----------
+    image : (H, W, 3) float32 sRGB.
+
+    Returns
+    -------
+    Detection
+    """
+    from ..core.images import to_uint8
+    from ..landmarks import detect_landmarks
+    from ..landmarks.mediapipe_backend import get_landmarker
+    d = Detection()
+    try:
+        d.dlib68 = detect_landmarks(image, backend="dlib").points
+    except NoFaceError:
+        pass
+    faces = get_landmarker()(to_uint8(image))
+    if faces:
+        if d.dlib68 is not None:  # the same face as dlib's: the nearest eye-corner midpoint
+            c = 0.5 * (d.dlib68[36] + d.dlib68[45])
+            f = min(faces, key=lambda f: np.linalg.norm(0.5 * (f["points"][33, :2] + f["points"][263, :2]) - c))
+        else:
+            f = max(faces, key=lambda f: (f["box"][2] - f["box"][0]) * (f["box"][3] - f["box"][1]))
+        d.mp478, d.scores = f["points"], f["blendshapes"]
+    return d
+
+
+def method_kwargs(model, method, det):
+    """``fit_landmarks`` arguments (``landmarks`` and ``weights`` included) of a method, or None
+    when its detector found no face."""
+    if method.startswith("dlib68"):
+        if det.dlib68 is None:
+            return None
+        if method == "dlib68":
+            from ..landmarks.scheme import default_point_weights
+            return {"landmarks": det.dlib68, "weights": default_point_weights()}
+        return EP.landmark_fit_kwargs(model, det.dlib68, scheme="ibug68")
+    if det.mp478 is None:
+        return None
+    if method == "mp478":
+        return EP.landmark_fit_kwargs(model, det.mp478, prior_weight=0.0)
+    if method == "mp478+prior":
+        return EP.landmark_fit_kwargs(model, det.mp478, scores=det.scores)
+    raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+
+
+def fit_method(model, method, det, image_size, **overrides):
+    """The sparse fit of one method (or None when its detector found no face)."""
+    kw = method_kwargs(model, method, det)
+    if kw is None:
+        return None
+    kw.update(overrides)
+    pts = kw.pop("landmarks")
+    return fit_landmarks(model, pts, image_size, **kw)
+
+
+def evaluate_synthetic(model, dataset, methods=METHODS, *, detections=None, refine=False):
+    """Fit every render with every method and compare with the truth.
+
+    Parameters
+    ----------
+    model : MorphableModel (the one the renders were made with).
+    dataset : a ``data_synth`` dataset (:func:`fxlab.data.load_dataset`).
+    methods : names from :data:`METHODS`.
+    detections : dict id -> Detection (default: run :func:`detect` on each render).
+    refine : also run the dense fit with photometric refinement after each sparse fit (rows with
+        method ``"<method>+refine"``).
+
+    Returns
+    -------
+    list of dict rows: ``id``, ``method``, ``expression_relative``, ``vertex_mm``, ``fit_ms``
+    (rows are missing where a detector found no face).
+    """
+    rows = []
+    for s in dataset:
+        det = detections[s.id] if detections is not None else detect(s.image)
+        size = (s.image.shape[1], s.image.shape[0])
+        V_true = s.geometry(model)
+        for m in methods:
+            t0 = time.perf_counter()
+            fit = fit_method(model, m, det, size)
+            if fit is None:
+                continue
+            fits = [(m, fit, (time.perf_counter() - t0) * 1e3)]
+            if refine:
+                from ..fitting.dense import fit_dense
+                t1 = time.perf_counter()
+                d = fit_dense(model, s.image, fit, refine=True, residual=False)
+                fits.append((m + "+refine", d, fits[0][2] + (time.perf_counter() - t1) * 1e3))
+            for name, f, ms in fits:
+                rows.append({"id": s.id, "method": name,
+                             "expression_relative": expression_displacement_error(model, f.beta, s.beta)["relative"],
+                             "vertex_mm": geometry_error(model, model.geometry(f.alpha, f.beta), V_true, region="face",
+                                                         align="similarity")["rmse"],
+                             "fit_ms": ms})
+    return rows
+
+
+def summarize(rows, key="method"):
+    """Per method: ``n``, mean and median expression relative error, mean vertex error (mm),
+    median fit time (ms)."""
+    out = {}
+    for m in dict.fromkeys(r[key] for r in rows):
+        r = [x for x in rows if x[key] == m]
+        e = np.array([x["expression_relative"] for x in r])
+        v = np.array([x["vertex_mm"] for x in r])
+        out[m] = {"n": len(r), "expression_relative_mean": float(e.mean()),
+                  "expression_relative_median": float(np.median(e)), "vertex_mm_mean": float(v.mean()),
+                  "fit_ms_median": float(np.median([x["fit_ms"] for x in r]))}
+    return out
+
+
+def synthetic_table(summary):
+    """Text table of :func:`summarize`."""
+    lines = [f"{'method':24s} {'n':>3s} {'expr. rel. err. mean':>21s} {'median':>7s} {'vertex mm':>10s} {'fit ms':>7s}"]
+    for m, s in summary.items():
+        lines.append(f"{m:24s} {s['n']:3d} {s['expression_relative_mean']:21.3f} {s['expression_relative_median']:7.3f} "
+                     f"{s['vertex_mm_mean']:10.2f} {s['fit_ms_median']:7.0f}")
+    return "\n".join(lines)
+
+
+# -- real photos --------------------------------------------------------------------------------
+#: Blendshape scores compared on photos: all but ``_neutral`` and gaze (``eyeLook*``).
+SCORE_NAMES = tuple(n for n in EP.ARKIT_NAMES if n != "_neutral" and not n.startswith("eyeLook"))
+_SCORE_INDEX = np.array([EP.ARKIT_NAMES.index(n) for n in SCORE_NAMES])
+FEATURE_NAMES = ("mouth_opening", "mouth_width", "eye_opening", "brow_height")
+
+
+def score_vector(scores):
+    """The compared scores (:data:`SCORE_NAMES`) from MediaPipe's 52."""
+    return np.asarray(scores, np.float64)[_SCORE_INDEX]
+
+
+def expression_features(points):
+    """Expression geometry of 68 iBUG points, each over the inter-ocular distance (eye centres).
+
+    Returns
+    -------
+    (4,) float64: mouth opening (mean of the inner-lip gaps 61-67, 62-66, 63-65), mouth width
+    (48-54), eye opening (mean lid gap 37-41, 38-40, 43-47, 44-46), brow height (mean distance of
+    the brow points 17-26 above the line through the eye centres).
+    """
+    p = np.asarray(points, np.float64)
+    le, re = p[36:42].mean(0), p[42:48].mean(0)
+    iod = float(np.linalg.norm(re - le))
+    d = lambda a, b: np.linalg.norm(p[a] - p[b], axis=-1)  # noqa: E731
+    mouth_open = d([61, 62, 63], [67, 66, 65]).mean()
+    width = d(48, 54)
+    eye = d([37, 38, 43, 44], [41, 40, 47, 46]).mean()
+    u = (re - le) / iod
+    n = np.array([u[1], -u[0]])  # the eye line's normal pointing up in the image
+    brow = ((p[17:27] - 0.5 * (le + re)) @ n).mean()
+    return np.array([mouth_open, width, eye, brow]) / iod
+
+
+def moved(out, src, tgt):
+    """``1 - |out - src| / |tgt - src|``: 1 when the output shows the source's expression, 0 when it
+    still shows the target's (NaN when source and target agree)."""
+    out, src, tgt = (np.asarray(x, np.float64) for x in (out, src, tgt))
+    gap = np.linalg.norm(tgt - src)
+    return float(1.0 - np.linalg.norm(out - src) / gap) if gap > 0 else float("nan")
+
+
+def photo_paths(folder=None):
+    """The shared photos (``../shared/photos`` and ``annotated/``), sorted."""
+    from ..model.loaders import REPO_ROOT
+    root = Path(folder) if folder is not None else REPO_ROOT.parent / "shared" / "photos"
+    exts = (".jpg", ".jpeg", ".png", ".ppm")
+    return sorted(p for d in (root, root / "annotated") if d.is_dir() for p in d.iterdir()
+                  if p.suffix.lower() in exts)
+
+
+@dataclass
+class PhotoInfo:
+    """One photo with its detections, its identity embedding and its fit."""
+
+    path: Path
+    image: np.ndarray
+    det: Detection
+    embedding: np.ndarray
+    fit: object = None
+
+
+def prepare_photos(model, paths, method=DEFAULT_METHOD):
+    """Read, detect and fit each photo (skipping photos where a detector finds no face)."""
+    from ..core.images import read_image
+    from ..transfer.pipeline import prepare_photo
+    from ..transfer.quality import face_embedding
+    out = []
+    for p in paths:
+        img = read_image(p)
+        det = detect(img)
+        if det.dlib68 is None or det.mp478 is None:
+            continue
+        kw = method_kwargs(model, method, det)
+        fit = prepare_photo(model, img, (det.dlib68, None, None), sparse_kw=kw)
+        out.append(PhotoInfo(Path(p), img, det, face_embedding(img, det.dlib68), fit))
+    return out
+
+
+def photo_pairs(photos, *, min_score_gap=MIN_SCORE_GAP, same_person=SAME_PERSON):
+    """Ordered pairs ``(i, j)`` (source i, target j) of distinct people with clearly different
+    expressions."""
+    pairs = []
+    for i, a in enumerate(photos):
+        for j, b in enumerate(photos):
+            if i == j or np.linalg.norm(a.embedding - b.embedding) < same_person:
+                continue
+            if np.linalg.norm(score_vector(a.det.scores) - score_vector(b.det.scores)) >= min_score_gap:
+                pairs.append((i, j))
+    return pairs
+
+
+def evaluate_photos(model, photos, pairs=None):
+    """Transfer each pair and measure the output (see the module docstring).
+
+    Parameters
+    ----------
+    model : MorphableModel.
+    photos : list of PhotoInfo from :func:`prepare_photos`.
+    pairs : list of ``(source index, target index)`` (default :func:`photo_pairs`).
+
+    Returns
+    -------
+    list of dict rows: ``source``, ``target``, ``moved_scores``, ``moved_geometry`` (NaN where the
+    geometric gap is under :data:`MIN_GEOMETRY_GAP`), ``identity_distance``,
+    ``background_identical``, ``detected`` (the output's face was found by both detectors),
+    ``transfer_ms``.
+    """
+    from ..transfer.pipeline import transfer_photos
+    rows = []
+    for i, j in (photo_pairs(photos) if pairs is None else pairs):
+        src, tgt = photos[i], photos[j]
+        t0 = time.perf_counter()
+        res = transfer_photos(model, src.fit, tgt.fit)
+        ms = (time.perf_counter() - t0) * 1e3
+        out = res.image
+        od = detect(out)
+        row = {"source": src.path.name, "target": tgt.path.name, "transfer_ms": ms,
+               "background_identical": bool(np.array_equal(out[~res.blend_mask], tgt.image[~res.blend_mask])),
+               "detected": od.dlib68 is not None and od.mp478 is not None}
+        if row["detected"]:
+            row["moved_scores"] = moved(score_vector(od.scores), score_vector(src.det.scores),
+                                        score_vector(tgt.det.scores))
+            fs, ft, fo = (expression_features(x) for x in (src.det.dlib68, tgt.det.dlib68, od.dlib68))
+            row["moved_geometry"] = moved(fo, fs, ft) if np.linalg.norm(ft - fs) >= MIN_GEOMETRY_GAP else float("nan")
+            from ..transfer.quality import face_embedding
+            row["identity_distance"] = float(np.linalg.norm(face_embedding(out, od.dlib68) - tgt.embedding))
+        rows.append(row)
+    return rows
+
+
+def photo_summary(rows):
+    """Means, minima and counts of :func:`evaluate_photos` rows."""
+    ok = [r for r in rows if r["detected"]]
+    ms = np.array([r["moved_scores"] for r in ok])
+    mg = np.array([r["moved_geometry"] for r in ok])
+    mg = mg[np.isfinite(mg)]
+    idd = np.array([r["identity_distance"] for r in ok])
+    return {"pairs": len(rows), "detected": len(ok),
+            "moved_scores_mean": float(ms.mean()) if len(ms) else float("nan"),
+            "moved_scores_min": float(ms.min()) if len(ms) else float("nan"),
+            "moved_geometry_mean": float(mg.mean()) if len(mg) else float("nan"),
+            "moved_geometry_min": float(mg.min()) if len(mg) else float("nan"),
+            "geometry_pairs": int(len(mg)),
+            "identity_distance_max": float(idd.max()) if len(idd) else float("nan"),
+            "identity_distance_mean": float(idd.mean()) if len(idd) else float("nan"),
+            "background_identical": all(r["background_identical"] for r in rows)}
+
+
+def photo_table(rows):
+    """Text table of :func:`evaluate_photos` rows and their summary."""
+    lines = [f"{'source':32s} {'target':32s} {'moved (scores)':>14s} {'moved (dlib geom.)':>18s} {'identity':>8s} {'bg':>3s}"]
+    for r in rows:
+        if not r["detected"]:
+            lines.append(f"{r['source']:32s} {r['target']:32s} {'output face not found':>42s}")
+            continue
+        lines.append(f"{r['source']:32s} {r['target']:32s} {100 * r['moved_scores']:13.0f}% "
+                     f"{100 * r['moved_geometry']:17.0f}% {r['identity_distance']:8.3f} "
+                     f"{'ok' if r['background_identical'] else 'NO':>3s}")
+    s = photo_summary(rows)
+    lines.append(f"mean moved: scores {100 * s['moved_scores_mean']:.0f}% (min {100 * s['moved_scores_min']:.0f}%), "
+                 f"geometry {100 * s['moved_geometry_mean']:.0f}% (min {100 * s['moved_geometry_min']:.0f}%, "
+                 f"{s['geometry_pairs']} pairs); identity distance max {s['identity_distance_max']:.3f}; "
+                 f"background identical: {s['background_identical']}")
+    return "\n".join(lines)
