@@ -292,7 +292,9 @@ def _run_batch(args):
                 done(_do(j))
         else:
             import multiprocessing as mp
-            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            # fresh worker processes (not forks): a fork of a process whose ONNX or BLAS thread
+            # pools are running can hang; each worker imports fxlab and maps the cached model once
+            ctx = mp.get_context("spawn")
             model_arg = args.model
             with ctx.Pool(n_jobs, initializer=_init_worker, initargs=(model_arg, opts, faces)) as pool:
                 # consecutive pairs share photos: hand them out in small chunks to keep fits reused
