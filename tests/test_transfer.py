@@ -439,3 +439,24 @@ def test_benchmark_render_composite_sizes(model):
     # linear beyond the face box: time per megapixel from 6 to 24 MP grows by less than 2x
     t6, t24 = rows[1][2] / 6.0, rows[2][2] / 24.0
     assert t24 < 2.0 * t6, (t6, t24)
+
+
+def test_mouth_only_transfer_changes_only_around_the_mouth(model, pair):
+    """regions=['mouth']: no pixel around the brows changes (the full transfer changes them), and
+    fewer pixels change than in the full transfer."""
+    import cv2
+    t, s = pair.target_params, pair.source_params
+    full, rf, *_ = transfer_fits(model, pair.target, t, s)
+    mouth, rm, *_ = transfer_fits(model, pair.target, t, s, regions=["mouth"])
+    L = t.camera.project(model.landmark_geometry(t.alpha, t.beta))
+    iod = np.linalg.norm(L[45] - L[36])
+    brow = np.zeros(pair.target.shape[:2], np.uint8)
+    cv2.fillPoly(brow, [np.round(np.vstack([L[17:27], L[17:27][::-1] - [0, 0.15 * iod]])).astype(np.int32)], 1)
+    brow = brow > 0
+    ch_full, ch_mouth = np.any(full != pair.target, -1), np.any(mouth != pair.target, -1)
+    assert ch_full[brow].mean() > 0.5
+    assert not ch_mouth[brow].any()
+    assert ch_mouth.sum() < 0.8 * ch_full.sum()
+    lips = np.zeros_like(brow, np.uint8)
+    cv2.fillPoly(lips, [np.round(L[48:60]).astype(np.int32)], 1)
+    assert ch_mouth[lips > 0].mean() > 0.9

@@ -40,7 +40,7 @@ from ..model.morphable import vertex_normals
 from ..render import rasterize
 from ..render.sh import shade
 from . import interior as itr
-from .mesh import EYE, MOUTH, SKIN, render_mesh
+from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
 from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, shading_ratio
 from .warp import (backward_warp, face_outline, fill_invalid, fill_polygon, inner_lip, minification,
@@ -302,8 +302,15 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     F, kind_t = rm.triangles, rm.kind
     Vo = cam.to_camera(model.geometry(old.alpha, old.beta))
     same_shape = np.array_equal(new.beta, old.beta) and np.array_equal(new.alpha, old.alpha)
+    regions = (new.meta or {}).get("regions")
+    wv = region_support(model, Vo, regions) if (regions and not same_shape) else None
     if same_shape:
         Vn = Vo
+    elif wv is not None and not np.all(wv == 1):
+        # a per-group transfer changes only around its features: the displacement is limited to
+        # the groups' neighbourhood on the face (the mouth group's jaw and cheek blendshapes reach
+        # the brows)
+        Vn = Vo + wv[:, None] * (cam.to_camera(model.geometry(new.alpha, new.beta)) - Vo)
     elif np.array_equal(new.alpha, old.alpha):  # only the expression changed: one product, not two
         Vn = Vo + model.expression_displacement(np.asarray(new.beta) - np.asarray(old.beta)) @ cam.R.T
     else:

@@ -60,3 +60,36 @@ def render_mesh(model):
     m = RenderMesh(model)
     _CACHE[id(model)] = (model, m)
     return m
+
+
+#: Landmarks (68-point) that anchor each expression group of :data:`fxlab.transfer.params.REGION_PREFIXES`
+#: (the mouth group holds jaw, cheek and nose blendshapes too: lips, lower jaw contour, nostrils).
+REGION_LANDMARKS = {"brows": np.arange(17, 27), "eyes": np.arange(36, 48),
+                    "mouth": np.concatenate([np.arange(48, 68), np.arange(4, 13), np.arange(31, 36)])}
+#: Distance (mm on the face) from a group's landmarks within which its change is kept in full,
+#: and over which it then fades out: 15 mm holds the cheeks around the lips, the lids around the
+#: eyes and the forehead above the brows, and keeps the other groups' features (~40 mm away) still.
+REGION_REACH_MM = 15.0
+REGION_FADE_MM = 15.0
+
+
+def region_support(model, vertices, regions):
+    """Per-vertex weight (N,) in [0, 1] of a change limited to some expression groups.
+
+    1 within :data:`REGION_REACH_MM` of the groups' landmarks (:data:`REGION_LANDMARKS`), fading
+    (smoothstep) to 0 over :data:`REGION_FADE_MM`; all ones when ``regions`` covers every group
+    or the model has no landmarks.
+
+    Parameters
+    ----------
+    model : MorphableModel; vertices : (N, 3) mm (any frame); regions : iterable of group names.
+    """
+    names = [r for r in (regions or ()) if r in REGION_LANDMARKS]
+    if model.landmark_ids is None or not names or set(names) >= set(REGION_LANDMARKS):
+        return np.ones(model.n_vertices)
+    from scipy.spatial import cKDTree
+    ids = np.asarray(model.landmark_ids)[np.unique(np.concatenate([REGION_LANDMARKS[n] for n in names]))]
+    V = np.asarray(vertices, np.float64)
+    d, _ = cKDTree(V[ids]).query(V)
+    x = np.clip((d - REGION_REACH_MM) / REGION_FADE_MM, 0.0, 1.0)
+    return 1.0 - x * x * (3.0 - 2.0 * x)
