@@ -76,6 +76,8 @@ def main(argv=None):
     if not 0.0 <= args.directional <= 1.0:
         parser.error(f"--directional must be a probability in [0, 1], got {args.directional}")
     try:
+        from fxlab.core.outputs import check_output_dir
+        check_output_dir(args.out, option="--out")  # before any rendering
         from .dataset import generate
         from .sampler import SamplerSettings
         st = SamplerSettings(fov=(args.fov_min, args.fov_max), directional_prob=args.directional,

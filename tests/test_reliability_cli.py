@@ -101,6 +101,16 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(work, argv, needle):
     assert _tree(work) == before  # no output, no temporary file left behind
 
 
+@pytest.mark.parametrize("out,needle", [("afile", "is a file"), ("afile/set", "is a file"),
+                                         ("/proc/synth", "cannot write")])
+def test_data_synth_checks_its_output_first(work, out, needle):
+    before = _tree(work)
+    r = subprocess.run([sys.executable, "-m", "data_synth", "generate", "--n", "2", "--size", "64", "--out", out],
+                       cwd=work, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert _tree(work) == before
+
+
 def test_api_checks_arguments_at_the_door(model, pair_files):
     from fxlab.landmarks import read_landmarks
     from fxlab.transfer.pipeline import fit_photo, transfer_expression, transfer_fits
