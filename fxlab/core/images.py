@@ -171,7 +171,7 @@ def as_rgb_float(image, *, what="image"):
 
     Examples
     --------
-    >>> as_rgb_float(np.full((4, 4), 255, np.int32)).max()   # int32 holding 8-bit data
+    >>> float(as_rgb_float(np.full((4, 4), 255, np.int32)).max())   # int32 holding 8-bit data
     1.0
     """
     try:
