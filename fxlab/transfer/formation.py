@@ -69,6 +69,9 @@ RAW_READ_PX = 1.0
 #: in: the jaw contour of photos is known to a few mm (landmark error 2-4 mm), so the change
 #: ends softly there; 4 mm halved the seam score (1.18 -> 1.11) on deca_exp_6 -> d3d_000055.
 OUTLINE_RAMP_MM = 4.0
+#: Pixels per slab of the full-resolution assembly: bounds its temporaries (a few hundred bytes a
+#: pixel) to about half a gigabyte whatever the photo's size.
+ASSEMBLE_PIXELS = 2 ** 21
 #: Feather (Gaussian sigma, mm on the face) of the interior's edge: about half the radius of the
 #: lip's rounded inner edge (~1 mm), so the cavity meets the lips softly, as in photos.
 LIP_EDGE_MM = 0.5
@@ -222,6 +225,21 @@ def mouth_opening_mm(model, vertices):
     ids = model.landmark_ids
     v = np.asarray(vertices)
     return float(np.mean([np.linalg.norm(v[ids[a]] - v[ids[b]]) for a, b in ((61, 67), (62, 66), (63, 65))]))
+
+
+def _upsample(a, s, r0, r1, bw, interpolation=cv2.INTER_LINEAR):
+    """Rows ``r0:r1`` (full-resolution box px) of a working-grid field brought to full resolution.
+
+    The same pixel-centre convention as ``cv2.resize`` (and :meth:`fxlab.camera.Camera.scaled`):
+    full-resolution pixel ``x`` is working-grid point ``(x + 0.5) s - 0.5``.
+    """
+    if s >= 1:
+        return a[r0:r1]
+    mx = np.broadcast_to(((np.arange(bw, dtype=np.float32) + 0.5) * s - 0.5)[None, :], (r1 - r0, bw))
+    my = np.broadcast_to(((np.arange(r0, r1, dtype=np.float32) + 0.5) * s - 0.5)[:, None], (r1 - r0, bw))
+    src = a.astype(np.float32) if a.dtype == np.float64 else a
+    return cv2.remap(src, np.ascontiguousarray(mx), np.ascontiguousarray(my), interpolation,
+                     borderMode=cv2.BORDER_REPLICATE)
 
 
 def _is_rgb32(a):
@@ -474,50 +492,58 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     rawimg = np.zeros((h, w), bool)
     rawimg[rows, cols] = raw
 
-    # --- assemble at full resolution ----------------------------------------------------------
+    # --- assemble at full resolution, in slabs of rows (memory bounded by the slab) ----------
     out = img.copy()
     Tb = img[y0:y1, x0:x1]
-    if s < 1:
-        up = lambda a, ip=cv2.INTER_LINEAR: cv2.resize(a, (bw, bh), interpolation=ip)  # noqa: E731
-        cw_full = np.clip(up(cw), 0.0, 1.0)
-        c_full = cw_full > 0
-        # q away from the covered pixels: the pixel itself (so bilinear upsampling stays sane)
-        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-        qfill = np.where(np.isnan(qimg), np.stack([(xx + 0.5) / s - 0.5 + x0, (yy + 0.5) / s - 0.5 + y0], -1), qimg)
-        q_full = up(qfill)
-        r_full, a_full, I_full = up(rimg), up(a_img), up(Iimg)
-        raw_full = up(rawimg.astype(np.uint8), cv2.INTER_NEAREST) > 0
-        v_full = up(valid.astype(np.uint8), cv2.INTER_NEAREST) > 0
-        Tfill = fill_invalid(T_work, valid)
-        S_skin = np.where(v_full[..., None], Tb, up(Tfill))
-    else:
-        cw_full, q_full, r_full, a_full, I_full, raw_full = cw, qimg, rimg, a_img, Iimg, rawimg
-        c_full = cw > 0
-        S_skin = fill_invalid(Tb, valid)
-    cy, cx = np.nonzero(c_full)
-    if len(cy):
-        q = q_full[cy, cx] - off.astype(np.float32)
-        kmin = minification(q_full, 1.0)[cy, cx]
-        samp = sample_prefiltered(S_skin, q, kmin)
-        rw = raw_full[cy, cx]
-        if rw.any():
-            samp[rw] = sample_prefiltered(Tb, q[rw], kmin[rw])
-        a = a_full[cy, cx][:, None]
-        lin = (1 - a) * r_full[cy, cx][:, None] * srgb_to_linear(samp) + a * I_full[cy, cx]
-        vals = linear_to_srgb(lin).astype(np.float32)
-        # grain: grey noise up to the target's level on the interior (its own noise subtracted)
-        sig_t = itr.noise_sigma(Tb @ LUMA.astype(np.float32), c_full & ~(a_full > 0)) if (a > 0).any() else 0.0
-        if (a > 0).any():
-            sig_i = info.get("source", {}).get("noise", 0.0) if interior_source == "source" else 0.0
-            add = math.sqrt(max(0.0, sig_t ** 2 - sig_i ** 2))
-            if add > 0:
-                n = np.random.default_rng(seed).normal(0.0, add, len(cy)).astype(np.float32)
-                vals = np.clip(vals + a * n[:, None], 0.0, 1.0)
-            info["noise_target"], info["noise_added"] = sig_t, add
-        cc = cw_full[cy, cx][:, None]
-        out[y0 + cy, x0 + cx] = Tb[cy, cx] + cc * (vals - Tb[cy, cx])
     mask = np.zeros((H, W), bool)
-    mask[y0:y1, x0:x1] = c_full
+    # q away from the covered pixels: the pixel itself (so that bilinear upsampling stays sane)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    qfill = np.where(np.isnan(qimg), np.stack([(xx + 0.5) / s - 0.5 + x0, (yy + 0.5) / s - 0.5 + y0], -1), qimg)
+    k_work = minification(qimg, 1.0 / s)  # compression of the warp, full-resolution px per px
+    Tfill = fill_invalid(T_work, valid)
+    add = 0.0
+    if (a_img > 0).any():
+        # grain: grey noise up to the target's level on the interior (its own noise subtracted)
+        cmask = _upsample(C.astype(np.uint8), s, 0, bh, bw, cv2.INTER_NEAREST) > 0
+        sig_t = itr.noise_sigma(Tb @ LUMA.astype(np.float32), cmask & ~(_upsample(a_img, s, 0, bh, bw) > 0))
+        sig_i = info.get("source", {}).get("noise", 0.0) if interior_source == "source" else 0.0
+        add = math.sqrt(max(0.0, sig_t ** 2 - sig_i ** 2))
+        info["noise_target"], info["noise_added"] = sig_t, add
+    rng = np.random.default_rng(seed)
+    slab = max(16, ASSEMBLE_PIXELS // max(bw, 1))
+    for a0 in range(0, bh, slab):
+        a1 = min(bh, a0 + slab)
+        cw_s = np.clip(_upsample(cw, s, a0, a1, bw), 0.0, 1.0)
+        cy, cx = np.nonzero(cw_s > 0)
+        if not len(cy):
+            continue
+        q = _upsample(qfill, s, a0, a1, bw)[cy, cx] - off.astype(np.float32)
+        kq = _upsample(k_work, s, a0, a1, bw)[cy, cx]
+        # the rows of the photo these samples read (with room for the bilinear and blur footprints)
+        lo = int(max(0, math.floor(np.nanmin(q[:, 1])) - 8))
+        hi = int(min(bh, math.ceil(np.nanmax(q[:, 1])) + 9))
+        lo, hi = min(lo, bh - 1), max(hi, lo + 1)
+        Ts = Tb[lo:hi]
+        if s < 1:
+            vs = _upsample(valid.astype(np.uint8), s, lo, hi, bw, cv2.INTER_NEAREST) > 0
+            Ss = np.where(vs[..., None], Ts, _upsample(Tfill, s, lo, hi, bw))
+        else:
+            Ss = Tfill[lo:hi]
+        qs = q - np.array([0.0, lo], np.float32)
+        samp = sample_prefiltered(Ss, qs, kq)
+        rw = _upsample(rawimg.astype(np.uint8), s, a0, a1, bw, cv2.INTER_NEAREST)[cy, cx] > 0
+        if rw.any():
+            samp[rw] = sample_prefiltered(Ts, qs[rw], kq[rw])
+        a = _upsample(a_img, s, a0, a1, bw)[cy, cx][:, None]
+        r = _upsample(rimg, s, a0, a1, bw)[cy, cx][:, None]
+        I = _upsample(Iimg, s, a0, a1, bw)[cy, cx]
+        vals = linear_to_srgb((1 - a) * r * srgb_to_linear(samp) + a * I).astype(np.float32)
+        if add > 0 and (a > 0).any():
+            n = rng.normal(0.0, add, len(cy)).astype(np.float32)
+            vals = np.clip(vals + a * n[:, None], 0.0, 1.0)
+        t_px = Tb[a0 + cy, cx]
+        out[y0 + a0 + cy, x0 + cx] = t_px + cw_s[cy, cx][:, None] * (vals - t_px)
+        mask[y0 + a0 + cy, x0 + cx] = True
     info["colour_gain"] = info.get("model_gain", np.ones(3))
     timings["assemble"] = (time.perf_counter() - t3) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3
