@@ -141,6 +141,11 @@ class TransferRender:
         return out
 
     @property
+    def colour_gain(self):
+        """(3,) per-channel gain matching the model's colours to the photo (on the visible skin)."""
+        return np.asarray(self.info.get("colour_gain", np.ones(3)))
+
+    @property
     def kind(self):
         """(H, W) int8 kind of the new render (-1: not covered)."""
         return self.full(self.work_kind, -1)
