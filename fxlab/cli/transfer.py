@@ -249,8 +249,6 @@ def _do(job):
 
 
 def _run_batch(args):
-    from ..transfer.pipeline import check_model
-
     if args.pairs is not None:
         pairs = read_pairs(args.pairs)
     else:
@@ -266,6 +264,8 @@ def _run_batch(args):
     opts = _options(args)
     faces = {"source": args.source_face_index, "target": args.face_index}
     quiet = args.quiet
+    from ..transfer.pipeline import check_model  # the fitting stack: only once the arguments are good
+
     model = check_model(args.model)  # a bad model fails the whole batch at once
     n_jobs = min(args.jobs, len(jobs))
     outdir.mkdir(parents=True, exist_ok=True)
