@@ -75,6 +75,8 @@ CASES = [
     ("fit-size-int", ["fit-landmarks", "--landmarks", "size_int.json", "--image-size", "256", "256",
                       "--out", "fit.json"], "image_size"),
     ("reconstruct-existing-folder", R + ["-o", "full"], "--force"),
+    ("reconstruct-force-other-folder", R + ["-o", "full", "--force"], "not an fxlab reconstruct output"),
+    ("reconstruct-force-cwd", R + ["-o", ".", "--force"], "holds the input photo"),
     ("reconstruct-out-is-a-file", R + ["-o", "afile"], "is a file"),
     ("reconstruct-out-under-a-file", R + ["-o", "afile/rec"], "is a file"),
     ("reconstruct-max-side", R + ["-o", "rec", "--max-side", "10"], "--max-side"),

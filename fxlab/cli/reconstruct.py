@@ -40,7 +40,8 @@ def add_arguments(p):
     p.add_argument("--model", metavar="PATH", default=None, help="face model file (default: ICT-FaceKit in ../shared)")
     p.add_argument("-o", "--out", required=True, metavar="OUTDIR",
                    help="output folder; written whole or not at all (a temporary folder beside it is renamed into place)")
-    p.add_argument("--force", action="store_true", help="replace OUTDIR if it exists (never mixes two runs)")
+    p.add_argument("--force", action="store_true",
+                   help="replace OUTDIR if it holds an earlier reconstruct output (replaced whole, never mixed)")
     p.add_argument("--no-refine", action="store_true", help="skip the photometric refinement (colour solve only)")
     p.add_argument("--colour", choices=("sh", "seed"), default="sh",
                    help="sh: albedo + SH lighting (default); seed: per-vertex colour without lighting")
@@ -128,6 +129,12 @@ def run(args):
     out = check_output_dir(args.out, option="-o", must_not_exist=not args.force).resolve()
     if Path(args.image).resolve() == out or out in Path(args.image).resolve().parents:
         raise InvalidInputError(f"-o {args.out} holds the input photo; choose another output folder")
+    if out.is_dir() and any(out.iterdir()):
+        # --force replaces a previous output folder whole; never a folder of something else
+        cwd = Path.cwd().resolve()
+        if out == cwd or out in cwd.parents or out == Path.home().resolve() or not (out / "fit.json").is_file():
+            raise InvalidInputError(f"-o {args.out} exists and is not an fxlab reconstruct output (no fit.json); "
+                                    "--force replaces only those; choose a new folder")
     H, W = image.shape[:2]
     if min(H, W) < 32:
         raise InvalidInputError(f"{args.image} is {W}x{H}; the face fit needs an image of at least 32x32 pixels")
