@@ -37,9 +37,10 @@ from ..metrics.geometry import expression_displacement_error, geometry_error
 
 #: The fits compared. ``dlib68``: dlib's 68 points at the model's landmark vertices (fxlab's
 #: fit before MediaPipe); ``dlib68-calibrated``: the same points at their calibrated places;
-#: ``mp478``: MediaPipe's 478 points with their correspondence; ``mp478+prior``: plus the
+#: ``mp68``: the 68 iBUG points taken from MediaPipe's 478
+#: (:func:`fxlab.landmarks.scheme.mediapipe_to_ibug68`) at the model's landmark vertices; ``mp478``: MediaPipe's 478 points with their correspondence; ``mp478+prior``: plus the
 #: blendshape scores as the expression prior.
-METHODS = ("dlib68", "dlib68-calibrated", "mp478", "mp478+prior")
+METHODS = ("dlib68", "dlib68-calibrated", "mp68", "mp478", "mp478+prior")
 #: The best combination measured (the default transfer path uses it).
 DEFAULT_METHOD = "mp478+prior"
 #: dlib face-recognition distance below which two faces are the same person (dlib's rule).
@@ -109,6 +110,9 @@ def method_kwargs(model, method, det):
         return EP.landmark_fit_kwargs(model, det.dlib68, scheme="ibug68")
     if det.mp478 is None:
         return None
+    if method == "mp68":
+        from ..landmarks.scheme import default_point_weights, mediapipe_to_ibug68
+        return {"landmarks": mediapipe_to_ibug68(det.mp478[:, :2]), "weights": default_point_weights()}
     if method == "mp478":
         return EP.landmark_fit_kwargs(model, det.mp478, prior_weight=0.0)
     if method == "mp478+prior":

@@ -166,12 +166,16 @@ class SurfaceCorrespondence:
 
     def landmark_correspondence(self):
         """The :class:`~fxlab.model.morphable.LandmarkCorrespondence` the sparse fit takes (the
-        silhouette points in outline order: the face oval as a closed loop, the jaw as a chain)."""
+        silhouette points in outline order: the face oval as a closed loop, the jaw as a chain);
+        made once per instance."""
         from .morphable import LandmarkCorrespondence
+        if getattr(self, "_lc", None) is not None:
+            return self._lc
         order = MEDIAPIPE_FACE_OVAL if self.scheme == "mediapipe478" else np.nonzero(self.contour)[0]
-        return LandmarkCorrespondence(triangles=self.triangle_ids, bary=self.barycentric, contour=self.contour,
-                                      contour_order=order, contour_closed=self.scheme == "mediapipe478",
-                                      name=self.scheme)
+        self._lc = LandmarkCorrespondence(triangles=self.triangle_ids, bary=self.barycentric, contour=self.contour,
+                                          contour_order=order, contour_closed=self.scheme == "mediapipe478",
+                                          name=self.scheme)
+        return self._lc
 
     def to_arrays(self):
         """The arrays written to the data file (name -> ndarray)."""
@@ -212,6 +216,9 @@ class SurfaceCorrespondence:
             raise CorrespondenceError(f"{what} lacks the array {e}; rebuild it with `fxlab build-correspondence`") from None
 
 
+_LOADED = {}
+
+
 def correspondence_path(scheme):
     """Path of the shipped data file of ``scheme``."""
     if scheme not in SCHEMES:
@@ -245,8 +252,12 @@ def load_correspondence(scheme="mediapipe478", model=None, *, path=None):
     p = Path(path) if path is not None else correspondence_path(scheme)
     if not p.is_file():
         raise CorrespondenceError(f"no correspondence file {p}; build it with `fxlab build-correspondence`")
-    with np.load(p, allow_pickle=False) as d:
-        c = SurfaceCorrespondence.from_arrays(d, what=str(p))
+    key = (str(p.resolve()), p.stat().st_mtime_ns)
+    c = _LOADED.get(key)  # read once per process (treat the result as read-only)
+    if c is None:
+        with np.load(p, allow_pickle=False) as d:
+            c = SurfaceCorrespondence.from_arrays(d, what=str(p))
+        _LOADED[key] = c
     if c.scheme != scheme and path is None:
         raise CorrespondenceError(f"{p} holds scheme {c.scheme!r}, expected {scheme!r}")
     if model is not None:
