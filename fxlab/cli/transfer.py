@@ -110,15 +110,25 @@ def _run_single(args):
         fig_path = check_output_file(args.figure, "image", option="--figure")
         if fig_path.resolve() == out.resolve():
             raise InvalidInputError("--figure and -o name the same file")
-    from ..core.images import write_image
-    from ..transfer.pipeline import STAGE_LABELS, check_model, load_photo, prepare_photo, transfer_photos
+    from ..core.images import read_image, write_image
+    from ..landmarks import read_landmarks
 
     log = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
     t_start = time.perf_counter()
-    src_path, tgt_path = args.photos
-    # photos and landmark files are checked before the model is loaded
-    src, lm_src = load_photo(src_path, args.landmarks_source, what="source")
-    tgt, lm_tgt = load_photo(tgt_path, args.landmarks_target, what="target")
+    # photos and landmark files are checked before the fitting stack is imported and the model loaded
+    given = {}
+    for who, path, lm in (("source", args.photos[0], args.landmarks_source),
+                          ("target", args.photos[1], args.landmarks_target)):
+        img = read_image(path)
+        res = None
+        if lm is not None:
+            res = read_landmarks(lm, image_size=(img.shape[1], img.shape[0]), image_name=f"the {who} photo {path}",
+                                 scheme="ibug68")
+        given[who] = (img, res)
+    from ..transfer.pipeline import STAGE_LABELS, check_model, load_photo, prepare_photo, transfer_photos
+
+    src, lm_src = load_photo(*given["source"], what="source")
+    tgt, lm_tgt = load_photo(*given["target"], what="target")
     t0 = time.perf_counter()
     model = check_model(args.model)
     log(f"model: {model.name} ({(time.perf_counter() - t0) * 1e3:.0f} ms)")
