@@ -4,19 +4,21 @@ The landmarks are the true projected model landmarks plus 1 px Gaussian noise; b
 fitted with fxlab's sparse fit (and the colour/lighting fit for "dense"), then transferred. The
 truth is the target rendered with the source's expression (:mod:`fxlab.transfer.synthetic`).
 
-Measured (seeds 0 and 1), output vs unchanged target against the truth:
+Measured (seeds 0 and 1), output vs unchanged target against the truth (SSIM over the face: the
+pixels the target or the truth show of the head):
 
-======  ======  =====================  ===================  ==============  ========
-seed    fit     PSNR changed region    PSNR warped part     SSIM face       expr. mm
-======  ======  =====================  ===================  ==============  ========
-0       sparse  25.5 vs 25.3 dB        29.9 vs 26.9 dB      0.917 vs 0.850  1.45
-1       sparse  25.6 vs 24.6 dB        30.8 vs 26.4 dB      0.925 vs 0.866  0.99
-1       dense   26.2 vs 24.6 dB        31.5 vs 26.4 dB      0.930 vs 0.866  0.99
-======  ======  =====================  ===================  ==============  ========
+======  ======  =====================  ===================  ==============
+seed    fit     PSNR changed region    PSNR warped part     SSIM face
+======  ======  =====================  ===================  ==============
+0       sparse  26.5 vs 24.6 dB        30.8 vs 26.8 dB      0.948 vs 0.853
+1       sparse  25.9 vs 24.3 dB        30.9 vs 26.5 dB      0.939 vs 0.871
+1       dense   26.2 vs 24.3 dB        31.6 vs 26.5 dB      0.940 vs 0.871
+======  ======  =====================  ===================  ==============
 
-The model-filled mouth interior (darkened for occlusion, which this renderer's truth lacks)
-dominates the error over the whole changed region; over the warped part (the photo's own pixels
-moved) the gain is 3-4 dB. "expr. mm": mean per-vertex error (face region) of the transferred
+(Before the image-formation redesign: 25.5 vs 25.3, 25.6 vs 24.6, 26.2 vs 24.6 dB over the
+changed region.) The model-filled mouth interior (dimmed by the lips' occlusion, which this
+renderer's truth lacks) dominates the error over the whole changed region; over the warped part
+(the photo's own pixels moved) the gain is 4-5 dB. "expr. mm": mean per-vertex error (face region) of the transferred
 expression displacement ``E_exp beta`` vs the truth's.
 """
 import cv2
@@ -76,6 +78,6 @@ def test_fitted_transfer_beats_the_unchanged_target(model, seed, dense):
     out, base = r["ssim_face"]
     assert out > base + 0.04, r
     out, base = r["psnr_changed"]
-    assert out > base - 0.5, r  # the mouth fill may cost what the warp gains, not more
+    assert out > base + 1.0, r  # measured +1.6 to +1.9 dB (was: base - 0.5 accepted)
     assert r["expr_mm"] < 2.5, r
     assert r["mesh_mm"] < 6.0, r
