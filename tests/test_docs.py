@@ -56,7 +56,8 @@ def test_html_build_has_no_warnings(tmp_path):
     assert 'href="gallery/04_sparse_fit.html"' in (html / "notebooks.html").read_text()
     gen = {p.stem for p in (html / "generated").glob("*.html")}
     for mod in ("fxlab.core.io", "fxlab.model.morphable", "fxlab.camera.pinhole", "fxlab.landmarks.result",
-                "fxlab.render.sh", "fxlab.bench.parallel", "fxlab.bench.report"):
+                "fxlab.render.sh", "fxlab.bench.parallel", "fxlab.bench.report", "fxlab.course.exercises",
+                "fxlab.course.scene"):
         assert mod in gen, f"no API page for {mod}"
     # autodoc really documented the members (not just the module docstring)
     assert 'id="fxlab.camera.pinhole.Camera.project"' in (html / "generated" / "fxlab.camera.pinhole.html").read_text()
