@@ -76,6 +76,13 @@ def _imports(name, is_pkg, path):
         else:
             continue
         out += [(m, id(node) in top) for m in mods if m == "fxlab" or m.startswith("fxlab.")]
+    # lazy package exports (``_EXPORTS = {name: module}``, fxlab.core.lazy): absolute targets count
+    for node in tree.body:
+        if (isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "_EXPORTS" for t in node.targets)
+                and isinstance(node.value, ast.Dict)):
+            for v in node.value.values:
+                if isinstance(v, ast.Constant) and isinstance(v.value, str) and v.value.startswith("fxlab."):
+                    out.append((v.value, False))
     return out
 
 
@@ -172,3 +179,20 @@ def test_the_checker_sees_a_forbidden_import(tmp_path):
     assert imps == [("fxlab.fitting", False)]
     assert "fitting" not in ALLOWED["camera"]
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+
+
+def _fresh_import(code):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.stdout.split()
+
+
+def test_light_imports_stay_light():
+    # ``import fxlab`` does not load numba (the camera kernels load on first use), and the sparse
+    # fit does not load the rasteriser
+    out = _fresh_import("import sys, fxlab; print('numba' in sys.modules); "
+                        "from fxlab.fitting import fit_landmarks; print('fxlab.render.raster' in sys.modules)")
+    assert out == ["False", "False"]
