@@ -17,7 +17,6 @@ import pytest
 
 import fxlab
 from fxlab.fitting import colour as C
-from fxlab.fitting import photometric as P
 from fxlab.data.synthetic import synthetic_photo
 from fxlab.fitting.dense import fit_dense
 from fxlab.fitting.sparse import fit_landmarks
@@ -76,7 +75,7 @@ def test_bench_dense_stages():
     for k, v in rows.items():
         print(f"{k:28s} {np.median(v):10.1f} {np.min(v):8.1f} {np.max(v):8.1f}")
     print("targets: colour + lighting < 50 ms; refinement a few hundred ms; seed: 132 000 ms for colour")
-    print(f"\naccuracy (landmark noise 1 px per 256 px), RMS over the face region (fxlab.metrics), mm; "
+    print("\naccuracy (landmark noise 1 px per 256 px), RMS over the face region (fxlab.metrics), mm; "
           f"sparse / dense / dense with fixed normals; PSNR of the seed variant and of the dense fit")
     print(f"{'seed':>4s} {'geometry':>20s} {'aligned geometry':>20s} {'expression':>20s} {'PSNR seed':>9s} {'dense':>6s}")
     for r in acc:

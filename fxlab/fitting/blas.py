@@ -12,7 +12,7 @@ import contextlib
 import functools
 
 import numpy  # noqa: F401  (NumPy's and SciPy's BLAS must be loaded before the controller looks)
-import scipy.linalg  # noqa: F401
+import scipy.linalg  # noqa: F401  (idem)
 from threadpoolctl import ThreadpoolController
 
 
