@@ -76,7 +76,7 @@ def test_bench_dense_stages():
         print(f"{k:28s} {np.median(v):10.1f} {np.min(v):8.1f} {np.max(v):8.1f}")
     print("targets: colour + lighting < 50 ms; refinement a few hundred ms; seed: 132 000 ms for colour")
     print("\naccuracy (landmark noise 1 px per 256 px), RMS over the face region (fxlab.metrics), mm; "
-          f"sparse / dense / dense with fixed normals; PSNR of the seed variant and of the dense fit")
+          "sparse / dense / dense with fixed normals; PSNR of the seed variant and of the dense fit")
     print(f"{'seed':>4s} {'geometry':>20s} {'aligned geometry':>20s} {'expression':>20s} {'PSNR seed':>9s} {'dense':>6s}")
     for r in acc:
         print(f"{r[0]:4d} " + " ".join(f"{r[i]:6.2f}/{r[i + 1]:5.2f}/{r[i + 2]:5.2f}" for i in (1, 4, 7))

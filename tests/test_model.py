@@ -224,6 +224,7 @@ def test_generic_albedo(ict):
     L = ict.n_albedo
     assert L == 90 and ict.albedo_basis.shape == (3 * ict.n_vertices, L)
     skin = ict.region_vertices("face", "head_and_neck")
+    lips = set(fxlab.model.albedo.lip_vertices(ict).tolist())
     # prior N(0, 1): sampled albedos stay in [0, 1] for nearly all skin vertices
     rng = np.random.default_rng(7)
     frac = []
