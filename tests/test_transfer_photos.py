@@ -91,3 +91,15 @@ def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     assert np.array_equal(res.image[~res.blend_mask], tgt[~res.blend_mask])
     assert sp <= OLD_SPECKLE[pair] // 2
     assert seam <= hard + 0.005 and seam < 1.2
+
+
+def test_transfer_gallery_writes_one_figure_per_pair(tmp_path):
+    from fxlab.viz.gallery import transfer_gallery
+    a, b = PHOTOS / "deca_exp_8.jpg", PHOTOS / "d3d_000031.jpg"
+    if not (a.is_file() and b.is_file()):
+        pytest.skip("needs the development photos")
+    paths = transfer_gallery([a, b], tmp_path / "g", pairs=[(0, 1)], model=fxlab.load_model(), height=128)
+    assert [p.name for p in paths] == ["pair_deca_exp_8__d3d_000031.png", "index.md"]
+    row = read_image(paths[0])
+    assert row.shape[0] == 128 and row.shape[1] > 4 * 100
+    assert "pair_deca_exp_8__d3d_000031.png" in paths[1].read_text()

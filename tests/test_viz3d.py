@@ -110,3 +110,19 @@ def test_model_explorer_updates_without_browser(model):
     w = ex.widget()
     assert w.children[1] is ex.image
     ex.close()
+
+
+def test_gallery_row_and_mouth_crop():
+    """A gallery row holds four panels of the given height; the mouth crop is the lips at 2x."""
+    from fxlab.viz.gallery import gallery_row, mouth_crop
+    rng = np.random.default_rng(0)
+    img = rng.uniform(0, 1, (200, 160, 3)).astype(np.float32)
+    L = np.zeros((68, 2))
+    L[48:68] = np.column_stack([np.linspace(60, 100, 20), np.full(20, 150.0)])
+    L[48], L[54] = [60, 150], [100, 150]
+    crop = mouth_crop(img, L, zoom=2.0)
+    assert crop.shape == (2 * 32, 2 * 64, 3)
+    # nearest-neighbour zoom: each source pixel becomes a 2x2 block
+    assert np.array_equal(crop[0::2, 0::2], crop[1::2, 1::2])
+    row = gallery_row(img, img, img, L, height=100)
+    assert row.shape[0] == 100 and row.shape[1] == 3 * 80 + 200 + 3 * 4
