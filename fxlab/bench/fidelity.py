@@ -21,6 +21,33 @@ Two measurements, one with ground truth and one without:
 
 :func:`synthetic_table` and :func:`photo_table` print the tables; ``tests/test_expression_fidelity.py``
 asserts the floors and holds a slow benchmark that prints both.
+
+Measured on the shared 2-core machine (sparse fits only; the dense fit's photometric refinement
+does not take a non-vertex correspondence yet). Held-out renders, ``data_synth`` seeds
+1203-1205, 18 faces at 512 px, 8 spp (dlib found 16):
+
+==================== ===================== ======== ================
+method               expr. rel. err. mean  median   face vertex (mm)
+==================== ===================== ======== ================
+dlib68               3.45                  2.24     8.7
+dlib68-calibrated    3.50                  2.39     7.9
+mp68                 2.36                  1.86     5.9
+mp478                1.46                  1.02     4.8
+mp478+prior          1.31                  0.92     4.8
+==================== ===================== ======== ================
+
+With exact projections of the same 478 surface points instead of the detector's (development
+renders) the fit reaches 0.07-0.43: the detector's own error on these renders (about 4 % of the
+eye distance per point, after calibration) is what remains. The mean is pulled up by faces with a
+small true expression, where any error is large relative to it.
+
+Photos: the 30 ordered pairs of ``tests/test_expression_fidelity.py`` (6 photos): expression moved
+(blendshape scores / dlib geometry, mean) dlib68 31 % / 41 %, mp68 36 % / 43 %, mp478 43 % / 49 %,
+mp478+prior 49 % / 48 %; identity distance at most 0.51-0.57, background identical in every
+pair. Every ordered pair of the 15 shared photos dlib and MediaPipe both find (208 pairs,
+mp478+prior): moved 44 % (scores; median 45 %, 22 % of the pairs under 30 %), 45 % (geometry);
+identity distance mean 0.32. The blendshape-score measure uses the same estimator as the prior;
+the dlib-geometry measure is independent of it.
 """
 from __future__ import annotations
 
@@ -67,13 +94,15 @@ class Detection:
     scores: np.ndarray = None
 
 
-def detect(image):
+def detect(image, near=None):
     """dlib's 68 points and MediaPipe's 478 points and scores on an image (dlib's largest face, and
     MediaPipe's face nearest to it).
 
     Parameters
     ----------
     image : (H, W, 3) float32 sRGB.
+    near : (2,) px or None: take dlib's face whose eye-corner midpoint is nearest this point
+        instead of the largest (on a photo with several faces, the face that was transferred).
 
     Returns
     -------
@@ -84,7 +113,11 @@ def detect(image):
     from ..landmarks.mediapipe_backend import get_landmarker
     d = Detection()
     try:
-        d.dlib68 = detect_landmarks(image, backend="dlib").points
+        r = detect_landmarks(image, backend="dlib")
+        if near is not None and r.n_faces > 1:
+            cands = [r] + [detect_landmarks(image, backend="dlib", face_index=k) for k in range(1, r.n_faces)]
+            r = min(cands, key=lambda c: np.linalg.norm(0.5 * (c.points[36] + c.points[45]) - np.asarray(near)))
+        d.dlib68 = r.points
     except NoFaceError:
         pass
     faces = get_landmarker()(to_uint8(image))
@@ -311,7 +344,7 @@ def evaluate_photos(model, photos, pairs=None):
         res = transfer_photos(model, src.fit, tgt.fit)
         ms = (time.perf_counter() - t0) * 1e3
         out = res.image
-        od = detect(out)
+        od = detect(out, near=0.5 * (tgt.det.dlib68[36] + tgt.det.dlib68[45]))
         row = {"source": src.path.name, "target": tgt.path.name, "transfer_ms": ms,
                "background_identical": bool(np.array_equal(out[~res.blend_mask], tgt.image[~res.blend_mask])),
                "detected": od.dlib68 is not None and od.mp478 is not None}
