@@ -68,11 +68,10 @@ OLD_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 33, ("deca_exp_8.jpg", "d3d
 def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     """Speckle outside the mouth interior at most half the old code's; the blend adds no seam.
 
-    Measured (landmarks detected by transfer_expression): speckle 13, 10, 3 (old, with dlib
-    landmarks and the same fit: 33, 37, 17); seam score at the changed region's boundary 1.055,
-    0.987, 1.070 (hard paste of the render 1.060, 0.988, 1.079) -- the change ends where the face
-    outline moved, and a jaw that moved is an edge there, which the issue's 1.02 does not allow
-    for yet.
+    Measured (landmarks detected by transfer_expression): speckle 9, 6, 3 (old, with dlib
+    landmarks and the same fit: 33, 37, 17); seam score at the changed region's boundary 1.045,
+    0.994, 1.038 (hard paste of the render 1.047, 0.995, 1.044): the change fades in from its
+    region's edge, but a jaw that moved is still an edge there (the issue's target is 1.02).
     """
     import cv2
     from fxlab.metrics import seam_score, speckle_count
@@ -90,7 +89,7 @@ def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     print(f"\n{pair}: speckle {sp} (old {OLD_SPECKLE[pair]}), seam {seam:.3f} (hard paste {hard:.3f})")
     assert np.array_equal(res.image[~res.blend_mask], tgt[~res.blend_mask])
     assert sp <= OLD_SPECKLE[pair] // 2
-    assert seam <= hard + 0.005 and seam < 1.2
+    assert seam <= hard + 0.005 and seam < 1.1
 
 
 def test_transfer_gallery_writes_one_figure_per_pair(tmp_path):

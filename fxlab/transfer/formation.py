@@ -16,7 +16,8 @@ One equation gives every output pixel (linear RGB, ``lin``/``srgb``: :mod:`fxlab
   :data:`LIP_EDGE_MM` at the lip edge), plus grain to the target's noise level.
 * ``c(x)`` -- **what changes**: 1 where the pixel moved by more than :data:`CHANGE_EPS_PX`, its
   shading changed or it shows an interior; 0 elsewhere, so the photo's own pixels are kept bit
-  for bit. :func:`fxlab.transfer.composite.composite` then blends the result into the photo.
+  for bit. With detected landmarks (``outline``) it fades in over :data:`OUTLINE_RAMP_MM` inside
+  the moved face outline and inside the changed region's edge. :func:`fxlab.transfer.composite.composite` then blends the result into the photo.
 
 **Bounded cost**: the fields ``q, r, a, I, c`` are formed on the face's box at most
 :data:`WORK_MAX_SIDE` px long (the fits' resolution), brought back to full resolution by bilinear
@@ -488,6 +489,12 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     C[rows, cols] = change_px
     cw = np.zeros((h, w), np.float32)
     cw[rows, cols] = np.where(kind_px == SKIN, ramp[rows, cols], 1.0) * change_px
+    if outline is not None and C.any():
+        # on a photo the change also fades in from the edge of the changed region (a moved
+        # silhouette is known only to the fit's accuracy): no edge where the change ends
+        d_c = cv2.distanceTransform(np.pad(C, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+        x = np.clip(d_c / max(1.0, OUTLINE_RAMP_MM * px_per_mm), 0.0, 1.0)
+        cw *= x * x * (3 - 2 * x)
     qimg = np.full((h, w, 2), np.nan, np.float32)
     qimg[rows, cols] = wp["q"]
     rimg = np.ones((h, w), np.float32)
