@@ -333,6 +333,13 @@ def collar_coverage(pos, clothing):
     return _smoothstep(1.0, -1.0, y - h)
 
 
+#: How far (mm) the eyebrow's upper edge lies below ICT's brow landmark vertices. Measured on 4
+#: faces (384 px, |yaw| < 20): at 0 mm MediaPipe reads neutral brows as raised (browInnerUp 0.38,
+#: browDown never above 0.01) and dlib's brow points sit 2.0 % of the eye-corner distance above the
+#: truth; at 4 mm 0.11 and 2.8 % below; at 8 mm 0.02 and 6.1 % below. 3 mm: between the two.
+BROW_DROP_MM = 3.0
+
+
 def _brow_mask(shape, pts, app, mm, rng):
     """Eyebrow coverage (H, W) in texels of the face texture from the 5 brow landmark texels ``pts``
     (ordered lateral -> medial as in the 68 scheme for the right brow; we sort medial first)."""
@@ -348,7 +355,7 @@ def _brow_mask(shape, pts, app, mm, rng):
     s = rng.random(n) ** 1.3  # denser medially
     s = np.clip(s * 1.08 - 0.02, 0, 1)
     cx = np.interp(s, s_knots, med_first[:, 0])
-    cy = np.interp(s, s_knots, med_first[:, 1]) - (b["offset"] + b["arch"] * np.sin(np.pi * s)) * mm
+    cy = np.interp(s, s_knots, med_first[:, 1]) - (b["offset"] - BROW_DROP_MM + b["arch"] * np.sin(np.pi * s)) * mm
     thick = (b["thick_medial"] * (1 - s) + b["thick_lateral"] * s) * mm
     # rows grow downwards: the landmark line is the brow's upper edge (as 68-point annotations mark it)
     across = rng.uniform(-0.05, 0.95, n) * thick
@@ -371,7 +378,7 @@ def _brow_mask(shape, pts, app, mm, rng):
     body = np.zeros((H, W), np.float32)
     ss = np.linspace(0, 1, 40)
     bx = np.interp(ss, s_knots, med_first[:, 0])
-    by = np.interp(ss, s_knots, med_first[:, 1]) - (b["offset"] + b["arch"] * np.sin(np.pi * ss)) * mm
+    by = np.interp(ss, s_knots, med_first[:, 1]) - (b["offset"] - BROW_DROP_MM + b["arch"] * np.sin(np.pi * ss)) * mm
     bt = (b["thick_medial"] * (1 - ss) + b["thick_lateral"] * ss) * mm
     for k in range(40):
         cv2.circle(body, (int(bx[k] * 16), int((by[k] + 0.45 * bt[k]) * 16)), int(0.45 * bt[k] * 16), 1.0,

@@ -5,7 +5,7 @@ import pytest
 import fxlab
 from fxlab.render.sh import random_lighting, shade
 
-from data_synth.appearance import (ATLAS_REGIONS, make_textures, sample_appearance, structured_background,
+from data_synth.appearance import (ATLAS_REGIONS, BROW_DROP_MM, make_textures, sample_appearance, structured_background,
                                    texture_atlas)
 from data_synth.lighting import envmap_directions, key_lobe
 from data_synth.render import FaceRenderer, RenderSettings, camera_effects
@@ -79,7 +79,8 @@ def test_brows_and_hair_in_the_texture(model, textures):
     mm = atlas.regions["face"]["texels_per_mm"]
     for j in (19, 24):  # the brows' middle points
         x, y = np.round(atlas.texel_of_vertex("face", [model.landmark_ids[j]])[0]).astype(int)
-        below = cover[y + int(1 * mm): y + int(4 * mm), x - 3: x + 4]
+        top = BROW_DROP_MM * mm
+        below = cover[y + int(top + 1 * mm): y + int(top + 4 * mm), x - 3: x + 4]
         assert below.mean() > 0.3, (j, below.mean())
         cheek = cover[y + int(40 * mm): y + int(45 * mm), x - 3: x + 4]
         assert cheek.max() < 0.05
