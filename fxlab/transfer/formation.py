@@ -442,6 +442,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                 pts = to_full(np.column_stack([cols[mouth_need], rows[mouth_need]]).astype(np.float64))
                 ratio_t = itr.detail_ratio(T_work @ LUMA.astype(np.float32), valid)
                 vals, inf = itr.source_interior(src, Ls, Ln, pts, target_skin_lin=skin_lin,
+                                                target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
                                                 target_detail_ratio=ratio_t, scale=s)
                 gap_src = mouth_opening_mm(model, model.geometry(sp.alpha, sp.beta))
                 I_px[mouth_need] = vals * np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))

@@ -7,9 +7,9 @@ opens, a strip of eyeball under a lid that opens -- gets its colour ``I(x)`` her
   interior is carried across along the lip contours. A thin-plate spline maps the output's lip
   landmarks (the new mesh's 48-67, projected) onto the source's (detected, or its fit's), so the
   inner-lip contour goes onto the inner-lip contour and the cavity, teeth and tongue follow.
-  The carried pixels are matched to the target: colour and brightness by the ratio of the two
-  photos' median skin colours (linear RGB; this carries the light's level and colour, so the
-  interior takes the target's lighting), sharpness by a Gaussian blur chosen so that the
+  The carried pixels are matched to the target: brightness by the ratio of the two photos'
+  median skin luminances, colour by the ratio of the two fitted lights' colours (so the interior
+  takes the target's lighting, not the other person's skin tone), sharpness by a Gaussian blur chosen so that the
   source's skin around the mouth has the target's ratio of fine to coarse detail, and grain by
   adding grey noise up to the target's measured noise level (:func:`noise_sigma`).
 * **mouth, from the model** (the source's mouth is closed, or ``mouth_fill="model"``): albedo
@@ -198,8 +198,31 @@ def model_colour_gain(model_lin, photo_lin):
     return np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), 0.2, 5.0)
 
 
+def interior_gain(target_skin_lin, source_skin_lin, target_light=None, source_light=None):
+    """Per-channel gain (3,) taking the source's interior to the target's light.
+
+    Brightness: the ratio of the two photos' skin luminances. Colour: the ratio of the two fitted
+    lights' colours (their SH DC terms, normalised to unit luminance) when both are known, else
+    none -- the skin's colour ratio would carry the two people's skin tones onto the teeth and
+    tongue. Clamped to [0.2, 5] (see :func:`model_colour_gain`).
+
+    Parameters
+    ----------
+    target_skin_lin, source_skin_lin : (3,) linear RGB (:func:`skin_colour`).
+    target_light, source_light : (9, 3) SH coefficients, or None.
+    """
+    yt = float(np.asarray(target_skin_lin) @ LUMA)
+    ys = float(np.asarray(source_skin_lin) @ LUMA)
+    g = np.full(3, yt / max(ys, 1e-4))
+    if target_light is not None and source_light is not None:
+        ct, cs = np.asarray(target_light)[0], np.asarray(source_light)[0]
+        if (ct > 0).all() and (cs > 0).all():
+            g *= (ct / float(ct @ LUMA)) / (cs / float(cs @ LUMA))
+    return np.clip(g, 0.2, 5.0)
+
+
 def source_interior(source_image, source_landmarks, target_landmarks_new, target_points, *,
-                    target_skin_lin, target_detail_ratio, scale):
+                    target_skin_lin, target_detail_ratio, scale, target_light=None, source_light=None):
     """The source photo's mouth interior carried onto target pixels (linear RGB, matched).
 
     Parameters
@@ -209,6 +232,7 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
     target_landmarks_new : (68, 2) px, the output face's landmarks (new mesh, target photo px).
     target_points : (M, 2) target px to colour.
     target_skin_lin : (3,) the target's median skin colour (:func:`skin_colour`).
+    target_light, source_light : (9, 3) the fits' SH lights, or None (:func:`interior_gain`).
     target_detail_ratio : the target skin's :func:`detail_ratio` at the working resolution.
     scale : working px per target px (<= 1).
 
@@ -245,6 +269,6 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
     tps = lip_map(Lt, Lp)
     q = tps(np.asarray(target_points, np.float64)).astype(np.float32)
     vals = sample_image(small, q)
-    gain = np.clip(np.asarray(target_skin_lin) / np.maximum(skin_colour(source_image, Ls), 1e-4), 0.2, 5.0)
+    gain = interior_gain(target_skin_lin, skin_colour(source_image, Ls), target_light, source_light)
     lin = srgb_to_linear(vals) * gain
     return lin.astype(np.float32), {"gain": gain, "blur_px": blur, "noise": noise}
