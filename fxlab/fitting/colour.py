@@ -43,6 +43,7 @@ from ..render import sh as _sh
 from ..render.occlusion import ambient_occlusion  # noqa: F401  (re-exported for callers)
 from ..render.visibility import (SATURATION, camera_normals, render_colours, sample_vertices,  # noqa: F401
                                  visibility)
+from .blas import blas_threads
 
 #: Default weight of the albedo prior (per sample; see the module docstring).
 W_ALBEDO = 1e-6
@@ -66,6 +67,9 @@ class ColourSettings:
         (their colours mix with the background).
     huber : float or None (default 0.05, linear RGB), robust threshold on each vertex's colour
         residual: samples off by more (hair, shadows, highlights) get weight ``huber / |r|``.
+    blas_threads : int or None (default 1), BLAS threads while solving (:mod:`fxlab.fitting.blas`:
+        multi-threaded BLAS only slows these small systems down, badly on a busy machine); None
+        leaves the process setting.
     """
 
     w_albedo: float = W_ALBEDO
@@ -74,6 +78,7 @@ class ColourSettings:
     tol: float = 1e-7
     min_cos: float = 0.2
     huber: float | None = 0.05
+    blas_threads: int | None = 1
 
     def validate(self):
         for nm in ("w_albedo", "w_light", "tol"):
@@ -86,6 +91,8 @@ class ColourSettings:
             raise InvalidInputError(f"min_cos must be in [-1, 1), got {self.min_cos}")
         if self.huber is not None and not (np.isfinite(self.huber) and self.huber > 0):
             raise InvalidInputError(f"huber must be positive or None, got {self.huber}")
+        if self.blas_threads is not None and not (int(self.blas_threads) == self.blas_threads >= 1):
+            raise InvalidInputError(f"blas_threads must be a positive integer or None, got {self.blas_threads}")
         return self
 
 
@@ -372,7 +379,7 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, linear=Fals
     visible, normals_cam, raster : precomputed (N,) visibility, (N, 3) camera normals and the
         Raster from :func:`visibility` (all three skip the rasterisation).
     settings : :class:`ColourSettings` (or dict); ``**overrides`` change single fields
-        (``w_albedo``, ``w_light``, ``n_iter``, ``tol``, ``min_cos``, ``huber``).
+        (``w_albedo``, ``w_light``, ``n_iter``, ``tol``, ``min_cos``, ``huber``, ``blas_threads``).
 
     Returns
     -------
@@ -384,8 +391,15 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, linear=Fals
     >>> fit.rmse < 0.01                                                        # doctest: +SKIP
     True
     """
-    t0 = time.perf_counter()
     cs = colour_settings(settings, **overrides)
+    with blas_threads(cs.blas_threads):
+        return _solve_colour(model, image, vertices, camera, vertex_ids, linear, light_init, visible, normals_cam,
+                             raster, cs)
+
+
+def _solve_colour(model, image, vertices, camera, vertex_ids, linear, light_init, visible, normals_cam, raster, cs):
+    """The work of :func:`solve_colour` (under its BLAS thread limit)."""
+    t0 = time.perf_counter()
     w_albedo, w_light, n_iter, tol, huber = cs.w_albedo, cs.w_light, int(cs.n_iter), cs.tol, cs.huber
     V = _check_inputs(model, image, vertices, camera)
     img = np.asarray(image, np.float32) if linear else linearize(image)
