@@ -15,6 +15,8 @@ from fxlab.cli import main
     (["--no-speed", "--no-accuracy"], "nothing to do"),
     (["--n-synthetic", "1"], "at least 2"),
     (["--cold-runs", "-1"], "--cold-runs"),
+    (["--eos", "--eos-faces", "0"], "--eos-faces must be at least 1"),
+    (["--eos", "--no-speed"], "drop --no-speed"),
 ])
 def test_bad_arguments_are_clean_errors(argv, message, capsys):
     assert main(["bench", *argv]) == 2

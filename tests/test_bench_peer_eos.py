@@ -1,7 +1,7 @@
 """eos as a peer of the sparse fit: the adapter's conventions, and the benchmark (slow, printed).
 
-Run the benchmark with ``python3 -m pytest -m slow -s tests/test_bench_peer_eos.py``; it needs
-eos-py (dev extras) and is skipped without it.
+Run the benchmark with ``python3 -m pytest -m slow -s tests/test_bench_peer_eos.py`` (or
+``fxlab bench --eos``); it needs eos-py (dev extras) and is skipped without it.
 
 Measured on the 2-core development machine at load average 10-12 (so wall time is about 3.5 x
 CPU time), eos-py 1.5.0, 20 faces per scheme, medians::
@@ -20,6 +20,8 @@ fxlab (fixed correspondences, as eos) is 3-6 x faster (CPU) and more accurate on
 the issue's target of 10 x is not reached. The synthetic points are fixed surface points, so the
 default sliding contour costs accuracy here that it gains on photos.
 """
+import sys
+
 import numpy as np
 import pytest
 
@@ -67,6 +69,28 @@ def test_peer_table_medians_and_ratios():
     assert t["rows"][0][1:4] == ["20.0", "5.0", "1.0 / 1.0"]
     assert t["rows"][1][1:4] == ["100.0", "40.0", "5.0 / 8.0"]
     assert t["rows"][1][-1] == "0.250"
+
+
+def test_without_eos_a_clear_error(model, monkeypatch):
+    monkeypatch.setitem(sys.modules, "eos", None)  # import eos now raises ImportError
+    with pytest.raises(peer_eos.PeerUnavailableError, match="pip install eos-py"):
+        peer_eos.run_peer_benchmark(model, n_faces=1)
+    with pytest.raises(peer_eos.PeerUnavailableError):
+        peer_eos.eos_model(model)
+
+
+def test_bench_cli_without_eos_fails_before_running(monkeypatch, capsys):
+    from fxlab.cli import main
+    monkeypatch.setitem(sys.modules, "eos", None)
+    assert main(["bench", "--eos", "--no-accuracy"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fxlab bench: error:") and "pip install eos-py" in err
+
+
+def test_lazy_exports():
+    import fxlab.bench
+    assert fxlab.bench.run_peer_benchmark is peer_eos.run_peer_benchmark
+    assert fxlab.bench.peer_table is peer_eos.peer_table
 
 
 @pytest.mark.slow  # building the eos model from the 26719-vertex one takes ~10 s here

@@ -3,7 +3,8 @@
 - :mod:`fxlab.bench.speed`: time every stage of one transfer on a real photo pair, several runs
   (warm: after a warm-up run in the same process).
 - :mod:`fxlab.bench.cold`: wall time of each ``fxlab`` command in a fresh process (cold start).
-- :mod:`fxlab.bench.peers`: the sparse fit against eos (optional ``eos-py``), same faces and model.
+- :mod:`fxlab.bench.peer_eos`: the sparse fit against eos (optional ``eos-py``) on 68 and 478
+  landmarks, same synthetic faces and model.
 - :mod:`fxlab.bench.accuracy`: :func:`~fxlab.bench.accuracy.evaluate_sample`, a pure function
   ``(sample path, settings) -> dict of metrics`` for one synthetic face with ground truth.
 - :mod:`fxlab.bench.parallel`: :func:`~fxlab.bench.parallel.map_samples` maps such a function over
@@ -30,7 +31,8 @@ _EXPORTS = {
     "to_markdown": "report",
     "to_text": "report",
     "write_report": "report",
-    "compare_eos": "peers",
+    "run_peer_benchmark": "peer_eos",
+    "peer_table": "peer_eos",
     "benchmark_cold": "cold",
     "cold_table": "cold",
     "time_pipeline": "speed",

@@ -17,8 +17,10 @@ fxlab's sparse fit and with eos, and measures per fit:
 * ``expression_rel``: relative error of the expression displacement ``E_exp beta``
   (:func:`fxlab.metrics.expression_displacement_error`), what a transfer carries over.
 
-The eos model is built from fxlab's (:func:`fxlab.bench.peers.eos_model`: the same mean, identity
-prior and blendshapes, which eos fits by non-negative least squares without a prior), and, as a
+The eos model is built from fxlab's (:func:`eos_model`: the same mean, identity prior (the identity
+basis orthonormalised by an SVD, its singular values squared as the eigenvalues, so the Gaussian
+prior is the same one) and blendshapes, which eos fits by non-negative least squares without a
+prior), and, as a
 second eos variant, with the blendshapes as an eos PCA expression model whose rescaled basis is
 exactly the blendshape matrix, so that eos fits them by ridge regression with its
 ``lambda_expressions`` (:func:`eos_pca_expression_model`). eos names landmarks by vertex id
@@ -27,8 +29,9 @@ takes vertex ids only, so the 478 MediaPipe points, which fxlab places on triang
 barycentric coordinates (:func:`fxlab.model.correspondence.load_correspondence`), go to eos as
 the triangle corner nearest to each point on the mean face.
 
-eos is optional (``pip install eos-py``, in fxlab's dev extras); without it
-:func:`run_peer_benchmark` raises :class:`PeerUnavailableError`.
+eos is optional (``pip install eos-py``, in fxlab's dev extras); without it every function that
+needs it raises :class:`PeerUnavailableError`. ``fxlab bench --eos`` runs :func:`run_peer_benchmark`
+and prints :func:`peer_table`.
 """
 from __future__ import annotations
 
@@ -42,7 +45,6 @@ from ..fitting.sparse import warmup
 from ..metrics import expression_displacement_error, geometry_error
 from ..model import load_model
 from ..model.correspondence import load_correspondence
-from .peers import eos_model
 
 #: eos-py's own defaults of ``fit_shape_and_pose``
 EOS_DEFAULTS = {"num_iterations": 5, "lambda_identity": 30.0, "lambda_expressions": 30.0}
@@ -56,13 +58,45 @@ class PeerUnavailableError(FxlabError):
     """The peer library is not installed."""
 
 
-def _eos():
+def require_eos():
+    """The ``eos`` module (eos-py), or :class:`PeerUnavailableError` saying how to install it."""
     try:
         import eos  # optional peer: not a dependency of fxlab
     except ImportError:
         raise PeerUnavailableError("the eos comparison needs eos-py: pip install eos-py "
                                    "(or fxlab's dev extras, pip install -e .[dev])") from None
     return eos
+
+
+def _pca_model(eos, model, mean, basis, eigenvalues):
+    """An eos PcaModel on ``model``'s triangles: mean (3N,) mm, orthonormal basis (3N, k), eigenvalues (k,)."""
+    return eos.morphablemodel.PcaModel(np.asarray(mean, np.float32).reshape(-1),
+                                       np.ascontiguousarray(basis, np.float32), np.asarray(eigenvalues, np.float32),
+                                       np.asarray(model.triangles).tolist())
+
+
+def eos_model(model):
+    """An eos model with ``model``'s mean, identity prior and blendshapes.
+
+    The identity basis ``B`` is orthonormalised by an SVD, ``B = U S V^T``, and eos gets ``U`` with
+    the eigenvalues ``S**2``: ``B a`` with ``a ~ N(0, I)`` is ``N(0, U S^2 U^T)``, the same prior.
+    The expressions become eos blendshapes (fitted by non-negative least squares, no prior).
+
+    Parameters
+    ----------
+    model : MorphableModel, mm.
+
+    Returns
+    -------
+    eos MorphableModel, mm.
+    """
+    eos = require_eos()
+    U, S, _ = np.linalg.svd(np.asarray(model.identity_basis, np.float64), full_matrices=False)
+    shape = _pca_model(eos, model, model.mean, U, S ** 2)
+    E = np.asarray(model.expression_basis, np.float32)
+    blend = [eos.morphablemodel.Blendshape(n, np.ascontiguousarray(E[:, k])) for k, n in
+             enumerate(model.expression_names)]
+    return eos.morphablemodel.MorphableModel(shape, blend, eos.morphablemodel.PcaModel())
 
 
 def eos_pca_expression_model(emodel, model):
@@ -74,19 +108,18 @@ def eos_pca_expression_model(emodel, model):
 
     Parameters
     ----------
-    emodel : eos MorphableModel from :func:`fxlab.bench.peers.eos_model` (its identity part is kept).
+    emodel : eos MorphableModel from :func:`eos_model` (its identity part is kept).
     model : MorphableModel, mm.
 
     Returns
     -------
     eos MorphableModel, mm.
     """
-    eos = _eos()
+    eos = require_eos()
     E = np.asarray(model.expression_basis, np.float64)
     n = np.linalg.norm(E, axis=0)
     n[n == 0] = 1.0  # blendshapes that move nothing (e.g. pupil size) stay zero columns
-    expr = eos.morphablemodel.PcaModel(np.zeros(E.shape[0], np.float32), np.ascontiguousarray(E / n, np.float32),
-                                       (n * n).astype(np.float32), np.asarray(model.triangles).tolist())
+    expr = _pca_model(eos, model, np.zeros(E.shape[0]), E / n, n * n)
     return eos.morphablemodel.MorphableModel(emodel.get_shape_model(), expr, eos.morphablemodel.PcaModel())
 
 
@@ -143,12 +176,22 @@ def _scores(model, face, alpha, beta, projected):
 
 
 def fit_eos_once(emodel, landmarks, vertex_ids, *, settings=None):
-    """One eos fit, timed: ``(alpha (K,), beta (M,), projected (n, 2) px, wall ms, CPU ms)``.
+    """One eos fit, timed.
 
-    ``projected`` are eos's fitted mesh vertices ``vertex_ids`` through its fitted
-    scaled-orthographic camera, in fxlab's image frame (the frame of ``landmarks``).
+    Parameters
+    ----------
+    emodel : eos MorphableModel (:func:`eos_model` or :func:`eos_pca_expression_model`).
+    landmarks : (n, 2) px in fxlab's image frame, :data:`IMAGE_SIZE` image.
+    vertex_ids : (n,) int, the model vertex of each landmark.
+    settings : overrides of :data:`EOS_DEFAULTS`, or None.
+
+    Returns
+    -------
+    ``(alpha (K,), beta (M,), projected (n, 2) px, wall ms, CPU ms)``: ``projected`` are eos's
+    fitted mesh vertices ``vertex_ids`` through its fitted scaled-orthographic camera, in the frame
+    of ``landmarks``.
     """
-    eos = _eos()
+    eos = require_eos()
     kw = {**EOS_DEFAULTS, **(settings or {})}
     lms = [eos.core.Landmark(str(int(v)), np.asarray(p, np.float32)) for p, v in zip(landmarks, vertex_ids)]
     mapper = eos.core.LandmarkMapper()  # identity: the landmark names are vertex ids
@@ -179,7 +222,7 @@ def run_peer_benchmark(model=None, *, n_faces=20, seed=1000, noise_px=1.0, schem
     ``"noise_px"``. Methods: ``fxlab fixed`` (fixed correspondences, like eos), ``fxlab default``
     (sliding jaw/face-oval contour, the default), ``eos blendshapes`` (NNLS), ``eos PCA expr``.
     """
-    _eos()
+    require_eos()
     if model is None:
         model = load_model()
     em_blend = eos_model(model)

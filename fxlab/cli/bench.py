@@ -4,6 +4,7 @@ Examples:
   fxlab bench                                   # default real pair + a small generated synthetic set
   fxlab bench --out report/ --runs 5            # Markdown, CSV and PNG report in report/
   fxlab bench --no-accuracy --cold-runs 5       # warm per-stage table and cold command-line times
+  fxlab bench --no-accuracy --cold-runs 0 --eos # warm per-stage table and the sparse fit against eos
   fxlab bench --source smile.jpg --target me.jpg --no-accuracy
   fxlab bench --synthetic synth/ --limit 100 --jobs 8 --no-speed
   fxlab bench --synthetic /shared/synth --scheduler dask --dask-address tcp://HEAD:8786
@@ -34,7 +35,10 @@ def add_arguments(p):
     g.add_argument("--runs", type=int, default=3, help="timed runs, the table shows their median (default 3)")
     g.add_argument("--no-speed", action="store_true", help="skip the speed benchmarks (warm and cold)")
     g.add_argument("--eos", action="store_true",
-                   help="also fit the same synthetic faces with eos (eos-py, optional) and compare speed and accuracy")
+                   help="also fit the same synthetic faces with fxlab and eos (eos-py, optional), on 68 and on "
+                        "478 landmarks, and compare speed and accuracy")
+    g.add_argument("--eos-faces", type=int, default=20, metavar="N",
+                   help="synthetic faces per landmark scheme for --eos (default 20)")
     g.add_argument("--cold-runs", type=int, default=5, metavar="N",
                    help="cold command-line wall time: N fresh processes per command, median (default 5; 0 skips)")
     a = p.add_argument_group("accuracy (synthetic faces with ground truth)")
@@ -86,6 +90,13 @@ def _check(args):
         args.scheduler = "dask"
     if args.no_speed and args.no_accuracy:
         raise InvalidInputError("--no-speed and --no-accuracy together leave nothing to do")
+    if args.eos:
+        if args.no_speed:
+            raise InvalidInputError("--eos is part of the speed benchmarks: drop --no-speed")
+        if args.eos_faces < 1:
+            raise InvalidInputError(f"--eos-faces must be at least 1, got {args.eos_faces}")
+        from ..bench.peer_eos import require_eos
+        require_eos()  # before the long runs, not after them
     if args.out is not None:
         check_output_dir(args.out, option="--out")
 
@@ -119,13 +130,11 @@ def run(args):
         print(report.to_text(report.speed_table(timings)))
         print()
         if args.eos:
-            from ..bench import peers
-            try:
-                cmp = peers.compare_eos(model if model is not None else load_model(args.model))
-            except ImportError:
-                raise InvalidInputError("--eos needs eos-py (pip install eos-py, or the dev extras)") from None
+            from ..bench import peer_eos
+            cmp = peer_eos.run_peer_benchmark(model if model is not None else load_model(args.model),
+                                              n_faces=args.eos_faces)
             extra["eos"] = cmp
-            print(report.to_text(peers.eos_table(cmp)))
+            print(report.to_text(peer_eos.peer_table(cmp)))
             print()
         if args.cold_runs:
             from ..bench import cold as cold_bench
