@@ -340,6 +340,19 @@ def test_lip_map_carries_the_inner_lip_contour(model, pair):
     assert np.allclose(f(a[60:68]), b[60:68], atol=1e-6)
 
 
+def test_lip_map_is_scipys_thin_plate_spline():
+    """The NumPy spline equals scipy's RBFInterpolator (thin plate, degree 1) for a non-affine map."""
+    from scipy.interpolate import RBFInterpolator
+
+    from fxlab.transfer.interior import lip_map
+    rng = np.random.default_rng(7)
+    a = rng.uniform(100.0, 300.0, (68, 2))
+    b = 1.2 * a + rng.normal(0.0, 5.0, (68, 2)) + np.array([10.0, -4.0])
+    q = rng.uniform(50.0, 350.0, (400, 2))
+    ref = RBFInterpolator(a[48:68], b[48:68], kernel="thin_plate_spline", degree=1)(q)
+    assert np.abs(lip_map(a, b)(q) - ref).max() < 1e-6  # px; both solve the same 23 x 23 system
+
+
 def test_grayscale_target_gets_a_grayscale_output(model, pair):
     """A gray target (and a coloured source) gives an output whose three channels are equal."""
     g = pair.target @ np.array([0.2126, 0.7152, 0.0722], np.float32)

@@ -27,7 +27,6 @@ import math
 
 import cv2
 import numpy as np
-from scipy.interpolate import RBFInterpolator
 
 from .shading import LUMA
 from .warp import sample_image
@@ -156,7 +155,28 @@ def lip_map(points_from, points_to):
     """
     a = np.asarray(points_from, np.float64)[48:68]
     b = np.asarray(points_to, np.float64)[48:68]
-    return RBFInterpolator(a, b, kernel="thin_plate_spline", degree=1)
+    # f(x) = sum_i w_i U(|x - a_i|) + c_0 + c_1 x + c_2 y, U(r) = r^2 log r, with the side
+    # conditions P^T w = 0; in NumPy (20 points: scipy.interpolate's import costs more than the
+    # solve). Centred and scaled for conditioning: the same spline (U(r / s) differs from U(r) / s^2 by
+    # r^2 log(s) / s^2, whose sum over the w_i is a constant under the side conditions).
+    mu, sc = a.mean(0), max(float(np.ptp(a, axis=0).max()), 1e-9)
+    an = (a - mu) / sc
+
+    def kernel(p, q):
+        r2 = ((p[:, None, :] - q[None, :, :]) ** 2).sum(-1)
+        return 0.5 * r2 * np.log(np.where(r2 > 0, r2, 1.0))  # r^2 log r = r^2 log(r^2) / 2
+
+    P = np.column_stack([np.ones(len(an)), an])
+    n = len(an)
+    A = np.zeros((n + 3, n + 3))
+    A[:n, :n], A[:n, n:], A[n:, :n] = kernel(an, an), P, P.T
+    coef = np.linalg.solve(A, np.vstack([b, np.zeros((3, b.shape[1]))]))
+
+    def tps(x):
+        xn = (np.asarray(x, np.float64).reshape(-1, 2) - mu) / sc
+        return kernel(xn, an) @ coef[:n] + np.column_stack([np.ones(len(xn)), xn]) @ coef[n:]
+
+    return tps
 
 
 def skin_colour(image, landmarks, shape=None):
