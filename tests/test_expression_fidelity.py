@@ -183,13 +183,31 @@ PHOTOS = ("3ddfa_JianzhuGuo.jpg", "d3d_000031.jpg", "deca_AFLW2000_image00302.jp
 
 
 @pytest.fixture(scope="module")
-def photo_rows(model):
+def photos(model):
     _mediapipe_or_skip()
     paths = [p for p in F.photo_paths() if p.name in PHOTOS]
     if len(paths) < len(PHOTOS):
         pytest.skip("shared photos not found")
-    photos = F.prepare_photos(model, paths)
+    return F.prepare_photos(model, paths)
+
+
+@pytest.fixture(scope="module")
+def photo_rows(model, photos):
     return F.evaluate_photos(model, photos)
+
+
+def test_no_spurious_sneer_on_photos(model, photos):
+    """dlib's 68 points at the model's vertices push expression into noseSneer and jawForward on
+    real photos (their definitions differ from the model's); the default fit does not. Measured
+    on these photos: mean noseSneer_L/R, jawForward 0.46 / 0.48 / 0.20 with dlib68, 0.04 / 0.04 /
+    0.02 with the default (all 15 shared photos: 0.42 / 0.46 / 0.17 and 0.05 / 0.05 / 0.02)."""
+    names = model.expression_names
+    idx = [names.index(n) for n in ("noseSneer_L", "noseSneer_R", "jawForward")]
+    ours = np.array([p.fit.params.beta[idx] for p in photos])
+    dlib = np.array([F.fit_method(model, "dlib68", p.det, p.image.shape[1::-1]).beta[idx] for p in photos])
+    print(f"\nmean noseSneer_L/R, jawForward: dlib68 {dlib.mean(0).round(3)}, default {ours.mean(0).round(3)}")
+    assert np.all(ours.mean(0) < 0.12) and np.all(ours.max(0) < 0.3)
+    assert ours[:, :2].mean() < 0.5 * dlib[:, :2].mean()
 
 
 def test_photo_fidelity(photo_rows):
