@@ -95,7 +95,8 @@ class TransferRender:
     work_ratio : (h, w) float32 shading ratio ``r``; work_interior : (h, w) float32 weight ``a``.
     work_change : (h, w) bool ``c``; work_seen : (h, w) bool, covered and shown by the old view.
     work_valid : (h, w) bool, valid source places of skin (:func:`~fxlab.transfer.warp.valid_source_mask`).
-    interior_rgb : (h, w, 3) float32 sRGB interior colour ``I`` (0 where ``a = 0``).
+    interior_linear : (h, w, 3) float32 linear RGB interior colour ``I`` (0 where not covered);
+        :attr:`interior_rgb` is its sRGB image where ``a > 0``.
     interior_source : ``"source"``, ``"model"`` or None (nothing newly visible in the mouth).
     grayscale : the target was treated as (near-)grayscale.
     vertices_old, vertices_new : (N, 3) camera-frame vertices (mm).
@@ -116,7 +117,7 @@ class TransferRender:
     work_change: np.ndarray
     work_seen: np.ndarray
     work_valid: np.ndarray
-    interior_rgb: np.ndarray
+    interior_linear: np.ndarray
     vertices_old: np.ndarray
     vertices_new: np.ndarray
     raster_old: object = None
@@ -140,6 +141,11 @@ class TransferRender:
                                                                          interpolation=interpolation)
         out[y0:y1, x0:x1] = up.astype(dt) if a.dtype != bool else up > 0
         return out
+
+    @property
+    def interior_rgb(self):
+        """(h, w, 3) float32 sRGB interior colour on the working grid (0 where ``a = 0``)."""
+        return np.where(self.work_interior[..., None] > 0, linear_to_srgb(self.interior_linear), 0).astype(np.float32)
 
     @property
     def colour_gain(self):
@@ -564,10 +570,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     seen_img[rows, cols] = wp["seen"]
     kind_img = np.full((h, w), -1, np.int8)
     kind_img[rows, cols] = kind_px
-    Irgb = np.where(a_img[..., None] > 0, linear_to_srgb(Iimg), 0).astype(np.float32)
     return TransferRender(image=out, mask=mask, box=box, scale=s, work_kind=kind_img, work_q=qimg,
                           work_ratio=rimg, work_interior=a_img, work_change=C, work_seen=seen_img,
-                          work_valid=valid, interior_rgb=Irgb, vertices_old=Vo, vertices_new=Vn,
+                          work_valid=valid, interior_linear=Iimg, vertices_old=Vo, vertices_new=Vn,
                           raster_old=r_old, raster_new=r_new, interior_source=interior_source,
                           grayscale=gray, opening_mm=gap_new,
                           lighting=lighting, info=info, timings_ms=timings)

@@ -186,7 +186,7 @@ def minification(q_grid, step=1.0):
     (h, w) float32 >= 0 (1: no compression; 0 where undefined). One-sided differences, the
     smaller of the two, so that a jump across an occlusion boundary does not count.
     """
-    q = np.asarray(q_grid, np.float64)
+    q = np.asarray(q_grid, np.float32)
 
     def d(axis):
         f = np.diff(q, axis=axis)
@@ -197,7 +197,7 @@ def minification(q_grid, step=1.0):
         a = np.pad(f, pad, constant_values=np.nan)
         return np.where(np.abs(a) <= np.abs(b), a, np.where(np.isnan(b), a, b))
 
-    gx, gy = d(1) / step, d(0) / step  # (h, w, 2): d(qx, qy)/dx and /dy
+    gx, gy = d(1) / np.float32(step), d(0) / np.float32(step)  # (h, w, 2): d(qx, qy)/dx and /dy
     a, b, c, e = gx[..., 0], gy[..., 0], gx[..., 1], gy[..., 1]
     # largest singular value of [[a, b], [c, e]]
     s1 = a * a + b * b + c * c + e * e
