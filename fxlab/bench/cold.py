@@ -4,11 +4,18 @@ Each call runs in a fresh Python process, timed from just before the process sta
 exited (its output written), so the figure includes the interpreter, every import, loading the
 model (from fxlab's cache) and the landmark detector, numba loading its cached kernels, and the
 work. One untimed call of each command first fills the on-disk caches (decoded model, numba
-kernels), as any installation's first use does; the timed calls then measure what every later
-call costs. Photos are square copies of the default pair at 512 x 512 pixels.
+kernels, Python's byte code), as any installation's first use does; the timed calls then measure
+what every later call costs. Photos are square copies of the default pair at 512 x 512 pixels.
+
+Byte code: an installed package keeps its compiled modules (``__pycache__``); a shell with
+``PYTHONDONTWRITEBYTECODE`` set recompiles every fxlab module in every process (0.1-0.2 s of CPU
+per call measured for ``fxlab transfer`` on the 2-core development machine). The timed processes
+therefore write and read their byte code under the scratch folder (``PYTHONPYCACHEPREFIX``), so
+the figures are what an installation sees whatever the shell sets.
 """
 from __future__ import annotations
 
+import os
 import resource
 import subprocess
 import sys
@@ -69,10 +76,13 @@ def time_command(argv, *, cwd=None, timeout=600):
     FxlabError
         The command failed.
     """
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # an installation keeps its byte code (module docstring)
+    env["PYTHONPYCACHEPREFIX"] = str(Path(cwd or ".").resolve() / "pycache")
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-c", _RUN] + list(argv), cwd=cwd, capture_output=True, text=True,
-                       timeout=timeout)
+                       timeout=timeout, env=env)
     dt = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
@@ -139,5 +149,5 @@ def cold_table(results):
                         "target (s)", "met"],
             "rows": rows,
             "caption": f"Process start to output written, 512 x 512 photos, median of {n_runs} fresh processes "
-                       "each (after one untimed call that fills the model and numba caches); CPU = user + "
+                       "each (after one untimed call that fills the model, numba and byte-code caches); CPU = user + "
                        "system time of the process (what the call costs on an idle machine)."}
