@@ -24,6 +24,7 @@ from ..core.errors import FxlabError, InvalidInputError
 from ..core.images import as_rgb_float, linear_to_srgb
 from ..core.io import read_json, write_json
 from ..data.synthetic import SyntheticPhoto, synthetic_photo  # noqa: F401  (re-exported for callers)
+from ..metrics.image import mse, psnr
 from ..model.morphable import render_triangles
 from ..render.raster import rasterize
 from ..render.visibility import camera_normals, render_colours, skin_mask  # noqa: F401  (skin_mask re-exported)
@@ -166,7 +167,8 @@ def residual_image(model, fit, image, *, mask=None, erode_px=1):
     -------
     residual : (H, W, 3) float32 sRGB ``rendered - image`` on the skin mask (0 elsewhere);
     mask : (H, W) bool skin mask; rendered : (H, W, 3) the face drawn over the photo;
-    psnr_db : float (peak 1); rmse : float.
+    psnr_db : float dB (peak 1, :func:`fxlab.metrics.psnr`); rmse : float sRGB; both NaN when the
+        mask is empty.
     """
     img = as_rgb_float(image)
     V = fit.geometry(model)
@@ -180,10 +182,11 @@ def residual_image(model, fit, image, *, mask=None, erode_px=1):
         m = cv2.erode(m.astype(np.uint8), np.ones((2 * erode_px + 1,) * 2, np.uint8)) > 0
     mask = m if mask is None else (m & np.asarray(mask, bool))
     res = np.where(mask[..., None], rend - img, 0.0).astype(np.float32)
-    mse = float(np.mean(res[mask] ** 2)) if mask.any() else float("nan")
-    psnr = 10.0 * np.log10(1.0 / mse) if mse > 0 else float("inf")
+    # an empty mask (the face left the image) gives NaN here, where the metrics raise
+    psnr_db, rmse = ((psnr(rend, img, mask), float(np.sqrt(mse(rend, img, mask)))) if mask.any()
+                     else (float("nan"), float("nan")))
     over = np.where(r.mask[..., None], rend, img)
-    return res, mask, over, psnr, float(np.sqrt(mse))
+    return res, mask, over, psnr_db, rmse
 
 
 def fit_dense(model, image, landmarks, *, blas_threads=1, **kwargs):
