@@ -1,8 +1,8 @@
 """Errors shared by every stage: landmarks, pose, geometry, coefficients, expression, images.
 
-The image metrics (:mod:`fxlab.metrics.image`) need scikit-image and SciPy, about half a second
-to import; they load on first use, so that stages which only measure points (``fxlab landmarks``)
-start without them.
+The image metrics (:mod:`fxlab.metrics.image`) load on first use, so that stages which only
+measure points (``fxlab landmarks``) start without them; their SSIM imports scikit-image and SciPy
+(about 0.1-0.5 s) when it is first called, so that PSNR alone (the dense fit) does not.
 """
 import importlib
 

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-from skimage.metrics import structural_similarity
 
 from ..core.errors import InvalidInputError
 
@@ -57,6 +56,10 @@ def ssim(a, b, mask=None, *, data_range=1.0, win_size=7):
     -------
     float in [-1, 1].
     """
+    # scikit-image (with scipy.ndimage: ~0.1 s CPU to import) only here: the dense fit's PSNR and the
+    # transfer's seam and speckle checks do not need it
+    from skimage.metrics import structural_similarity
+
     a, b, m = _images(a, b, mask)
     kw = dict(data_range=data_range, win_size=win_size, full=True)
     if a.ndim == 3:
