@@ -11,39 +11,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from ..camera import Camera
 from ..core.images import linear_to_srgb
+from ..data.synthetic import background_image, strong_expression, uv_texture
 from ..model.morphable import vertex_normals
+from ..render.raster import rasterize
+from ..render.sampling import sample_bilinear
 from ..render.sh import random_lighting, shade
 from .params import FaceParams
 from .mesh import render_mesh
-
-
-def uv_texture(seed=0, size=256, strength=0.25):
-    """A procedural skin-like texture (size, size) of relative albedo modulations (zero mean)."""
-    import cv2
-    rng = np.random.default_rng(seed)
-    t = np.zeros((size, size), np.float32)
-    for sigma, amp in ((1.0, 0.5), (3.0, 0.35), (8.0, 0.25)):
-        n = rng.normal(size=(size, size)).astype(np.float32)
-        n = cv2.GaussianBlur(n, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
-        t += amp * n / (n.std() + 1e-9)
-    return strength * t / (t.std() + 1e-9) / 3.0
-
-
-def background_image(width, height, seed=0):
-    """A smooth colour gradient with fine texture (H, W, 3) sRGB, reproducible."""
-    import cv2
-    rng = np.random.default_rng(seed + 1000)
-    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
-    c0, c1 = rng.uniform(0.2, 0.8, 3), rng.uniform(0.2, 0.8, 3)
-    a = (xx / max(width - 1, 1) * 0.6 + yy / max(height - 1, 1) * 0.4)[..., None]
-    img = c0 * (1 - a) + c1 * a
-    n = cv2.GaussianBlur(rng.normal(size=(height, width)).astype(np.float32), (0, 0), 1.5)
-    img = img + 0.08 * (n / (n.std() + 1e-9))[..., None]
-    return np.clip(img, 0, 1).astype(np.float32)
 
 
 def render_face(model, params, *, background=None, texture=None, supersample=2, backend="numba"):
@@ -62,9 +41,6 @@ def render_face(model, params, *, background=None, texture=None, supersample=2, 
     image : (H, W, 3) float32 sRGB in [0, 1]
     coverage : (H, W) float32 in [0, 1], fraction of each pixel covered by the face.
     """
-    import cv2
-    from ..render import rasterize
-
     p = FaceParams.from_fit(params, model)
     cam = p.camera
     W, H = cam.width, cam.height
@@ -84,7 +60,6 @@ def render_face(model, params, *, background=None, texture=None, supersample=2, 
         rows, cols, tid, bary = r.pixels()
         uvc = model.uv[model.triangle_uv[tri_full[tid]]]  # (M, 3, 2)
         uv = (bary[:, :, None] * uvc).sum(1)
-        from ..render.sampling import sample_bilinear
         S = texture.shape[0]
         pts = np.stack([np.mod(uv[:, 0], 1.0) * (S - 1), np.mod(1 - uv[:, 1], 1.0) * (S - 1)], 1)
         tx = sample_bilinear(texture.astype(np.float32), pts)[0]
@@ -142,19 +117,6 @@ class SyntheticPair:
     truth_params: FaceParams
     background: np.ndarray
     seed: int
-
-
-def strong_expression(model, rng):
-    """An open-mouth smile with raised brows and wide eyes (blendshape weights, (M,))."""
-    names = {n: i for i, n in enumerate(model.expression_names)}
-    b = np.zeros(model.n_expression)
-    for nm, (a, c) in {"jawOpen": (0.35, 0.6), "mouthSmile_L": (0.4, 0.8), "mouthSmile_R": (0.4, 0.8),
-                       "browInnerUp_L": (0.3, 0.7), "browInnerUp_R": (0.3, 0.7),
-                       "eyeWide_L": (0.2, 0.6), "eyeWide_R": (0.2, 0.6),
-                       "mouthUpperUp_L": (0.0, 0.4), "mouthUpperUp_R": (0.0, 0.4)}.items():
-        if nm in names:
-            b[names[nm]] = rng.uniform(a, c)
-    return b
 
 
 def synthetic_pair(model, seed=0, *, width=512, height=512, target_yaw=None, distance=None,
