@@ -41,12 +41,13 @@ def _srgb_float(arr, *, by_values=False):
                                     "integer pixels as 8-bit (0..255) or 16-bit (0..65535) data")
         return arr.astype(np.float32) / (255.0 if hi <= 255 else 65535.0)
     if np.issubdtype(arr.dtype, np.floating):
-        a = arr.astype(np.float32)
+        a = arr.astype(np.float32)  # a copy, changed in place below (fewer full-image passes)
+        np.nan_to_num(a, copy=False)  # NaN -> 0, +-inf -> +-max (clipped below)
         # Float images are taken as [0, 1] and clipped (a resampling overshoot such as 1.02 stays
         # an overshoot); only data clearly on a 0..255 scale (maximum above 1.5) is divided by 255.
-        if a.size and np.nanmax(a) > 1.5:
-            a = a / 255.0
-        return np.clip(np.nan_to_num(a), 0, 1)
+        if a.size and a.max() > 1.5:
+            a /= 255.0
+        return np.clip(a, 0, 1, out=a)
     raise ImageReadError(f"unsupported pixel type {arr.dtype}")
 
 
