@@ -67,6 +67,15 @@ def _to_rgb(a, alpha, background):
     return np.ascontiguousarray(a[..., :3], dtype=np.float32)
 
 
+def _png_bit_depth(path):
+    """Bits per sample from a PNG file's IHDR chunk (None when the file is not a PNG)."""
+    with open(path, "rb") as f:
+        head = f.read(25)
+    if len(head) < 25 or head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+        return None
+    return head[24]
+
+
 def read_image(path, *, background=None, return_alpha=False):
     """Read a photo as RGB float32 in [0, 1] (sRGB-encoded).
 
@@ -134,8 +143,11 @@ def read_image(path, *, background=None, return_alpha=False):
         raise ImageReadError(f"cannot read {path} as an image ({e}); is it a PNG/JPEG file?") from None
     except (OSError, SyntaxError, ValueError) as e:
         raise ImageReadError(f"cannot read image {path}: {e} (truncated or corrupt file?)") from None
-    # Pillow reduces 16-bit RGB(A) PNG/TIFF to 8 bits: take those from OpenCV at full depth.
-    if path.suffix.lower() in (".png", ".tif", ".tiff") and arr.dtype == np.uint8 and arr.ndim == 3:
+    # Pillow reduces 16-bit RGB(A) PNG/TIFF to 8 bits: take those from OpenCV at full depth (a PNG
+    # says its depth in its header: 8-bit ones are not decoded twice).
+    suffix = path.suffix.lower()
+    if ((suffix == ".png" and _png_bit_depth(path) == 16) or suffix in (".tif", ".tiff")) \
+            and arr.dtype == np.uint8 and arr.ndim == 3:
         import cv2
         raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if raw is not None and raw.dtype == np.uint16 and raw.ndim == 3 and raw.shape[:2] == arr.shape[:2]:
