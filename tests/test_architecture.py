@@ -34,11 +34,7 @@ ALLOWED = {
 
 #: imports that break the table today, each with the reason it is tolerated; remove an entry
 #: when its import goes (the test then keeps it out)
-KNOWN_EXCEPTIONS = {
-    # finds the MediaPipe files for the correspondence builder: should move to a lower-level
-    # path helper (fxlab.core) or into fxlab.landmarks' callers
-    ("fxlab.model.correspondence", "fxlab.landmarks.mediapipe_backend"),
-}
+KNOWN_EXCEPTIONS = set()
 
 
 def _modules():

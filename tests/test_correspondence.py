@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 import fxlab
+from fxlab.core.errors import InvalidInputError
 from fxlab.model import correspondence as C
 from fxlab.landmarks import mediapipe_backend
 
@@ -40,9 +41,15 @@ def test_registration_rebuild_matches_shipped(model):
     _mediapipe_or_skip()
     for scheme in C.SCHEMES:
         stored = C.load_correspondence(scheme, model)
-        new = C.registered_correspondence(model, scheme)
+        new = C.registered_correspondence(model, scheme, mediapipe=mediapipe_backend.resolve_mediapipe_dir())
         assert np.array_equal(new.registered_vertex_ids, stored.registered_vertex_ids)
         np.testing.assert_allclose(new.registered_barycentric, stored.registered_barycentric, atol=1e-9)
+
+
+def test_registration_needs_the_mediapipe_folder(model):
+    # the model layer does not look for files itself (fxlab.landmarks finds the folder)
+    with pytest.raises(InvalidInputError, match="mediapipe="):
+        C.registered_correspondence(model, "mediapipe478")
 
 
 def test_registration_quality(model):

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..core.errors import InvalidInputError
 from ..fitting import expression_prior as EP
+from ..landmarks.mediapipe_backend import resolve_mediapipe_dir
 
 #: The calibration renders of the shipped files: ``python -m data_synth generate`` with these.
 RENDER_SEED = 1201
@@ -92,7 +93,9 @@ def run(args):
         ds = load_dataset(folder)
     try:
         for scheme in schemes:
-            corr = C.registered_correspondence(model, scheme, mediapipe=args.mediapipe)
+            # the model layer takes the folder; finding it is the landmark backend's job
+            mp = resolve_mediapipe_dir(args.mediapipe) if scheme == "mediapipe478" else None
+            corr = C.registered_correspondence(model, scheme, mediapipe=mp)
             if ds is not None:
                 detect = detector_for(scheme, args.mediapipe)
                 found = [(s, detect(s.image)) for s in ds]

@@ -404,13 +404,6 @@ def read_canonical_face(path):
     return V, np.array(F, np.int64)
 
 
-def mediapipe_dir(path=None):
-    """The folder with MediaPipe's files, found as the landmark backend finds it
-    (:func:`fxlab.landmarks.mediapipe_backend.resolve_mediapipe_dir`)."""
-    from ..landmarks.mediapipe_backend import resolve_mediapipe_dir
-    return resolve_mediapipe_dir(path)
-
-
 def register_canonical_face(model, canonical_vertices, *, rounds=REGISTRATION_ROUNDS,
                             sigma_mm=REGISTRATION_SIGMA_MM):
     """Place MediaPipe's 468 canonical face-mesh vertices on the model's face surface.
@@ -678,7 +671,9 @@ def registered_correspondence(model, scheme, *, mediapipe=None):
     ----------
     model : MorphableModel (the ICT face model).
     scheme : ``"mediapipe478"`` or ``"ibug68"``.
-    mediapipe : folder with ``canonical_face_model.obj`` (see :func:`mediapipe_dir`).
+    mediapipe : str or Path, the folder with MediaPipe's ``canonical_face_model.obj``; needed for
+        ``mediapipe478`` (``fxlab build-correspondence`` finds it as the landmark backend does,
+        :func:`fxlab.landmarks.resolve_mediapipe_dir`).
 
     Returns
     -------
@@ -686,7 +681,10 @@ def registered_correspondence(model, scheme, *, mediapipe=None):
     """
     face_tris = np.asarray(model.triangle_regions["face"], np.int64)
     if scheme == "mediapipe478":
-        C, _ = read_canonical_face(mediapipe_dir(mediapipe) / "canonical_face_model.obj")
+        if mediapipe is None:
+            raise InvalidInputError("registering mediapipe478 needs the folder with MediaPipe's canonical face "
+                                    "mesh: pass mediapipe=... (e.g. fxlab.landmarks.resolve_mediapipe_dir())")
+        C, _ = read_canonical_face(Path(mediapipe) / "canonical_face_model.obj")
         tri, bary, info = register_canonical_face(model, C)
         ti, bi = iris_correspondence(model)
         tri = np.concatenate([tri, ti])
