@@ -311,9 +311,11 @@ HAIR_RAMP_MM = 25.0
 
 
 def hair_thickness(model, hair):
-    """Per-vertex thickness (N,) mm of the hair shell (volume over the scalp): 0 up to
-    :data:`HAIR_SHELL_MARGIN_MM` inside the hairline, easing to ``hair["volume_mm"]`` over
-    :data:`HAIR_RAMP_MM`, so the shell meets the skin where the painted hair is already dense."""
+    """Per-vertex thickness (N,) mm of the hair shell (volume over the scalp).
+
+    It is 0 up to ``HAIR_SHELL_MARGIN_MM`` inside the hairline and eases to ``hair["volume_mm"]``
+    over ``HAIR_RAMP_MM``, so the shell meets the skin where the painted hair is already dense.
+    """
     P = model.mean.astype(np.float64)
     d = hairline_distance(P, hair)
     # and thin out over 25 mm towards the ears, so the shell never stands as a wall beside them

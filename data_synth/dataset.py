@@ -78,8 +78,8 @@ def ground_truth(renderer, params, result, *, sample_id, seed_info, model_path):
     Keys: ``id``, ``format_version``, ``seed`` (dataset seed, index, stream), ``variant``,
     ``render`` (settings), ``model`` (file path, name), ``params`` (alpha, beta, beta_names,
     gamma, camera as :meth:`fxlab.camera.Camera.to_dict`, lighting (9, 3), directional,
-    background, render_seed, and for the realistic look ``appearance``), ``landmarks`` (see
-    :func:`data_synth.landmarks.landmark_ground_truth`), ``post`` (realistic look: the exposure
+    background, render_seed, and for the realistic look ``appearance``), ``landmarks`` (see the
+    function ``data_synth.landmarks.landmark_ground_truth``), ``post`` (realistic look: the exposure
     gain and JPEG quality applied), ``conventions`` (text; the realistic look adds the albedo split).
     """
     lm = landmark_ground_truth(renderer, renderer._last_scene, params, result.vertices_cam)

@@ -22,8 +22,8 @@ Two image-formation modes:
     integrator (``max_depth=3``: direct light with shadows, plus one indirect bounce) and the
     envmap hidden from camera rays (``hide_emitters``). Shadows, inter-reflections, specular
     highlights and the mouth interior are what the fitting meets on photos.
-    With an appearance (``params.appearance``, the default of :func:`data_synth.sampler.sample_face`;
-    :mod:`data_synth.appearance`) the ``face`` and ``head_and_neck`` meshes are split along their UV
+    With an appearance (``params.appearance``, the default of :func:`data_synth.sampler.sample_face`,
+    see :mod:`data_synth.appearance`) the ``face`` and ``head_and_neck`` meshes are split along their UV
     seams and textured: ``principled`` skin whose ``base_color`` is the generic albedo times a
     detail texture with eyebrows, painted eyelashes, scalp hair and clothing laid over it, a
     roughness texture and a sampled ``specular``; a hair shell (the hair-covered triangles pushed
