@@ -26,6 +26,8 @@ class RenderMesh:
     Attributes
     ----------
     triangles : (T', 3) int64, a subset of ``model.triangles``.
+    triangle_ids : (T',) int64, the row of ``model.triangles`` of each (for per-triangle data such
+        as ``model.triangle_uv``).
     kind : (T',) int8, :data:`SKIN`, :data:`MOUTH` or :data:`EYE` per triangle.
     used : (K,) int64, the vertices of ``triangles``.
     vertex_kind : (N,) int8, the kind of each vertex (-1: not rendered; skin wins on shared ones).
@@ -41,6 +43,7 @@ class RenderMesh:
                     if nm in regions:
                         kind_t[np.asarray(regions[nm], np.int64)] = code
         keep = np.nonzero(kind_t >= 0)[0]
+        self.triangle_ids = keep.astype(np.int64)
         self.triangles = np.ascontiguousarray(model.triangles[keep], np.int64)
         self.kind = kind_t[keep].copy()
         self.used = np.unique(self.triangles)

@@ -46,7 +46,8 @@ def render_face(model, params, *, background=None, texture=None, supersample=2, 
     W, H = cam.width, cam.height
     s = int(supersample)
     cs = cam.scaled(s) if s > 1 else cam
-    F = render_mesh(model).triangles
+    mesh = render_mesh(model)
+    F = mesh.triangles
     V = cs.to_camera(model.geometry(p.alpha, p.beta))
     r = rasterize(V, F, focal_px=cs.focal_px, cx=cs.cx, cy=cs.cy, width=cs.width, height=cs.height,
                   backend=backend)
@@ -56,9 +57,8 @@ def render_face(model, params, *, background=None, texture=None, supersample=2, 
     col = r.interpolate((alb * sh).astype(np.float32))
     if texture is not None and model.uv is not None and model.triangle_uv is not None:
         # per-pixel uv from the triangle's own uv corners (seams stay sharp)
-        tri_full = _subset_to_full(model)
         rows, cols, tid, bary = r.pixels()
-        uvc = model.uv[model.triangle_uv[tri_full[tid]]]  # (M, 3, 2)
+        uvc = model.uv[model.triangle_uv[mesh.triangle_ids[tid]]]  # (M, 3, 2)
         uv = (bary[:, :, None] * uvc).sum(1)
         S = texture.shape[0]
         pts = np.stack([np.mod(uv[:, 0], 1.0) * (S - 1), np.mod(1 - uv[:, 1], 1.0) * (S - 1)], 1)
@@ -75,25 +75,6 @@ def render_face(model, params, *, background=None, texture=None, supersample=2, 
         if background is not None:  # keep the background exact where no face is
             img = np.where(m[..., None] > 0, img, np.asarray(background, np.float32))
     return np.clip(img, 0, 1).astype(np.float32), m
-
-
-_FULL = {}
-
-
-def _subset_to_full(model):
-    """Index into ``model.triangles`` of each triangle of :func:`render_mesh`."""
-    hit = _FULL.get(id(model))
-    if hit is not None and hit[0] is model:
-        return hit[1]
-    F = render_mesh(model).triangles
-    T = model.triangles.astype(np.int64)
-    n = model.n_vertices
-    key_full = (T[:, 0] * n + T[:, 1]) * n + T[:, 2]
-    key_sub = (F[:, 0] * n + F[:, 1]) * n + F[:, 2]
-    order = np.argsort(key_full)
-    idx = order[np.searchsorted(key_full[order], key_sub)]
-    _FULL[id(model)] = (model, idx)
-    return idx
 
 
 @dataclass
