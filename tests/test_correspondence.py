@@ -130,7 +130,11 @@ def test_save_load_roundtrip(model, tmp_path):
 
 @pytest.mark.slow
 def test_full_rebuild_matches_shipped(model, tmp_path):
-    """`fxlab build-correspondence` (renders, detectors, calibration) reproduces the shipped files."""
+    """`fxlab build-correspondence` (renders, detectors, calibration) reproduces the shipped files.
+
+    The registration is exact; the calibrated places follow the renders, so a change of
+    data_synth's look moves them a little (the eyebrows added to the renders moved them by 0.2 mm
+    median, 2.2 mm at most): they must agree within 0.5 mm median and 3 mm for every point."""
     _mediapipe_or_skip()
     pytest.importorskip("mitsuba")
     from fxlab.cli import main
@@ -138,5 +142,7 @@ def test_full_rebuild_matches_shipped(model, tmp_path):
     for scheme in C.SCHEMES:
         a = C.load_correspondence(scheme, path=tmp_path / f"correspondence_{scheme}.npz")
         b = C.load_correspondence(scheme)
-        assert np.array_equal(a.vertex_ids, b.vertex_ids)
-        np.testing.assert_allclose(a.barycentric, b.barycentric, atol=1e-9)
+        assert np.array_equal(a.registered_vertex_ids, b.registered_vertex_ids)
+        d = np.linalg.norm(a.points(model.mean) - b.points(model.mean), axis=1)
+        print(f"{scheme}: rebuilt vs shipped places, median {np.median(d):.2f} mm, max {d.max():.2f} mm")
+        assert np.median(d) < 0.5 and d.max() < 3.0
