@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InvalidInputError
+from ..core.io import current_umask
 from ..core.outputs import check_output_dir
 
 #: Files a complete output folder holds (fit.json is written last).
@@ -176,7 +177,7 @@ def run(args):
         obj, ply = write_meshes(tmp, model, fit, image)
         fit.timings_ms["command_total"] = 1e3 * (time.perf_counter() - t0)
         fit.save(tmp / "fit.json")
-        os.chmod(tmp, 0o777 & ~_umask())
+        os.chmod(tmp, 0o777 & ~current_umask())
         _publish(tmp, out)
     finally:
         if tmp.exists():
@@ -184,12 +185,6 @@ def run(args):
     print(f"{fit.summary()}\nwrote {out / 'fit.json'}, {obj.name}, {ply.name}, figure.png, residual.png "
           f"({fit.timings_ms['command_total'] / 1e3:.1f} s)")
     return 0
-
-
-def _umask():
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def __getattr__(name):

@@ -36,7 +36,7 @@ def atomic_write(path, mode="wb"):
     ...     _ = f.write("hello")
     >>> open(p).read()
     'hello'
-    >>> oct(os.stat(p).st_mode & 0o777) == oct(0o666 & ~_umask())
+    >>> oct(os.stat(p).st_mode & 0o777) == oct(0o666 & ~current_umask())
     True
     """
     path = Path(path)
@@ -46,7 +46,7 @@ def atomic_write(path, mode="wb"):
         os.close(fd)
         with open(tmp, mode) as f:  # opened by name so that f.name is the temporary path
             yield f
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; give the usual permissions
+        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -54,7 +54,13 @@ def atomic_write(path, mode="wb"):
         raise
 
 
-def _umask():
+def current_umask():
+    """The process's file-mode creation mask, read without changing it.
+
+    Returns
+    -------
+    int, e.g. ``0o022``: the permission bits new files and folders do not get.
+    """
     mask = os.umask(0)
     os.umask(mask)
     return mask
