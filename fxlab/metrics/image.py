@@ -102,14 +102,18 @@ def outlier_pixels(image, *, threshold=SPECKLE_THRESHOLD):
     return out
 
 
-def speckle_count(output, reference, mask=None, *, threshold=SPECKLE_THRESHOLD, reach_px=1):
+def speckle_count(output, reference, mask=None, *, threshold=SPECKLE_THRESHOLD, reach_px=1,
+                  source_xy=None):
     """Isolated outlier pixels the output has and the reference does not (dots added by a render).
 
     A pixel counts when :func:`outlier_pixels` marks it in ``output`` and no pixel within
     ``reach_px`` in ``reference`` (so the photo's own fine detail -- hair, catch lights, a thin
     line moved by up to a pixel -- is not counted), at most one of its 8
     neighbours is marked in ``output`` too (a dot or a pair: speckle, not the thin line of an
-    edge that moved, such as a spectacle frame's), and it lies within ``mask``.
+    edge that moved, such as a spectacle frame's), and it lies within ``mask``. With
+    ``source_xy`` (a warp's source point of each output pixel) a reference outlier within
+    ``reach_px`` of the pixel's source point excuses it as well: the photo's own dot carried
+    there by the warp (a freckle, a letter on a collar) is not one the render added.
 
     Parameters
     ----------
@@ -117,6 +121,8 @@ def speckle_count(output, reference, mask=None, *, threshold=SPECKLE_THRESHOLD, 
     mask : (H, W) bool or None (all pixels): where to count.
     threshold : see :data:`SPECKLE_THRESHOLD`.
     reach_px : int, how far (px, square neighbourhood) a reference outlier excuses one.
+    source_xy : (H, W, 2) float px (x, y) in ``reference``, where each output pixel comes from
+        (NaN: from nowhere, only the same place excuses), or None.
 
     Returns
     -------
@@ -137,7 +143,17 @@ def speckle_count(output, reference, mask=None, *, threshold=SPECKLE_THRESHOLD, 
     ob = outlier_pixels(b, threshold=threshold).astype(np.uint8)
     if reach_px > 0:
         ob = cv2.dilate(ob, np.ones((2 * int(reach_px) + 1,) * 2, np.uint8))
-    return int(np.count_nonzero(isolated & (ob == 0) & m))
+    excused = ob > 0
+    if source_xy is not None:
+        q = np.asarray(source_xy, np.float32)
+        if q.shape != a.shape[:2] + (2,):
+            raise InvalidInputError(f"source_xy must be (H, W, 2) = {a.shape[:2] + (2,)}, got {q.shape}")
+        ok = np.isfinite(q).all(-1)
+        qx = np.where(ok, q[..., 0], -1.0).astype(np.float32)
+        qy = np.where(ok, q[..., 1], -1.0).astype(np.float32)
+        at_q = cv2.remap(ob, qx, qy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        excused |= ok & (at_q > 0)
+    return int(np.count_nonzero(isolated & ~excused & m))
 
 
 def _grad_mag(img):

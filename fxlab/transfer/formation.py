@@ -16,8 +16,14 @@ One equation gives every output pixel (linear RGB, ``lin``/``srgb``: :mod:`fxlab
   :data:`LIP_EDGE_MM` at the lip edge), plus grain to the target's noise level.
 * ``c(x)`` -- **what changes**: 1 where the pixel moved by more than :data:`CHANGE_EPS_PX`, its
   shading changed or it shows an interior; 0 elsewhere, so the photo's own pixels are kept bit
-  for bit. With detected landmarks (``outline``) it fades in over :data:`OUTLINE_RAMP_MM` inside
-  the moved face outline and inside the changed region's edge. :func:`fxlab.transfer.composite.composite` then blends the result into the photo.
+  for bit. With detected landmarks (``outline``) skin changes only inside the moved face outline
+  and where its source lies inside the photo's face; beyond, the photo itself (neck, hair,
+  background, the chin's shadow) moves with the face's edge: the displacement ``q(x) - x`` is
+  continued smoothly from the face to 0 at the face box's edge (:func:`_extended_flow`), so the
+  change ends where it is already below :data:`CHANGE_EPS_PX` and no edge is cut into the photo
+  (``extend_flow=False``: the change instead fades in over :data:`OUTLINE_RAMP_MM` inside the
+  moved outline). It also fades in from the changed region's edge.
+  :func:`fxlab.transfer.composite.composite` then blends the result into the photo.
 
 **Bounded cost**: the fields ``q, r, a, I, c`` are formed on the face's box at most
 :data:`WORK_MAX_SIDE` px long (the fits' resolution), brought back to full resolution by bilinear
@@ -44,7 +50,7 @@ from . import interior as itr
 from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
 from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, shading_ratio
-from .warp import (backward_warp, face_outline, fill_invalid, fill_polygon, inner_lip, minification,
+from .warp import (backward_warp, face_outline, face_region, fill_invalid, fill_polygon, inner_lip, minification,
                    sample_prefiltered, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
@@ -259,13 +265,41 @@ def _is_rgb32(a):
     return isinstance(a, np.ndarray) and a.dtype == np.float32 and a.ndim == 3 and a.shape[2] == 3
 
 
+def _extended_flow(rows, cols, q_work, shape):
+    """The displacement ``u = q - x`` of the mesh's pixels continued over the whole working grid.
+
+    Known: the pixels the mesh defines (``rows, cols`` with source ``q_work``, working px) and the
+    grid's outer ring, where ``u = 0`` (the face box holds the compositing margin, beyond which
+    the photo stays). Everywhere else ``u`` is the pull-push continuation of the known values
+    (:func:`~fxlab.transfer.warp.fill_invalid`): a smooth membrane, so what lies beyond the moved
+    face outline is stretched or compressed with it instead of being covered or uncovered.
+
+    Returns
+    -------
+    u : (h, w, 2) float32 working px; known : (h, w) bool.
+    """
+    h, w = shape
+    u = np.zeros((h, w, 2), np.float32)
+    known = np.zeros((h, w), bool)
+    u[rows, cols, 0] = q_work[:, 0] - cols
+    u[rows, cols, 1] = q_work[:, 1] - rows
+    ok = np.isfinite(u).all(-1)
+    u[~ok] = 0.0
+    known[rows, cols] = True
+    known &= ok
+    ring = np.zeros((h, w), bool)
+    ring[0, :] = ring[-1, :] = ring[:, 0] = ring[:, -1] = True
+    u[ring & ~known] = 0.0
+    return fill_invalid(u, known | ring), known
+
+
 def _median3(mask):
     return cv2.medianBlur(mask.astype(np.uint8), 3) > 0
 
 
 def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio_range=RATIO_RANGE,
                     mouth_fill="source", source_image=None, source_fit=None, source_landmarks=None,
-                    outline=None, work_max_side=WORK_MAX_SIDE, seed=0, backend="numba"):
+                    outline=None, work_max_side=WORK_MAX_SIDE, seed=0, extend_flow=True, backend="numba"):
     """Render the target photo's face with a new expression (see the module docstring).
 
     Parameters
@@ -290,6 +324,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         trusted as the face (synthetic data, true fits).
     work_max_side : longest side (px) of the working grid.
     seed : seed of the grain added to the interior.
+    extend_flow : with ``outline``, continue the face's displacement beyond the moved outline
+        (default True: the photo around the face moves with its edge, no seam); False: skin
+        beyond the outline keeps the photo and the change fades in over
+        :data:`OUTLINE_RAMP_MM` inside it.
     backend : rasteriser backend.
 
     Returns
@@ -482,20 +520,42 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # skin outside the *moved* face outline (the landmarks displaced with the mesh) keeps the
     # photo: the fitted head is not the photo's head, and only the face is known to move
     ids = model.landmark_ids
+    ext = None
     if ids is not None and outline is not None:
         moved = camw.project_camera(Vn[ids]) - camw.project_camera(Vo[ids])
         inside_new = fill_polygon(face_outline(Lw + moved), (h, w))
-        change_px &= (kind_px != SKIN) | inside_new[rows, cols]
-        # the change fades in over OUTLINE_RAMP_MM inside the moved outline: no step at its edge
-        d_in = cv2.distanceTransform(inside_new.astype(np.uint8), cv2.DIST_L2, 3)
-        x = np.clip(d_in / max(1.0, OUTLINE_RAMP_MM * px_per_mm), 0.0, 1.0)
-        ramp = x * x * (3 - 2 * x)
+        mesh_px = (kind_px != SKIN) | inside_new[rows, cols]
+        change_px &= mesh_px
+        if extend_flow:
+            # skin whose source lies beyond the photo's face outline is not the photo's face (the
+            # fitted head is larger there): it shows what the photo shows there, moved with the face
+            face_q = face_region(Lw, (h, w))[qi[:, 1], qi[:, 0]] & wp["inside"]
+            mesh_px &= (kind_px != SKIN) | face_q
+            change_px &= mesh_px
+        if extend_flow:
+            # beyond the moved outline the photo (neck, hair, background, the chin's shadow) moves
+            # with the face's edge: the displacement continued smoothly from the face to 0 at the
+            # box's edge, so the change ends where it is already small (no cut, no ramp)
+            ext = _extended_flow(rows[mesh_px], cols[mesh_px], to_work(wp["q"][mesh_px]), (h, w))
+            ramp = np.ones((h, w), np.float32)
+        else:
+            # the change fades in over OUTLINE_RAMP_MM inside the moved outline: no step at its edge
+            d_in = cv2.distanceTransform(inside_new.astype(np.uint8), cv2.DIST_L2, 3)
+            x = np.clip(d_in / max(1.0, OUTLINE_RAMP_MM * px_per_mm), 0.0, 1.0)
+            ramp = x * x * (3 - 2 * x)
     else:
         ramp = np.ones((h, w), np.float32)
     C = np.zeros((h, w), bool)
     C[rows, cols] = change_px
     cw = np.zeros((h, w), np.float32)
     cw[rows, cols] = np.where(kind_px == SKIN, ramp[rows, cols], 1.0) * change_px
+    if ext is not None:
+        u, known = ext
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        # changed where the continued displacement moves the photo by more than CHANGE_EPS_PX
+        eu = ~known & (np.hypot(u[..., 0], u[..., 1]) / s > CHANGE_EPS_PX)
+        C |= eu
+        cw[eu] = 1.0
     if outline is not None and C.any():
         # on a photo the change also fades in from the edge of the changed region (a moved
         # silhouette is known only to the fit's accuracy): no edge where the change ends
@@ -510,6 +570,11 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     Iimg[rows, cols] = I_px
     rawimg = np.zeros((h, w), bool)
     rawimg[rows, cols] = raw
+    if ext is not None:
+        # the extended region reads the photo itself where it is (unlit by the model, no interior)
+        qimg[eu] = to_full(np.stack([xx[eu] + u[eu, 0], yy[eu] + u[eu, 1]], -1)).astype(np.float32)
+        rimg[eu], Iimg[eu], rawimg[eu] = 1.0, 0.0, True
+        a_img[eu] = 0.0
 
     # --- assemble at full resolution, in slabs of rows (memory bounded by the slab) ----------
     out = img.copy()

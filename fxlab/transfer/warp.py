@@ -75,6 +75,17 @@ def seen_in(raster, X, tri, q):
 OUTLINE_INSET = 0.08
 
 
+def face_region(landmarks, shape, *, inset=OUTLINE_INSET):
+    """(H, W) bool, the face inside its outline (:func:`face_outline`), inset by ``inset`` times
+    the outer-eye-corner distance (:data:`OUTLINE_INSET`): where skin may be read from."""
+    L = np.asarray(landmarks, np.float64)
+    face = fill_polygon(face_outline(L), shape).astype(np.uint8)
+    b = int(round(inset * float(np.linalg.norm(L[45] - L[36]))))
+    if b > 0:
+        face = cv2.erode(face, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * b + 1, 2 * b + 1)))
+    return face > 0
+
+
 def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET):
     """Photo pixels a skin or eye sample may be read from, on the raster's grid.
 
@@ -102,11 +113,7 @@ def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, ins
     v[v] = kind[tid[v]] != MOUTH
     v &= ~fill_polygon(L[INNER_LIP], (H, W))
     if bound_by_outline:
-        face = fill_polygon(face_outline(L), (H, W)).astype(np.uint8)
-        b = int(round(inset * float(np.linalg.norm(L[45] - L[36]))))
-        if b > 0:
-            face = cv2.erode(face, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * b + 1, 2 * b + 1)))
-        v &= face > 0
+        v &= face_region(L, (H, W), inset=inset)
     v[0, :] = v[-1, :] = False
     v[:, 0] = v[:, -1] = False
     return v
