@@ -128,13 +128,13 @@ def test_expression_features_are_similarity_invariant():
 HELD_OUT_SEED = 1204
 HELD_OUT_N = 6
 #: Floors of the default method (mp478+prior) on the held-out renders. Measured (6 faces each,
-#: 512 px, 8 spp; mean expression relative error / mean face vertex error): seed 1203 1.01 /
-#: 5.01 mm, seed 1204 (this test) 1.40 / 4.33 mm, seed 1205 1.52 / 5.12 mm; dlib68 on the same
-#: faces 3.08, 2.22, 5.86 (8.9, 7.6, 10.0 mm). Bounds: the largest of the three plus a margin.
-#: The issue's targets (0.35, 4 mm) are not reached: the detector's own error on these renders
-#: (about 4 % of the eye distance per point) limits the fit (with exact projections of the
-#: same points the fit reaches 0.07-0.43).
-EXPR_REL_MAX = 1.7
+#: 512 px, 8 spp, data_synth's look with eyebrows; mean expression relative error / mean face
+#: vertex error): seed 1203 0.90 / 4.80 mm, seed 1204 (this test) 1.11 / 4.19 mm, seed 1205
+#: 1.29 / 5.24 mm; dlib68 on the same faces 3.34, 2.46, 6.59 (9.0, 8.1, 10.2 mm). Bounds: the
+#: largest of the three plus a margin. The issue's targets (0.35, 4 mm) are not reached: the
+#: detector's own error on these renders (about 4 % of the eye distance per point) limits the
+#: fit (with exact projections of the same points the fit reaches 0.07-0.43).
+EXPR_REL_MAX = 1.5
 VERTEX_MM_MAX = 5.6
 
 
@@ -169,11 +169,11 @@ def test_synthetic_fidelity(model, held_out):
 # -- real photos: expression moved, identity kept, background untouched ---------------------------
 #: Photos of the default-run check (different people, clear expressions: pucker, smiles, open
 #: mouths, neutral); the slow benchmark takes every shared photo.
-#: Floors on these 30 ordered pairs with the default method. Measured: expression moved 49 % on
-#: average by the blendshape scores (lowest pair 11 %) and 48 % by dlib's geometry (lowest -10 %:
-#: lenna -> deca_AFLW2000, two near-neutral faces); identity distance to the target at most 0.57;
-#: background identical. The issue's targets (moved >= 70 % on average and never below 30 %,
-#: identity distance < 0.4) are not reached.
+#: Floors on these 30 ordered pairs with the default method. Measured: expression moved 47 % on
+#: average by the blendshape scores (lowest pair 13 %) and 49 % by dlib's geometry (lowest -7 %,
+#: between two near-neutral faces); identity distance to the target at most 0.57; background
+#: identical. The issue's targets (moved >= 70 % on average and never below 30 %, identity
+#: distance < 0.4) are not reached.
 MOVED_SCORES_MEAN_MIN = 0.40
 MOVED_SCORES_MIN = 0.0
 MOVED_GEOMETRY_MEAN_MIN = 0.38

@@ -24,30 +24,33 @@ asserts the floors and holds a slow benchmark that prints both.
 
 Measured on the shared 2-core machine (sparse fits only; the dense fit's photometric refinement
 does not take a non-vertex correspondence yet). Held-out renders, ``data_synth`` seeds
-1203-1205, 18 faces at 512 px, 8 spp (dlib found 16):
+1203-1205 (the look with eyebrows), 18 faces at 512 px, 8 spp (dlib found 16):
 
 ==================== ===================== ======== ================
 method               expr. rel. err. mean  median   face vertex (mm)
 ==================== ===================== ======== ================
-dlib68               3.45                  2.24     8.7
-dlib68-calibrated    3.50                  2.39     7.9
-mp68                 2.36                  1.86     5.9
-mp478                1.46                  1.02     4.8
-mp478+prior          1.31                  0.92     4.8
+dlib68               3.82                  2.49     9.0
+dlib68-calibrated    3.62                  2.50     8.0
+mp68                 2.47                  1.84     6.2
+mp478                1.38                  1.03     4.8
+mp478+prior          1.10                  0.79     4.8
 ==================== ===================== ======== ================
 
 With exact projections of the same 478 surface points instead of the detector's (development
 renders) the fit reaches 0.07-0.43: the detector's own error on these renders (about 4 % of the
 eye distance per point, after calibration) is what remains. The mean is pulled up by faces with a
-small true expression, where any error is large relative to it.
+small true expression, where any error is large relative to it. The issue's targets (0.35 and
+4 mm) are not reached.
 
 Photos: the 30 ordered pairs of ``tests/test_expression_fidelity.py`` (6 photos): expression moved
-(blendshape scores / dlib geometry, mean) dlib68 31 % / 41 %, mp68 36 % / 43 %, mp478 43 % / 49 %,
-mp478+prior 49 % / 48 %; identity distance at most 0.51-0.57, background identical in every
-pair. Every ordered pair of the 15 shared photos dlib and MediaPipe both find (208 pairs,
-mp478+prior): moved 44 % (scores; median 45 %, 22 % of the pairs under 30 %), 45 % (geometry);
-identity distance mean 0.32. The blendshape-score measure uses the same estimator as the prior;
-the dlib-geometry measure is independent of it.
+(blendshape scores / dlib geometry, mean) mp478+prior 47 % / 49 % (lowest pair 13 % / -7 %),
+identity distance at most 0.57, background identical in every pair; with the previous
+calibration (before the renders had eyebrows; places within 0.2 mm median) the baselines were
+dlib68 31 % / 41 %, mp68 36 % / 43 %, mp478 43 % / 49 %. Every ordered pair of the 15 shared
+photos that dlib and MediaPipe both find (208 pairs, mp478+prior, previous calibration): moved
+44 % (scores; median 45 %, 22 % of the pairs under 30 %) and 45 % (geometry); identity distance
+mean 0.32. The score measure uses the same estimator as the prior; the geometry measure is
+independent of it. Targets (70 % on average, never below 30 %, identity < 0.4) not reached.
 """
 from __future__ import annotations
 

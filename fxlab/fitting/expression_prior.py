@@ -167,10 +167,9 @@ def expression_prior(model, scores, *, weight=EXPRESSION_PRIOR_WEIGHT, gain=None
 
 
 #: Range of gains :func:`calibrate_gain` accepts. Outside it the score does not follow the shape on
-#: the renders (a gain near 0: the brows, squints and presses, which the renders show without
-#: eyebrows or skin wrinkles; a huge gain: a score that hardly moves, fitted to a few outliers,
-#: e.g. noseSneer), so the renders cannot calibrate it and it keeps the neutral gain 1 with
-#: :data:`DEFAULT_SCORE_SIGMA`.
+#: the renders (a gain near 0: brow raises, squints, presses, sneers, the last three without skin
+#: wrinkles on the renders; a huge gain: a score that hardly moves, fitted to outliers), so they
+#: cannot calibrate it and it keeps the neutral gain 1 with :data:`DEFAULT_SCORE_SIGMA`.
 MIN_GAIN = 0.2
 MAX_GAIN = 3.0
 
@@ -222,7 +221,7 @@ def calibrate_gain(model_names, scores, betas, *, min_active=6, active=0.1, min_
             continue
         g, o = np.linalg.lstsq(np.c_[x, np.ones_like(x)], y, rcond=None)[0]
         if not min_gain <= g <= max_gain:
-            # the score does not follow the shape on the renders (no eyebrows, no wrinkles there):
+            # the score does not follow the shape on the renders (no skin wrinkles there):
             # the renders cannot calibrate it
             out[n] = {"gain": 1.0, "offset": 0.0, "sigma": DEFAULT_SCORE_SIGMA, "n": n_act}
             continue

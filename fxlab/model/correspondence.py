@@ -710,8 +710,9 @@ def registered_correspondence(model, scheme, *, mediapipe=None):
                                  registered_vertex_ids=vids.copy(), registered_barycentric=bary.copy(), meta=meta)
 
 
-#: iBUG points the calibration moves: nose, eyes and mouth (27-67). The calibration renders have
-#: no eyebrows, so a detector can only guess the brows there (17-26 stay where the model puts them).
+#: iBUG points the calibration moves: nose, eyes and mouth (27-67). The brows (17-26) stay where
+#: the model puts them: the renders' eyebrows are painted where data_synth chooses (relative to
+#: the model's own brow landmarks), so calibrating brows on them would only return that choice.
 CALIBRATION_FEATURES = np.arange(27, 68)
 #: MediaPipe's eyebrow points (upstream ``FACEMESH_RIGHT_EYEBROW`` and ``FACEMESH_LEFT_EYEBROW``).
 MEDIAPIPE_BROWS = np.array([70, 63, 105, 66, 107, 55, 65, 52, 53, 46,
