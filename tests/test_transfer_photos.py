@@ -65,25 +65,25 @@ OLD_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 33, ("deca_exp_8.jpg", "d3d
 
 
 #: Speckle measured on these pairs with the displacement continued beyond the moved outline
-#: (render_transfer's ``extend_flow``), counted with the warp's source points
+#: (render_transfer's ``extend_flow``), counted at the same place and at the warp's source points
 #: (``speckle_count(..., source_xy=...)``).
-NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 4, ("deca_exp_8.jpg", "d3d_000031.jpg"): 10,
-               ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): 2}
+NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (9, 4), ("deca_exp_8.jpg", "d3d_000031.jpg"): (6, 5),
+               ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (2, 2)}
 
 
 @pytest.mark.parametrize("pair", sorted(OLD_SPECKLE))
 def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     """Speckle outside the mouth interior at most half the old code's; the blend adds no seam.
 
-    Measured (landmarks detected by transfer_expression): speckle 4, 10, 2 counted at the warp's
-    source points (the photo's own dots carried by the warp -- a collar's lettering, hair moved
-    with the jaw -- excused; at the same place only: 13, 16, 6); before the displacement was
-    continued beyond the moved outline 7, 5, 3 (same place 9, 6, 3; old code, same place, dlib
-    landmarks: 33, 37, 17). Seam score at the changed region's boundary 1.007, 0.991, 0.961
-    (before: 1.045, 0.994, 1.038, hard paste 1.047, 0.995, 1.044): the change now ends where the
-    continued displacement is below 1/64 px, so no edge is cut there. Bounds: the issue's seam
-    target 1.02; speckle 1.5x the measured count plus 2 (the fits vary a little with the
-    landmark detector's build).
+    Measured (landmarks detected by transfer_expression): speckle 9, 6, 2 (same place) and 4, 5, 2
+    at the warp's source points (the photo's own dots carried by the warp -- a collar's
+    lettering, hair moved with the jaw -- excused); before the displacement was continued beyond
+    the moved outline 9, 6, 3 and 7, 5, 3; old code, same place, dlib landmarks: 33, 37, 17.
+    Seam score at the changed region's boundary 1.005, 0.985, 0.945 (before: 1.045, 0.994, 1.038,
+    hard paste 1.047, 0.995, 1.044): the change now ends where the continued displacement is
+    below 1/64 px, so no edge is cut into the photo. Bounds: the issue's seam target 1.02;
+    speckle 1.5x the measured count plus 2 (the fits vary a little with the landmark detector's
+    build).
     """
     import cv2
     from fxlab.metrics import seam_score, speckle_count
@@ -102,7 +102,8 @@ def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     print(f"\n{pair}: speckle {sp} at the source points, {sp_same} at the same place (old {OLD_SPECKLE[pair]}), "
           f"seam {seam:.3f} (hard paste {hard:.3f})")
     assert np.array_equal(res.image[~res.blend_mask], tgt[~res.blend_mask])
-    assert sp <= OLD_SPECKLE[pair] // 2 and sp <= 1.5 * NEW_SPECKLE[pair] + 2
+    assert sp_same <= OLD_SPECKLE[pair] // 2
+    assert sp_same <= 1.5 * NEW_SPECKLE[pair][0] + 2 and sp <= 1.5 * NEW_SPECKLE[pair][1] + 2
     assert seam <= hard + 0.005 and seam <= 1.02
 
 

@@ -265,14 +265,23 @@ def _is_rgb32(a):
     return isinstance(a, np.ndarray) and a.dtype == np.float32 and a.ndim == 3 and a.shape[2] == 3
 
 
-def _extended_flow(rows, cols, q_work, shape):
-    """The displacement ``u = q - x`` of the mesh's pixels continued over the whole working grid.
+#: Gradient bound (px per px) of the displacement continued beyond the face: it decays to 0
+#: over ``max |u| / EXTEND_SLOPE`` from the face's edge, so the continued warp compresses or
+#: stretches the photo there by at most ``1 +- EXTEND_SLOPE`` (1/2: at most 2x, well inside the
+#: prefilter's range, :data:`~fxlab.transfer.warp.PREFILTER_SIGMAS`, and far from a fold, slope 1).
+EXTEND_SLOPE = 0.5
 
-    Known: the pixels the mesh defines (``rows, cols`` with source ``q_work``, working px) and the
-    grid's outer ring, where ``u = 0`` (the face box holds the compositing margin, beyond which
-    the photo stays). Everywhere else ``u`` is the pull-push continuation of the known values
+
+def _extended_flow(rows, cols, q_work, shape):
+    """The displacement ``u = q - x`` of the mesh's pixels continued beyond them.
+
+    Known: the pixels the mesh defines (``rows, cols`` with source ``q_work``, working px), where
+    ``u`` is the mesh's; ``u = 0`` on the grid's outer ring and farther than
+    ``max |u| / EXTEND_SLOPE`` (the largest displacement on the known region's edge) from the
+    known pixels. Everywhere else ``u`` is the pull-push continuation of the known values
     (:func:`~fxlab.transfer.warp.fill_invalid`): a smooth membrane, so what lies beyond the moved
-    face outline is stretched or compressed with it instead of being covered or uncovered.
+    face outline is stretched or compressed with it (at most by :data:`EXTEND_SLOPE`) instead of
+    being covered or uncovered.
 
     Returns
     -------
@@ -287,10 +296,15 @@ def _extended_flow(rows, cols, q_work, shape):
     u[~ok] = 0.0
     known[rows, cols] = True
     known &= ok
-    ring = np.zeros((h, w), bool)
-    ring[0, :] = ring[-1, :] = ring[:, 0] = ring[:, -1] = True
-    u[ring & ~known] = 0.0
-    return fill_invalid(u, known | ring), known
+    if not known.any():
+        return np.zeros((h, w, 2), np.float32), known
+    edge = known & ~cv2.erode(known.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    reach = max(2.0, float(np.hypot(u[edge, 0], u[edge, 1]).max()) / EXTEND_SLOPE)
+    far = cv2.distanceTransform((~known).astype(np.uint8), cv2.DIST_L2, 3) > reach
+    far[0, :] = far[-1, :] = far[:, 0] = far[:, -1] = True
+    far &= ~known
+    u[far] = 0.0
+    return fill_invalid(u, known | far), known
 
 
 def _median3(mask):
