@@ -403,6 +403,47 @@ def test_speckle_and_seam_metrics_on_known_images():
     assert seam_score(pasted, photo, mask) > 1.5
 
 
+def test_speckle_at_the_source_point_excuses_a_dot_the_warp_carried():
+    """A photo's own dot moved by a warp is speckle at the same place, not at its source point."""
+    import cv2
+    rng = np.random.default_rng(1)
+    photo = cv2.GaussianBlur(rng.uniform(0, 1, (64, 64, 3)).astype(np.float32), (0, 0), 3)
+    photo[20, 20] = 0.0                                 # the photo's own dot
+    out = photo.copy()
+    out[20, 20] = photo[20, 19]
+    out[20, 25] = photo[20, 20]                         # ... carried 5 px to the right
+    out[40, 40] = 1.0                                   # a dot the render added
+    yy, xx = np.mgrid[0:64, 0:64].astype(np.float32)
+    q = np.stack([xx, yy], -1)
+    q[20, 25] = (20.0, 20.0)
+    q[40, 40] = np.nan                                  # from nowhere: only the same place excuses
+    assert speckle_count(out, photo) == 2
+    assert speckle_count(out, photo, source_xy=q) == 1
+    with pytest.raises(InvalidInputError):
+        speckle_count(out, photo, source_xy=q[:10])
+
+
+def test_extended_flow_continues_the_face_displacement_and_decays():
+    """Known displacements are kept, the rest is a smooth continuation that is 0 on the grid's
+    ring and beyond max|u| / EXTEND_SLOPE, with a slope of about EXTEND_SLOPE."""
+    from fxlab.transfer.formation import EXTEND_SLOPE, _extended_flow
+    h = w = 96
+    yy, xx = np.mgrid[0:h, 0:w]
+    disc = (yy - 48) ** 2 + (xx - 48) ** 2 < 20 ** 2
+    rows, cols = np.nonzero(disc)
+    q = np.column_stack([cols, rows + 4.0])             # the face reads 4 px lower: it moved up
+    u, known = _extended_flow(rows, cols, q, (h, w))
+    assert np.array_equal(known, disc)
+    assert np.allclose(u[disc, 1], 4.0) and np.allclose(u[disc, 0], 0.0)
+    d = np.hypot(yy - 48, xx - 48) - 20
+    assert np.all(u[d > 4.0 / EXTEND_SLOPE + 1.0] == 0.0)
+    assert u[0].max() == 0.0 and u[:, -1].max() == 0.0
+    near = (d > 0) & (d < 2)
+    assert u[near, 1].mean() > 2.0                       # continued, not cut
+    g = np.abs(np.diff(u[..., 1], axis=0))
+    assert g.max() < 1.5 * EXTEND_SLOPE                  # a stretch of about EXTEND_SLOPE, no fold
+
+
 # -- bounded cost (slow benchmark: python3 -m pytest -m slow -s tests/test_transfer.py) ----------
 def _scaled_pair(model, megapixels, seed=11):
     """A synthetic pair whose target is upscaled to ``megapixels`` (fit camera scaled with it)."""

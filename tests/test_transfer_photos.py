@@ -67,7 +67,7 @@ OLD_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 33, ("deca_exp_8.jpg", "d3d
 #: Speckle measured on these pairs with the displacement continued beyond the moved outline
 #: (render_transfer's ``extend_flow``), counted at the same place and at the warp's source points
 #: (``speckle_count(..., source_xy=...)``).
-NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (9, 4), ("deca_exp_8.jpg", "d3d_000031.jpg"): (6, 5),
+NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (11, 4), ("deca_exp_8.jpg", "d3d_000031.jpg"): (6, 5),
                ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (2, 2)}
 
 
@@ -75,11 +75,11 @@ NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (9, 4), ("deca_exp_8.jpg", 
 def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     """Speckle outside the mouth interior at most half the old code's; the blend adds no seam.
 
-    Measured (landmarks detected by transfer_expression): speckle 9, 6, 2 (same place) and 4, 5, 2
+    Measured (landmarks detected by transfer_expression): speckle 11, 6, 2 (same place) and 4, 5, 2
     at the warp's source points (the photo's own dots carried by the warp -- a collar's
     lettering, hair moved with the jaw -- excused); before the displacement was continued beyond
     the moved outline 9, 6, 3 and 7, 5, 3; old code, same place, dlib landmarks: 33, 37, 17.
-    Seam score at the changed region's boundary 1.005, 0.985, 0.945 (before: 1.045, 0.994, 1.038,
+    Seam score at the changed region's boundary 1.007, 0.985, 0.950 (before: 1.045, 0.994, 1.038,
     hard paste 1.047, 0.995, 1.044): the change now ends where the continued displacement is
     below 1/64 px, so no edge is cut into the photo. Bounds: the issue's seam target 1.02;
     speckle 1.5x the measured count plus 2 (the fits vary a little with the landmark detector's

@@ -277,11 +277,12 @@ def _extended_flow(rows, cols, q_work, shape):
 
     Known: the pixels the mesh defines (``rows, cols`` with source ``q_work``, working px), where
     ``u`` is the mesh's; ``u = 0`` on the grid's outer ring and farther than
-    ``max |u| / EXTEND_SLOPE`` (the largest displacement on the known region's edge) from the
-    known pixels. Everywhere else ``u`` is the pull-push continuation of the known values
-    (:func:`~fxlab.transfer.warp.fill_invalid`): a smooth membrane, so what lies beyond the moved
-    face outline is stretched or compressed with it (at most by :data:`EXTEND_SLOPE`) instead of
-    being covered or uncovered.
+    ``reach = max |u| / EXTEND_SLOPE`` (the largest displacement on the known region's edge)
+    from the known pixels. In between, ``u`` is the pull-push continuation of the known values
+    (:func:`~fxlab.transfer.warp.fill_invalid`: the nearby face's displacement, smoothly) times a
+    linear decay ``1 - d / reach`` with the distance ``d`` to the known pixels, so what lies
+    beyond the moved face outline is stretched or compressed with it (by about
+    :data:`EXTEND_SLOPE`) instead of being covered or uncovered.
 
     Returns
     -------
@@ -300,11 +301,12 @@ def _extended_flow(rows, cols, q_work, shape):
         return np.zeros((h, w, 2), np.float32), known
     edge = known & ~cv2.erode(known.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     reach = max(2.0, float(np.hypot(u[edge, 0], u[edge, 1]).max()) / EXTEND_SLOPE)
-    far = cv2.distanceTransform((~known).astype(np.uint8), cv2.DIST_L2, 3) > reach
-    far[0, :] = far[-1, :] = far[:, 0] = far[:, -1] = True
-    far &= ~known
-    u[far] = 0.0
-    return fill_invalid(u, known | far), known
+    d = cv2.distanceTransform((~known).astype(np.uint8), cv2.DIST_L2, 3)
+    taper = np.clip(1.0 - d / reach, 0.0, 1.0)
+    taper[0, :] = taper[-1, :] = taper[:, 0] = taper[:, -1] = 0.0
+    out = fill_invalid(u, known) * taper[..., None]
+    out[known] = u[known]
+    return out, known
 
 
 def _median3(mask):
