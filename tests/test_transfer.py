@@ -432,7 +432,8 @@ def test_extended_flow_continues_the_face_displacement_and_decays():
     disc = (yy - 48) ** 2 + (xx - 48) ** 2 < 20 ** 2
     rows, cols = np.nonzero(disc)
     q = np.column_stack([cols, rows + 4.0])             # the face reads 4 px lower: it moved up
-    u, known = _extended_flow(rows, cols, q, (h, w))
+    u, r, known = _extended_flow(rows, cols, q, np.full(len(rows), 0.8), (h, w))
+    assert np.allclose(r[disc], 0.8) and r[0].min() == 1.0 and np.all(r >= 0.8 - 1e-6)
     assert np.array_equal(known, disc)
     assert np.allclose(u[disc, 1], 4.0) and np.allclose(u[disc, 0], 0.0)
     d = np.hypot(yy - 48, xx - 48) - 20

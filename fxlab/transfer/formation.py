@@ -272,8 +272,9 @@ def _is_rgb32(a):
 EXTEND_SLOPE = 0.5
 
 
-def _extended_flow(rows, cols, q_work, shape):
-    """The displacement ``u = q - x`` of the mesh's pixels continued beyond them.
+def _extended_flow(rows, cols, q_work, ratio, shape):
+    """The displacement ``u = q - x`` and the shading ratio ``r`` of the mesh's pixels continued
+    beyond them (``log r`` like ``u``: the change of light fades with the motion, no step).
 
     Known: the pixels the mesh defines (``rows, cols`` with source ``q_work``, working px), where
     ``u`` is the mesh's; ``u = 0`` on the grid's outer ring and farther than
@@ -286,19 +287,20 @@ def _extended_flow(rows, cols, q_work, shape):
 
     Returns
     -------
-    u : (h, w, 2) float32 working px; known : (h, w) bool.
+    u : (h, w, 2) float32 working px; r : (h, w) float32 ratio; known : (h, w) bool.
     """
     h, w = shape
-    u = np.zeros((h, w, 2), np.float32)
+    u = np.zeros((h, w, 3), np.float32)
     known = np.zeros((h, w), bool)
     u[rows, cols, 0] = q_work[:, 0] - cols
     u[rows, cols, 1] = q_work[:, 1] - rows
+    u[rows, cols, 2] = np.log(np.maximum(ratio, 1e-6))
     ok = np.isfinite(u).all(-1)
     u[~ok] = 0.0
     known[rows, cols] = True
     known &= ok
     if not known.any():
-        return np.zeros((h, w, 2), np.float32), known
+        return np.zeros((h, w, 2), np.float32), np.ones((h, w), np.float32), known
     edge = known & ~cv2.erode(known.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     reach = max(2.0, float(np.hypot(u[edge, 0], u[edge, 1]).max()) / EXTEND_SLOPE)
     d = cv2.distanceTransform((~known).astype(np.uint8), cv2.DIST_L2, 3)
@@ -306,7 +308,7 @@ def _extended_flow(rows, cols, q_work, shape):
     taper[0, :] = taper[-1, :] = taper[:, 0] = taper[:, -1] = 0.0
     out = fill_invalid(u, known) * taper[..., None]
     out[known] = u[known]
-    return out, known
+    return out[..., :2], np.exp(out[..., 2]), known
 
 
 def _median3(mask):
@@ -552,7 +554,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             # beyond the moved outline the photo (neck, hair, background, the chin's shadow) moves
             # with the face's edge: the displacement continued smoothly from the face to 0 at the
             # box's edge, so the change ends where it is already small (no cut, no ramp)
-            ext = _extended_flow(rows[mesh_px], cols[mesh_px], to_work(wp["q"][mesh_px]), (h, w))
+            ext = _extended_flow(rows[mesh_px], cols[mesh_px], to_work(wp["q"][mesh_px]), r_px[mesh_px], (h, w))
             ramp = np.ones((h, w), np.float32)
         else:
             # the change fades in over OUTLINE_RAMP_MM inside the moved outline: no step at its edge
@@ -566,7 +568,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     cw = np.zeros((h, w), np.float32)
     cw[rows, cols] = np.where(kind_px == SKIN, ramp[rows, cols], 1.0) * change_px
     if ext is not None:
-        u, known = ext
+        u, r_ext, known = ext
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         # changed where the continued displacement moves the photo by more than CHANGE_EPS_PX
         eu = ~known & (np.hypot(u[..., 0], u[..., 1]) / s > CHANGE_EPS_PX)
@@ -587,9 +589,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     rawimg = np.zeros((h, w), bool)
     rawimg[rows, cols] = raw
     if ext is not None:
-        # the extended region reads the photo itself where it is (unlit by the model, no interior)
+        # the extended region reads the photo itself (no interior), with the continued light change
         qimg[eu] = to_full(np.stack([xx[eu] + u[eu, 0], yy[eu] + u[eu, 1]], -1)).astype(np.float32)
-        rimg[eu], Iimg[eu], rawimg[eu] = 1.0, 0.0, True
+        rimg[eu], Iimg[eu], rawimg[eu] = r_ext[eu], 0.0, True
         a_img[eu] = 0.0
 
     # --- assemble at full resolution, in slabs of rows (memory bounded by the slab) ----------
