@@ -19,6 +19,7 @@ from ..core.errors import InvalidInputError, NoFaceError
 from ..core.images import as_rgb_float, read_image
 from ..fitting import fit_landmarks
 from ..fitting.dense import fit_dense
+from ..fitting.expression_prior import landmark_fit_kwargs
 from ..landmarks import LandmarkResult, detect_landmarks, read_landmarks
 from ..model import MorphableModel, load_model
 from .composite import composite
@@ -156,8 +157,9 @@ def check_landmarks(given, what, image_size):
         return res.points, res.weights, res
     if isinstance(given, LandmarkResult):
         given.check_image_size(image_size, name=f"the {what} photo")
-        if given.scheme != "ibug68":
-            given = given.to_ibug68()
+        if given.scheme != "ibug68":  # keep the 478-point result: prepare_photo fits all of them
+            r68 = given.to_ibug68()
+            return r68.points, r68.weights, given
         return given.points, given.weights, given
     if isinstance(given, (dict, str, bytes)):
         raise InvalidInputError(f"landmarks_{what} must be a landmark file path, a LandmarkResult or a "
@@ -172,7 +174,8 @@ def check_landmarks(given, what, image_size):
 
 
 def _detect(image, what, face_index):
-    """Detected landmarks: ``(points (68, 2), weights, LandmarkResult)``."""
+    """Detected landmarks: ``(points (68, 2), weights, LandmarkResult)``; with MediaPipe's files the
+    result is the 478-point one (its ``to_ibug68()`` gives the 68 points returned)."""
     # the HOG detector misses faces much larger than it was trained on: on a large photo,
     # find the face box on a copy with a DETECT_MAX_SIDE longest side, then place the 68
     # points at full resolution inside that box
@@ -180,17 +183,18 @@ def _detect(image, what, face_index):
     s = min(1.0, DETECT_MAX_SIDE / max(H, W))
     try:
         try:
-            res = detect_landmarks(image, face_index=face_index)
+            res = detect_landmarks(image, face_index=face_index, scheme="native")
         except NoFaceError:
             if s == 1.0:
                 raise
             small = cv2.resize(image, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
-            found = detect_landmarks(small, face_index=face_index)
-            res = detect_landmarks(image, box=tuple(np.asarray(found.box) / s))
+            found = detect_landmarks(small, face_index=face_index, scheme="native")
+            res = detect_landmarks(image, box=tuple(np.asarray(found.box) / s), scheme="native")
             res.n_faces, res.face_index = found.n_faces, found.face_index
     except NoFaceError as e:
         raise NoFaceError(f"{what} photo: {e}") from None
-    return res.points, res.weights, res
+    r68 = res.to_ibug68()
+    return r68.points, r68.weights, res
 
 
 def fit_photo(model, image, landmarks, *, weights=None, dense=True, refine=False,
@@ -377,6 +381,10 @@ def prepare_photo(model, image, landmarks=None, *, what="target", face_index=Non
     else:
         pts, w, res = landmarks
     t_lm = (time.perf_counter() - t0) * 1e3
+    if sparse_kw is None and res is not None and res.scheme == "mediapipe478":
+        # the default: MediaPipe's 478 points at their calibrated places and its blendshape scores
+        # as the expression prior (the best combination in fxlab.bench.fidelity)
+        sparse_kw = landmark_fit_kwargs(model, res.points, scores=res.blendshapes)
     params, tt, raw = _fit_photo(model, image, pts, w, dense, refine, fit_max_side, sparse_kw)
     tt["landmarks"] = t_lm
     return PhotoFit(image, np.asarray(pts, np.float64), w, res, params, tt, raw)
