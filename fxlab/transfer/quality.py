@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import InvalidInputError
+from ..core.errors import InvalidInputError, NoFaceError
 from ..metrics.image import psnr, seam_score, ssim  # noqa: F401 - re-exported for reports
 
 
@@ -39,8 +39,10 @@ def vertex_error(vertices, reference, vertex_ids=None):
 
 
 def background_psnr(output, photo, face_mask):
-    """PSNR (dB) of the output against the photo outside ``face_mask`` (``inf``: untouched)."""
-    return psnr(output, photo, ~np.asarray(face_mask, bool))
+    """PSNR (dB) of the output against the photo outside ``face_mask`` (``inf``: untouched; NaN
+    when the mask covers the whole photo, so there is no background to compare)."""
+    outside = ~np.asarray(face_mask, bool)
+    return psnr(output, photo, outside) if outside.any() else float("nan")
 
 
 def _procrustes(X, Y):
@@ -153,10 +155,14 @@ def transfer_report(result, *, source_image, target_image, detect=True, landmark
         rep["expression_distance_target_source"] = expression_distance(lt, ls)
         rep["landmarks_output"] = np.asarray(lo)
         if blendshapes and model is not None:
-            # blendshape-based: the sparse fit as a blendshape estimator on the output photo
-            from ..fitting import fit_landmarks
-            h, w = out.shape[:2]
-            b_out = np.asarray(fit_landmarks(model, lo, (w, h)).beta, np.float64)
+            # blendshape-based: the default sparse fit (the one that fitted both photos) as the
+            # estimator on the output photo, so the three weight vectors are commensurate
+            from .pipeline import prepare_photo
+            try:
+                b_out = np.asarray(prepare_photo(model, out, what="output", dense=False).params.beta, np.float64)
+            except NoFaceError as e:
+                rep["output_fit_error"] = str(e)
+                return rep
             b_src, b_tgt = result.fit_source.beta, result.fit_target.beta
             rep["blendshape_distance_output_source"] = float(np.mean(np.abs(b_out - b_src)))
             rep["blendshape_distance_target_source"] = float(np.mean(np.abs(b_tgt - b_src)))
