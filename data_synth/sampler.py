@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fxlab.camera import Camera, euler_to_rvec, focal_from_fov
+from fxlab.camera import Camera, euler_to_rvec
 from fxlab.core.errors import InvalidInputError
 from fxlab.render.sh import random_lighting
 

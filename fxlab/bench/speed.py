@@ -11,7 +11,6 @@ transfer needs both. Report medians: the machine is shared and noisy.
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 from ..core.errors import InvalidInputError

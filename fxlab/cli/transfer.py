@@ -287,7 +287,7 @@ def _run_batch(args):
 
     def done(r):
         k, err, note, _ = r
-        s, t, o = jobs[k][1], jobs[k][2], jobs[k][3]
+        s, t = jobs[k][1], jobs[k][2]
         if err is not None:
             failed.append(k)
             report(f"fxlab transfer: pair {k + 1} ({s} -> {t}): error: {err}")

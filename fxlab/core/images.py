@@ -136,7 +136,6 @@ def read_image(path, *, background=None, return_alpha=False):
                     arr = a.astype(np.uint16) if a.max() > 255 else a.astype(np.uint8)
                 else:
                     arr = np.asarray(im)
-                fmt = im.format if hasattr(im, "format") else None
     except ImageReadError:
         raise
     except (UnidentifiedImageError, Image.DecompressionBombError, Image.DecompressionBombWarning) as e:

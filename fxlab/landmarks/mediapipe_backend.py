@@ -165,10 +165,6 @@ def available(path=None):
 
 
 # -- detection ------------------------------------------------------------------------------
-def _anchor_scale(min_scale, max_scale, k, n):
-    return min_scale + (max_scale - min_scale) * k / (n - 1.0) if n > 1 else (min_scale + max_scale) / 2
-
-
 @functools.lru_cache(maxsize=1)
 def ssd_anchors(input_size=DETECTOR_SIZE, strides=(8, 16, 16, 16), offset=0.5):
     """Anchor centres of BlazeFace short range (MediaPipe's ``SsdAnchorsCalculator``).

@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -763,19 +762,3 @@ def calibrated_correspondence(model, corr, samples):
                     calibration_median_shift_mm=f"{np.median(moved) if len(moved) else 0.0:.3f}")
     return out, info
 
-
-def render_samples(dataset, detect):
-    """Calibration samples from a ``data_synth`` dataset: ``detect(image) -> (n, 2) px or None``.
-
-    Returns
-    -------
-    list of ``(camera, alpha, beta, points, valid)``, one per render where the detector found a face.
-    """
-    out = []
-    for s in dataset:
-        pts = detect(s.image)
-        if pts is None:
-            continue
-        pts = np.asarray(pts, np.float64)
-        out.append((s.camera, s.alpha_id, s.beta, pts, np.all(np.isfinite(pts), axis=1)))
-    return out

@@ -458,7 +458,6 @@ def read_ply(path):
     ti = 0
     try:
         for name, count, props in elements:
-            scalar = [(k, d) for k, d in props if not isinstance(d, tuple)]
             lists = [(k, d) for k, d in props if isinstance(d, tuple)]
             if fmt == "ascii":
                 if not lists:

@@ -340,7 +340,6 @@ def _read_ict(f, p):
         mat_names = _strs(_arr(f, p, "mesh/material_names"))
     vregions, tregions = {}, {}
     if "regions" in f:
-        poly_to_tris = {}
         for name in f["regions"]:
             v0, v1, p0, p1 = (int(x) for x in _arr(f, p, f"regions/{name}"))
             vregions[name] = np.arange(v0, v1)
