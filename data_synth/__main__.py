@@ -44,13 +44,14 @@ def build_parser():
     g = sub.add_parser("generate", help="render a dataset of synthetic faces")
     g.add_argument("--n", type=_count, default=200, help="number of faces (default 200)")
     g.add_argument("--seed", type=_count, default=0, help="dataset seed (default 0)")
-    g.add_argument("--size", type=_positive_int, default=512, help="image width = height in pixels (default 512)")
+    g.add_argument("--size", type=_positive_int, default=512, help="image width = height in pixels (default 512; at least 64: fxlab's landmark "
+                        "detectors find no face in a smaller render)")
     g.add_argument("--out", required=True, help="output folder")
     g.add_argument("--spp", type=_positive_int, default=None, help="samples per pixel (default 16)")
     g.add_argument("--mode", choices=("realistic", "exact"), default="realistic",
                    help="realistic: path-traced materials; exact: the fit's own image formation")
     g.add_argument("--pairs", action="store_true",
-                   help="pair faces 2k, 2k+1 and render the target with the source's expression")
+                   help="pair faces 2k, 2k+1 and render the target with the source's expression (--n must be even)")
     g.add_argument("--model", default=None, help="face model file (default: fxlab's ICT-FaceKit file)")
     g.add_argument("--variant", default=None, help="Mitsuba variant (default: llvm_ad_rgb, else scalar_rgb)")
     g.add_argument("--fov-min", type=_fov, default=15.0, help="smallest horizontal field of view, degrees")
@@ -75,6 +76,9 @@ def main(argv=None):
         parser.error(f"--fov-min {args.fov_min} is larger than --fov-max {args.fov_max}")
     if not 0.0 <= args.directional <= 1.0:
         parser.error(f"--directional must be a probability in [0, 1], got {args.directional}")
+    if args.pairs and args.n % 2:
+        parser.error(f"--pairs pairs faces 2k and 2k+1: --n must be even, got {args.n} (face {args.n - 1} "
+                     f"would have no partner)")
     try:
         from fxlab.core.outputs import check_output_dir
         check_output_dir(args.out, option="--out")  # before any rendering

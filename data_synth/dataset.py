@@ -37,6 +37,10 @@ from .sampler import SamplerSettings, face_rng, sample_face
 
 FORMAT_VERSION = 1
 MAX_SIZE = 8192
+#: Smallest image side (px). The rendered face spans about half the image, and fxlab's detectors
+#: (MediaPipe, dlib) find no face below about 40 px (measured: none at 32 px, found at 64 px); smaller
+#: images also fall under the fits' ``fxlab.transfer.pipeline.MIN_IMAGE_SIDE`` (32 px) or cannot be read.
+MIN_SIZE = 64
 
 
 def write_npz(path, **arrays):
@@ -60,6 +64,9 @@ def check_settings(n, size, spp, seed, fov=None):
         raise InvalidInputError(f"the number of faces must be a non-negative integer, got {n}")
     if int(size) != size or size <= 0:
         raise InvalidInputError(f"image size must be a positive number of pixels, got {size}")
+    if size < MIN_SIZE:
+        raise InvalidInputError(f"image size {size} is smaller than {MIN_SIZE} pixels: fxlab's landmark detectors "
+                                f"find no face in a smaller render; use --size {MIN_SIZE} or more")
     if size > MAX_SIZE:
         raise InvalidInputError(f"image size {size} is larger than {MAX_SIZE} pixels")
     if int(spp) != spp or spp < 1:
@@ -138,7 +145,7 @@ def generate(out, n=200, seed=0, size=512, *, spp=None, mode="realistic", pairs=
     out : folder (created).
     n : number of faces (``pairs=True``: ``n // 2`` pairs, plus their transfer renders).
     seed : dataset seed; face ``i`` uses :func:`data_synth.sampler.face_rng` ``(seed, i)``.
-    size : image width = height in pixels.
+    size : image width = height in pixels, :data:`MIN_SIZE` .. :data:`MAX_SIZE`.
     spp : samples per pixel (default :data:`data_synth.render.DEFAULT_SPP`).
     mode : ``"realistic"`` or ``"exact"``.
     model_path : model file (default: fxlab's default ICT file).

@@ -207,6 +207,8 @@ def _cli(*args):
     (["--size", "0"], "must be > 0"), (["--n", "-3"], "must be >= 0"), (["--fov-min", "0.5"], r"\(1, 120\)"),
     (["--fov-max", "130"], r"\(1, 120\)"), (["--spp", "0"], "must be > 0"),
     (["--fov-min", "30", "--fov-max", "20"], "larger than"),
+    (["--size", "1"], "smaller than 64"), (["--size", "63"], "smaller than 64"),
+    (["--n", "3", "--pairs"], "must be even"),
 ])
 def test_cli_refuses_impossible_settings(tmp_path, args, msg):
     r = _cli("generate", "--out", str(tmp_path / "x"), *args)
@@ -216,7 +218,7 @@ def test_cli_refuses_impossible_settings(tmp_path, args, msg):
 
 
 def test_cli_missing_model(tmp_path):
-    r = _cli("generate", "--n", "1", "--size", "32", "--out", str(tmp_path / "x"), "--model", str(tmp_path / "no.h5"))
+    r = _cli("generate", "--n", "1", "--size", "64", "--out", str(tmp_path / "x"), "--model", str(tmp_path / "no.h5"))
     assert r.returncode == 2 and "model file not found" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -224,13 +226,13 @@ def test_api_refusals(tmp_path):
     with pytest.raises(InvalidInputError, match="positive"):
         generate(tmp_path, 1, size=0, progress=False)
     with pytest.raises(InvalidInputError, match="non-negative"):
-        generate(tmp_path, -1, size=32, progress=False)
+        generate(tmp_path, -1, size=64, progress=False)
     with pytest.raises(InvalidInputError, match=r"\(1, 120\)"):
-        generate(tmp_path, 1, size=32, sampler_settings=SamplerSettings(fov=(0.5, 30)), progress=False)
+        generate(tmp_path, 1, size=64, sampler_settings=SamplerSettings(fov=(0.5, 30)), progress=False)
     with pytest.raises(InvalidInputError, match=r"\(1, 120\)"):
-        generate(tmp_path, 1, size=32, sampler_settings=SamplerSettings(fov=(30, 120)), progress=False)
+        generate(tmp_path, 1, size=64, sampler_settings=SamplerSettings(fov=(30, 120)), progress=False)
     with pytest.raises(FxlabError, match="not found"):
-        generate(tmp_path, 1, size=32, model_path=tmp_path / "missing.h5", progress=False)
+        generate(tmp_path, 1, size=64, model_path=tmp_path / "missing.h5", progress=False)
     assert not any(tmp_path.iterdir())
 
 
@@ -248,12 +250,12 @@ def test_directional_light_adds_light(model):
 
 
 def test_cli_generates(tmp_path):
-    r = _cli("generate", "--n", "2", "--size", "32", "--spp", "1", "--seed", "4", "--mode", "exact",
+    r = _cli("generate", "--n", "2", "--size", "64", "--spp", "1", "--seed", "4", "--mode", "exact",
              "--out", str(tmp_path / "ds"))
     assert r.returncode == 0, r.stderr
     assert "rendering faces" in r.stderr and "2/2" in r.stderr  # tqdm progress bar
     ds = load_dataset(tmp_path / "ds")
-    assert len(ds) == 2 and ds.mode == "exact" and ds[0].image.shape == (32, 32, 3)
+    assert len(ds) == 2 and ds.mode == "exact" and ds[0].image.shape == (64, 64, 3)
     assert ds.manifest["seed"] == 4 and ds.manifest["render"]["spp"] == 1
 
 
