@@ -99,6 +99,9 @@ def test_cli_handles_gray_rgba_and_16bit_targets(files, tmp_path, kind):
     out = tmp_path / "o.png"
     rc = main(["transfer", str(d / "source.png"), str(path), "-o", str(out), "--quiet"] + _lm(d))
     assert rc == 0
+    from PIL import Image
+    with Image.open(out) as im:  # the target's colour mode is kept
+        assert im.mode == ("L" if kind == "gray" else "RGB"), im.mode
     img = read_image(out)
     assert img.shape == (256, 256, 3)
     ref = read_image(path)

@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..core.errors import FxlabError, InvalidInputError
 from ..core.outputs import IMAGE_SUFFIXES, check_output_dir, check_output_file
 
@@ -102,6 +104,18 @@ def run(args):
 
 
 # -- one pair ---------------------------------------------------------------------------------
+def _in_target_mode(image, target):
+    """The output in the target's colour mode: one channel when the target photo is gray.
+
+    ``read_image`` repeats a gray file into three equal channels, so equal channels mean a gray target;
+    the transfer gives such a target a gray interior, and the mean of the channels loses nothing.
+    """
+    t = np.asarray(target)
+    if t.ndim == 3 and np.array_equal(t[..., 0], t[..., 1]) and np.array_equal(t[..., 0], t[..., 2]):
+        return np.asarray(image, np.float32).mean(axis=2)
+    return image
+
+
 def _run_single(args):
     if args.jobs != 1:
         raise InvalidInputError("--jobs is for batches (several targets or --pairs)")
@@ -148,7 +162,7 @@ def _run_single(args):
     res = transfer_photos(model, photos["source"], photos["target"], t_start=t_start,
                           **{k: v for k, v in opts.items() if k not in ("refine", "dense")})
     log(f"  {STAGE_LABELS['render_composite']}: {res.timings_ms['render_composite']:.0f} ms")
-    write_image(out, res.image)
+    write_image(out, _in_target_mode(res.image, tgt))
     log(f"wrote {out} ({res.image.shape[1]}x{res.image.shape[0]})")
     if args.figure:
         from ..viz.figures import transfer_figure
@@ -237,7 +251,7 @@ class _Worker:
             t = self.photo(tgt, "target")
             res = transfer_photos(self.model, s, t, **{a: v for a, v in self.opts.items()
                                                        if a not in ("refine", "dense")})
-            write_image(out, res.image)
+            write_image(out, _in_target_mode(res.image, t.image))
             note = ""
             if t.n_faces > 1:
                 note = f"target holds {t.n_faces} faces, used face {t.detection.face_index}"
