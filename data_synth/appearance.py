@@ -32,6 +32,9 @@ from __future__ import annotations
 import numpy as np
 
 from fxlab.core.errors import InvalidInputError
+import cv2
+from scipy.ndimage import distance_transform_edt
+from fxlab.render.raster import rasterize
 
 #: Texture sizes (width, height) of the textured regions; UVs are rescaled to [0, 1] per region.
 ATLAS_REGIONS = {"face": {"u": (0.0, 1.0), "v": (0.0, 1.0), "size": (1024, 1024)},
@@ -134,7 +137,6 @@ def structured_background(bg, width, height):
     ``blur`` is the Gaussian sigma as a fraction of the image size (the background is out of focus),
     ``texture`` the amplitude of a fine noise.
     """
-    import cv2
     y, x = np.mgrid[0:height, 0:width].astype(np.float64)
     a = np.radians(bg["angle_deg"])
     s = np.clip(((x - width / 2) * np.cos(a) + (y - height / 2) * np.sin(a)) / max(width, height) + 0.5, 0, 1)
@@ -196,8 +198,6 @@ class TextureAtlas:
     """
 
     def __init__(self, model):
-        from scipy.ndimage import distance_transform_edt
-        from fxlab.render.raster import rasterize
         if model.uv is None or model.triangle_uv is None:
             raise InvalidInputError(f"model {model.name!r} has no UV coordinates; the realistic look needs them")
         self.model = model
@@ -254,7 +254,6 @@ class TextureAtlas:
 # -- procedural layers ---------------------------------------------------------------------------
 def _value_noise(rng, shape, cell):
     """Smooth noise (H, W) with unit variance-ish and feature size ``cell`` texels."""
-    import cv2
     H, W = shape
     gh, gw = H // cell + 3, W // cell + 3
     g = rng.standard_normal((gh, gw)).astype(np.float32)
@@ -345,7 +344,6 @@ BROW_DROP_MM = 3.0
 def _brow_mask(shape, pts, app, mm, rng):
     """Eyebrow coverage (H, W) in texels of the face texture from the 5 brow landmark texels ``pts``
     (ordered lateral -> medial as in the 68 scheme for the right brow; we sort medial first)."""
-    import cv2
     H, W = shape
     b = app["brows"]
     med_first = pts if abs(pts[0, 0] - W / 2) < abs(pts[-1, 0] - W / 2) else pts[::-1]
@@ -403,7 +401,6 @@ def make_textures(atlas, app, vertex_albedo):
     dict region -> {``albedo`` (H, W, 3) float32 linear, ``roughness`` (H, W) float32,
     ``cover`` (H, W) float32 coverage by hair, eyebrows, eyelashes and clothing}.
     """
-    import cv2
     model = atlas.model
     rng = np.random.default_rng(app["seed"])
     out = {}
@@ -506,7 +503,6 @@ def make_textures(atlas, app, vertex_albedo):
 def _lash_mask(shape, atlas, app, mm, rng):
     """Eyelash coverage (H, W) on the lids of the face texture: short dark strokes from the lid
     margin (eye landmarks 36-39 / 42-45 upper, 39-41, 36 / 45-47, 42 lower) outwards."""
-    import cv2
     H, W = shape
     model = atlas.model
     canvas = np.zeros((2 * H, 2 * W), np.float32)

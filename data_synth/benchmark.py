@@ -12,6 +12,12 @@ import time
 
 import numpy as np
 
+import fxlab
+
+from .landmarks import landmark_ground_truth
+from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
+from .sampler import SamplerSettings, face_rng, sample_face
+
 
 def benchmark(variant=None, size=512, spp=None, n=3, mode="realistic", seed=0, plain=False):
     """Time ``n`` renders of ``size`` x ``size`` faces; returns a dict of medians (seconds) and the variant.
@@ -19,10 +25,6 @@ def benchmark(variant=None, size=512, spp=None, n=3, mode="realistic", seed=0, p
     ``plain=True`` times the untextured realistic look of earlier versions (no appearance); the
     textured look's ``scene`` time includes making its textures.
     """
-    import fxlab
-    from .landmarks import landmark_ground_truth
-    from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
-    from .sampler import SamplerSettings, face_rng, sample_face
     spp = DEFAULT_SPP if spp is None else spp
     model = fxlab.load_model()
     r = FaceRenderer(model, RenderSettings(mode=mode, spp=spp, variant=variant))

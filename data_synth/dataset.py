@@ -30,9 +30,10 @@ from fxlab.core.errors import InvalidInputError
 from fxlab.core.images import write_image
 from fxlab.core.io import atomic_write, write_json
 from fxlab.model.loaders import resolve_model_path
+from tqdm.auto import tqdm
 
 from .landmarks import landmark_ground_truth
-from .render import FaceRenderer, RenderSettings
+from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
 from .sampler import SamplerSettings, face_rng, sample_face
 
 FORMAT_VERSION = 1
@@ -158,7 +159,6 @@ def generate(out, n=200, seed=0, size=512, *, spp=None, mode="realistic", pairs=
     -------
     dict, the manifest (also written to ``out/manifest.json``).
     """
-    from .render import DEFAULT_SPP
     spp = DEFAULT_SPP if spp is None else spp
     st = (sampler_settings or SamplerSettings()).validate()
     check_settings(n, size, spp, seed, st.fov)
@@ -173,7 +173,6 @@ def generate(out, n=200, seed=0, size=512, *, spp=None, mode="realistic", pairs=
     params_of = {}
     bar = None
     if progress:
-        from tqdm.auto import tqdm
         bar = tqdm(total=len(jobs), desc="rendering faces", unit="face")
     for kind, i in jobs:
         if kind == "face":

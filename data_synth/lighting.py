@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from fxlab.render.sh import radiance
+from fxlab.render.sh import radiance, shade
+from fxlab.camera import Camera
+from fxlab.render.mitsuba_setup import init_mitsuba
 
 #: Default envmap size (width; the height is width / 2 + 1).
 ENVMAP_WIDTH = 128
@@ -60,7 +62,6 @@ def key_lobe(key, sh_coeffs, width=ENVMAP_WIDTH):
     ``shade_key = 2 I sigma^2`` (the small-lobe integral of ``I exp((cos t - 1) / sigma^2) cos t``
     over the sphere, divided by pi), i.e. a key-to-fill ratio.
     """
-    from fxlab.render.sh import shade
     d = envmap_directions(width)
     k = np.asarray(key["direction"], np.float64)
     k = k / np.linalg.norm(k)
@@ -97,9 +98,6 @@ def render_sphere(sh_coeffs, size=96, spp=64, *, albedo=1.0, fov_deg=30.0, varia
     analytic_linear : (size, size, 3) float32 linear RGB (0 outside).
     mask : (size, size) bool, pixel centres on the sphere.
     """
-    from fxlab.camera import Camera
-    from fxlab.render.mitsuba_setup import init_mitsuba
-    from fxlab.render.sh import shade
     init_mitsuba(variant)
     import mitsuba as mi
     cam = Camera.from_fov(fov_deg, size, size, t=(0, 0, 0))

@@ -23,6 +23,15 @@ import time
 
 import numpy as np
 
+import fxlab
+from fxlab.core.errors import FxlabError
+from fxlab.core.io import write_json
+from fxlab.landmarks import detect_landmarks, nme
+
+from .landmarks import landmark_ground_truth
+from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
+from .sampler import SamplerSettings, face_rng, sample_face
+
 #: The shapes the issue's targets name: reported name -> (ICT names, ARKit names), each averaged.
 KEY_SHAPES = {
     "jawOpen": (("jawOpen",), ("jawOpen",)),
@@ -70,13 +79,6 @@ def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=T
     ``render_cpu_s``, ``truth`` (ICT name -> weight), ``dlib`` (``found``, ``nme``),
     ``mediapipe`` (``found``, ``blendshapes``, ``nme``).
     """
-    import fxlab
-    from fxlab.core.errors import FxlabError
-    from fxlab.landmarks import detect_landmarks, nme
-
-    from .landmarks import landmark_ground_truth
-    from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
-    from .sampler import SamplerSettings, face_rng, sample_face
     model = fxlab.load_model() if model is None else model
     r = renderer or FaceRenderer(model, RenderSettings(spp=DEFAULT_SPP if spp is None else int(spp)))
     st = SamplerSettings(yaw=tuple(yaw), appearance=bool(appearance))
@@ -157,7 +159,6 @@ def main(argv=None):
     s = summarise(rec)
     s["wall_s"] = time.perf_counter() - t0
     if a.records:
-        from fxlab.core.io import write_json
         write_json(a.records, rec)
     print(json.dumps(s, indent=1))
     return 0

@@ -59,6 +59,7 @@ from fxlab.core.errors import InvalidInputError
 from fxlab.core.images import linear_to_srgb, srgb_to_linear
 from fxlab.render.mitsuba_setup import init_mitsuba, is_vectorized
 from fxlab.render.sh import shade
+import cv2
 
 from .appearance import (ATLAS_REGIONS, TextureAtlas, hair_thickness, make_textures, structured_background,
                          texture_atlas)
@@ -162,7 +163,6 @@ def camera_effects(linear, alpha, fx, seed):
     -------
     image : (H, W, 3) float32 sRGB on 8-bit levels; post : dict (``gain`` applied, ``jpeg``).
     """
-    import cv2
     lum = linear @ np.array([0.2126, 0.7152, 0.0722])
     m = alpha > 0.5
     med = float(np.median(lum[m])) if m.sum() > 16 else float(np.median(lum))

@@ -14,6 +14,7 @@ import numpy as np
 from fxlab.camera import Camera, euler_to_rvec
 from fxlab.core.errors import InvalidInputError
 from fxlab.render.sh import random_lighting
+import cv2
 
 from .appearance import sample_appearance
 from .expressions import sample_expression
@@ -147,7 +148,6 @@ def background_image(bg, width, height):
         s = np.clip(s, 0, 1)[..., None]
         img = c0 * (1 - s) + np.asarray(bg["colour2"]) * s
     elif bg["kind"] == "noise":
-        import cv2
         r = np.random.default_rng(bg["seed"])
         acc = np.zeros((height, width))
         total = 0.0

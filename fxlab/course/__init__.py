@@ -38,6 +38,7 @@ from .exercises import (EXERCISES, check, check_alpha_blend, check_backward_warp
                         check_model_geometry, check_named_expression, check_nme, check_projection_jacobian,
                         check_relative_expression_error, check_sh_basis, check_sh_lighting, check_shading_ratio,
                         exercises_of)
+from ..core.errors import InvalidInputError
 
 #: values recorded by :func:`record` in this process, name -> float
 RECORDS: dict = {}
@@ -60,7 +61,6 @@ def record(name, value, unit=""):
     float, the value (so ``x = record("x", compute())`` reads naturally).
     """
     if not re.fullmatch(r"[A-Za-z_][\w.]*", str(name)):
-        from ..core.errors import InvalidInputError
         raise InvalidInputError(f"record name must be an identifier, got {name!r}")
     v = float(value)
     RECORDS[name] = v

@@ -19,7 +19,7 @@ from ..render.sampling import sample_bilinear
 from ..render.sh import sh_basis as _sh_basis, shade
 from ..fitting.colour import solve_lighting
 from ..transfer.composite import laplacian_blend
-from .checks import Exercise, Mistake, _Wrong, compare_arrays, run_check
+from .checks import Exercise, ExerciseFailed, Mistake, _Wrong, _as_array, compare_arrays, run_check
 
 SH_NAMES = ["Y00 (constant)", "Y1-1 (y)", "Y10 (z)", "Y11 (x)", "Y2-2 (xy)", "Y2-1 (yz)",
             "Y20 (3z^2-1)", "Y21 (xz)", "Y22 (x^2-y^2)"]
@@ -252,7 +252,6 @@ def _pjac_cmp(got, want, args):
     if g is not None and g.shape == (w.shape[0], 3, 2):
         raise _Wrong(f"shape {g.shape}: rows are the image coordinates (u, v), columns the camera "
                      "coordinates (X, Y, Z) -- you have them the other way round")
-    from .checks import _as_array
     g, w = _as_array(got, want, "Jacobian")
     if np.allclose(g, w, rtol=1e-6, atol=1e-9):
         return None
@@ -598,7 +597,6 @@ def check(name, fn, **kw):
     if not kw.get("quiet", False):
         print(res.line())
     if kw.get("raise_on_fail") and not res.ok:
-        from .checks import ExerciseFailed
         raise ExerciseFailed(res.line())
     return res
 

@@ -10,13 +10,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+import json
 
 import numpy as np
 
 from ..core.errors import FxlabError, LandmarkFileError
 from ..core.io import atomic_write, read_json
 from .scheme import (IBUG68, SCHEMES, default_point_weights, default_weights_for,
-                     mediapipe_to_ibug68, scheme_for_count)
+                     MEDIAPIPE_TO_IBUG68, mediapipe_to_ibug68, scheme_for_count)
 
 #: version tag written into landmark JSON files
 FORMAT = "fxlab-landmarks/1"
@@ -185,7 +186,6 @@ class LandmarkResult:
         """
         if self.scheme == IBUG68:
             return self
-        from .scheme import MEDIAPIPE_TO_IBUG68
         vis = None
         if self.visible is not None:
             vis = np.array([bool(np.all(self.visible[list(ix)])) for ix in MEDIAPIPE_TO_IBUG68])
@@ -260,7 +260,6 @@ def _plain(v):
 
 def _dumps(d):
     """JSON text with one point (or box) per line: readable and diff-friendly."""
-    import json
     parts = []
     for k, v in d.items():
         v = _plain(v)

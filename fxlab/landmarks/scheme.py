@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.errors import InvalidInputError
+
 N_POINTS = 68
 
 #: name -> 0-based indices, in drawing order
@@ -89,7 +91,6 @@ def default_point_weights(jaw_weight=0.5):
     """
     jaw_weight = float(jaw_weight)
     if not np.isfinite(jaw_weight) or jaw_weight < 0:
-        from ..core.errors import InvalidInputError
         raise InvalidInputError(f"jaw_weight must be a finite number >= 0, got {jaw_weight}")
     w = np.ones(N_POINTS)
     w[CONTOUR] = jaw_weight
@@ -160,7 +161,6 @@ def n_points_of(scheme):
     try:
         return SCHEMES[scheme]
     except (KeyError, TypeError):
-        from ..core.errors import InvalidInputError
         raise InvalidInputError(f"unknown landmark scheme {scheme!r}; fxlab knows {', '.join(SCHEMES)}") from None
 
 
@@ -185,7 +185,6 @@ def mediapipe_to_ibug68(points):
     """
     p = np.asarray(points, dtype=np.float64)
     if p.shape[0] != 478:
-        from ..core.errors import InvalidInputError
         raise InvalidInputError(f"expected 478 MediaPipe points, got {p.shape[0]}")
     return np.stack([p[list(ix)].mean(axis=0) for ix in MEDIAPIPE_TO_IBUG68])
 

@@ -48,6 +48,7 @@ import numpy as np
 
 from ..core.errors import FxlabError, InvalidInputError
 from ..core.io import atomic_write
+from .morphable import LandmarkCorrespondence
 
 DATA_DIR = Path(__file__).resolve().parent / "data"
 SCHEMES = ("mediapipe478", "ibug68")
@@ -167,7 +168,6 @@ class SurfaceCorrespondence:
         """The :class:`~fxlab.model.morphable.LandmarkCorrespondence` the sparse fit takes (the
         silhouette points in outline order: the face oval as a closed loop, the jaw as a chain);
         made once per instance."""
-        from .morphable import LandmarkCorrespondence
         if getattr(self, "_lc", None) is not None:
             return self._lc
         order = MEDIAPIPE_FACE_OVAL if self.scheme == "mediapipe478" else np.nonzero(self.contour)[0]

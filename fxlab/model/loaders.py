@@ -10,6 +10,7 @@ import dataclasses
 import hashlib
 import os
 from pathlib import Path
+import json
 
 import numpy as np
 
@@ -374,7 +375,6 @@ def _landmark_ids(landmarks, n, p):
         lp = Path(landmarks)
         try:
             if lp.suffix == ".json":
-                import json
                 d = json.loads(lp.read_text())
                 ids = d["ibug68"] if isinstance(d, dict) else d
             else:

@@ -17,6 +17,8 @@ from __future__ import annotations
 import os
 import warnings
 
+import numpy as np
+
 from ..core.errors import FxlabError
 
 #: Where Debian's libllvm19 puts the LLVM shared library Dr.Jit needs for the ``llvm_*`` variants.
@@ -55,7 +57,6 @@ def _try(mi, variant):
         if variant.startswith(("llvm", "cuda")):
             # The JIT back-end initialises lazily: force it now so a missing LLVM is seen here.
             import drjit as dr
-            import numpy as np
             x = mi.Float([1.0, 2.0]) * 2.0
             dr.eval(x)
             if not np.allclose(np.asarray(x), [2.0, 4.0]):

@@ -30,6 +30,7 @@ import numpy as np
 
 from .shading import LUMA
 from .warp import sample_image
+from ..core.images import srgb_to_linear
 
 #: Fraction of the unoccluded SH shading the model's mouth interior gets (light the local SH model
 #: ignores: the lips and cheeks shadow the cavity). Not measured: set by eye on open-mouth photos;
@@ -181,7 +182,6 @@ def lip_map(points_from, points_to):
 
 def skin_colour(image, landmarks, shape=None):
     """Median linear RGB (3,) of a photo's cheeks: between the jaw and the eyes, nose and mouth."""
-    from ..core.images import srgb_to_linear
     L = np.asarray(landmarks, np.float64)
     img = np.asarray(image, np.float32)
     polys = [np.array([L[1], L[2], L[3], L[48], L[31], L[39], L[40], L[41], L[36]]),
@@ -260,7 +260,6 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
     -------
     colours (M, 3) float32 linear RGB; info dict (``gain``, ``blur_px``, ``noise``).
     """
-    from ..core.images import srgb_to_linear
     Ls = np.asarray(source_landmarks, np.float64)
     Lt = np.asarray(target_landmarks_new, np.float64)
     # source px per working px, from the mouth widths

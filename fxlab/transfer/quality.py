@@ -18,6 +18,9 @@ import numpy as np
 
 from ..core.errors import InvalidInputError, NoFaceError
 from ..metrics.image import psnr, seam_score, ssim  # noqa: F401 - re-exported for reports
+from ..core.images import to_uint8, write_image
+from ..core.io import atomic_write, write_json
+from ..landmarks import detect_landmarks
 
 
 def vertex_error(vertices, reference, vertex_ids=None):
@@ -94,7 +97,6 @@ def face_embedding(image, landmarks):
     global _FACEREC
     import dlib
     import face_recognition_models
-    from ..core.images import to_uint8
     if _FACEREC is None:
         _FACEREC = dlib.face_recognition_model_v1(face_recognition_models.face_recognition_model_location())
     img = np.ascontiguousarray(to_uint8(image))
@@ -143,7 +145,6 @@ def transfer_report(result, *, source_image, target_image, detect=True, landmark
            "face_psnr_vs_target_db": psnr(out, target_image, result.face_mask) if changed else nan}
     lo = landmarks_output
     if lo is None and detect:
-        from ..landmarks import detect_landmarks
         try:
             lo = detect_landmarks(out).points
         except Exception as e:  # noqa: BLE001 - the measure is optional, say why it is missing
@@ -180,8 +181,6 @@ def write_report(out_dir, report, images, *, title="Expression transfer report")
 
     Written atomically file by file. Returns the path of the Markdown file.
     """
-    from ..core.images import write_image
-    from ..core.io import atomic_write, write_json
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = [(k, v) for k, v in report.items() if not isinstance(v, np.ndarray)]

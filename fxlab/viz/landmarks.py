@@ -4,6 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.errors import InvalidInputError
+from ..core.images import as_rgb_float, to_uint8
+from ..landmarks.scheme import CLOSED_GROUPS, GROUPS, MEDIAPIPE_GROUPS
 
 #: RGB (0-255) per landmark group, used when ``color`` is None
 GROUP_COLORS = {
@@ -70,9 +72,6 @@ def draw_landmarks(image, points, *, color=None, radius=None, thickness=None, li
     ndarray, shape (H, W, 3), uint8 RGB
     """
     import cv2
-
-    from ..core.images import as_rgb_float, to_uint8
-    from ..landmarks.scheme import CLOSED_GROUPS, GROUPS, MEDIAPIPE_GROUPS
 
     base = np.asarray(image)
     base = base if base.dtype == np.uint8 and base.ndim == 3 and base.shape[2] == 3 else to_uint8(as_rgb_float(base))
