@@ -23,6 +23,7 @@ import time
 import numpy as np
 import pytest
 
+from fxlab.camera import Camera
 from fxlab.core.errors import FxlabError, InvalidInputError
 from fxlab.render import (Raster, image_gradients, rasterize, rasterize_reference,
                           render_attributes, sample_bilinear, vertex_visibility, warmup)
@@ -329,7 +330,23 @@ def test_input_errors():
         rasterize(V, F, near=0.0, **CAM)
     with pytest.raises(InvalidInputError, match="width"):
         rasterize(V, F, **{**CAM, "width": 0})
+    with pytest.raises(InvalidInputError, match="needs cy"):
+        rasterize(V, F, **{k: v for k, v in CAM.items() if k != "cy"})
     assert issubclass(InvalidInputError, FxlabError)
+
+
+def test_camera_gives_the_intrinsics():
+    """``camera=`` draws exactly what its five keywords draw; a keyword given as well replaces its value."""
+    V, F = grid_plane(-2, 2, -1.5, 1.5, lambda x, y: 10 + 0.3 * x)
+    cam = Camera(rvec=np.zeros(3), t=np.zeros(3), **CAM)
+    ref = rasterize(V, F, **CAM)
+    r = rasterize(V, F, camera=cam)
+    assert r.mask.sum() > 50
+    np.testing.assert_array_equal(r.triangle_id, ref.triangle_id)
+    np.testing.assert_array_equal(r.depth, ref.depth)
+    shifted = rasterize(V, F, camera=cam, cx=CAM["cx"] + 3.0)
+    np.testing.assert_array_equal(shifted.triangle_id, rasterize(V, F, **{**CAM, "cx": CAM["cx"] + 3.0}).triangle_id)
+    assert (shifted.triangle_id != ref.triangle_id).any()
 
 
 def test_gl_missing_egl_gives_clear_error(monkeypatch):

@@ -278,7 +278,7 @@ def test_warp_of_an_unchanged_mesh_is_the_identity(model, pair):
     cam = t.camera
     F = render_mesh(model).triangles
     V = cam.to_camera(model.geometry(t.alpha, t.beta))
-    r = rasterize(V, F, focal_px=cam.focal_px, cx=cam.cx, cy=cam.cy, width=cam.width, height=cam.height)
+    r = rasterize(V, F, camera=cam)
     wp = backward_warp(r, r, V, F, cam, lambda q: q)
     d = np.hypot(wp["q"][:, 0] - wp["cols"], wp["q"][:, 1] - wp["rows"])
     assert d.max() < 1e-3 and wp["seen"].mean() > 0.99

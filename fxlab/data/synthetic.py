@@ -193,8 +193,7 @@ def synthetic_photo(model, seed, *, size=256, noise_px=0.0, albedo_scale=0.5, **
     V = model.geometry(face.alpha, face.beta)
     cam = face.camera
     cols = model.albedo(gamma, clip=False) * _sh.shade(camera_normals(model, V, cam), L)
-    r = rasterize(cam.to_camera(V), model.triangles[render_triangles(model)], focal_px=cam.focal_px,
-                  cx=cam.cx, cy=cam.cy, width=cam.width, height=cam.height)
+    r = rasterize(cam.to_camera(V), model.triangles[render_triangles(model)], camera=cam)
     img = linear_to_srgb(r.interpolate(cols)).astype(np.float32)
     return SyntheticPhoto(image=img, face=face, gamma=gamma, sh_coeffs=L, vertices=V, colours=cols,
                           mask=r.mask, skin_mask=skin_mask(model, r))

@@ -174,8 +174,7 @@ def residual_image(model, fit, image, *, mask=None, erode_px=1):
     V = fit.geometry(model)
     Vc = fit.camera.to_camera(V)
     cam = fit.camera
-    r = rasterize(Vc, model.triangles[render_triangles(model)], focal_px=cam.focal_px, cx=cam.cx,
-                  cy=cam.cy, width=cam.width, height=cam.height)
+    r = rasterize(Vc, model.triangles[render_triangles(model)], camera=cam)
     rend = linear_to_srgb(r.interpolate(fit.colours(model, V))).astype(np.float32)
     m = skin_mask(model, r)
     if erode_px > 0:

@@ -215,6 +215,18 @@ def _as_mesh(vertices_cam, triangles):
     return V, F
 
 
+def _intrinsics(camera, focal_px, cx, cy, width, height):
+    """The pinhole intrinsics: each keyword given, else the camera's; clear error when neither."""
+    vals = {"focal_px": focal_px, "cx": cx, "cy": cy, "width": width, "height": height}
+    for name, val in vals.items():
+        if val is None:
+            if camera is None:
+                raise InvalidInputError(f"rasterize needs {name}: pass camera=Camera(...) or "
+                                        "focal_px, cx, cy, width and height.")
+            vals[name] = getattr(camera, name)
+    return tuple(vals.values())
+
+
 def _check_camera(focal_px, cx, cy, width, height, near):
     for name, val in (("focal_px", focal_px), ("cx", cx), ("cy", cy), ("near", near)):
         if not np.isscalar(val) or not np.isfinite(val):
@@ -232,8 +244,8 @@ def _check_camera(focal_px, cx, cy, width, height, near):
 # --------------------------------------------------------------------------------------------
 # Public entry points
 # --------------------------------------------------------------------------------------------
-def rasterize(vertices_cam, triangles, *, focal_px, cx, cy, width, height, backend="numba",
-              near=1.0, cull_backfaces=True) -> Raster:
+def rasterize(vertices_cam, triangles, *, camera=None, focal_px=None, cx=None, cy=None, width=None,
+              height=None, backend="numba", near=1.0, cull_backfaces=True) -> Raster:
     """Rasterise a triangle mesh given in camera coordinates (z-buffer, one sample per pixel).
 
     Parameters
@@ -243,11 +255,15 @@ def rasterize(vertices_cam, triangles, *, focal_px, cx, cy, width, height, backe
         behind the camera are allowed (their triangles are clipped at ``near``).
     triangles : array_like, (T, 3) int
         Vertex indices, counter-clockwise seen from outside.
+    camera : :class:`fxlab.camera.Camera`, optional
+        Gives ``focal_px``, ``cx``, ``cy``, ``width`` and ``height`` (its intrinsics only: the
+        vertices are already in its frame, e.g. ``camera.to_camera(V)``). A keyword given as well
+        replaces the camera's value.
     focal_px, cx, cy : float
         Pinhole camera: ``u = focal_px X/Z + cx``, ``v = focal_px Y/Z + cy`` (pixels; pixel
-        centres at integer coordinates).
+        centres at integer coordinates). Required without ``camera``.
     width, height : int
-        Image size W, H in pixels.
+        Image size W, H in pixels. Required without ``camera``.
     backend : {"numba", "opengl", "python"}
         ``"numba"`` compiled CPU z-buffer (default); ``"opengl"`` moderngl on a headless EGL
         context (``"gl"`` is an alias); ``"python"`` plain reference (slow, tiny meshes only).
@@ -279,6 +295,7 @@ def rasterize(vertices_cam, triangles, *, focal_px, cx, cy, width, height, backe
     (16, 10.0)
     """
     V, F = _as_mesh(vertices_cam, triangles)
+    focal_px, cx, cy, width, height = _intrinsics(camera, focal_px, cx, cy, width, height)
     focal_px, cx, cy, width, height, near = _check_camera(focal_px, cx, cy, width, height, near)
     name = _BACKEND_ALIASES.get(str(backend).lower())
     if name is None:

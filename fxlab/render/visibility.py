@@ -58,8 +58,7 @@ def visibility(model, vertices, camera, *, min_cos=0.0):
     V = np.asarray(vertices, np.float64)
     Vc = camera.to_camera(V)
     tri = model.triangles[render_triangles(model)]
-    r = rasterize(Vc, tri, focal_px=camera.focal_px, cx=camera.cx, cy=camera.cy,
-                  width=camera.width, height=camera.height)
+    r = rasterize(Vc, tri, camera=camera)
     n_c = camera_normals(model, V, camera)
     vis = vertex_visibility(Vc, tri, r)
     view = Vc / np.linalg.norm(Vc, axis=1, keepdims=True)
@@ -120,8 +119,7 @@ def render_colours(model, vertices, camera, colours_linear, *, background=None, 
     """
     Vc = camera.to_camera(vertices)
     tri = model.triangles[render_triangles(model)]
-    r = rasterize(Vc, tri, focal_px=camera.focal_px, cx=camera.cx, cy=camera.cy,
-                  width=camera.width, height=camera.height)
+    r = rasterize(Vc, tri, camera=camera)
     img = r.interpolate(np.asarray(colours_linear, np.float64))
     if srgb:
         img = linear_to_srgb(img)

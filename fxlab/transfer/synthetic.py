@@ -49,8 +49,7 @@ def render_face(model, params, *, background=None, texture=None, supersample=2, 
     mesh = render_mesh(model)
     F = mesh.triangles
     V = cs.to_camera(model.geometry(p.alpha, p.beta))
-    r = rasterize(V, F, focal_px=cs.focal_px, cx=cs.cx, cy=cs.cy, width=cs.width, height=cs.height,
-                  backend=backend)
+    r = rasterize(V, F, camera=cs, backend=backend)
     alb = model.albedo(p.gamma) if model.albedo_mean is not None else np.full((model.n_vertices, 3), 0.5)
     L = p.sh_coeffs if p.sh_coeffs is not None else np.eye(9, 3)[:, :1].repeat(3, 1) / 0.282094791773878
     sh = np.maximum(shade(vertex_normals(V, F), L), 0)

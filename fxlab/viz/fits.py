@@ -32,7 +32,7 @@ def draw_fit(model, image, params, colour=(0.3, 0.9, 0.4), opacity=0.65):
     rm = render_mesh(model)
     F = rm.triangles[rm.kind == SKIN]
     V = cam.to_camera(model.geometry(p.alpha, p.beta))
-    r = rasterize(V, F, focal_px=cam.focal_px, cx=cam.cx, cy=cam.cy, width=cam.width, height=cam.height)
+    r = rasterize(V, F, camera=cam)
     s = np.clip(shade(vertex_normals(V, F), frontal_lighting(0.7, 0.5)), 0, 1).astype(np.float32)
     g = r.interpolate(s)
     out = img.copy()
