@@ -136,11 +136,12 @@ def test_api_checks_arguments_at_the_door(model, pair_files):
         (dict(landmarks_target={"landmarks": good.tolist()}), "landmarks_target"),
         (dict(landmarks_target=[["a", "b"]] * 68), "landmarks_target"),
         (dict(landmarks_target=good[:60]), "landmarks_target"),
+        (dict(landmarks_target=good + 5000), "68 of 68 landmarks"),  # one short line, not 68 indices
     ]
     for kw, needle in cases:
         args = dict(lms, model=model)
         args.update(kw)
-        with pytest.raises((InvalidInputError, ModelFileError)) as e:
+        with pytest.raises((InvalidInputError, ModelFileError, LandmarkFileError)) as e:
             transfer_expression(src, tgt, **args)
         assert needle in str(e.value), (kw, str(e.value))
     for img, needle in ((np.zeros((0, 0, 3)), "empty"), (np.zeros((20, 20, 3)), "32x32"),

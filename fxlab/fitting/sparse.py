@@ -248,8 +248,10 @@ def check_landmarks(landmarks, image_size=None, *, weights=None, margin=1.0, cor
         out = ((L[:, 0] < -margin * W) | (L[:, 0] > (1 + margin) * W)
                | (L[:, 1] < -margin * H) | (L[:, 1] > (1 + margin) * H))
         if np.any(out):
-            raise LandmarkFileError(f"landmarks {np.nonzero(out)[0].tolist()} lie far outside the "
-                                    f"{int(W)}x{int(H)} image; are they in pixels of this image?")
+            bad = np.nonzero(out)[0].tolist()
+            which = f"landmarks {bad}" if len(bad) <= 8 else f"{len(bad)} of {n} landmarks (e.g. {bad[:4]})"
+            raise LandmarkFileError(f"{which} lie far outside the {int(W)}x{int(H)} image; "
+                                    f"are they in pixels of this image?")
         if np.ptp(L[:, 0]) < 2 and np.ptp(L[:, 1]) < 2:
             raise LandmarkFileError("the landmarks span less than 2 pixels; are they normalised to [0, 1]? "
                                     "give them in pixels")
