@@ -117,3 +117,15 @@ def test_cli_huge_image_is_refused(files, tmp_path, capsys, monkeypatch):
     rc = main(["transfer", str(d / "source.png"), str(d / "target.png"), "-o", str(out)] + _lm(d))
     assert rc == 2 and "pixels" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_cli_target_above_the_render_limit_is_refused_before_the_fit(files, tmp_path, capsys, monkeypatch):
+    import fxlab.transfer.formation as formation
+    d, _ = files
+    monkeypatch.setattr(formation, "MAX_IMAGE_PIXELS", 60_000)  # the 256^2 target is above it, the source too
+    out = tmp_path / "o.png"
+    rc = main(["transfer", str(d / "source.png"), str(d / "target.png"), "-o", str(out)] + _lm(d))
+    cap = capsys.readouterr()
+    assert rc == 2 and "MP fxlab renders; downscale it first" in cap.err, cap.err
+    assert "model:" not in cap.out  # refused before the model was loaded and the photos fitted
+    assert not out.exists()

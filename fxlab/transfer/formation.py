@@ -315,6 +315,18 @@ def _median3(mask):
     return cv2.medianBlur(mask.astype(np.uint8), 3) > 0
 
 
+def check_target_size(width, height):
+    """Refuse a target photo above :data:`MAX_IMAGE_PIXELS` (called before its fit, and by the render).
+
+    Raises
+    ------
+    InvalidInputError
+    """
+    if width * height > MAX_IMAGE_PIXELS:
+        raise InvalidInputError(f"the target photo has {width * height / 1e6:.0f} MP, more than the "
+                                f"{MAX_IMAGE_PIXELS / 1e6:.0f} MP fxlab renders; downscale it first")
+
+
 def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio_range=RATIO_RANGE,
                     mouth_fill="source", source_image=None, source_fit=None, source_landmarks=None,
                     outline=None, work_max_side=WORK_MAX_SIDE, seed=0, extend_flow=True, backend="numba"):
@@ -368,9 +380,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     timings = {}
     img = image if _is_rgb32(image) else as_rgb_float(image)
     H, W = img.shape[:2]
-    if H * W > MAX_IMAGE_PIXELS:
-        raise InvalidInputError(f"the target photo has {H * W / 1e6:.0f} MP, more than the {MAX_IMAGE_PIXELS / 1e6:.0f} MP "
-                                "fxlab renders; downscale it first")
+    check_target_size(W, H)
     old = FaceParams.from_fit(target_fit, model)
     new = FaceParams.from_fit(new_params, model)
     cam = old.camera

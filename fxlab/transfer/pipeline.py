@@ -24,6 +24,7 @@ from ..landmarks import LandmarkResult, detect_landmarks, read_landmarks
 from ..model import MorphableModel, load_model
 from .composite import composite
 from .params import FaceParams, check_options, transfer_parameters
+from . import formation
 from .formation import render_transfer
 
 #: Stage keys and labels of the timing table (the seed's Table 1 plus the details).
@@ -368,6 +369,8 @@ def load_photo(image, landmarks=None, *, what="target"):
     image (H, W, 3) float32, landmarks: None (to be detected) or ``(points, weights, LandmarkResult)``.
     """
     img = check_image(image, f"{what} image")
+    if what == "target":  # before its landmarks and fit, not after them
+        formation.check_target_size(img.shape[1], img.shape[0])
     return img, check_landmarks(landmarks, what, (img.shape[1], img.shape[0]))
 
 
