@@ -5,6 +5,7 @@ import argparse
 import sys
 
 from fxlab.core.errors import FxlabError
+from fxlab.core.outputs import check_output_dir
 
 
 def _positive_int(s):
@@ -80,7 +81,6 @@ def main(argv=None):
         parser.error(f"--pairs pairs faces 2k and 2k+1: --n must be even, got {args.n} (face {args.n - 1} "
                      f"would have no partner)")
     try:
-        from fxlab.core.outputs import check_output_dir
         check_output_dir(args.out, option="--out")  # before any rendering
         from .dataset import generate
         from .sampler import SamplerSettings

@@ -34,7 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import InvalidInputError
+from ..core.errors import InvalidInputError, NoFaceError
+from ..model import load_model
+from ..landmarks import detect_landmarks
+from ..metrics import coefficient_errors, geometry_error, nme, pose_error_deg
+from .parallel import map_samples
 
 #: Settings of :func:`evaluate_sample` (all plain values, so they pickle and travel to workers).
 DEFAULT_SETTINGS = {
@@ -80,7 +84,6 @@ _dataset.cache_clear = _dataset_cached.cache_clear
 
 
 def _model(path):
-    from ..model import load_model
     return load_model(path)  # cached per file by load_model
 
 
@@ -141,8 +144,6 @@ def _fit(model, image, landmarks, s):
 
 
 def _detect(image):
-    from ..landmarks import detect_landmarks
-    from ..core.errors import NoFaceError
     try:
         return detect_landmarks(image).points
     except NoFaceError:
@@ -150,7 +151,6 @@ def _detect(image):
 
 
 def _evaluate_face(sample, model, s, out):
-    from ..metrics import coefficient_errors, geometry_error, nme, pose_error_deg
     image = sample.image
     truth = sample.landmarks
     detected = None
@@ -262,7 +262,6 @@ def evaluate_set(root, settings=None, *, kind="all", limit=None, scheduler="proc
     -------
     list of dict, one per sample, in dataset order (failed samples: ``{"item", "error"}``).
     """
-    from .parallel import map_samples
     s = _settings(settings)
     items = list_samples(root, kind=kind, limit=limit)
     return map_samples(evaluate_sample, items, s, scheduler=scheduler, jobs=jobs, client=client,

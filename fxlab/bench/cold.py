@@ -26,6 +26,7 @@ import numpy as np
 
 from ..core.errors import FxlabError
 from .speed import default_pair
+from ..core.images import read_image, write_image
 
 #: Command -> the issue's target (seconds, process start to output written, 512 x 512 photos).
 TARGETS = {"transfer": 2.0, "fit-landmarks": 0.5, "landmarks": 0.5, "reconstruct": 3.0}
@@ -35,8 +36,6 @@ _RUN = "import sys; from fxlab.cli import main; sys.exit(main(sys.argv[1:]))"
 def prepare_photos(workdir, source=None, target=None, size=512):
     """Square ``size`` x ``size`` copies of the pair in ``workdir``: paths ``(a.png, b.png)``."""
     import cv2
-
-    from ..core.images import read_image, write_image
 
     if source is None or target is None:
         source, target = default_pair()

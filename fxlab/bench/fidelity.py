@@ -64,6 +64,12 @@ from ..core.errors import NoFaceError
 from ..fitting import expression_prior as EP
 from ..fitting import fit_landmarks
 from ..metrics.geometry import expression_displacement_error, geometry_error
+from ..core.images import read_image, to_uint8
+from ..landmarks import detect_landmarks
+from ..landmarks.mediapipe_backend import get_landmarker
+from ..model.loaders import REPO_ROOT
+from ..transfer.quality import face_embedding
+from ..landmarks.scheme import default_point_weights, mediapipe_to_ibug68
 
 #: The fits compared. ``dlib68``: dlib's 68 points at the model's landmark vertices (fxlab's
 #: fit before MediaPipe); ``dlib68-calibrated``: the same points at their calibrated places;
@@ -111,9 +117,6 @@ def detect(image, near=None):
     -------
     Detection
     """
-    from ..core.images import to_uint8
-    from ..landmarks import detect_landmarks
-    from ..landmarks.mediapipe_backend import get_landmarker
     d = Detection()
     try:
         r = detect_landmarks(image, backend="dlib")
@@ -141,13 +144,11 @@ def method_kwargs(model, method, det):
         if det.dlib68 is None:
             return None
         if method == "dlib68":
-            from ..landmarks.scheme import default_point_weights
             return {"landmarks": det.dlib68, "weights": default_point_weights()}
         return EP.landmark_fit_kwargs(model, det.dlib68, scheme="ibug68")
     if det.mp478 is None:
         return None
     if method == "mp68":
-        from ..landmarks.scheme import default_point_weights, mediapipe_to_ibug68
         return {"landmarks": mediapipe_to_ibug68(det.mp478[:, :2]), "weights": default_point_weights()}
     if method == "mp478":
         return EP.landmark_fit_kwargs(model, det.mp478, prior_weight=0.0)
@@ -275,7 +276,6 @@ def moved(out, src, tgt):
 
 def photo_paths(folder=None):
     """The shared photos (``../shared/photos`` and ``annotated/``), sorted."""
-    from ..model.loaders import REPO_ROOT
     root = Path(folder) if folder is not None else REPO_ROOT.parent / "shared" / "photos"
     exts = (".jpg", ".jpeg", ".png", ".ppm")
     return sorted(p for d in (root, root / "annotated") if d.is_dir() for p in d.iterdir()
@@ -295,9 +295,7 @@ class PhotoInfo:
 
 def prepare_photos(model, paths, method=DEFAULT_METHOD):
     """Read, detect and fit each photo (skipping photos where a detector finds no face)."""
-    from ..core.images import read_image
     from ..transfer.pipeline import prepare_photo
-    from ..transfer.quality import face_embedding
     out = []
     for p in paths:
         img = read_image(p)
@@ -356,7 +354,6 @@ def evaluate_photos(model, photos, pairs=None):
                                         score_vector(tgt.det.scores))
             fs, ft, fo = (expression_features(x) for x in (src.det.dlib68, tgt.det.dlib68, od.dlib68))
             row["moved_geometry"] = moved(fo, fs, ft) if np.linalg.norm(ft - fs) >= MIN_GEOMETRY_GAP else float("nan")
-            from ..transfer.quality import face_embedding
             row["identity_distance"] = float(np.linalg.norm(face_embedding(out, od.dlib68) - tgt.embedding))
         rows.append(row)
     return rows

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from ..core.errors import InvalidInputError
 from .report import STAGES
+from ..model import load_model
 
 #: Folder of the development photos beside the repository.
 PHOTOS_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "photos"
@@ -86,7 +87,6 @@ def benchmark_speed(source=None, target=None, *, runs=3, warmup=True, model=None
         source = ds if source is None else source
         target = dt if target is None else target
     if model is None:
-        from ..model import load_model
         model = load_model()
     from tqdm.auto import tqdm
     first = None

@@ -38,6 +38,7 @@ import numpy as np
 from ..core.errors import InvalidInputError
 from ..core.io import write_json
 from ..landmarks.mediapipe_backend import BLENDSHAPE_NAMES
+from ..model.correspondence import load_correspondence
 
 #: MediaPipe's 52 blendshape names in output order (the detector's table, under its ARKit name here).
 ARKIT_NAMES = BLENDSHAPE_NAMES
@@ -266,7 +267,6 @@ def landmark_fit_kwargs(model, points, *, scheme="mediapipe478", scores=None, pr
     :func:`fxlab.transfer.pipeline.prepare_photo`): ``landmarks``, ``weights``,
     ``correspondence`` (a LandmarkCorrespondence), ``landmark_sigma`` and, with scores, the prior.
     """
-    from ..model.correspondence import load_correspondence
     c = load_correspondence(scheme, model) if correspondence is None else correspondence.check_model(model)
     pts = np.asarray(points, np.float64)[:, :2]
     if pts.shape != (c.n_points, 2):

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..core.errors import ImageReadError, InvalidInputError, LandmarkFileError, NoFaceError
 from ..core.images import as_rgb_float, read_image, to_uint8
-from . import dlib_backend
+from . import dlib_backend, mediapipe_backend as mpb
 from .result import LandmarkResult, read_landmarks
 from .scheme import IBUG68, MEDIAPIPE478, default_point_weights, default_weights_for
 
@@ -20,8 +20,7 @@ SCHEME_CHOICES = (IBUG68, MEDIAPIPE478, "native")
 def auto_backend(mediapipe_dir=None):
     """The backend ``"auto"`` stands for: ``"mediapipe"`` where its ONNX files are found
     (:func:`fxlab.landmarks.mediapipe_backend.resolve_mediapipe_dir`), else ``"dlib"``."""
-    from .mediapipe_backend import available
-    return "mediapipe" if available(mediapipe_dir) else "dlib"
+    return "mediapipe" if mpb.available(mediapipe_dir) else "dlib"
 
 
 def load_image(image_or_path):
@@ -180,8 +179,7 @@ def detect_landmarks(image_or_path, *, backend="auto", face_index=None, model_pa
         from .onnx_backend import OnnxLandmarkModel
         model = OnnxLandmarkModel(model_path, **(onnx_options or {}))
     elif backend == "mediapipe":
-        from .mediapipe_backend import get_landmarker
-        landmarker = get_landmarker(mediapipe_dir)  # fails on missing files before reading the photo
+        landmarker = mpb.get_landmarker(mediapipe_dir)  # fails on missing files before reading the photo
     elif model_path is not None:
         dlib_backend.shape_predictor(model_path)  # fail on a bad model before the (slow) detection
 
@@ -228,8 +226,7 @@ def detect_landmarks(image_or_path, *, backend="auto", face_index=None, model_pa
 
 
 def _mp_available():
-    from .mediapipe_backend import available
-    return available(None)
+    return mpb.available(None)
 
 
 def _pick(face_index, n, name):
@@ -250,7 +247,6 @@ def _check_box_in_image(b, W, H):
 
 
 def _mediapipe(landmarker, img_u8, box, face_index, name, jaw_weight, refine, size):
-    from . import mediapipe_backend as mpb
     if box is not None:
         region = mpb.detection_region(box, (box[0], 0.0), (box[2], 0.0))  # level, 1.5 x the long side
         pts, pres = landmarker.landmarks(img_u8, region[None])

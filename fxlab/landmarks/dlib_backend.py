@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import FxlabError, InvalidInputError
+from ..core.images import as_rgb_float, to_uint8
 
 #: faces whose boxes overlap more than this (intersection over union) are one face
 MERGE_IOU = 0.4
@@ -97,12 +98,10 @@ def to_dlib_image(image):
     """(H, W, 3) or (H, W) image, float [0, 1] or uint8 -> C-contiguous uint8 RGB (H, W, 3)."""
     a = np.asarray(image)
     if a.dtype != np.uint8:
-        from ..core.images import as_rgb_float, to_uint8
         a = to_uint8(as_rgb_float(a))
     if a.ndim == 2:
         a = np.repeat(a[..., None], 3, axis=2)
     elif a.ndim == 3 and a.shape[2] != 3:
-        from ..core.images import as_rgb_float, to_uint8
         a = to_uint8(as_rgb_float(a))
     return np.ascontiguousarray(a, dtype=np.uint8)
 

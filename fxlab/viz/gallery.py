@@ -9,6 +9,7 @@ import numpy as np
 from ..core.errors import InvalidInputError
 from ..core.images import as_rgb_float, read_image, write_image
 from ..core.io import atomic_write
+from ..model import load_model
 
 
 def _fit_height(img, height):
@@ -75,7 +76,6 @@ def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, **o
     >>> transfer_gallery(["a.jpg", "b.jpg"], "gallery")        # doctest: +SKIP
     [PosixPath('gallery/pair_a__b.png'), PosixPath('gallery/pair_b__a.png'), PosixPath('gallery/index.md')]
     """
-    from ..model import load_model
     from ..transfer.pipeline import transfer_expression
     if len(photos) < 2:
         raise InvalidInputError("transfer_gallery needs at least two photos")

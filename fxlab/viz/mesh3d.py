@@ -19,6 +19,7 @@ import sys
 import numpy as np
 
 from ..core.errors import InvalidInputError
+from ..core.images import linear_to_srgb
 
 __all__ = ["setup_pyvista", "has_display", "polydata", "model_polydata", "region_colors", "REGION_PALETTE",
            "landmark_spheres", "make_plotter", "add_model", "view_camera", "screenshot", "show_mesh",
@@ -204,8 +205,6 @@ def model_polydata(model, vertices=None, *, color_by="albedo", gamma=None, exclu
     -------
     pyvista.PolyData (all N vertices, so ``mesh.points`` can be replaced by a new geometry).
     """
-    from ..core.images import linear_to_srgb
-
     v = model.mean if vertices is None else vertices
     colors = None
     if color_by == "albedo" and model.albedo_mean is not None:
