@@ -432,9 +432,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     def to_full(q):
         return (q + 0.5) / s - 0.5 + off
 
-    kw = dict(focal_px=camw.focal_px, cx=camw.cx, cy=camw.cy, width=w, height=h, backend=backend)
-    r_new = rasterize(Vn, F, **kw)
-    r_old = r_new if Vn is Vo else rasterize(Vo, F, **kw)
+    r_new = rasterize(Vn, F, camera=camw, backend=backend)
+    r_old = r_new if Vn is Vo else rasterize(Vo, F, camera=camw, backend=backend)
     timings["rasterise"] = (time.perf_counter() - t0) * 1e3
 
     # --- warp: where each pixel comes from ---------------------------------------------------
