@@ -19,7 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import InvalidInputError
+from ..core.errors import InvalidInputError, LandmarkFileError
+from ..core.images import to_uint8
+from ..landmarks import LandmarkResult, group_of, read_landmarks
+from ..landmarks.detect import load_image
+from ..landmarks.scheme import MEDIAPIPE_GROUPS
+from .landmarks import draw_landmarks
 
 
 class LandmarkEditor:
@@ -41,9 +46,6 @@ class LandmarkEditor:
     """
 
     def __init__(self, image, landmarks, *, path=None, margin=0.35, display_width=480):
-        from ..core.errors import LandmarkFileError
-        from ..landmarks import LandmarkResult, read_landmarks
-        from ..landmarks.detect import load_image
 
         self.image, self.image_name = load_image(image)
         H, W = self.image.shape[:2]
@@ -141,9 +143,6 @@ class LandmarkEditor:
         """
         import cv2
 
-        from .landmarks import draw_landmarks
-        from ..core.images import to_uint8
-
         c0, r0, c1, r1 = self.view_window()
         k = self.display_width / float(c1 - c0)
         crop = to_uint8(self.image[r0:r1, c0:c1])
@@ -178,13 +177,11 @@ class LandmarkEditor:
 
     def _build(self):
         import ipywidgets as w
-        from ..landmarks import group_of
 
         ui = {}
         if len(self.points) == 68:
             options = [(f"{i}: {group_of(i)}", i) for i in range(68)]
         else:
-            from ..landmarks.scheme import MEDIAPIPE_GROUPS
             where = {int(j): g for g, idx in MEDIAPIPE_GROUPS.items() for j in idx}
             options = [(f"{i}: {where.get(i, 'mesh')}", i) for i in range(len(self.points))]
         ui["point"] = w.Dropdown(options=options, value=self.index,
