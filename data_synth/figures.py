@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+from fxlab.viz import mesh3d
 
 
 def draw_landmarks(ax, sample, *, fixed=True, contour=True, size=10):
@@ -59,7 +60,6 @@ def mesh_view(model, sample, *, window_size=None, same_view=True):
     image lines up with the render up to the principal-point jitter (a few pixels) and the shading.
     ``same_view=False`` shows a three-quarter view instead.
     """
-    from fxlab.viz import mesh3d
     cam = sample.camera
     V = sample.geometry(model)
     W, H = (cam.width, cam.height) if window_size is None else window_size
