@@ -102,22 +102,25 @@ def laplacian_blend(a, b, weight, levels=5):
     levels = int(max(1, levels))
     m = 2 ** (levels - 1)
     ph, pw = (-H) % m, (-W) % m
-    if ph or pw:
-        a = cv2.copyMakeBorder(a, 0, ph, 0, pw, cv2.BORDER_REFLECT)
-        b = cv2.copyMakeBorder(b, 0, ph, 0, pw, cv2.BORDER_REFLECT)
-        w = cv2.copyMakeBorder(w, 0, ph, 0, pw, cv2.BORDER_REFLECT)
-    # blend the difference only: out = b + collapse(G(w) * L(a - b)) (same result, half the work)
+    # blend the difference only: out = b + collapse(G(w) * L(a - b)) (same result, half the work);
+    # only the difference and the weight are padded (pad(a) - pad(b) = pad(a - b))
     d = a - b
+    if ph or pw:
+        d = cv2.copyMakeBorder(d, 0, ph, 0, pw, cv2.BORDER_REFLECT)
+        w = cv2.copyMakeBorder(w, 0, ph, 0, pw, cv2.BORDER_REFLECT)
     gd, gw = [d], [w]
     for _ in range(levels - 1):
         gd.append(cv2.pyrDown(gd[-1]))
         gw.append(cv2.pyrDown(gw[-1]))
     out = gd[-1] * gw[-1][..., None]
     for lv in range(levels - 2, -1, -1):
-        up = cv2.pyrUp(gd[lv + 1], dstsize=(gd[lv].shape[1], gd[lv].shape[0]))
-        lap = gd[lv] - up
-        out = cv2.pyrUp(out, dstsize=(gd[lv].shape[1], gd[lv].shape[0])) + lap * gw[lv][..., None]
-    return (b + out)[:H, :W]
+        size = (gd[lv].shape[1], gd[lv].shape[0])
+        lap = cv2.pyrUp(gd[lv + 1], dstsize=size)
+        np.subtract(gd[lv], lap, out=lap)  # in place: fewer full-size temporaries
+        lap *= gw[lv][..., None]
+        lap += cv2.pyrUp(out, dstsize=size)
+        out = lap
+    return b + out[:H, :W]
 
 
 def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, feather_px=None,
