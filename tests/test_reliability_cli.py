@@ -229,3 +229,20 @@ def test_kill_at_random_moments_leaves_no_partial_output(work):
     assert not (rec / "stray.txt").exists()  # the old folder was replaced whole
     assert all((rec / f).is_file() for f in OUTPUT_FILES)
     assert not [p for p in work.iterdir() if p.name.startswith(".rec.")]
+
+
+PHOTOS = Path(__file__).resolve().parents[2] / "shared" / "photos"
+
+
+@pytest.mark.skipif(not (PHOTOS / "d3d_000031.jpg").exists(), reason=f"needs the development photos in {PHOTOS}")
+def test_transfer_says_when_the_target_holds_several_faces(tmp_path):
+    """Two people side by side: the largest face is used, and the output says so and names --face-index."""
+    from fxlab.core.images import read_image, write_image
+    a = read_image(PHOTOS / "d3d_000055.jpg")
+    b = read_image(PHOTOS / "d3d_000031.jpg")[: a.shape[0]]
+    h = min(a.shape[0], b.shape[0])
+    write_image(tmp_path / "two.png", np.concatenate([a[:h], b[:h]], axis=1))
+    r = _fxlab(["transfer", PHOTOS / "deca_exp_0.jpg", "two.png", "-o", "o.png"], tmp_path, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "target photo holds 2 faces; using face 0" in r.stdout and "--face-index" in r.stdout, r.stdout
+    assert (tmp_path / "o.png").exists()
