@@ -148,3 +148,14 @@ def test_written_files_get_the_usual_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert os.stat(p).st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_image_without_a_finite_pixel_is_refused():
+    from fxlab.core.errors import InvalidInputError
+    from fxlab.core.images import as_rgb_float
+    for bad in (np.full((4, 4, 3), np.nan, np.float32), np.full((4, 4), np.inf)):
+        with pytest.raises(InvalidInputError, match="no finite pixel"):
+            as_rgb_float(bad)
+    ok = np.full((4, 4, 3), 0.5, np.float32)
+    ok[0, 0] = np.nan  # one bad pixel is the data's problem, not a refusal
+    assert np.isfinite(as_rgb_float(ok)[1:, 1:]).all()

@@ -196,6 +196,8 @@ def as_rgb_float(image, *, what="image"):
         raise InvalidInputError(f"{what} is empty or too small ({a.shape[1]}x{a.shape[0]} pixels)")
     if not (a.dtype == bool or np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
         raise InvalidInputError(f"{what}: unsupported pixel type {a.dtype} (use uint8, uint16 or float in [0, 1])")
+    if np.issubdtype(a.dtype, np.floating) and not np.isfinite(a).any():
+        raise InvalidInputError(f"{what} has no finite pixel value (all NaN or inf)")
     try:
         return _to_rgb(_srgb_float(a, by_values=True), [], None)
     except InvalidInputError as e:
