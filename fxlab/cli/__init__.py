@@ -20,6 +20,7 @@ COMMANDS = {
     "fit-landmarks": ("fit_landmarks", "fit camera, identity and expression to 68 landmarks"),
     "reconstruct": ("reconstruct", "dense 3D reconstruction of a face photo"),
     "transfer": ("transfer", "put the expression of one photo onto the face in another"),
+    "transfer-gallery": ("transfer_gallery", "transfer every ordered pair of photos into a gallery figure"),
     "bench": ("bench", "run the benchmark report (speed and accuracy tables)"),
     "build-correspondence": ("build_correspondence", "rebuild the landmark-to-model-surface correspondences"),
 }

@@ -1,0 +1,46 @@
+"""Transfer every ordered pair of photos and write a gallery: source | target | output | 2x mouth.
+
+One PNG per pair (``pair_SRC__TGT.png``) and an ``index.md`` that shows them all, in OUT_DIR.
+Every photo is read (and checked) before the first transfer; the model loads once.
+
+Examples:
+  fxlab transfer-gallery a.jpg b.jpg c.jpg -o gallery/
+  fxlab transfer-gallery a.jpg b.jpg --regions mouth --height 320 -o gallery_mouth/
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..core.errors import InvalidInputError
+from ..core.outputs import check_output_dir
+
+REGION_CHOICES = ("brows", "eyes", "mouth")
+
+
+def add_arguments(p):
+    p.add_argument("photos", nargs="+", help="two or more face photos; every ordered pair of distinct photos is shown")
+    p.add_argument("-o", "--output", required=True, metavar="OUT_DIR", help="folder for the pair PNGs and index.md")
+    p.add_argument("--regions", nargs="+", choices=REGION_CHOICES, help="transfer only these regions (default: all)")
+    p.add_argument("--height", type=int, default=256, help="height of each panel in pixels (default 256)")
+    p.add_argument("--model", metavar="PATH", help="face model file (default: $FXLAB_MODEL, then ../shared)")
+
+
+def run(args):
+    if len(args.photos) < 2:
+        raise InvalidInputError("give at least two photos")
+    if not 32 <= args.height <= 4096:
+        raise InvalidInputError(f"--height must be between 32 and 4096 pixels, got {args.height}")
+    check_output_dir(args.output, option="-o")
+    from ..core.images import read_image
+    from ..model import load_model
+    from ..viz.gallery import transfer_gallery
+    for p in args.photos:  # an unreadable photo fails here, before the model and any fit
+        read_image(p)
+    names = [Path(p).stem for p in args.photos]
+    if len(set(names)) != len(names):
+        raise InvalidInputError("two photos have the same file name; the gallery names pairs by file name")
+    model = load_model(args.model)
+    options = {"regions": list(args.regions)} if args.regions else {}
+    written = transfer_gallery(list(args.photos), args.output, model=model, height=args.height, **options)
+    print(f"wrote {len(written) - 1} pair figures and {written[-1]}")
+    return 0
