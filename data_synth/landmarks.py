@@ -39,7 +39,7 @@ def landmark_ground_truth(renderer, scene, params, vertices_cam, *, tol_mm=VISIB
     ----------
     renderer : :class:`data_synth.render.FaceRenderer` (its ray caster is used).
     scene : the face's Mitsuba scene.
-    params : FaceParams.
+    params : SyntheticFace.
     vertices_cam : (N, 3) posed vertices in the camera frame, mm.
 
     Returns

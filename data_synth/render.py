@@ -256,7 +256,7 @@ class RenderResult:
 
 
 class FaceRenderer:
-    """Renders :class:`~data_synth.sampler.FaceParams` of one model with Mitsuba 3.
+    """Renders :class:`~data_synth.sampler.SyntheticFace` of one model with Mitsuba 3.
 
     Parameters
     ----------

@@ -59,7 +59,7 @@ class SamplerSettings:
 
 
 @dataclass
-class FaceParams:
+class SyntheticFace:
     """Every parameter of one synthetic face.
 
     Attributes
@@ -89,7 +89,7 @@ class FaceParams:
 
     def with_expression(self, beta, expression="transferred"):
         """A copy with another expression (everything else shared): a transfer ground truth."""
-        return FaceParams(self.alpha, np.asarray(beta, float).copy(), expression, self.gamma,
+        return SyntheticFace(self.alpha, np.asarray(beta, float).copy(), expression, self.gamma,
                           self.camera.copy(), self.lighting, self.directional, dict(self.background),
                           self.render_seed, self.appearance)
 
@@ -108,7 +108,7 @@ class FaceParams:
 
     @classmethod
     def from_dict(cls, d):
-        """Inverse of :meth:`to_dict` (e.g. ``FaceParams.from_dict(gt["params"])``)."""
+        """Inverse of :meth:`to_dict` (e.g. ``SyntheticFace.from_dict(gt["params"])``)."""
         return cls(np.asarray(d["alpha"], float), np.asarray(d["beta"], float), d.get("expression", ""),
                    np.asarray(d["gamma"], float), Camera.from_dict(d["camera"]),
                    np.asarray(d["lighting"], float).reshape(9, 3), d.get("directional"),
@@ -206,7 +206,7 @@ def sample_face(model, rng, width=512, height=None, settings=None):
 
     Returns
     -------
-    FaceParams
+    SyntheticFace
     """
     st = (settings or SamplerSettings()).validate()
     height = width if height is None else height
@@ -233,4 +233,4 @@ def sample_face(model, rng, width=512, height=None, settings=None):
     appearance = None
     if st.appearance:  # last, from its own child generator: the draws above stay those of older versions
         appearance = sample_appearance(np.random.default_rng(int(rng.integers(2 ** 63))))
-    return FaceParams(alpha, beta, name, gamma, cam, lighting, directional, bg, render_seed, appearance)
+    return SyntheticFace(alpha, beta, name, gamma, cam, lighting, directional, bg, render_seed, appearance)

@@ -9,7 +9,7 @@ from data_synth.appearance import (ATLAS_REGIONS, BROW_DROP_MM, make_textures, s
                                    texture_atlas)
 from data_synth.lighting import envmap_directions, key_lobe
 from data_synth.render import FaceRenderer, RenderSettings, camera_effects
-from data_synth.sampler import FaceParams, SamplerSettings, face_rng, place_camera, sample_face
+from data_synth.sampler import SyntheticFace, SamplerSettings, face_rng, place_camera, sample_face
 
 
 @pytest.fixture(scope="module")
@@ -36,10 +36,10 @@ def test_appearance_leaves_the_other_draws_alone(model):
 def test_ground_truth_round_trip(model):
     p = sample_face(model, face_rng(2, 5), 64)
     d = p.to_dict()
-    q = FaceParams.from_dict(d)
+    q = SyntheticFace.from_dict(d)
     assert q.appearance == p.appearance
     del d["appearance"]  # a ground truth of an earlier version
-    assert FaceParams.from_dict(d).appearance is None
+    assert SyntheticFace.from_dict(d).appearance is None
 
 
 @pytest.fixture(scope="module")

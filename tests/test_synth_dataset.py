@@ -263,10 +263,10 @@ def test_rerender_from_ground_truth(datasets, model):
     """A face re-rendered alone from its ground-truth JSON gives the stored image, byte for byte."""
     from fxlab.core.images import to_uint8
     from data_synth.render import FaceRenderer, RenderSettings
-    from data_synth.sampler import FaceParams
+    from data_synth.sampler import SyntheticFace
     a, _ = datasets
     s = load_dataset(a)["face_0002"]
-    p = FaceParams.from_dict(s.gt["params"])
+    p = SyntheticFace.from_dict(s.gt["params"])
     r = FaceRenderer(model, RenderSettings(mode=s.mode, spp=s.gt["render"]["spp"]))
     out = r.render(p)
     assert np.array_equal(to_uint8(out.image), to_uint8(s.image))

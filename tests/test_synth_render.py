@@ -224,9 +224,9 @@ def test_exact_mode_matches_analytic_shading(model, exact_render):
 def test_iris_shows_in_realistic_mode_only(model):
     """ICT's transparent cornea cap is left out in realistic mode (the iris shows), kept in exact mode."""
     from data_synth.sampler import place_camera
-    from data_synth.sampler import FaceParams
+    from data_synth.sampler import SyntheticFace
     cam = place_camera(model, None, None, 0, 0, 0, 20, 128, 128, 0.8)
-    p = FaceParams(np.zeros(model.n_identity), np.zeros(model.n_expression), "neutral", np.zeros(model.n_albedo),
+    p = SyntheticFace(np.zeros(model.n_identity), np.zeros(model.n_expression), "neutral", np.zeros(model.n_albedo),
                    cam, random_lighting(np.random.default_rng(0)), None, {"kind": "solid", "colour": [0.5] * 3}, 1)
     counts = {}
     for mode in ("realistic", "exact"):
