@@ -78,3 +78,24 @@ def mesh_view(model, sample, *, window_size=None, same_view=True):
     pl.close()
     return img
 
+
+def look_figure(faces, size=3.0):
+    """Each face in the old (top row) and new (bottom row) look.
+
+    ``faces``: list of ``(face, old_image, new_image)`` with ``face`` a
+    :class:`data_synth.sampler.SyntheticFace` (title: expression and yaw; label: its hair).
+    """
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(2, len(faces), figsize=(len(faces) * size, 2.1 * size), squeeze=False)
+    for j, (p, old, new) in enumerate(faces):
+        for row, img in enumerate((old, new)):
+            ax[row, j].imshow(img)
+            ax[row, j].set_xticks([])
+            ax[row, j].set_yticks([])
+        ax[0, j].set_title(f"{p.expression}, yaw {p.camera.pose_angles()[0]:+.0f}", fontsize=8)
+        hair = p.appearance["hair"]
+        ax[1, j].set_xlabel(f"hair: {hair['style']}, {hair['name']}", fontsize=8)
+    ax[0, 0].set_ylabel("old look")
+    ax[1, 0].set_ylabel("new look")
+    fig.tight_layout()
+    return fig
