@@ -559,7 +559,6 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             face_q = face_region(Lw, (h, w))[qi[:, 1], qi[:, 0]] & wp["inside"]
             mesh_px &= (kind_px != SKIN) | face_q
             change_px &= mesh_px
-        if extend_flow:
             # beyond the moved outline the photo (neck, hair, background, the chin's shadow) moves
             # with the face's edge: the displacement continued smoothly from the face to 0 at the
             # box's edge, so the change ends where it is already small (no cut, no ramp)
