@@ -482,7 +482,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # --- interior: what the photo never showed --------------------------------------------
     t2 = time.perf_counter()
     T_work = cv2.resize(img[y0:y1, x0:x1], (w, h), interpolation=cv2.INTER_AREA) if s < 1 else img[y0:y1, x0:x1]
-    skin_seen = wp["seen"] & (kind_px == SKIN) & valid[np.clip(qi[:, 1], 0, h - 1), np.clip(qi[:, 0], 0, w - 1)]
+    skin_seen = wp["seen"] & (kind_px == SKIN) & valid[qi[:, 1], qi[:, 0]]
     gray = itr.is_grayscale(T_work, valid)
     skin_lin = itr.skin_colour(T_work, Lw)
     info = {}
@@ -497,7 +497,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         mouth_v = rm.vertex_kind == MOUTH
         col_v[mouth_v] *= min(1.0, aperture_light(gap_new) / aperture_light(itr.WIDE_OPEN_MM))
         model_px = np.einsum("mk,mkc->mc", wp["bary"], col_v[F[tri]]).astype(np.float32)
-        photo_skin = srgb_to_linear(T_work[np.clip(qi[skin_seen, 1], 0, h - 1), np.clip(qi[skin_seen, 0], 0, w - 1)])
+        photo_skin = srgb_to_linear(T_work[qi[skin_seen, 1], qi[skin_seen, 0]])
         gain = itr.model_colour_gain(model_px[skin_seen], photo_skin)
         I_px[need] = model_px[need] * gain.astype(np.float32)
         info["model_gain"] = gain
