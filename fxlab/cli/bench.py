@@ -120,7 +120,7 @@ def run(args):
     from ..model import load_model
 
     model = None
-    if args.model:
+    if args.model or args.eos:  # --eos fits with the speed run's model: load it once for both
         model = load_model(args.model)
     if not args.no_speed:
         sp = speed.benchmark_speed(args.source, args.target, runs=args.runs, model=model, refine=args.refine,
@@ -131,8 +131,7 @@ def run(args):
         print()
         if args.eos:
             from ..bench import peer_eos
-            cmp = peer_eos.run_peer_benchmark(model if model is not None else load_model(args.model),
-                                              n_faces=args.eos_faces)
+            cmp = peer_eos.run_peer_benchmark(model, n_faces=args.eos_faces)
             extra["eos"] = cmp
             print(report.to_text(peer_eos.peer_table(cmp)))
             print()
