@@ -7,6 +7,7 @@ import pytest
 
 from fxlab.cli import main
 from fxlab.core.images import read_image
+from fxlab.viz.gallery import _fit_height
 
 PHOTOS = Path(__file__).resolve().parents[1].parent / "shared" / "photos"
 NAMES = ("deca_exp_6.jpg", "d3d_000055.jpg")
@@ -33,12 +34,25 @@ def test_gallery_writes_every_ordered_pair(photos, tmp_path, capsys):
     pngs = sorted(out.glob("pair_*.png"))
     assert [p.name for p in pngs] == ["pair_d3d_000055__deca_exp_6.png", "pair_deca_exp_6__d3d_000055.png"]
     index = (out / "index.md").read_text()
+    # panel widths at height 128 (gallery_row: source | target | output | mouth, 4 px gaps)
+    widths = {}
+    for ph in photos:
+        h, w = cv2.imread(str(ph)).shape[:2]
+        widths[ph.stem] = max(1, int(round(w * 128 / h)))
     for p in pngs:
         assert p.name in index
         row = read_image(p)
         assert row.shape[0] == 128 and row.shape[1] >= 4 * 64  # four panels side by side
         # the output panel differs from the target panel (the expression arrived somewhere)
-        assert np.abs(np.diff(row.reshape(128, -1, 3).mean(axis=(0, 2)))).max() > 0
+        src, tgt = p.stem[len("pair_"):].split("__")
+        ws, wt = widths[src], widths[tgt]
+        target = row[:, ws + 4:ws + 4 + wt]
+        output = row[:, ws + 8 + wt:ws + 8 + 2 * wt]
+        assert target.shape == output.shape and output.shape[1] == wt
+        # the slice is the target panel (the photo at 128 px high, 8-bit)
+        ref = _fit_height(read_image(next(ph for ph in photos if ph.stem == tgt)), 128)
+        assert np.abs(target - ref).max() <= 1.01 / 255
+        assert np.abs(output - target).max() > 0
 
 
 @pytest.mark.parametrize("args, message", [
