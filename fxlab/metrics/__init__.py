@@ -4,8 +4,7 @@ The image metrics (:mod:`fxlab.metrics.image`) load on first use, so that stages
 measure points (``fxlab landmarks``) start without them; their SSIM imports scikit-image and SciPy
 (about 0.1-0.5 s) when it is first called, so that PSNR alone (the dense fit) does not.
 """
-import importlib
-
+from ..core.lazy import lazy_exports
 from .landmarks import (OUTER_EYE_CORNERS, camera_errors, interocular_distance, landmark_errors,
                         landmark_rmse, nme, point_errors, pose_error_deg)
 from .geometry import (coefficient_errors, expression_displacement_error, geometry_error, rigid_align,
@@ -18,13 +17,4 @@ __all__ = ["OUTER_EYE_CORNERS", "camera_errors", "interocular_distance", "landma
            "geometry_error", "rigid_align", "vertex_errors", *_IMAGE]
 
 
-def __getattr__(name):
-    if name in _IMAGE:
-        value = getattr(importlib.import_module(".image", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__, _ = lazy_exports(__name__, {name: "image" for name in _IMAGE})
