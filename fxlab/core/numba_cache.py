@@ -7,16 +7,16 @@ from __future__ import annotations
 
 import os
 import sys
-import tempfile
-from pathlib import Path
+
+from .cache import cache_dir
 
 
 def configure_numba_cache() -> str:
     """Point numba's on-disk cache at a writable user folder unless the user chose one.
 
-    Uses ``$NUMBA_CACHE_DIR`` when set; otherwise ``$XDG_CACHE_HOME/fxlab/numba`` (default
-    ``~/.cache/fxlab/numba``), falling back to a per-user folder in the temporary directory when that
-    is not writable (e.g. a read-only home in CI).
+    Uses ``$NUMBA_CACHE_DIR`` when set; otherwise ``numba/`` in fxlab's cache folder
+    (:func:`fxlab.core.cache.cache_dir`: ``$FXLAB_CACHE``, ``$XDG_CACHE_HOME/fxlab`` or
+    ``~/.cache/fxlab``, else a per-user folder in the temporary directory, e.g. a read-only home in CI).
 
     Returns
     -------
@@ -25,23 +25,12 @@ def configure_numba_cache() -> str:
     """
     chosen = os.environ.get("NUMBA_CACHE_DIR")
     if not chosen:
-        candidates = []
         try:
-            base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-            candidates.append(base / "fxlab" / "numba")
+            d = cache_dir("numba")
         except RuntimeError:  # no home directory
-            pass
-        user = getattr(os, "getuid", lambda: os.environ.get("USERNAME", "user"))()
-        candidates.append(Path(tempfile.gettempdir()) / f"fxlab-numba-{user}")
-        for cand in candidates:
-            try:
-                cand.mkdir(parents=True, exist_ok=True)
-                if os.access(cand, os.W_OK):
-                    chosen = str(cand)
-                    break
-            except OSError:
-                continue
-        if chosen:
+            d = None
+        if d is not None:
+            chosen = str(d)
             os.environ["NUMBA_CACHE_DIR"] = chosen
     if chosen and "numba" in sys.modules:  # numba already imported: its config read the env earlier
         sys.modules["numba"].config.CACHE_DIR = chosen
