@@ -42,6 +42,13 @@ KEY_SHAPES = {
 }
 
 
+def key_values(weights, *, arkit=False):
+    """:data:`KEY_SHAPES` name -> the mean of its shapes in ``weights`` (name -> value): the ICT
+    names (true weights), or with ``arkit`` the ARKit names (MediaPipe's scores); nan where missing."""
+    return {k: float(np.mean([weights.get(n, np.nan) for n in names[1 if arkit else 0]]))
+            for k, names in KEY_SHAPES.items()}
+
+
 def arkit_name(ict_name):
     """The ARKit (MediaPipe) name of an ICT-FaceKit blendshape (``mouthSmile_L`` -> ``mouthSmileLeft``)."""
     if ict_name.endswith("_L"):
@@ -124,12 +131,9 @@ def summarise(records):
         out[name] = {"rate": len(found) / len(rs), "nme_median": float(np.median(e)), "nme_mean": float(np.mean(e))}
     mp = [r for r in records if r.get("mediapipe", {}).get("found") and r["mediapipe"].get("blendshapes")]
     if mp:
-        key = {}
-        for k, (ict, ark) in KEY_SHAPES.items():
-            t = [np.mean([r["truth"][a] for a in ict]) for r in mp]
-            s = [np.mean([r["mediapipe"]["blendshapes"].get(a, np.nan) for a in ark]) for r in mp]
-            key[k] = pearson(t, s)
-        out["r_key"] = key
+        truth = [key_values(r["truth"]) for r in mp]
+        read = [key_values(r["mediapipe"]["blendshapes"], arkit=True) for r in mp]
+        out["r_key"] = {k: pearson([t[k] for t in truth], [s[k] for s in read]) for k in KEY_SHAPES}
         allr = {}
         for nm in mp[0]["truth"]:
             a = arkit_name(nm)
