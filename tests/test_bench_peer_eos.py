@@ -25,17 +25,11 @@ import sys
 import numpy as np
 import pytest
 
-import fxlab
 from fxlab.bench import peer_eos
 from fxlab.bench.report import to_text
 from fxlab.camera import Camera
 from fxlab.fitting import synthetic_face
 from fxlab.model.correspondence import load_correspondence
-
-
-@pytest.fixture(scope="module")
-def model():
-    return fxlab.load_model()
 
 
 def test_nearest_corner_vertices(model):

@@ -13,11 +13,6 @@ from fxlab.fitting import expression_prior as EP
 from fxlab.landmarks import mediapipe_backend
 
 
-@pytest.fixture(scope="module")
-def model():
-    return fxlab.load_model()
-
-
 def _mediapipe_or_skip():
     if not mediapipe_backend.available():
         pytest.skip("MediaPipe files (../shared/models/mediapipe) not found")

@@ -2,7 +2,6 @@
 import numpy as np
 import pytest
 
-import fxlab
 from fxlab.render.sh import random_lighting, shade
 
 from data_synth.appearance import (ATLAS_REGIONS, BROW_DROP_MM, make_textures, sample_appearance, structured_background,
@@ -10,11 +9,6 @@ from data_synth.appearance import (ATLAS_REGIONS, BROW_DROP_MM, make_textures, s
 from data_synth.lighting import envmap_directions, key_lobe
 from data_synth.render import FaceRenderer, RenderSettings, camera_effects
 from data_synth.sampler import SyntheticFace, SamplerSettings, face_rng, place_camera, sample_face
-
-
-@pytest.fixture(scope="module")
-def model():
-    return fxlab.load_model()
 
 
 def test_appearance_leaves_the_other_draws_alone(model):
@@ -169,7 +163,7 @@ def test_realistic_look_masks_and_hair_shell(model):
     p = sample_face(model, face_rng(0, 0), 128)
     p.appearance["hair"].update(style="hair", volume_mm=15.0)
     new = r.render(p)
-    app, p.appearance = p.appearance, None
+    p.appearance = None
     old = r.render(p)
     assert np.all(new.depth[new.triangle_id < 0] == 0)
     # the shell covers scalp pixels that the bare head showed, and widens the outline a little

@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import fxlab
 from fxlab.core.errors import FxlabError, InvalidInputError
 from fxlab.data import load_dataset
 from fxlab.data.synthetic import DatasetError
@@ -18,11 +17,6 @@ from data_synth.render import NON_OCCLUDING_REGIONS
 from data_synth.sampler import SamplerSettings, face_rng, sample_face
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def model():
-    return fxlab.load_model()
 
 
 @pytest.fixture(scope="module")

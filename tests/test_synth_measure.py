@@ -6,7 +6,6 @@ Default run: a few faces, with tolerances from repeated small runs. The 100-face
 import numpy as np
 import pytest
 
-import fxlab
 
 from data_synth.measure import KEY_SHAPES, arkit_name, measure_faces, pearson, summarise
 
@@ -23,11 +22,6 @@ def _mediapipe_or_skip():
 
 def _dlib_or_skip():
     pytest.importorskip("dlib")
-
-
-@pytest.fixture(scope="module")
-def model():
-    return fxlab.load_model()
 
 
 def test_names_and_pearson():

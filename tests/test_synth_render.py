@@ -2,22 +2,16 @@
 import numpy as np
 import pytest
 
-import fxlab
 from fxlab.camera import Camera
 from fxlab.render.mitsuba_setup import MitsubaError, init_mitsuba
 from fxlab.render.sh import radiance, random_lighting, shade
 
-from data_synth.lighting import envmap_emitter, sh_envmap
+from data_synth.lighting import envmap_emitter
 from data_synth.render import FaceRenderer, RenderSettings
 from data_synth.sampler import face_rng, sample_face
 
 VARIANT = init_mitsuba()
 import mitsuba as mi  # noqa: E402  (after init_mitsuba, which sets DRJIT_LIBLLVM_PATH)
-
-
-@pytest.fixture(scope="module")
-def model():
-    return fxlab.load_model()
 
 
 def _mesh(name, V, F, props):
