@@ -31,16 +31,12 @@ def run(args):
     if not 32 <= args.height <= 4096:
         raise InvalidInputError(f"--height must be between 32 and 4096 pixels, got {args.height}")
     check_output_dir(args.output, option="-o")
-    from ..core.images import read_image
-    from ..model import load_model
-    from ..viz.gallery import transfer_gallery
-    for p in args.photos:  # an unreadable photo fails here, before the model and any fit
-        read_image(p)
     names = [Path(p).stem for p in args.photos]
     if len(set(names)) != len(names):
         raise InvalidInputError("two photos have the same file name; the gallery names pairs by file name")
-    model = load_model(args.model)
+    from ..viz.gallery import transfer_gallery
     options = {"regions": list(args.regions)} if args.regions else {}
-    written = transfer_gallery(list(args.photos), args.output, model=model, height=args.height, **options)
+    # the photos are read (and refused) before the model loads and before any fit
+    written = transfer_gallery(list(args.photos), args.output, model=args.model, height=args.height, **options)
     print(f"wrote {len(written) - 1} pair figures and {written[-1]}")
     return 0

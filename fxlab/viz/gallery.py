@@ -7,9 +7,8 @@ import cv2
 import numpy as np
 
 from ..core.errors import InvalidInputError
-from ..core.images import as_rgb_float, read_image, write_image
+from ..core.images import as_rgb_float, write_image
 from ..core.io import atomic_write
-from ..model import load_model
 
 
 def _fit_height(img, height):
@@ -58,14 +57,20 @@ def gallery_row(source, target, output, landmarks_target, *, height=256):
 def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, **options):
     """Transfer every ordered pair of photos and write a gallery figure per pair, plus an index.
 
+    Every photo is read, then detected and fitted once (not once per pair); the pairs then only
+    transfer and composite.
+
     Parameters
     ----------
     photos : list of paths (or (H, W, 3) images) of faces with expressions.
     out_dir : folder for ``pair_SRC__TGT.png`` files and ``index.md`` (created).
     pairs : list of (source index, target index) into ``photos``; default every ordered pair.
-    model : MorphableModel (default :func:`fxlab.load_model`).
+    model : MorphableModel or a model file's path (default :func:`fxlab.load_model`); loaded after
+        every photo has been read, so that an unreadable photo fails first.
     height : px of each panel.
-    **options : passed to :func:`fxlab.transfer.transfer_expression` (e.g. ``regions``).
+    **options : the fit options ``dense``, ``refine``, ``fit_max_side`` of
+        :func:`fxlab.transfer.pipeline.prepare_photo`; the rest go to
+        :func:`fxlab.transfer.pipeline.transfer_photos` (e.g. ``regions``).
 
     Returns
     -------
@@ -76,7 +81,7 @@ def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, **o
     >>> transfer_gallery(["a.jpg", "b.jpg"], "gallery")        # doctest: +SKIP
     [PosixPath('gallery/pair_a__b.png'), PosixPath('gallery/pair_b__a.png'), PosixPath('gallery/index.md')]
     """
-    from ..transfer.pipeline import transfer_expression
+    from ..transfer.pipeline import check_model, load_photo, prepare_photo, transfer_photos
     if len(photos) < 2:
         raise InvalidInputError("transfer_gallery needs at least two photos")
     n = len(photos)
@@ -84,15 +89,18 @@ def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, **o
     for i, j in pairs:
         if not (0 <= i < n and 0 <= j < n) or i == j:
             raise InvalidInputError(f"pair ({i}, {j}) must index two different photos of the {n} given")
+    names = [Path(p).stem if isinstance(p, (str, Path)) else f"photo{k}" for k, p in enumerate(photos)]
+    loaded = [load_photo(p, what=names[k]) for k, p in enumerate(photos)]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    model = load_model() if model is None else model
-    names = [Path(p).stem if isinstance(p, (str, Path)) else f"photo{k}" for k, p in enumerate(photos)]
-    imgs = [read_image(p) if isinstance(p, (str, Path)) else as_rgb_float(p) for p in photos]
+    model = check_model(model)
+    fit_kw = {k: options.pop(k) for k in ("dense", "refine", "fit_max_side") if k in options}
+    used = sorted({k for pair in pairs for k in pair})
+    fits = {k: prepare_photo(model, *loaded[k], what=names[k], **fit_kw) for k in used}
     written, lines = [], ["# Transfer gallery", "", "source | target | output | output's mouth (2x)", ""]
     for i, j in pairs:
-        res = transfer_expression(imgs[i], imgs[j], model=model, **options)
-        row = gallery_row(imgs[i], imgs[j], res.image, res.landmarks_target, height=height)
+        res = transfer_photos(model, fits[i], fits[j], **options)
+        row = gallery_row(fits[i].image, fits[j].image, res.image, res.landmarks_target, height=height)
         path = out / f"pair_{names[i]}__{names[j]}.png"
         write_image(path, row)
         written.append(path)
