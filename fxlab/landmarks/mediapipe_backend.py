@@ -47,6 +47,7 @@ import numpy as np
 
 from ..core.errors import InvalidInputError
 from .dlib_backend import LandmarkModelError
+from .onnx_backend import ort_session
 
 #: environment variable naming the folder with the MediaPipe ONNX files
 ENV_VAR = "FXLAB_MEDIAPIPE"
@@ -384,24 +385,7 @@ def region_to_image(points_crop, region, size=LANDMARK_SIZE):
     return np.column_stack([xy, z])
 
 
-# -- the sessions ---------------------------------------------------------------------------
-def _session(path, threads):
-    try:
-        import onnxruntime as ort
-    except ImportError:
-        raise LandmarkModelError("the mediapipe backend needs onnxruntime: pip install onnxruntime") from None
-    opts = ort.SessionOptions()
-    opts.log_severity_level = 3
-    opts.intra_op_num_threads = int(threads)
-    opts.inter_op_num_threads = 1
-    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    try:
-        return ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
-    except Exception as e:  # onnxruntime's own (unexported) exception types
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise LandmarkModelError(f"cannot load {path} as an ONNX model ({first})") from None
-
-
+# -- the landmarker (its sessions: fxlab.landmarks.onnx_backend.ort_session) ------------------
 class MediaPipeFaceLandmarker:
     """MediaPipe's face landmarker (detector, 478-point mesh, blendshapes) on onnxruntime.
 
@@ -418,9 +402,9 @@ class MediaPipeFaceLandmarker:
     def __init__(self, folder=None, *, threads=1):
         self.folder = resolve_mediapipe_dir(folder)
         self.threads = int(threads)
-        self._det = _session(self.folder / DETECTOR_FILE, threads)
-        self._lmk = _session(self.folder / LANDMARKS_FILE, threads)
-        self._bs = _session(self.folder / BLENDSHAPES_FILE, threads)
+        self._det = ort_session(self.folder / DETECTOR_FILE, threads=threads, backend="mediapipe")
+        self._lmk = ort_session(self.folder / LANDMARKS_FILE, threads=threads, backend="mediapipe")
+        self._bs = ort_session(self.folder / BLENDSHAPES_FILE, threads=threads, backend="mediapipe")
         self._det_in = self._det.get_inputs()[0].name
         self._det_out = [o.name for o in self._det.get_outputs()]
         self._lmk_in = self._lmk.get_inputs()[0].name

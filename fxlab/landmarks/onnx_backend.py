@@ -37,18 +37,42 @@ from .dlib_backend import LandmarkModelError
 OUTPUT_RANGES = ("unit", "signed", "pixels")
 
 
-def _session(path, mtime):
+def ort_session(path, *, threads=None, backend="onnx"):
+    """An onnxruntime CPU session for ``path``; the one place fxlab opens an ONNX model.
+
+    Parameters
+    ----------
+    path : str or Path of the ``.onnx`` file.
+    threads : int, optional
+        Intra-op threads, run sequentially (small networks: 1-2 is fastest); None: onnxruntime's
+        default.
+    backend : str, the landmark backend's name for the message when onnxruntime is missing.
+
+    Raises
+    ------
+    LandmarkModelError
+        onnxruntime is not installed, or the file is not an ONNX model it can load.
+    """
     try:
         import onnxruntime as ort
     except ImportError:
-        raise LandmarkModelError("the onnx backend needs onnxruntime: pip install onnxruntime") from None
+        raise LandmarkModelError(f"the {backend} backend needs onnxruntime: pip install onnxruntime") from None
     opts = ort.SessionOptions()
     opts.log_severity_level = 3
+    if threads is not None:
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     try:
-        return ort.InferenceSession(path, sess_options=opts, providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
     except Exception as e:  # onnxruntime raises its own (unexported) exception types
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise LandmarkModelError(f"cannot load {path} as an ONNX model ({first})") from None
+
+
+def _session(path, mtime):
+    """:func:`ort_session` keyed by the file's modification time too (a rewritten model reloads)."""
+    return ort_session(path)
 
 
 _session_cached = functools.lru_cache(maxsize=4)(_session)
