@@ -30,6 +30,7 @@ residuals over ``landmark_sigma^2``). The fit then explains the scores and the l
 """
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -102,6 +103,12 @@ def mapping_matrix(model_names):
     return A
 
 
+@functools.lru_cache(maxsize=4)
+def _gain_table(path, mtime_ns):
+    """The calibration file's ``shapes`` table, read once per file version (the fit runs per face)."""
+    return json.loads(Path(path).read_text()).get("shapes", {})
+
+
 def load_gain(model_names, path=None):
     """``(gain (M,), offset (M,), sigma (M,))`` per model shape from the calibration file.
 
@@ -109,9 +116,7 @@ def load_gain(model_names, path=None):
     :data:`DEFAULT_SCORE_SIGMA`.
     """
     p = Path(path) if path is not None else GAIN_PATH
-    table = {}
-    if p.is_file():
-        table = json.loads(p.read_text()).get("shapes", {})
+    table = _gain_table(str(p), p.stat().st_mtime_ns) if p.is_file() else {}
     M = len(model_names)
     g, o, s = np.ones(M), np.zeros(M), np.full(M, DEFAULT_SCORE_SIGMA)
     for k, n in enumerate(model_names):
