@@ -45,6 +45,26 @@ def test_vertex_correspondence_reproduces_the_default_fit(model):
     assert moved
 
 
+#: The fit of the code before the surface correspondences (commit 8248057, run there): per seed,
+#: sum(alpha), sum(beta), sum(rvec), t_z (mm), focal_px on synthetic_face(seed, noise_px=1).
+OLD_FITS = {(0, ()): (2.6113260792155115, 3.4952888277698406, 0.43498381382929374, 463.5052967317299,
+                      870.6227363552323),
+            (5, (("robust", "huber"),)): (-6.214922094839637, 2.593389546228552, -0.254487011871284,
+                                          554.9495937511975, 1052.3505563159144)}
+
+
+@pytest.mark.parametrize("seed, kw", list(OLD_FITS))
+def test_default_fit_matches_the_code_before_correspondences(model, seed, kw):
+    """An anchor outside the new code path: the refactored kernels (camera maths once) differ from
+    the old ones only in floating-point rounding; measured 1e-13 (seed 0) to 2e-10 (seed 5)
+    relative, as the solver's stopping rule (ftol 1e-4 on the energy) lets rounding move the last
+    iterate. 1e-7 relative still catches any change of the maths."""
+    f = synthetic_face(model, seed, noise_px=1.0)
+    r = fit_landmarks(model, f.noisy, SIZE, **dict(kw))
+    got = (np.sum(r.alpha), np.sum(r.beta), np.sum(r.camera.rvec), r.camera.t[2], r.camera.focal_px)
+    np.testing.assert_allclose(got, OLD_FITS[(seed, kw)], rtol=1e-7, atol=1e-9)
+
+
 def test_correspondence_basis_interpolates(model):
     rng = np.random.default_rng(3)
     tri = rng.choice(model.region_triangles("face") if "face" in model.triangle_regions else model.n_triangles, 20)
