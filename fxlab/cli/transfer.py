@@ -19,6 +19,7 @@ never leaves a half-written file.
 from __future__ import annotations
 
 import csv
+import os
 import sys
 import time
 from pathlib import Path
@@ -229,16 +230,24 @@ class _Worker:
         self.fits = {}
 
     def photo(self, path, who):
+        """The fit of one photo in the role ``who``; a photo is fitted once, whichever role it plays
+        first (the fit does not depend on the role, only on the face chosen in it)."""
+        from ..transfer import formation
         from ..transfer.pipeline import load_photo, prepare_photo
 
-        key = (str(Path(path).resolve()), who)
+        key = (str(Path(path).resolve()), self.faces[who])
         if key not in self.fits:
             img, lm = load_photo(path, None, what=who)
             self.fits[key] = prepare_photo(self.model, img, lm, what=who, face_index=self.faces[who],
                                            dense=self.opts["dense"], refine=self.opts["refine"])
             while len(self.fits) > self.keep:
                 self.fits.pop(next(iter(self.fits)))
-        return self.fits[key]
+        else:
+            self.fits[key] = self.fits.pop(key)  # most recently used last: the oldest is dropped first
+        fit = self.fits[key]
+        if who == "target":  # fitted first as a source: the target's own check still applies
+            formation.check_target_size(fit.image.shape[1], fit.image.shape[0])
+        return fit
 
     def do(self, job):
         from ..core.images import write_image
@@ -255,11 +264,11 @@ class _Worker:
             note = ""
             if t.n_faces > 1:
                 note = f"target holds {t.n_faces} faces, used face {t.detection.face_index}"
-            return k, None, note, time.perf_counter() - t0
+            return k, None, note, time.perf_counter() - t0, os.getpid()
         except FxlabError as e:
-            return k, str(e), "", time.perf_counter() - t0
+            return k, str(e), "", time.perf_counter() - t0, os.getpid()
         except Exception as e:  # a bug must not stop the batch either; it is reported with its type
-            return k, f"{type(e).__name__}: {e}", "", time.perf_counter() - t0
+            return k, f"{type(e).__name__}: {e}", "", time.perf_counter() - t0, os.getpid()
 
 
 def _init_worker(model_path, opts, faces):
@@ -296,11 +305,18 @@ def _run_batch(args):
     from tqdm import tqdm
 
     failed, t0 = [], time.perf_counter()
+    seen, t_ready, n_after = set(), None, 0  # steady rate: the pairs after every worker's first one
     bar = tqdm(total=len(jobs), unit="pair", file=sys.stderr, disable=quiet, dynamic_ncols=True)
     report = (lambda msg: bar.write(msg, file=sys.stderr))
 
     def done(r):
-        k, err, note, _ = r
+        nonlocal t_ready, n_after
+        k, err, note, _, pid = r
+        if t_ready is not None:
+            n_after += 1
+        seen.add(pid)
+        if t_ready is None and len(seen) == n_jobs:
+            t_ready = time.perf_counter()
         s, t = jobs[k][1], jobs[k][2]
         if err is not None:
             failed.append(k)
@@ -326,11 +342,17 @@ def _run_batch(args):
                     done(r)
     finally:
         bar.close()
-    dt = time.perf_counter() - t0
+    t_end = time.perf_counter()
+    dt = t_end - t0
     n_ok = len(jobs) - len(failed)
     if not quiet:
+        steady = ""
+        if t_ready is not None and n_after > 0 and t_end > t_ready:
+            steady = (f"; {n_after / (t_end - t_ready):.2f} pairs/s warm, once every process had done "
+                      f"its first pair (after {t_ready - t0:.1f} s)")
         print(f"{n_ok} of {len(jobs)} pairs written to {outdir}, {len(failed)} failed "
-              f"({dt:.1f} s, {len(jobs) / max(dt, 1e-9):.2f} pairs/s, {n_jobs} process{'es' if n_jobs > 1 else ''})")
+              f"({dt:.1f} s, {len(jobs) / max(dt, 1e-9):.2f} pairs/s, {n_jobs} process{'es' if n_jobs > 1 else ''}"
+              f"{steady})")
     return min(len(failed), MAX_EXIT)
 
 
