@@ -50,8 +50,8 @@ from . import interior as itr
 from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
 from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, shading_ratio
-from .warp import (backward_warp, face_outline, face_region, fill_invalid, fill_polygon, inner_lip, minification,
-                   sample_prefiltered, valid_source_mask)
+from .warp import (backward_warp, face_outline, face_region, fill_invalid, fill_polygon, minification, mouth_opening,
+                   resolve_slivers, sample_prefiltered, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
 #: (:data:`fxlab.transfer.pipeline.FIT_MAX_SIDE`); the face is not known more finely than that.
@@ -441,13 +441,17 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     wp = backward_warp(r_new, r_old, Vo, F, cam, to_work)
     rows, cols, tri = wp["rows"], wp["cols"], wp["tri"]
     kind_px = kind_t[tri]
+    if Vn is not Vo:  # (an unchanged mesh keeps the photo, slivers included)
+        wp, kind_px = resolve_slivers(wp, kind_px, (h, w))
+        tri = wp["tri"]
     Lt = np.asarray(outline, np.float64) if outline is not None else \
         cam.project(model.landmark_geometry(old.alpha, old.beta))
     if Lt.shape != (68, 2) or not np.all(np.isfinite(Lt)):
         raise InvalidInputError(f"outline must be 68 finite landmarks (x, y), got shape {Lt.shape}")
     Lw = to_work(Lt)
-    valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=outline is not None)
-    old_mouth_w = fill_polygon(inner_lip(Lw), (h, w))
+    T_work = cv2.resize(img[y0:y1, x0:x1], (w, h), interpolation=cv2.INTER_AREA) if s < 1 else img[y0:y1, x0:x1]
+    old_mouth_w = mouth_opening(T_work, Lw)
+    valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=outline is not None, opening=old_mouth_w)
     qw = wp["q_work"]
     qi = np.clip(np.rint(np.nan_to_num(qw, nan=-1)).astype(np.int64), 0, [w - 1, h - 1])
     in_old_mouth = old_mouth_w[qi[:, 1], qi[:, 0]] & wp["inside"]
@@ -481,7 +485,6 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
 
     # --- interior: what the photo never showed --------------------------------------------
     t2 = time.perf_counter()
-    T_work = cv2.resize(img[y0:y1, x0:x1], (w, h), interpolation=cv2.INTER_AREA) if s < 1 else img[y0:y1, x0:x1]
     skin_seen = wp["seen"] & (kind_px == SKIN) & valid[qi[:, 1], qi[:, 0]]
     gray = itr.is_grayscale(T_work, valid)
     skin_lin = itr.skin_colour(T_work, Lw)
