@@ -1,8 +1,10 @@
 """Cold start: each command imports only what it uses (checked in a fresh process)."""
 import json
+import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 #: Heavy optional packages no command below needs.
@@ -44,3 +46,38 @@ def test_a_refused_call_imports_no_fitting_stack(pair_files, tmp_path):
                   "--out", tmp_path / "fit.png"],
                  ["transfer", pair_files / "source.png", pair_files / "target.png", "-o", tmp_path / "o.txt"]):
         assert _modules(argv, tmp_path, watch=watch, rc=2) == [], argv[0]
+
+
+@pytest.fixture(scope="module")
+def aot_library():
+    """The ahead-of-time kernel library for the current sources (built once per machine and source
+    version, about 30 s, as ``scripts/install.sh`` does)."""
+    from fxlab.core.numba_cache import ensure_aot
+
+    path = ensure_aot()
+    if path is None:
+        pytest.skip("the AOT kernel library cannot be built here (numba.pycc needs a C compiler)")
+    return path
+
+
+def test_fit_landmarks_loads_no_jit_no_scipy(aot_library, pair_files, tmp_path):
+    """With the AOT kernel library built, a fit from the command line imports neither numba nor
+    SciPy (0.6 s and 0.25 s of a cold call), nor any detector or network library, and the fit it
+    writes is the JIT's to rounding."""
+    argv = ["fit-landmarks", "--landmarks", pair_files / "target.json", "--image-size", "256", "256",
+            "--out", tmp_path / "fit.json"]
+    watch = ("numba", "llvmlite", "scipy", "onnxruntime", "dlib", "requests", "charset_normalizer",
+             "fxlab.render", "mediapipe")
+    assert _modules(argv, tmp_path, watch=watch) == []
+    aot = json.loads((tmp_path / "fit.json").read_text())
+    argv[-1] = tmp_path / "fit_jit.json"
+    r = subprocess.run([sys.executable, "-c", PROBE, "numba"] + [str(a) for a in argv], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=600, env={**os.environ, "FXLAB_AOT": "0"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads(r.stdout.strip().splitlines()[-1])["mods"], "FXLAB_AOT=0 should use numba's JIT"
+    jit = json.loads((tmp_path / "fit_jit.json").read_text())
+    for key in ("alpha", "beta"):
+        # the same compiled source; rounding differences only (the solver's stopping rule can carry
+        # 1e-13 to 1e-10 relative differences into the last iterate)
+        np.testing.assert_allclose(aot[key], jit[key], rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(aot["camera"]["t"], jit["camera"]["t"], rtol=1e-9)

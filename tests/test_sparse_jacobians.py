@@ -97,3 +97,64 @@ def test_compiled_data_block_matches_camera_jacobians(model, robust, rvec):
             np.testing.assert_allclose(J[:, -J_shape.shape[1]:], J_shape, rtol=1e-8, atol=1e-9 * np.abs(J_shape).max())
         if want_cam:
             np.testing.assert_allclose(J[:, :3], J_rvec, rtol=1e-8, atol=1e-9 * np.abs(J_rvec).max())
+
+
+
+_JIT_SIDE = """
+import sys, numpy as np
+from fxlab.camera import kernels as ck
+from fxlab.fitting import solver, sparse
+assert "numba" in sys.modules
+d = dict(np.load(sys.argv[1]))
+out = {}
+for i in range(3):
+    out[f"rod{i}_0"], out[f"rod{i}_1"] = ck.rodrigues_with_jacobian(d[f"rvec{i}"])
+for j, a in enumerate(ck.project_with_jacobians(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"])):
+    out[f"proj_{j}"] = a
+out["qp"] = solver._pn_kernel(d["H"], d["g"], np.zeros(30), np.ones(30), np.full(30, 0.5), 50, 1e-10)
+for h in (0.0, 1.5):
+    r = sparse._data_kernel(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["L"], d["w"], 2.0, h, d["Es"], True, True)
+    out[f"data{h}_0"], out[f"data{h}_1"], out[f"data{h}_2"] = r[0], r[1], np.array(r[2])
+np.savez(sys.argv[2], **out)
+"""
+
+
+def test_aot_library_kernels_equal_the_jit_ones(tmp_path):
+    """The ahead-of-time library and numba's JIT (a child process with ``FXLAB_AOT=0``) compile the
+    same source: equal results to rounding on random inputs, including Rodrigues' small-angle
+    branch and both branches of the Huber weight."""
+    import os
+    import subprocess
+    import sys
+
+    from fxlab.core.numba_cache import aot_library, ensure_aot
+
+    if ensure_aot() is None:
+        pytest.skip("the AOT kernel library cannot be built here (numba.pycc needs a C compiler)")
+    lib = aot_library()
+    assert lib is not None
+    rng = np.random.default_rng(11)
+    A = rng.normal(size=(80, 30))
+    d = {"rvec0": np.zeros(3), "rvec1": np.array([1e-9, -2e-9, 0.0]), "rvec2": rng.normal(size=3),
+         "prv": rng.normal(size=3) * 0.3, "t": np.array([5.0, -3.0, 450.0]), "X": rng.normal(size=(50, 3)) * 60,
+         "H": A.T @ A + np.eye(30), "g": rng.normal(size=30) * 10, "L": rng.normal(size=(50, 2)) * 100 + 256,
+         "w": rng.uniform(0.5, 1, 50), "Es": rng.normal(size=(50, 3, 20))}
+    d["L"][:5] += 40.0  # outliers: the Huber branch
+    np.savez(tmp_path / "in.npz", **d)
+    r = subprocess.run([sys.executable, "-c", _JIT_SIDE, str(tmp_path / "in.npz"), str(tmp_path / "out.npz")],
+                       capture_output=True, text=True, timeout=600, env={**os.environ, "FXLAB_AOT": "0"})
+    assert r.returncode == 0, r.stderr[-2000:]
+    jit = np.load(tmp_path / "out.npz")
+    got = {}
+    for i in range(3):
+        got[f"rod{i}_0"], got[f"rod{i}_1"] = lib.kernels__rodrigues_with_jacobian(d[f"rvec{i}"])
+    for j, a in enumerate(lib.kernels__project_with_jacobians(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"])):
+        got[f"proj_{j}"] = a
+    got["qp"] = lib.solver__pn_kernel(d["H"], d["g"], np.zeros(30), np.ones(30), np.full(30, 0.5), 50, 1e-10)
+    for h in (0.0, 1.5):
+        res = lib.sparse__data_kernel(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["L"], d["w"], 2.0, h, d["Es"],
+                                      True, True)
+        got[f"data{h}_0"], got[f"data{h}_1"], got[f"data{h}_2"] = res[0], res[1], np.array(res[2])
+    assert set(got) == set(jit.files)
+    for k, v in got.items():
+        np.testing.assert_allclose(v, jit[k], rtol=1e-13, atol=1e-12, err_msg=k)

@@ -1,11 +1,14 @@
-"""The camera maths in compiled form (numba): Rodrigues with its derivative, and the pinhole
-projection with its Jacobians, one point at a time.
+"""The camera maths in compiled form: Rodrigues with its derivative, and the pinhole projection
+with its Jacobians, one point at a time.
 
 These are the only implementations of the two formulas. The NumPy-facing API calls them
 (:func:`fxlab.camera.rodrigues`, :func:`fxlab.camera.rodrigues_jacobian`,
 :meth:`fxlab.camera.Camera.jacobians`), and compiled fitting kernels call :func:`camera_rotation`
-and :func:`project_point` inside their own loops (``fxlab.fitting.sparse``). ``fxlab.camera``
-imports this module on first use, so that ``import fxlab`` does not load numba.
+and :func:`project_point` inside their own loops (``fxlab.fitting.sparse``). They are compiled by
+:func:`fxlab.core.numba_cache.compile_kernels`: ahead of time into fxlab's kernel library when
+it is built (no numba import at run time), by numba's JIT otherwise. ``fxlab.camera`` imports
+this module on first use. Small matrix products are written out: numba's ``@`` calls SciPy's BLAS,
+which the ahead-of-time library would have to import (0.3 s).
 
 Formulas (``docs/conventions.md``): ``R = FLIP @ rodrigues(rvec)``, ``X_cam = R X + t``,
 ``u = f X_cam / Z_cam + cx``, ``v = f Y_cam / Z_cam + cy``; Rodrigues' derivative after Gallego &
@@ -16,15 +19,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.numba_cache import configure_numba_cache
-
-configure_numba_cache()
-
-from numba import njit  # noqa: E402  (after the cache folder is set)
+from ..core.numba_cache import compile_kernels
 
 
-@njit(cache=True, nogil=True)
-def rodrigues_with_jacobian(v):
+def _matmul3(A, B):
+    """``A @ B`` of two (3, 3) arrays."""
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return C
+
+
+def _rodrigues_with_jacobian(v):
     """Head rotation ``R (3, 3) = rodrigues(v)`` and ``dR (3, 3, 3)``, ``dR[i] = dR / dv_i``.
 
     Parameters
@@ -35,7 +42,7 @@ def rodrigues_with_jacobian(v):
     K = np.zeros((3, 3))
     K[0, 1], K[0, 2], K[1, 0] = -v[2], v[1], v[2]
     K[1, 2], K[2, 0], K[2, 1] = -v[0], -v[1], v[0]
-    K2 = K @ K
+    K2 = matmul3(K, K)
     R = np.eye(3)
     dR = np.zeros((3, 3, 3))
     if th2 < 1e-16:  # |v| < 1e-8: the second-order series, and the derivative's limit [e_i]_x
@@ -60,12 +67,11 @@ def rodrigues_with_jacobian(v):
         S[1, 0] += c2
         S[2, 0] -= c1
         S[2, 1] += c0
-        dR[i] = (S @ R) / th2
+        dR[i] = matmul3(S, R) / th2
     return R, dR
 
 
-@njit(cache=True, nogil=True)
-def camera_rotation(rvec):
+def _camera_rotation(rvec):
     """Model-to-camera rotation ``R = FLIP @ rodrigues(rvec)`` (3, 3) and ``dR[i] = dR / d rvec_i``
     (3, 3, 3), ``FLIP = diag(1, -1, -1)``."""
     Rh, dRh = rodrigues_with_jacobian(rvec)
@@ -77,8 +83,7 @@ def camera_rotation(rvec):
     return R, dR
 
 
-@njit(cache=True, nogil=True, inline="always")
-def project_point(R, dR, t, f, cx, cy, x0, x1, x2, uv, d_t, d_rvec, d_points):
+def _project_point(R, dR, t, f, cx, cy, x0, x1, x2, uv, d_t, d_rvec, d_points):
     """Project one model point and write its Jacobians into the given (small) arrays.
 
     Parameters
@@ -115,8 +120,7 @@ def project_point(R, dR, t, f, cx, cy, x0, x1, x2, uv, d_t, d_rvec, d_points):
     return X0, X1, X2, xn, yn
 
 
-@njit(cache=True, nogil=True)
-def project_with_jacobians(rvec, t, f, cx, cy, X):
+def _project_with_jacobians(rvec, t, f, cx, cy, X):
     """Projection of model points (N, 3) and all its Jacobians (the arrays of
     :meth:`fxlab.camera.Camera.jacobians`).
 
@@ -139,3 +143,20 @@ def project_with_jacobians(rvec, t, f, cx, cy, X):
         d_focal[n, 0], d_focal[n, 1] = xn, yn
         Xc[n, 0], Xc[n, 1], Xc[n, 2] = X0, X1, X2
     return uv, d_rvec, d_t, d_focal, d_points, Xc
+
+
+_k = compile_kernels(__name__, {
+    "matmul3": (_matmul3, None, {}),
+    "rodrigues_with_jacobian": (_rodrigues_with_jacobian, "Tuple((f8[:, ::1], f8[:, :, ::1]))(f8[::1])", {}),
+    "camera_rotation": (_camera_rotation, None, {}),
+    "project_point": (_project_point, None, {"inline": "always"}),
+    "project_with_jacobians": (
+        _project_with_jacobians,
+        "Tuple((f8[:, ::1], f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1]))"
+        "(f8[::1], f8[::1], f8, f8, f8, f8[:, ::1])", {}),
+})
+matmul3 = _k.matmul3
+rodrigues_with_jacobian = _k.rodrigues_with_jacobian
+camera_rotation = _k.camera_rotation
+project_point = _k.project_point
+project_with_jacobians = _k.project_with_jacobians

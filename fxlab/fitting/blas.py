@@ -4,22 +4,28 @@ The fits solve many small systems (tens to a few hundred unknowns). Multi-thread
 nothing there and, on a busy machine with few cores, its spinning threads made the sparse fit
 30-50 times slower (683 ms against 14 ms per face measured on the 2-core development machine,
 ``tests/test_bench_sparse.py``). :func:`blas_threads` sets the count for the block and restores it
-afterwards (a process-wide setting).
+afterwards (a process-wide setting). It limits the BLAS libraries loaded at the time: NumPy's, and
+SciPy's once SciPy is imported (the sparse fit itself does without SciPy).
 """
 from __future__ import annotations
 
 import contextlib
 import functools
+import sys
 
-import numpy  # noqa: F401  (NumPy's and SciPy's BLAS must be loaded before the controller looks)
-import scipy.linalg  # noqa: F401  (idem)
+import numpy  # noqa: F401  (NumPy's BLAS must be loaded before the controller looks)
 from threadpoolctl import ThreadpoolController
 
 
-@functools.cache
 def _controller():
-    """The libraries loaded by the first fit, found once: ``threadpool_limits`` searches them on every
-    call (2.4 ms a call measured here, half a sparse fit), a kept controller's ``limit`` takes 0.01 ms."""
+    """The loaded BLAS libraries, found once per set of them: ``threadpool_limits`` searches them on
+    every call (2.4 ms a call measured here, half a sparse fit), a kept controller's ``limit`` takes
+    0.01 ms. SciPy brings its own BLAS: a new search once it is imported."""
+    return _controller_for("scipy.linalg" in sys.modules)
+
+
+@functools.cache
+def _controller_for(scipy_loaded):
     return ThreadpoolController()
 
 

@@ -32,24 +32,14 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
-from scipy.linalg.blas import dtrsm as _trsm
 
-from ..core.numba_cache import configure_numba_cache
-
-configure_numba_cache()
-
-from numba import njit  # noqa: E402  (after the cache folder is set)
-from scipy.linalg.lapack import dpotrf as _potrf, dpotrs as _potrs, dtrtrs as _trtrs  # noqa: E402
-
+from ..core.numba_cache import compile_kernels
 
 
 def _chol_solve(H, b):
-    c, info = _potrf(H, lower=False, clean=False)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK potrf info {info})")
-    x, info = _potrs(c, b, lower=False)
-    return x
+    """``H^-1 b`` for a symmetric positive definite ``H`` (NumPy's LAPACK: SciPy's import alone
+    took 0.25 s of a cold command-line fit)."""
+    return np.linalg.solve(H, b)
 
 
 def box_qp(H, g, lower=None, upper=None, x0=None, *, max_iter=50, tol=1e-10):
@@ -100,22 +90,17 @@ def box_qp(H, g, lower=None, upper=None, x0=None, *, max_iter=50, tol=1e-10):
         Huu, Hub, Hbb = H[np.ix_(u, u)], H[np.ix_(u, bnd)], H[np.ix_(bnd, bnd)]
         gu, gb, lob, hib = g[u], g[bnd], lo[bnd], hi[bnd]
         x0b = None if x0 is None else np.asarray(x0)[bnd]
-    # Huu = U^T U; with [W, w] = U^-T [Hub, gu]: Hr = Hbb - W^T W, gr = gb - W^T w,
-    # and xu = -U^-1 (w + W xb)
-    U, info = _potrf(Huu, lower=False, clean=False)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK potrf info {info})")
-    rhs = np.empty((k, nb + 1), order="F")
+    # with [Z, z] = Huu^-1 [Hub, gu]: Hr = Hbb - Hub^T Z, gr = gb - Hub^T z, xu = -(z + Z xb)
+    rhs = np.empty((k, nb + 1))
     rhs[:, :nb] = Hub
     rhs[:, nb] = gu
-    Ww = _trsm(1.0, U, rhs, side=0, lower=0, trans_a=1, diag=0, overwrite_b=1)
-    W, w = Ww[:, :nb], Ww[:, nb]
-    Hr = Hbb - W.T @ W
-    gr = gb - W.T @ w
+    Zz = np.linalg.solve(Huu, rhs)
+    Z, z = Zz[:, :nb], Zz[:, nb]
+    Hr = Hbb - Hub.T @ Z
+    gr = gb - Hub.T @ z
     xb = _box_qp_bounded(0.5 * (Hr + Hr.T), gr, lob, hib, x0b, max_iter, tol)
     x = np.empty(n)
-    xu, info = _trtrs(U, w + W @ xb, lower=0, trans=0)
-    xu = -xu
+    xu = -(z + Z @ xb)
     if np.all(bnd[k:]):
         x[:k], x[k:] = xu, xb
     else:
@@ -152,7 +137,7 @@ def _pn_python(H, g, lo, hi, x0, max_iter, tol):
     for i in range(n):
         s = hi[i] - lo[i]
         eps[i] = 1e-9 * (s if np.isfinite(s) else 1.0)
-    Hx = H @ x
+    Hx = matvec(H, x)
     fx = 0.0
     for i in range(n):
         fx += 0.5 * x[i] * Hx[i] + g[i] * x[i]
@@ -221,7 +206,7 @@ def _pn_python(H, g, lo, hi, x0, max_iter, tol):
         for _ls in range(40):
             for i in range(n):
                 xn[i] = min(max(x[i] + step * d[i], lo[i]), hi[i])
-            Hxn = H @ xn
+            Hxn = matvec(H, xn)
             fn = 0.0
             dec = 0.0
             for i in range(n):
@@ -247,7 +232,24 @@ def _pn_python(H, g, lo, hi, x0, max_iter, tol):
     return x
 
 
-_pn_kernel = njit(cache=True, nogil=True)(_pn_python)
+def _matvec(H, x):
+    """``H @ x`` written out (numba's ``@`` would call SciPy's BLAS)."""
+    n = x.shape[0]
+    y = np.empty(H.shape[0])
+    for i in range(H.shape[0]):
+        s = 0.0
+        for j in range(n):
+            s += H[i, j] * x[j]
+        y[i] = s
+    return y
+
+
+_k = compile_kernels(__name__, {
+    "matvec": (_matvec, None, {}),
+    "_pn_kernel": (_pn_python, "f8[::1](f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[::1], i8, f8)", {}),
+})
+matvec = _k.matvec
+_pn_kernel = _k._pn_kernel
 
 
 def warmup():
@@ -409,6 +411,7 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
 
 def _clip_steps(evaluate, x, r, J, E, p, m, lin, lo, hi, res, max_iter, ftol, damping, max_tries, callback, t0):
     """The ``bounds="clip"`` iterations of :func:`levenberg_marquardt` (see the module docstring)."""
+    import scipy.linalg  # here, not at the top: the sparse fit's cold command line does without SciPy
     mu = damping
     pinned = hi <= lo
     res.message = "max_iter reached"

@@ -42,22 +42,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..core.numba_cache import configure_numba_cache
-
-configure_numba_cache()
-
-from numba import njit  # noqa: E402  (after the cache folder is set)
-
-from ..camera import Camera, focal_from_fov, fov_from_focal  # noqa: E402
-from ..camera import kernels as _ck  # noqa: E402
-from ..core.errors import InvalidInputError, LandmarkFileError  # noqa: E402
-from ..core.settings import make_settings  # noqa: E402
-from ..model.morphable import LandmarkCorrespondence  # noqa: E402
-from . import contour as _contour  # noqa: E402
-from .blas import with_blas_threads  # noqa: E402
-from .camera_init import pnp_camera, seed_camera  # noqa: E402
-from .solver import levenberg_marquardt, warmup as _lm_warmup  # noqa: E402
-from .result import SparseFit  # noqa: E402
+from ..camera import Camera, focal_from_fov, fov_from_focal
+from ..camera import kernels as _ck
+from ..core.errors import InvalidInputError, LandmarkFileError
+from ..core.numba_cache import compile_kernels
+from ..core.settings import make_settings
+from ..model.morphable import LandmarkCorrespondence
+from . import contour as _contour
+from .blas import with_blas_threads
+from .camera_init import pnp_camera, seed_camera
+from .solver import levenberg_marquardt, warmup as _lm_warmup
+from .result import SparseFit
 
 N_LANDMARKS = 68
 
@@ -273,10 +268,10 @@ class _Problem:
     def __init__(self, model, landmarks, weights, settings, correspondence=None):
         self.model = model
         self.s = settings
-        self.L = landmarks
+        self.L = np.ascontiguousarray(landmarks, dtype=np.float64)
         self.cache = _contour.candidate_cache(model, correspondence)
         self.correspondence = self.cache.correspondence
-        w = weights.copy()
+        w = np.array(weights, dtype=np.float64)
         w[self.correspondence.contour] *= settings.jaw_weight
         self.w = w
         self.n = len(w)
@@ -381,8 +376,8 @@ def _cam_vector(cam):
 
 def _data_python(rvec, t, f, cx, cy, X, L, w, sigma, huber, Es, want_cam, want_shape):
     """Residuals, Jacobian and data energy of :func:`_data_block` as plain loops over the points
-    (compiled by numba: the NumPy version spent most of its time in the overhead of small array
-    operations). The projection and its Jacobians come from :mod:`fxlab.camera.kernels`.
+    (compiled, :func:`fxlab.core.numba_cache.compile_kernels`: the NumPy version spent most of its
+    time in the overhead of small array operations). The projection and its Jacobians come from :mod:`fxlab.camera.kernels`.
 
     ``huber`` > 0 is the Huber threshold in px (0: squared loss): the IRLS weight of point ``n`` is
     ``h = min(1, huber / e_n)`` and its energy ``rho = e^2`` (``e <= huber``) or
@@ -441,15 +436,17 @@ def _data_python(rvec, t, f, cx, cy, X, L, w, sigma, huber, Es, want_cam, want_s
     return r, J, e_data / (sigma * sigma)
 
 
-_data_kernel = njit(cache=True, nogil=True)(_data_python)
+_data_kernel = compile_kernels(__name__, {"_data_kernel": (
+    _data_python, "Tuple((f8[::1], f8[:, ::1], f8))(f8[::1], f8[::1], f8, f8, f8, f8[:, ::1], f8[:, ::1], f8[::1], "
+                   "f8, f8, f8[:, :, ::1], b1, b1)", {})})._data_kernel
 
 
 def _data_block(prob, cam, X, want_cam, want_shape):
     """Residuals (2N,), Jacobian (2N, n) (camera block, then shape block) and data energy at
     model points X (N, 3)."""
     huber = prob.s.huber_k * prob.s.landmark_sigma if prob.s.robust == "huber" else 0.0
-    return _data_kernel(cam.rvec, cam.t, cam.focal_px, cam.cx, cam.cy, np.ascontiguousarray(X), prob.L,
-                        prob.w, float(prob.s.landmark_sigma), float(huber), prob.Es, bool(want_cam),
+    return _data_kernel(cam.rvec, cam.t, float(cam.focal_px), float(cam.cx), float(cam.cy), np.ascontiguousarray(X),
+                        prob.L, prob.w, float(prob.s.landmark_sigma), float(huber), prob.Es, bool(want_cam),
                         bool(want_shape))
 
 
