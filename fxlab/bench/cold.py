@@ -6,6 +6,8 @@ model (from fxlab's cache) and the landmark detector, numba loading its cached k
 work. One untimed call of each command first fills the on-disk caches (decoded model, numba
 kernels, Python's byte code), as any installation's first use does; the timed calls then measure
 what every later call costs. Photos are square copies of the default pair at 512 x 512 pixels.
+The ahead-of-time kernel library (:mod:`fxlab.core.numba_cache`) is built first if it is missing,
+as ``scripts/install.sh`` does at installation.
 
 Byte code: an installed package keeps its compiled modules (``__pycache__``); a shell with
 ``PYTHONDONTWRITEBYTECODE`` set recompiles every fxlab module in every process (0.1-0.2 s of CPU
@@ -105,9 +107,12 @@ def benchmark_cold(workdir, *, runs=5, source=None, target=None, model=None, nam
 
     Returns
     -------
-    dict command -> ``{"wall": [runs seconds], "cpu": [runs seconds]}``.
+    dict command -> ``{"wall": [runs seconds], "cpu": [runs seconds]}``, and ``"aot"``: whether the
+    ahead-of-time kernel library was in use.
     """
     from tqdm.auto import tqdm
+
+    from ..core.numba_cache import ensure_aot
 
     w = Path(workdir)
     w.mkdir(parents=True, exist_ok=True)
@@ -116,6 +121,7 @@ def benchmark_cold(workdir, *, runs=5, source=None, target=None, model=None, nam
     names = list(names or cmds)
     if "landmarks" not in names and any(n in names for n in ("fit-landmarks", "reconstruct")):
         time_command(cmds["landmarks"], cwd=w)  # their input
+    aot = ensure_aot() is not None and os.environ.get("FXLAB_AOT", "1").strip() != "0"
     out = {}
     bar = tqdm(total=len(names) * (runs + 1), desc="cold CLI", unit="call", disable=not progress)
     try:
@@ -130,6 +136,8 @@ def benchmark_cold(workdir, *, runs=5, source=None, target=None, model=None, nam
                 bar.update(1)
     finally:
         bar.close()
+    for r in out.values():
+        r["aot"] = aot
     return out
 
 
@@ -149,4 +157,6 @@ def cold_table(results):
             "rows": rows,
             "caption": f"Process start to output written, 512 x 512 photos, median of {n_runs} fresh processes "
                        "each (after one untimed call that fills the model, numba and byte-code caches); CPU = user + "
-                       "system time of the process (what the call costs on an idle machine)."}
+                       "system time of the process (what the call costs on an idle machine). Kernels: "
+                       + ("the ahead-of-time library" if all(r.get("aot") for r in results.values())
+                          else "numba's JIT (no ahead-of-time library)") + "."}
