@@ -235,15 +235,32 @@ def write_image(path, image):
         f.write(buf.tobytes())
 
 
+def _float(c):
+    """float32 stays float32 (images: half the memory traffic), anything else becomes float64."""
+    c = np.asarray(c)
+    return c if c.dtype == np.float32 else c.astype(np.float64)
+
+
 def srgb_to_linear(c):
     """sRGB-encoded values in [0, 1] -> linear RGB (IEC 61966-2-1); float32 stays float32 (images),
     anything else becomes float64."""
-    c = np.asarray(c)
-    c = c if c.dtype == np.float32 else c.astype(np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    c = _float(c)
+    one = c.dtype.type
+    # in place on one buffer: the transfer converts megapixels at a time
+    out = np.asarray(np.multiply(c, one(1 / 1.055)))
+    out += one(0.055 / 1.055)
+    np.power(out, one(2.4), out=out)
+    np.copyto(out, c * one(1 / 12.92), where=c <= one(0.04045))
+    return out
 
 
 def linear_to_srgb(c):
-    """Linear RGB -> sRGB-encoded values (inputs clipped to [0, 1])."""
-    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
-    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
+    """Linear RGB -> sRGB-encoded values (inputs clipped to [0, 1]); float32 stays float32 (images),
+    anything else becomes float64."""
+    c = np.asarray(np.clip(_float(c), 0.0, 1.0))
+    one = c.dtype.type
+    out = np.asarray(np.power(c, one(1 / 2.4)))
+    out *= one(1.055)
+    out -= one(0.055)
+    np.copyto(out, c * one(12.92), where=c <= one(0.0031308))
+    return out

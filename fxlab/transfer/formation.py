@@ -45,13 +45,14 @@ from ..core.errors import InvalidInputError
 from ..core.images import as_rgb_float, linear_to_srgb, srgb_to_linear
 from ..model.morphable import vertex_normals
 from ..render import rasterize
+from ..render.resample import REMAP_MAX_SIDE, remap_prefiltered, upsample_rect
 from ..render.sh import shade
 from . import interior as itr
 from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
 from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, shading_ratio
 from .warp import (backward_warp, face_outline, face_region, fill_invalid, fill_polygon, minification, mouth_opening,
-                   resolve_slivers, sample_prefiltered, valid_source_mask)
+                   resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
 #: (:data:`fxlab.transfer.pipeline.FIT_MAX_SIDE`); the face is not known more finely than that.
@@ -245,19 +246,155 @@ def mouth_opening_mm(model, vertices):
     return float(np.mean([np.linalg.norm(v[ids[a]] - v[ids[b]]) for a, b in ((61, 67), (62, 66), (63, 65))]))
 
 
-def _upsample(a, s, r0, r1, bw, interpolation=cv2.INTER_LINEAR):
-    """Rows ``r0:r1`` (full-resolution box px) of a working-grid field brought to full resolution.
+#: Pixels whose noise :func:`_target_noise` measures at most: the mean of |Immerkaer response| over
+#: 2 MP has a relative sampling error of about 1e-3, far below what the added grain shows.
+NOISE_PIXELS = 2 ** 21
+#: Rows per band of :func:`_target_noise`'s sample (the 3x3 operator needs a band, not single rows).
+NOISE_BAND = 32
 
-    The same pixel-centre convention as ``cv2.resize`` (and :meth:`fxlab.camera.Camera.scaled`):
-    full-resolution pixel ``x`` is working-grid point ``(x + 0.5) s - 0.5``.
+
+def _target_noise(Tb, C, a_img, s):
+    """The target's noise (:func:`fxlab.transfer.interior.noise_sigma`) on its changed pixels that
+    show no interior, at full resolution; on evenly spaced bands of rows of the box (at most
+    :data:`NOISE_PIXELS`), so that its cost is bounded for any photo size."""
+    bh, bw = Tb.shape[:2]
+    n_bands = max(1, min(-(-bh // NOISE_BAND), NOISE_PIXELS // (NOISE_BAND * max(bw, 1))))
+    if n_bands * NOISE_BAND >= bh:
+        starts, band = [0], bh
+    else:
+        starts, band = np.linspace(0, bh - NOISE_BAND, n_bands).astype(int), NOISE_BAND
+    luma = LUMA.astype(np.float32)
+    grey, where = [], []
+    cu = C.astype(np.uint8)
+    for r0 in starts:
+        r1 = min(bh, r0 + band)
+        grey.append(Tb[r0:r1] @ luma)
+        m = (upsample_rect(cu, s, (r0, r1), (0, bw), cv2.INTER_NEAREST) > 0) & \
+            ~(upsample_rect(a_img, s, (r0, r1), (0, bw)) > 0)
+        # the bands are stacked: their first and last rows hold no measurement (the 3x3 operator
+        # would reach into the next band)
+        if len(starts) > 1:
+            m[0] = m[-1] = False
+        where.append(m)
+    return itr.noise_sigma(np.concatenate(grey), np.concatenate(where))
+
+
+def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, grain, rng):
+    """The output at full resolution from the fields on the working grid (the module's equation).
+
+    Works in slabs of rows (:data:`ASSEMBLE_PIXELS`), each cut to the columns its change reaches,
+    with dense OpenCV passes: the fields upsampled together (:func:`~fxlab.render.resample.upsample_rect`;
+    the source point as the displacement ``q - x``, smooth, so the pixel's own position stays exact),
+    the photo read at ``q`` with the warp's prefilter (:func:`~fxlab.render.resample.remap_prefiltered`,
+    :data:`~fxlab.transfer.warp.PREFILTER_SIGMAS`) -- from ``S`` (the photo, its invalid places
+    filled) or, for raw reads, from the photo itself -- then shading, interior, grain and the change
+    weight.
+
+    Parameters
+    ----------
+    img : (H, W, 3) float32 photo; box : (y0, y1, x0, x1); s : working px per px.
+    qimg : (h, w, 2) full-resolution source points (NaN: none); cw : (h, w) change weight;
+    a_img, rimg : (h, w) interior weight and shading ratio; Iimg : (h, w, 3) linear interior colour;
+    rawimg : (h, w) bool, read the photo unfilled; valid : (h, w) bool valid places;
+    Tfill : (h, w, 3) working-grid photo filled from its valid places; grain : sigma of the
+    interior's added noise; rng : its generator.
+
+    Returns
+    -------
+    out : (H, W, 3) float32; mask : (H, W) bool, the changed pixels.
     """
-    if s >= 1:
-        return a[r0:r1]
-    mx = np.broadcast_to(((np.arange(bw, dtype=np.float32) + 0.5) * s - 0.5)[None, :], (r1 - r0, bw))
-    my = np.broadcast_to(((np.arange(r0, r1, dtype=np.float32) + 0.5) * s - 0.5)[:, None], (r1 - r0, bw))
-    src = a.astype(np.float32) if a.dtype == np.float64 else a
-    return cv2.remap(src, np.ascontiguousarray(mx), np.ascontiguousarray(my), interpolation,
-                     borderMode=cv2.BORDER_REPLICATE)
+    H, W = img.shape[:2]
+    y0, y1, x0, x1 = box
+    bh, bw = y1 - y0, x1 - x0
+    h, w = cw.shape
+    out = img.copy()
+    mask = np.zeros((H, W), bool)
+    Tb = img[y0:y1, x0:x1]
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    fields = np.empty((h, w, 9), np.float32)
+    # displacement (box px) of the source point; 0 (the pixel itself) where there is none
+    fields[..., 0] = qimg[..., 0] - (x0 + (xx + 0.5) / s - 0.5)
+    fields[..., 1] = qimg[..., 1] - (y0 + (yy + 0.5) / s - 0.5)
+    fields[..., :2] = np.nan_to_num(fields[..., :2], nan=0.0)
+    fields[..., 2] = minification(qimg, 1.0 / s)  # compression of the warp, full-resolution px per px
+    fields[..., 3] = cw
+    fields[..., 4] = a_img
+    fields[..., 5] = rimg
+    fields[..., 6:] = Iimg
+    raw_u8, valid_u8 = rawimg.astype(np.uint8), valid.astype(np.uint8)
+    interior = bool((a_img > 0).any())
+    levels = PREFILTER_SIGMAS
+    # the working-grid rows and columns the change reaches, in full-resolution px (+- one cell)
+    changed = cw > 0
+    if not changed.any():
+        return out, mask
+    wr, wc = np.flatnonzero(changed.any(1)), np.flatnonzero(changed.any(0))
+
+    def span(lo_w, hi_w, n):
+        return (int(max(0, math.floor((lo_w - 0.5) / s - 0.5))), int(min(n, math.ceil((hi_w + 1.5) / s - 0.5) + 1)))
+
+    r_lo, r_hi = span(wr[0], wr[-1], bh)
+    c_lo, c_hi = span(wc[0], wc[-1], bw)
+    slab = max(16, ASSEMBLE_PIXELS // max(c_hi - c_lo, 1))
+    for a0 in range(r_lo, r_hi, slab):
+        a1 = min(r_hi, a0 + slab)
+        for b0 in range(c_lo, c_hi, REMAP_MAX_SIDE):
+            b1 = min(c_hi, b0 + REMAP_MAX_SIDE)
+            Fs = upsample_rect(fields, s, (a0, a1), (b0, b1))
+            cws = np.clip(Fs[..., 3], 0.0, 1.0)
+            ch = cws > 0
+            if not ch.any():
+                continue
+            mx = Fs[..., 0] + np.arange(b0, b1, dtype=np.float32)[None, :]
+            my = Fs[..., 1] + np.arange(a0, a1, dtype=np.float32)[:, None]
+            k = Fs[..., 2]
+            sig = 0.5 * np.sqrt(np.maximum(k * k - 1.0, 0.0))
+            # the window of the photo these samples read (room for the bilinear and blur footprints)
+            lo = int(min(bh - 1, max(0, math.floor(float(my[ch].min())) - 8)))
+            hi = int(max(lo + 1, min(bh, math.ceil(float(my[ch].max())) + 9)))
+            le = int(min(bw - 1, max(0, math.floor(float(mx[ch].min())) - 8)))
+            ri = int(max(le + 1, min(bw, math.ceil(float(mx[ch].max())) + 9)))
+            mx -= le
+            my -= lo
+            Ts = Tb[lo:hi, le:ri]
+            raw = upsample_rect(raw_u8, s, (a0, a1), (b0, b1), cv2.INTER_NEAREST) > 0
+            read_s, read_t = ch & ~raw, ch & raw
+            samp = None
+            if read_s.any():
+                if s < 1:
+                    Ss = upsample_rect(Tfill, s, (lo, hi), (le, ri))
+                    vs = upsample_rect(valid_u8, s, (lo, hi), (le, ri), cv2.INTER_NEAREST) > 0
+                    np.copyto(Ss, Ts, where=vs[..., None])
+                else:
+                    Ss = Tfill[lo:hi, le:ri]
+                samp = remap_prefiltered(Ss, mx, my, sig, read_s, levels)
+            if read_t.any():
+                st = remap_prefiltered(Ts, mx, my, sig, read_t, levels)
+                if samp is None:
+                    samp = st
+                else:
+                    np.copyto(samp, st, where=raw[..., None])
+            lin = srgb_to_linear(samp)
+            r = Fs[..., 5]
+            if interior:
+                a = Fs[..., 4]
+                lin *= ((1.0 - a) * r)[..., None]
+                lin += a[..., None] * Fs[..., 6:]
+            else:
+                lin *= r[..., None]
+            vals = linear_to_srgb(lin)
+            if grain > 0 and interior:
+                g = ch & (Fs[..., 4] > 0)
+                if g.any():
+                    n = rng.normal(0.0, grain, int(g.sum())).astype(np.float32)
+                    vals[g] = np.clip(vals[g] + (Fs[..., 4][g] * n)[:, None], 0.0, 1.0)
+            t_px = Tb[a0:a1, b0:b1]
+            vals -= t_px
+            vals *= cws[..., None]
+            vals += t_px
+            np.copyto(out[y0 + a0:y0 + a1, x0 + b0:x0 + b1], vals, where=ch[..., None])
+            mask[y0 + a0:y0 + a1, x0 + b0:x0 + b1] |= ch
+    return out, mask
 
 
 def _is_rgb32(a):
@@ -606,57 +743,16 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         a_img[eu] = 0.0
 
     # --- assemble at full resolution, in slabs of rows (memory bounded by the slab) ----------
-    out = img.copy()
-    Tb = img[y0:y1, x0:x1]
-    mask = np.zeros((H, W), bool)
-    # q away from the covered pixels: the pixel itself (so that bilinear upsampling stays sane)
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    qfill = np.where(np.isnan(qimg), np.stack([(xx + 0.5) / s - 0.5 + x0, (yy + 0.5) / s - 0.5 + y0], -1), qimg)
-    k_work = minification(qimg, 1.0 / s)  # compression of the warp, full-resolution px per px
     Tfill = fill_invalid(T_work, valid)
     add = 0.0
     if (a_img > 0).any():
         # grain: grey noise up to the target's level on the interior (its own noise subtracted)
-        cmask = _upsample(C.astype(np.uint8), s, 0, bh, bw, cv2.INTER_NEAREST) > 0
-        sig_t = itr.noise_sigma(Tb @ LUMA.astype(np.float32), cmask & ~(_upsample(a_img, s, 0, bh, bw) > 0))
+        sig_t = _target_noise(img[y0:y1, x0:x1], C, a_img, s)
         sig_i = info.get("source", {}).get("noise", 0.0) if interior_source == "source" else 0.0
         add = math.sqrt(max(0.0, sig_t ** 2 - sig_i ** 2))
         info["noise_target"], info["noise_added"] = sig_t, add
-    rng = np.random.default_rng(seed)
-    slab = max(16, ASSEMBLE_PIXELS // max(bw, 1))
-    for a0 in range(0, bh, slab):
-        a1 = min(bh, a0 + slab)
-        cw_s = np.clip(_upsample(cw, s, a0, a1, bw), 0.0, 1.0)
-        cy, cx = np.nonzero(cw_s > 0)
-        if not len(cy):
-            continue
-        q = _upsample(qfill, s, a0, a1, bw)[cy, cx] - off.astype(np.float32)
-        kq = _upsample(k_work, s, a0, a1, bw)[cy, cx]
-        # the rows of the photo these samples read (with room for the bilinear and blur footprints)
-        lo = int(max(0, math.floor(np.nanmin(q[:, 1])) - 8))
-        hi = int(min(bh, math.ceil(np.nanmax(q[:, 1])) + 9))
-        lo, hi = min(lo, bh - 1), max(hi, lo + 1)
-        Ts = Tb[lo:hi]
-        if s < 1:
-            vs = _upsample(valid.astype(np.uint8), s, lo, hi, bw, cv2.INTER_NEAREST) > 0
-            Ss = np.where(vs[..., None], Ts, _upsample(Tfill, s, lo, hi, bw))
-        else:
-            Ss = Tfill[lo:hi]
-        qs = q - np.array([0.0, lo], np.float32)
-        samp = sample_prefiltered(Ss, qs, kq)
-        rw = _upsample(rawimg.astype(np.uint8), s, a0, a1, bw, cv2.INTER_NEAREST)[cy, cx] > 0
-        if rw.any():
-            samp[rw] = sample_prefiltered(Ts, qs[rw], kq[rw])
-        a = _upsample(a_img, s, a0, a1, bw)[cy, cx][:, None]
-        r = _upsample(rimg, s, a0, a1, bw)[cy, cx][:, None]
-        I = _upsample(Iimg, s, a0, a1, bw)[cy, cx]
-        vals = linear_to_srgb((1 - a) * r * srgb_to_linear(samp) + a * I).astype(np.float32)
-        if add > 0 and (a > 0).any():
-            n = rng.normal(0.0, add, len(cy)).astype(np.float32)
-            vals = np.clip(vals + a * n[:, None], 0.0, 1.0)
-        t_px = Tb[a0 + cy, cx]
-        out[y0 + a0 + cy, x0 + cx] = t_px + cw_s[cy, cx][:, None] * (vals - t_px)
-        mask[y0 + a0 + cy, x0 + cx] = True
+    out, mask = _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, add,
+                          np.random.default_rng(seed))
     info["colour_gain"] = info.get("model_gain", np.ones(3))
     timings["assemble"] = (time.perf_counter() - t3) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3
