@@ -285,9 +285,28 @@ class _Problem:
         self.set_correspondence(self.cache.landmark_index.copy())
 
     def set_correspondence(self, idx):
+        """Use the cache rows ``idx`` (N,) as the landmarks' surface points. Only the rows that
+        change are copied (a full gather of the bases took a tenth of a 478-point fit); the
+        points' own rows, the start of every stage, are a view of the cache, copied on first change."""
         c = self.cache
-        self.corr = idx
-        self.mu, self.Es = c.mean[idx], c.E_shape[idx]
+        idx = np.asarray(idx)
+        old = getattr(self, "corr", None)
+        if old is None or len(old) != len(idx):
+            if np.array_equal(idx, c.landmark_index):
+                self.mu, self.Es = c.mean[:len(idx)], c.E_shape[:len(idx)]
+                self._own = False
+            else:
+                self.mu, self.Es = c.mean[idx], c.E_shape[idx]
+                self._own = True
+        else:
+            changed = np.nonzero(idx != old)[0]
+            if len(changed):
+                if not self._own:  # never write into the cache
+                    self.mu, self.Es = self.mu.copy(), self.Es.copy()
+                    self._own = True
+                self.mu[changed] = c.mean[idx[changed]]
+                self.Es[changed] = c.E_shape[idx[changed]]
+        self.corr = idx.copy()
 
     @property
     def Ei(self):
