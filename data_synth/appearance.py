@@ -72,7 +72,10 @@ def sample_appearance(rng):
     ``skin`` (pores, noise, redness, freckles, moles, roughness, specular), ``clothing`` (colour,
     collar heights mm, fabric), ``key_light`` (direction towards the light, camera frame; angular
     radius rad; ``ratio`` = its irradiance over the SH irradiance seen from the camera; colour),
-    ``ambient_scale``, ``background`` (structured, its ``blur`` plays the depth of field),
+    ``ambient_scale``, ``ground`` (``reflectance`` of the ground below the horizon, which darkens
+    the SH environment's light from below, and the ``horizon_deg`` width of its soft edge; version 2
+    on, :func:`data_synth.lighting.ground_factor`), ``background`` (structured, its ``blur`` plays
+    the depth of field),
     ``camera_fx`` (exposure target, tone curve, noise, JPEG quality or None).
     """
     names = list(HAIR_COLOURS)
@@ -112,9 +115,13 @@ def sample_appearance(rng):
     fx = {"exposure": _u(rng, 0.16, 0.3), "tone": _u(rng, 0.3, 1.0),
           "noise": _u(rng, 0.0, 0.008), "jpeg": int(rng.integers(55, 96)) if rng.random() < 0.5 else None}
     bg = sample_background(rng)
-    return {"version": 1, "seed": int(rng.integers(2 ** 31)), "hair": hair, "brows": brows, "lashes": lashes,
-            "skin": skin, "clothing": clothing, "key_light": key, "ambient_scale": _u(rng, 0.35, 0.9),
-            "background": bg, "camera_fx": fx}
+    seed = int(rng.integers(2 ** 31))
+    ambient = _u(rng, 0.35, 0.9)
+    # drawn after everything of version 1, so a seed's other draws are unchanged
+    ground = {"reflectance": _u(rng, 0.1, 0.5), "horizon_deg": _u(rng, 10.0, 40.0)}
+    return {"version": 2, "seed": seed, "hair": hair, "brows": brows, "lashes": lashes,
+            "skin": skin, "clothing": clothing, "key_light": key, "ambient_scale": ambient,
+            "ground": ground, "background": bg, "camera_fx": fx}
 
 
 def sample_background(rng):

@@ -100,7 +100,8 @@ def ground_truth(renderer, params, result, *, sample_id, seed_info, model_path):
                       "the skin: pores, noise, redness, freckles, moles), then hair/eyebrows/clothing blended "
                       "over with their coverage; skin mask = skin pixels with coverage < 0.5 "
                       "(data_synth.appearance)",
-            "lighting_realistic": "envmap = ambient_scale * SH(lighting) + a Gaussian key-light lobe "
+            "lighting_realistic": "envmap = ambient_scale * SH(lighting) * ground factor (below the "
+                                  "horizon: appearance.ground.reflectance, version 2 on) + a Gaussian key-light lobe "
                                   "(appearance.key_light); image = camera_effects(exposure gain in post.gain, "
                                   "tone curve, noise, JPEG) of the linear render",
             "background_realistic": "appearance.background (structured) replaces params.background"}

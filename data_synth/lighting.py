@@ -72,15 +72,33 @@ def key_lobe(key, sh_coeffs, width=ENVMAP_WIDTH):
     return (lobe[..., None] * peak * np.asarray(key["colour"], np.float64)).astype(np.float32)
 
 
-def envmap_emitter(sh_coeffs, width=ENVMAP_WIDTH, *, key=None, ambient_scale=1.0):
+def ground_factor(ground, width=ENVMAP_WIDTH):
+    """Per-texel factor (H, W) float32 of a ground below the horizon, for the envmap's texels.
+
+    Light arriving from below (camera-frame directions with ``d_y > 0``: the camera stands upright)
+    comes off a floor or the ground, which reflects only the fraction ``ground["reflectance"]`` of
+    what the sky and the room send. The factor is 1 above the horizon and that fraction below,
+    with a smooth step ``ground["horizon_deg"]`` wide (a soft, distant horizon).
+    """
+    d = envmap_directions(width)
+    w = np.sin(np.radians(float(ground["horizon_deg"])) / 2)
+    t = np.clip((d[..., 1] + w) / (2 * w), 0, 1)
+    below = t * t * (3 - 2 * t)
+    return (1.0 - (1.0 - float(ground["reflectance"])) * below).astype(np.float32)
+
+
+def envmap_emitter(sh_coeffs, width=ENVMAP_WIDTH, *, key=None, ambient_scale=1.0, ground=None):
     """A Mitsuba scene-dict entry (``{'type': 'envmap', 'bitmap': ...}``) for SH lighting (9, 3).
 
     ``key`` (see :func:`key_lobe`) adds a bright, soft key light to the environment (an HDR look
-    with soft shadows); ``ambient_scale`` scales the SH part. Needs an initialised Mitsuba variant
+    with soft shadows); ``ambient_scale`` scales the SH part; ``ground`` (see :func:`ground_factor`)
+    darkens the SH part below the horizon. Needs an initialised Mitsuba variant
     (:func:`fxlab.render.mitsuba_setup.init_mitsuba`).
     """
     import mitsuba as mi
     bmp = sh_envmap(sh_coeffs, width)
+    if ground is not None:
+        bmp = bmp * ground_factor(ground, width)[..., None]
     if key is not None:
         bmp = np.ascontiguousarray(bmp * float(ambient_scale) + key_lobe(key, sh_coeffs, width), dtype=np.float32)
     return {"type": "envmap", "bitmap": mi.Bitmap(bmp), "scale": 1.0}

@@ -440,7 +440,8 @@ class FaceRenderer:
         bsdfs = self._appearance_bsdfs(params) if app else {}
         if app:
             scene["sky"] = envmap_emitter(params.lighting, max(self.settings.envmap_width, KEY_ENVMAP_WIDTH),
-                                          key=app["key_light"], ambient_scale=app["ambient_scale"])
+                                          key=app["key_light"], ambient_scale=app["ambient_scale"],
+                                          ground=app.get("ground"))
         for k, r in enumerate(self.regions):
             if r["material"] == "lashes" and not emissive and not self.settings.draw_eyelashes:
                 continue  # ICT's opaque cards only when asked for (the realistic look paints lashes on the lids)

@@ -6,7 +6,7 @@ from fxlab.render.sh import random_lighting, shade
 
 from data_synth.appearance import (ATLAS_REGIONS, BROW_DROP_MM, make_textures, sample_appearance, structured_background,
                                    texture_atlas)
-from data_synth.lighting import envmap_directions, key_lobe
+from data_synth.lighting import envmap_directions, ground_factor, key_lobe
 from data_synth.render import FaceRenderer, RenderSettings, camera_effects
 from data_synth.sampler import SyntheticFace, SamplerSettings, face_rng, place_camera, sample_face
 
@@ -120,6 +120,19 @@ def test_key_light_ratio():
     fill = shade(np.array([[0.0, 0.0, -1.0]]), L).mean()
     # small-lobe approximation: exact to O(sigma^2) ~ 1.5 % at 0.12 rad
     assert abs(E / np.pi / (key["ratio"] * fill) - 1) < 0.03
+
+
+def test_ground_darkens_light_from_below():
+    """Below the horizon (camera-frame d_y > 0) the environment keeps the ground's reflectance, above
+    it all of it; a surface facing down then gets less of the SH light than one facing up."""
+    g = {"reflectance": 0.25, "horizon_deg": 20.0}
+    f = ground_factor(g, 256)
+    dy = envmap_directions(256)[..., 1]
+    assert np.allclose(f[dy > np.sin(np.radians(10.5))], 0.25, atol=1e-6)
+    assert np.allclose(f[dy < -np.sin(np.radians(10.5))], 1.0, atol=1e-6)
+    assert np.all(np.diff(f.mean(1)) >= -1e-7)  # row 0 is the d_y = +1 pole (the ground): rises to the sky
+    a = sample_appearance(np.random.default_rng(3))
+    assert a["version"] == 2 and 0.1 <= a["ground"]["reflectance"] <= 0.5
 
 
 def test_structured_background():
