@@ -52,12 +52,23 @@ def face_blend_mask(mask, *, margin_px=None, feather_px=None, inner_px=0.0):
     dilated : (H, W) bool, the only pixels compositing may change.
     box : (y0, y1, x0, x1) int, a box holding ``dilated`` (exclusive ends), or None if empty.
     """
+    weight, dilated, box = _blend_weight_box(mask, margin_px=margin_px, feather_px=feather_px, inner_px=inner_px)
+    m = np.shape(mask)
+    full_w, full_d = np.zeros(m, np.float32), np.zeros(m, bool)
+    if box is not None:
+        y0, y1, x0, x1 = box
+        full_w[y0:y1, x0:x1], full_d[y0:y1, x0:x1] = weight, dilated
+    return full_w, full_d, box
+
+
+def _blend_weight_box(mask, *, margin_px=None, feather_px=None, inner_px=0.0):
+    """:func:`face_blend_mask` on its box only: ``weight`` and ``dilated`` of shape (y1 - y0, x1 - x0)."""
     import cv2
     m = np.asarray(mask, bool)
     if m.ndim != 2:
         raise InvalidInputError(f"mask must be (H, W), got {m.shape}")
     if not m.any():
-        return np.zeros(m.shape, np.float32), np.zeros(m.shape, bool), None
+        return None, None, None
     H, W = m.shape
     rr, cc = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
     ymin, ymax, xmin, xmax = rr[0], rr[-1], cc[0], cc[-1]
@@ -69,19 +80,21 @@ def face_blend_mask(mask, *, margin_px=None, feather_px=None, inner_px=0.0):
     sub = m[y0:y1, x0:x1]
     # distances (px) to the mask, outside and inside; the image border is no boundary
     pad = cv2.copyMakeBorder(sub.astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_REPLICATE)
-    d_out = cv2.distanceTransform((1 - pad).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    d_out = cv2.distanceTransform(1 - pad, cv2.DIST_L2, 3)[1:-1, 1:-1]
     dil = d_out <= margin
-    x = np.clip(d_out / reach, 0.0, 1.0)
-    w_sub = 1.0 - x * x * (3.0 - 2.0 * x)  # smoothstep, 1 on the mask
+    # smoothstep of the distance, 1 on the mask (in place: the box can hold tens of megapixels)
+    x = np.minimum(d_out, np.float32(reach))
+    x *= np.float32(1.0 / reach)
+    w_sub = 2.0 * x - 3.0
+    w_sub *= x
+    w_sub *= x
+    w_sub += 1.0
     if inner_px and inner_px > 0:
         d_in = cv2.distanceTransform(pad, cv2.DIST_L2, 3)[1:-1, 1:-1]
         xi = np.clip((d_in - 0.5) / float(inner_px), 0.0, 1.0)
-        w_sub = np.where(sub, xi * xi * (3.0 - 2.0 * xi), 0.0)
-    weight = np.zeros((H, W), np.float32)
-    weight[y0:y1, x0:x1] = w_sub * dil
-    dilated = np.zeros((H, W), bool)
-    dilated[y0:y1, x0:x1] = dil
-    return weight, dilated, (y0, y1, x0, x1)
+        w_sub = np.where(sub, xi * xi * (3.0 - 2.0 * xi), 0.0).astype(np.float32)
+    w_sub[~dil] = 0.0
+    return w_sub, dil, (y0, y1, x0, x1)
 
 
 def laplacian_blend(a, b, weight, levels=5):
@@ -103,10 +116,14 @@ def laplacian_blend(a, b, weight, levels=5):
     m = 2 ** (levels - 1)
     ph, pw = (-H) % m, (-W) % m
     # blend the difference only: out = b + collapse(G(w) * L(a - b)) (same result, half the work);
-    # only the difference and the weight are padded (pad(a) - pad(b) = pad(a - b))
-    d = a - b
+    # the difference is formed in its padded buffer (pad(a) - pad(b) = pad(a - b)), reflected there
+    if ph < H and pw < W:
+        d = np.empty((H + ph, W + pw) + a.shape[2:], np.float32)
+        np.subtract(a, b, out=d[:H, :W])
+        _reflect_pad(d, H, W)
+    else:  # an image smaller than the pad: reflected more than once
+        d = cv2.copyMakeBorder(a - b, 0, ph, 0, pw, cv2.BORDER_REFLECT)
     if ph or pw:
-        d = cv2.copyMakeBorder(d, 0, ph, 0, pw, cv2.BORDER_REFLECT)
         w = cv2.copyMakeBorder(w, 0, ph, 0, pw, cv2.BORDER_REFLECT)
     gd, gw = [d], [w]
     for _ in range(levels - 1):
@@ -120,7 +137,20 @@ def laplacian_blend(a, b, weight, levels=5):
         lap *= gw[lv][..., None]
         lap += cv2.pyrUp(out, dstsize=size)
         out = lap
-    return b + out[:H, :W]
+        gd[lv + 1] = None
+    out = out[:H, :W]
+    out += b
+    return out
+
+
+def _reflect_pad(d, H, W):
+    """Fill rows ``H:`` and columns ``W:`` of ``d`` by reflection of ``d[:H, :W]`` in place
+    (``cv2.BORDER_REFLECT``: ``... c b a | a b c ...``); the pad must be shorter than the image."""
+    ph, pw = d.shape[0] - H, d.shape[1] - W
+    if ph:
+        d[H:, :W] = d[H - 1:H - 1 - ph:-1, :W]
+    if pw:
+        d[:, W:] = d[:, W - 1:W - 1 - pw:-1]
 
 
 def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, feather_px=None,
@@ -162,16 +192,15 @@ def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, 
                                 "must be (H, W, 3), (H, W, 3) and (H, W)")
     if method not in METHODS:
         raise InvalidInputError(f"unknown compositing method {method!r}; choose one of {', '.join(METHODS)}")
-    weight, dilated, box = face_blend_mask(mask, margin_px=margin_px, feather_px=feather_px,
-                                           inner_px=inner_px)
+    w, d, box = _blend_weight_box(mask, margin_px=margin_px, feather_px=feather_px, inner_px=inner_px)
     out = np.array(photo, dtype=np.float32, copy=True)
+    dilated = np.zeros(photo.shape[:2], bool)
     if box is None:
         return out, dilated
     y0, y1, x0, x1 = box
+    dilated[y0:y1, x0:x1] = d
     P = out[y0:y1, x0:x1]
     Fc = np.asarray(face[y0:y1, x0:x1], np.float32)
-    w = weight[y0:y1, x0:x1]
-    d = dilated[y0:y1, x0:x1]
     if method == "pyramid":
         blend = laplacian_blend(Fc, P, w, levels=levels)
     elif method == "alpha":
@@ -195,5 +224,5 @@ def composite(photo, face, mask, *, method="pyramid", levels=5, margin_px=None, 
             blend = P + w[..., None] * (blend - P)
         else:
             blend = P
-    np.copyto(P, np.clip(blend, 0.0, 1.0), where=d[..., None])
+    np.copyto(P, np.clip(blend, 0.0, 1.0, out=blend if blend is not P else None), where=d[..., None])
     return out, dilated
