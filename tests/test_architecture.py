@@ -192,3 +192,22 @@ def test_light_imports_stay_light():
     out = _fresh_import("import sys, fxlab; print('numba' in sys.modules); "
                         "from fxlab.fitting import fit_landmarks; print('fxlab.render.raster' in sys.modules)")
     assert out == ["False", "False"]
+
+
+def test_aot_sources_are_the_modules_with_compiled_kernels():
+    """The modules whose kernels go through ``compile_kernels`` are exactly those compiled into the
+    ahead-of-time library (a module missing from the list would quietly fall back to the JIT, and
+    a cold ``fxlab fit-landmarks`` would import numba again), and none of them imports numba itself
+    or SciPy at module level."""
+    from fxlab.core.numba_cache import AOT_SOURCES
+
+    def imported(nodes):
+        return ({n.module for n in nodes if isinstance(n, ast.ImportFrom)}
+                | {a.name for n in nodes if isinstance(n, ast.Import) for a in n.names})
+
+    users = {p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*.py") if "compile_kernels(__name__" in p.read_text()}
+    assert users == set(AOT_SOURCES)
+    for rel in AOT_SOURCES:
+        tree = ast.parse((ROOT / rel).read_text())
+        assert not any(m and m.split(".")[0] == "numba" for m in imported(list(ast.walk(tree)))), rel
+        assert not any(m and m.split(".")[0] == "scipy" for m in imported(tree.body)), rel
