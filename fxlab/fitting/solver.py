@@ -36,10 +36,26 @@ import numpy as np
 from ..core.numba_cache import compile_kernels
 
 
+def _cholesky(H):
+    """Lower Cholesky factor ``L`` (``H = L L^T``) of a symmetric positive definite matrix (NumPy's
+    LAPACK; SciPy's import alone took 0.25 s of a cold command-line fit). Raises LinAlgError otherwise."""
+    return np.linalg.cholesky(H)
+
+
+#: Up to this size the unbounded solve runs in the compiled Cholesky, beyond it in LAPACK's.
+SMALL_SYSTEM = 24
+
+
 def _chol_solve(H, b):
-    """``H^-1 b`` for a symmetric positive definite ``H`` (NumPy's LAPACK: SciPy's import alone
-    took 0.25 s of a cold command-line fit)."""
-    return np.linalg.solve(H, b)
+    """``H^-1 b`` (b of shape (n,)) for a symmetric positive definite ``H``; LinAlgError otherwise."""
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    if b.shape[0] <= SMALL_SYSTEM:
+        x = chol_solve_small(np.ascontiguousarray(H, dtype=np.float64), b)
+        if not np.all(np.isfinite(x)):
+            raise np.linalg.LinAlgError("matrix not positive definite")
+        return x
+    L = _cholesky(H)
+    return back_substitute(L, forward_substitute(L, b[:, None].copy())[:, 0])
 
 
 def box_qp(H, g, lower=None, upper=None, x0=None, *, max_iter=50, tol=1e-10):
@@ -90,17 +106,19 @@ def box_qp(H, g, lower=None, upper=None, x0=None, *, max_iter=50, tol=1e-10):
         Huu, Hub, Hbb = H[np.ix_(u, u)], H[np.ix_(u, bnd)], H[np.ix_(bnd, bnd)]
         gu, gb, lob, hib = g[u], g[bnd], lo[bnd], hi[bnd]
         x0b = None if x0 is None else np.asarray(x0)[bnd]
-    # with [Z, z] = Huu^-1 [Hub, gu]: Hr = Hbb - Hub^T Z, gr = gb - Hub^T z, xu = -(z + Z xb)
+    # Huu = L L^T; with [W, w] = L^-1 [Hub, gu]: Hr = Hbb - W^T W, gr = gb - W^T w,
+    # and xu = -L^-T (w + W xb)
+    L = _cholesky(Huu)
     rhs = np.empty((k, nb + 1))
     rhs[:, :nb] = Hub
     rhs[:, nb] = gu
-    Zz = np.linalg.solve(Huu, rhs)
-    Z, z = Zz[:, :nb], Zz[:, nb]
-    Hr = Hbb - Hub.T @ Z
-    gr = gb - Hub.T @ z
+    Ww = forward_substitute(L, rhs)
+    W, w = Ww[:, :nb], Ww[:, nb]
+    Hr = Hbb - W.T @ W
+    gr = gb - W.T @ w
     xb = _box_qp_bounded(0.5 * (Hr + Hr.T), gr, lob, hib, x0b, max_iter, tol)
     x = np.empty(n)
-    xu = -(z + Z @ xb)
+    xu = -back_substitute(L, np.ascontiguousarray(w + W @ xb))
     if np.all(bnd[k:]):
         x[:k], x[k:] = xu, xb
     else:
@@ -162,36 +180,14 @@ def _pn_python(H, g, lo, hi, x0, max_iter, tol):
         if pgmax <= scale:
             break
         # Newton step in the free variables: Cholesky of H[free, free] (lower, in L[:nf, :nf])
-        pd = True
-        for a in range(nf):
-            ia = fidx[a]
-            for b in range(a + 1):
-                s = H[ia, fidx[b]]
-                for k in range(b):
-                    s -= L[a, k] * L[b, k]
-                if a == b:
-                    if not s > 0.0:
-                        pd = False
-                        break
-                    L[a, a] = np.sqrt(s)
-                else:
-                    L[a, b] = s / L[b, b]
-            if not pd:
-                break
+        pd = cholesky_lower(H, fidx, nf, L)
         for i in range(n):
             d[i] = 0.0
         if pd:
-            y = np.empty(nf)
+            rhs = np.empty((nf, 1))
             for a in range(nf):
-                s = -grad[fidx[a]]
-                for k in range(a):
-                    s -= L[a, k] * y[k]
-                y[a] = s / L[a, a]
-            for a in range(nf - 1, -1, -1):
-                s = y[a]
-                for k in range(a + 1, nf):
-                    s -= L[k, a] * y[k]
-                y[a] = s / L[a, a]
+                rhs[a, 0] = -grad[fidx[a]]
+            y = back_substitute(L, forward_substitute(L, rhs)[:, 0])
             for a in range(nf):
                 d[fidx[a]] = y[a]
         else:
@@ -244,10 +240,80 @@ def _matvec(H, x):
     return y
 
 
+def _cholesky_lower(H, idx, n, L):
+    """Lower Cholesky factor of ``H[idx[:n]][:, idx[:n]]`` into ``L[:n, :n]``; False (and ``L``
+    incomplete) if that block is not positive definite."""
+    for a in range(n):
+        ia = idx[a]
+        for b in range(a + 1):
+            s = H[ia, idx[b]]
+            for k in range(b):
+                s -= L[a, k] * L[b, k]
+            if a == b:
+                if not s > 0.0:
+                    return False
+                L[a, a] = np.sqrt(s)
+            else:
+                L[a, b] = s / L[b, b]
+    return True
+
+
+def _chol_solve_small(H, b):
+    """``H^-1 b`` for a small symmetric positive definite ``H`` (n, n) by the compiled Cholesky (NaN
+    where ``H`` is not positive definite); LAPACK through NumPy costs 10 us a call at n = 7."""
+    n = b.shape[0]
+    L = np.empty((n, n))
+    if not cholesky_lower(H, np.arange(n), n, L):
+        return np.full(n, np.nan)
+    B = np.empty((n, 1))
+    for a in range(n):
+        B[a, 0] = b[a]
+    return back_substitute(L, forward_substitute(L, B)[:, 0])
+
+
+def _forward_substitute(L, B):
+    """``L^-1 B`` for a lower-triangular ``L`` (k, k) and ``B`` (k, m), row by row, so that the
+    inner loop runs along a contiguous row (NumPy has no triangular solve; its LU ``solve`` took
+    twice as long as Cholesky and this for the sparse fit's 100 x 100 blocks)."""
+    k, m = B.shape
+    Y = np.empty((k, m))
+    for a in range(k):
+        for c in range(m):
+            Y[a, c] = B[a, c]
+        for j in range(a):
+            f = L[a, j]
+            for c in range(m):
+                Y[a, c] -= f * Y[j, c]
+        d = L[a, a]
+        for c in range(m):
+            Y[a, c] /= d
+    return Y
+
+
+def _back_substitute(L, y):
+    """``L^-T y`` for a lower-triangular ``L`` (k, k) and ``y`` (k,)."""
+    k = y.shape[0]
+    x = np.empty(k)
+    for a in range(k - 1, -1, -1):
+        s = y[a]
+        for j in range(a + 1, k):
+            s -= L[j, a] * x[j]
+        x[a] = s / L[a, a]
+    return x
+
+
 _k = compile_kernels(__name__, {
+    "cholesky_lower": (_cholesky_lower, None, {}),
+    "chol_solve_small": (_chol_solve_small, "f8[::1](f8[:, ::1], f8[::1])", {}),
+    "forward_substitute": (_forward_substitute, "f8[:, ::1](f8[:, ::1], f8[:, ::1])", {}),
+    "back_substitute": (_back_substitute, "f8[::1](f8[:, ::1], f8[::1])", {}),
     "matvec": (_matvec, None, {}),
     "_pn_kernel": (_pn_python, "f8[::1](f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[::1], i8, f8)", {}),
 })
+cholesky_lower = _k.cholesky_lower
+chol_solve_small = _k.chol_solve_small
+forward_substitute = _k.forward_substitute
+back_substitute = _k.back_substitute
 matvec = _k.matvec
 _pn_kernel = _k._pn_kernel
 
