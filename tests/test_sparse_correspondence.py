@@ -183,3 +183,31 @@ def test_expression_prior_validation(model):
     with pytest.raises(InvalidInputError, match="non-negative"):
         fit_landmarks(model, face.landmarks, SIZE, beta_prior_mean=tuple(np.zeros(model.n_expression)),
                       beta_prior_weight=tuple(-np.ones(model.n_expression)), expression_prior_weight=1.0)
+
+
+@pytest.mark.parametrize("scheme", ["ibug68", "mediapipe478"])
+def test_candidate_cache_from_disk_equals_the_computed_one(model, tmp_path, monkeypatch, scheme):
+    """The contour candidates are stored in fxlab's cache folder: a second model object (nothing in
+    memory) reads them back and gets the same cache, array for array; a moved mean face gets its
+    own entry."""
+    import dataclasses
+
+    from fxlab.fitting import contour
+    from fxlab.model.correspondence import load_correspondence
+
+    monkeypatch.setenv("FXLAB_CACHE", str(tmp_path))
+    corr = None if scheme == "ibug68" else load_correspondence(scheme, model).landmark_correspondence()
+    built = contour.candidate_cache(dataclasses.replace(model), corr)  # computed, then written
+    assert len(list((tmp_path / "contour").iterdir())) == 1
+    read = contour.candidate_cache(dataclasses.replace(model), corr)   # read back
+    assert read is not built
+    for f in ("ids", "mean", "E_shape", "normals", "outward", "landmark_index"):
+        np.testing.assert_array_equal(getattr(read, f), getattr(built, f), err_msg=f)
+    assert read.rows.keys() == built.rows.keys() and len(built.rows) > 0
+    for j in built.rows:
+        np.testing.assert_array_equal(read.rows[j], built.rows[j])
+    for side in ("left", "right"):
+        np.testing.assert_array_equal(read.sides[side], built.sides[side])
+    moved = dataclasses.replace(model, mean=model.mean + np.float32(1.0))
+    c = LandmarkCorrespondence.ibug68(moved) if corr is None else corr
+    assert contour._topology_key(moved, c) != contour._topology_key(model, c)

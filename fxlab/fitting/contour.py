@@ -19,10 +19,13 @@ the same rule applied to the true mesh and camera.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from ..core import cache as _disk
 from ..model.morphable import LandmarkCorrespondence
 
 #: a row vertex counts as facing the camera when cos(normal, view ray) is below this
@@ -172,16 +175,49 @@ def candidate_cache(model, correspondence=None):
     if cache is not None:
         return cache
     n = len(corr)
+    topo, _, _ = _disk.cached_arrays("contour", _topology_key(model, corr), lambda: (_topology(model, corr), {}),
+                                     mmap=False)
+    cand = topo["cand"]
+    mu_p, Ei_p, Ee_p = model.correspondence_basis(corr)
+    mu_c, Ei_c, Ee_c = model.subset(cand)
+    own = corr.vertex_ids(model.triangles)
+    ids = np.concatenate([own, cand])
+    mean = np.concatenate([mu_p, mu_c])
+    E = np.concatenate([np.concatenate([Ei_p, Ee_p], axis=2), np.concatenate([Ei_c, Ee_c], axis=2)])
+    ptr, keys = topo["row_ptr"], topo["row_keys"]
+    rows = {int(j): topo["row_pos"][ptr[i]:ptr[i + 1]] for i, j in enumerate(keys)}
+    cache = CandidateCache(ids=ids, mean=mean, E_shape=np.ascontiguousarray(E), normals=topo["normals"],
+                           outward=_outward(corr, mu_p), landmark_index=np.arange(n), rows=rows,
+                           sides={"left": topo["side_left"], "right": topo["side_right"]}, correspondence=corr)
+    store[key] = store[id(corr)] = cache
+    return cache
+
+
+def _topology_key(model, corr):
+    """Digest of everything :func:`_topology` reads: the mean face, the triangles, the face region,
+    the contour vertices, the correspondence and this module's code."""
+    h = hashlib.sha256(Path(__file__).read_bytes())
+    for a in (model.mean, model.triangles, model.vertex_regions.get("face", np.zeros(0, np.int64)),
+              *(np.asarray(model.contour_ids.get(k, []), np.int64) for k in ("left", "right"))):
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype}{a.shape}".encode())
+        h.update(a.tobytes())
+    for part in _key(corr):
+        h.update(part if isinstance(part, bytes) else repr(part).encode())
+    return h.hexdigest()[:32]
+
+
+def _topology(model, corr):
+    """The geometry-derived part of the candidate cache, stored on disk (a cold command-line fit
+    spent 40-70 ms on it): the candidate vertices ``cand``, each contour point's row as positions
+    into ``[own points, cand]`` (``row_keys``, CSR ``row_ptr`` / ``row_pos``), the contour points on
+    each side of the mid-plane that have rows, and the unit normals (N + C, 3) of the mean face."""
+    n = len(corr)
     own = corr.vertex_ids(model.triangles)
     rows_v = contour_rows(model, corr)
     # candidate vertices other than the points' own vertices
     cand = np.unique(np.concatenate([np.zeros(0, np.int64)] + list(rows_v.values())))
     cand = cand[~np.isin(cand, own[own >= 0])]
-    mu_p, Ei_p, Ee_p = model.correspondence_basis(corr)
-    mu_c, Ei_c, Ee_c = model.subset(cand)
-    ids = np.concatenate([own, cand])
-    mean = np.concatenate([mu_p, mu_c])
-    E = np.concatenate([np.concatenate([Ei_p, Ee_p], axis=2), np.concatenate([Ei_c, Ee_c], axis=2)])
     nv = model.vertex_normals()
     n_p = _interp(model, corr, nv)
     at_vertex = own >= 0
@@ -192,20 +228,20 @@ def candidate_cache(model, correspondence=None):
     for j in range(n - 1, -1, -1):  # a point's own vertex in another point's row: that point's row
         if own[j] >= 0:
             cand_pos[int(own[j])] = j
-    rows = {}
+    keys, pos_all, ptr = [], [], [0]
     for j, r in rows_v.items():
         vs = np.unique(np.r_[r, own[j]]) if own[j] >= 0 else r
         pos = [j if v == own[j] else cand_pos[int(v)] for v in vs]
         if own[j] < 0:
             pos = [j] + pos
-        rows[j] = np.asarray(pos, np.int64)
-    P = mu_p
-    cache = CandidateCache(ids=ids, mean=mean, E_shape=np.ascontiguousarray(E), normals=normals,
-                           outward=_outward(corr, P), landmark_index=np.arange(n),
-                           rows=rows, sides={k: v[np.isin(v, list(rows))] for k, v in _sides(corr, P).items()},
-                           correspondence=corr)
-    store[key] = store[id(corr)] = cache
-    return cache
+        keys.append(j)
+        pos_all.extend(pos)
+        ptr.append(len(pos_all))
+    P = model.correspondence_basis(corr)[0]
+    sides = {k: v[np.isin(v, keys)].astype(np.int64) for k, v in _sides(corr, P).items()}
+    return {"cand": cand.astype(np.int64), "row_keys": np.asarray(keys, np.int64), "row_ptr": np.asarray(ptr, np.int64),
+            "row_pos": np.asarray(pos_all, np.int64), "side_left": sides["left"], "side_right": sides["right"],
+            "normals": normals.astype(np.float64)}
 
 
 def _side_rows(cache, side):
