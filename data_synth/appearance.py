@@ -33,6 +33,7 @@ import numpy as np
 
 from fxlab.core.errors import InvalidInputError
 import cv2
+from matplotlib.path import Path
 from scipy.ndimage import distance_transform_edt
 from fxlab.render.raster import rasterize
 
@@ -68,7 +69,9 @@ def sample_appearance(rng):
     -------
     dict with ``seed`` (texture noise), ``hair`` (style, colour linear RGB, hairline heights mm on
     the mean shape: ``front``, ``side``, ``back``, ``edge_mm``, ``peak``), ``brows`` (colour,
-    thickness medial/lateral mm, density, offset/arch mm), ``lashes`` (colour, opacity),
+    thickness medial/lateral mm, density, offset/arch mm), ``lashes`` (colour, opacity), ``lips``
+    (version 2 on: vermilion ``tint`` strength, ``hue`` -1 (pink) .. 1 (brown), border blur
+    ``edge_mm``; :func:`lip_mask`),
     ``skin`` (pores, noise, redness, freckles, moles, roughness, specular), ``clothing`` (colour,
     collar heights mm, fabric), ``key_light`` (direction towards the light, camera frame; angular
     radius rad; ``ratio`` = its irradiance over the SH irradiance seen from the camera; colour),
@@ -119,8 +122,9 @@ def sample_appearance(rng):
     ambient = _u(rng, 0.35, 0.9)
     # drawn after everything of version 1, so a seed's other draws are unchanged
     ground = {"reflectance": _u(rng, 0.1, 0.5), "horizon_deg": _u(rng, 10.0, 40.0)}
+    lips = {"tint": _u(rng, 0.6, 1.2), "hue": _u(rng, -1.0, 1.0), "edge_mm": _u(rng, 0.3, 0.8)}
     return {"version": 2, "seed": seed, "hair": hair, "brows": brows, "lashes": lashes,
-            "skin": skin, "clothing": clothing, "key_light": key, "ambient_scale": ambient,
+            "skin": skin, "lips": lips, "clothing": clothing, "key_light": key, "ambient_scale": ambient,
             "ground": ground, "background": bg, "camera_fx": fx}
 
 
@@ -394,6 +398,29 @@ def _brow_mask(shape, pts, app, mm, rng):
     return np.clip(np.maximum(cov, 0.35 * body * b["density"]), 0, 1)
 
 
+#: Vermilion (lip) colour relative to the surrounding skin, log reflectance per channel (R, G, B):
+#: lips reflect a little less red than the skin and much less green and blue (more blood, thinner
+#: epidermis): CIELAB L* about 10 lower and a* 10-15 higher than the cheek at ``tint`` 1. ``LIP_HUE_LOG`` is added times the sampled ``hue`` (browner for +1, pinker for -1).
+LIP_LOG = (-0.15, -0.6, -0.42)
+LIP_HUE_LOG = (-0.06, 0.04, -0.08)
+
+
+def lip_mask(atlas, edge_texels):
+    """Vermilion coverage (H, W) float32 of the face texture: the texels whose mean-shape position,
+    seen from the front, lies inside the outer lip contour (landmarks 48-59; the mouth opening
+    inside it is no face texture), with a Gaussian border of ``edge_texels`` sigma (the vermilion
+    border is a sharp edge a fraction of a mm wide)."""
+    reg = atlas.regions["face"]
+    V = atlas.model.mean
+    ids = np.asarray(atlas.model.landmark_ids)
+    lip = V[ids[48:60]]
+    pos = reg["pos"].reshape(-1, 3)
+    front = pos[:, 2] > lip[:, 2].min() - 25.0  # the lips and their inner faces, nothing farther back
+    inside = Path(lip[:, :2]).contains_points(pos[:, :2]) & front
+    m = (inside.reshape(reg["valid"].shape) & reg["valid"]).astype(np.float32)
+    return cv2.GaussianBlur(m, (0, 0), max(0.3, float(edge_texels)))
+
+
 def make_textures(atlas, app, vertex_albedo):
     """The realistic textures of one face.
 
@@ -453,6 +480,11 @@ def make_textures(atlas, app, vertex_albedo):
             rough -= oil.astype(np.float32)
             lips = _blob(q, (tex(51) + tex(57)) / 2, 9 * mm)
             rough -= 0.12 * lips.astype(np.float32)
+            if "lips" in app:  # version 2 on: the vermilion's own colour, with a border
+                lp = app["lips"]
+                vm = lip_mask(atlas, lp["edge_mm"] * mm)
+                logd += vm[..., None] * lp["tint"] * (np.asarray(LIP_LOG, np.float32)
+                                                      + lp["hue"] * np.asarray(LIP_HUE_LOG, np.float32))
         if skin["moles"] and name == "face":
             mo = np.zeros((H, W), np.float32)
             vids = np.nonzero(reg["valid"].ravel())[0]

@@ -4,8 +4,8 @@ import pytest
 
 from fxlab.render.sh import random_lighting, shade
 
-from data_synth.appearance import (ATLAS_REGIONS, BROW_DROP_MM, make_textures, sample_appearance, structured_background,
-                                   texture_atlas)
+from data_synth.appearance import (ATLAS_REGIONS, BROW_DROP_MM, LIP_HUE_LOG, LIP_LOG, lip_mask, make_textures, sample_appearance,
+                                   structured_background, texture_atlas)
 from data_synth.lighting import envmap_directions, ground_factor, key_lobe
 from data_synth.render import FaceRenderer, RenderSettings, camera_effects
 from data_synth.sampler import SyntheticFace, SamplerSettings, face_rng, place_camera, sample_face
@@ -80,6 +80,28 @@ def test_brows_and_hair_in_the_texture(model, textures):
         assert cheek.max() < 0.05
     head = tex["head_and_neck"]["cover"][atlas.regions["head_and_neck"]["valid"]]
     assert head.mean() > 0.3  # scalp hair and clothing
+
+
+def test_lips_have_their_own_colour(model, textures):
+    """The vermilion (inside the outer lip landmarks) is darker and redder than the skin just around
+    it by the tint of LIP_LOG; a version-1 appearance (no ``lips``) has no such layer."""
+    app, gamma, tex = textures
+    atlas = texture_atlas(model)
+    vm = lip_mask(atlas, 1.0)
+    base = np.clip(atlas.interpolate("face", model.albedo(gamma)), 0, 1)
+    lr = np.log(np.maximum(tex["face"]["albedo"], 1e-4) / np.maximum(base, 1e-4))
+    on, ring = vm > 0.99, (vm < 0.01)
+    import cv2
+    near = cv2.dilate((vm > 0.01).astype(np.uint8), np.ones((31, 31), np.uint8)) > 0
+    ring &= near & (tex["face"]["cover"] == 0)
+    assert on.sum() > 500 and ring.sum() > 500
+    d = lr[on].mean(0) - lr[ring].mean(0)  # the lip layer, with the lip-side redness and noise
+    want = app["lips"]["tint"] * (np.asarray(LIP_LOG) + app["lips"]["hue"] * np.asarray(LIP_HUE_LOG))
+    assert np.all(np.abs(d - want) < 0.1), (d, want)  # measured: within 0.04 (the blur and noise)
+    old = {k: v for k, v in app.items() if k not in ("lips", "ground")}
+    t1 = make_textures(atlas, dict(old, version=1), model.albedo(gamma))["face"]["albedo"]
+    d1 = np.log(np.maximum(t1, 1e-4) / np.maximum(base, 1e-4))
+    assert abs((d1[on].mean(0) - d1[ring].mean(0))[1]) < 0.15
 
 
 def test_eyebrows_move_with_the_brow_blendshapes(model):
