@@ -181,8 +181,9 @@ def evaluate_synthetic(model, dataset, methods=METHODS, *, detections=None, refi
 
     Returns
     -------
-    list of dict rows: ``id``, ``method``, ``expression_relative``, ``vertex_mm``, ``fit_ms``
-    (rows are missing where a detector found no face).
+    list of dict rows: ``id``, ``method``, ``expression_relative``, ``expression_rmse_mm`` and
+    ``expression_true_rmse_mm`` (the error's and the true displacement's RMS over the face),
+    ``vertex_mm``, ``fit_ms`` (rows are missing where a detector found no face).
     """
     rows = []
     for s in dataset:
@@ -201,8 +202,9 @@ def evaluate_synthetic(model, dataset, methods=METHODS, *, detections=None, refi
                 d = fit_dense(model, s.image, fit, refine=True, residual=False)
                 fits.append((m + "+refine", d, fits[0][2] + (time.perf_counter() - t1) * 1e3))
             for name, f, ms in fits:
-                rows.append({"id": s.id, "method": name,
-                             "expression_relative": expression_displacement_error(model, f.beta, s.beta)["relative"],
+                ex = expression_displacement_error(model, f.beta, s.beta)
+                rows.append({"id": s.id, "method": name, "expression_relative": ex["relative"],
+                             "expression_rmse_mm": ex["rmse"], "expression_true_rmse_mm": ex["true_rmse"],
                              "vertex_mm": geometry_error(model, model.geometry(f.alpha, f.beta), V_true, region="face",
                                                          align="similarity")["rmse"],
                              "fit_ms": ms})
@@ -210,25 +212,30 @@ def evaluate_synthetic(model, dataset, methods=METHODS, *, detections=None, refi
 
 
 def summarize(rows, key="method"):
-    """Per method: ``n``, mean and median expression relative error, mean vertex error (mm),
-    median fit time (ms)."""
+    """Per method: ``n``, mean and median of the per-face expression relative error, the pooled
+    relative error (``sqrt(sum_faces err^2 / sum_faces true^2)``: the error of the whole set
+    relative to its expressions, which a near-neutral face cannot dominate), mean vertex error
+    (mm), median fit time (ms)."""
     out = {}
     for m in dict.fromkeys(r[key] for r in rows):
         r = [x for x in rows if x[key] == m]
         e = np.array([x["expression_relative"] for x in r])
         v = np.array([x["vertex_mm"] for x in r])
+        pooled = (np.sqrt(sum(x["expression_rmse_mm"] ** 2 for x in r) / sum(x["expression_true_rmse_mm"] ** 2 for x in r))
+                  if all("expression_rmse_mm" in x for x in r) else float("nan"))
         out[m] = {"n": len(r), "expression_relative_mean": float(e.mean()),
-                  "expression_relative_median": float(np.median(e)), "vertex_mm_mean": float(v.mean()),
-                  "fit_ms_median": float(np.median([x["fit_ms"] for x in r]))}
+                  "expression_relative_median": float(np.median(e)), "expression_relative_pooled": float(pooled),
+                  "vertex_mm_mean": float(v.mean()), "fit_ms_median": float(np.median([x["fit_ms"] for x in r]))}
     return out
 
 
 def synthetic_table(summary):
     """Text table of :func:`summarize`."""
-    lines = [f"{'method':24s} {'n':>3s} {'expr. rel. err. mean':>21s} {'median':>7s} {'vertex mm':>10s} {'fit ms':>7s}"]
+    lines = [f"{'method':24s} {'n':>3s} {'expr. rel. err. mean':>21s} {'median':>7s} {'pooled':>7s} {'vertex mm':>10s} "
+             f"{'fit ms':>7s}"]
     for m, s in summary.items():
         lines.append(f"{m:24s} {s['n']:3d} {s['expression_relative_mean']:21.3f} {s['expression_relative_median']:7.3f} "
-                     f"{s['vertex_mm_mean']:10.2f} {s['fit_ms_median']:7.0f}")
+                     f"{s['expression_relative_pooled']:7.3f} {s['vertex_mm_mean']:10.2f} {s['fit_ms_median']:7.0f}")
     return "\n".join(lines)
 
 

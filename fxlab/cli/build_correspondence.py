@@ -2,7 +2,9 @@
 
 Registers MediaPipe's canonical face mesh to the face model (``mediapipe478``), starts ``ibug68``
 from the model's landmark vertices, and calibrates both on ``data_synth`` Mitsuba renders with
-known geometry, running each scheme's detector on them (see :mod:`fxlab.model.correspondence`);
+known geometry, running each scheme's detector on them (see :mod:`fxlab.model.correspondence`),
+then measures the detector's noise around the calibrated places on the same renders (per-point
+weights and the fit's noise level, :func:`fxlab.model.correspondence.detector_noise`);
 on the same renders it fits the gains from MediaPipe's blendshape scores to the model's
 expression weights (``blendshape_gain.json``, :func:`fxlab.fitting.expression_prior.calibrate_gain`).
 The same arguments give the same files.
@@ -102,6 +104,9 @@ def run(args):
                 found = [(s, d) for s, d in found if d is not None]
                 samples = [(s.camera, s.alpha_id, s.beta, d[0], np.all(np.isfinite(d[0]), axis=1)) for s, d in found]
                 corr, info = C.calibrated_correspondence(model, corr, samples)
+                # the detector's noise around the calibrated places: per-point weights and the
+                # fit's noise level (a likelihood measured on the same renders)
+                corr = C.with_noise_model(corr, C.detector_noise(model, corr, samples))
                 if scheme == "mediapipe478":
                     table = EP.calibrate_gain(model.expression_names, np.array([d[1] for _, d in found]),
                                               np.array([s.beta for s, _ in found]))

@@ -26,7 +26,10 @@ The prior enters the sparse fit (:class:`fxlab.fitting.sparse.SparseSettings`) a
 ``w_b sum_k c_k (beta_k - mu_k)^2`` with ``mu_k = clip(gain_k score + offset_k, 0, 1)`` and
 ``w_b c_k = EXPRESSION_PRIOR_WEIGHT / s_k^2``: a Gaussian measurement of ``beta_k`` with standard
 deviation ``s_k / sqrt(EXPRESSION_PRIOR_WEIGHT)``, in the data term's units (squared pixel
-residuals over ``landmark_sigma^2``). The fit then explains the scores and the landmarks together.
+residuals over ``landmark_sigma^2``). With the default weight 1 this is the calibration's own
+likelihood, and the landmark term is the detector's measured likelihood
+(:func:`landmark_fit_kwargs`): the fit explains the scores and the landmarks together, each with
+its measured uncertainty.
 """
 from __future__ import annotations
 
@@ -39,7 +42,7 @@ import numpy as np
 from ..core.errors import InvalidInputError
 from ..core.io import write_json
 from ..landmarks.mediapipe_backend import BLENDSHAPE_NAMES
-from ..model.correspondence import load_correspondence
+from ..model.correspondence import landmark_sigma_px, load_correspondence
 
 #: MediaPipe's 52 blendshape names in output order (the detector's table, under its ARKit name here).
 ARKIT_NAMES = BLENDSHAPE_NAMES
@@ -60,10 +63,13 @@ def _model_names(arkit):
 #: ARKit score name -> the ICT-FaceKit expression names it measures (see the module docstring).
 ARKIT_TO_MODEL = {n: _model_names(n) for n in ARKIT_NAMES}
 
-#: Global multiplier ``w`` of the prior's precisions ``1 / s_k^2`` (1: the calibration's own
-#: uncertainty). Chosen on the development renders (data_synth seed 1202, 16 faces) among 1, 3, 10, 30
-#: by the expression relative error; the figures are in :mod:`fxlab.bench.fidelity`.
-EXPRESSION_PRIOR_WEIGHT = 10.0
+#: Global multiplier ``w`` of the prior's precisions ``1 / s_k^2``. 1 (the default) makes the prior
+#: the calibration's own likelihood: ``s_k`` is the measured spread of the true weight around the
+#: scores' prediction, just as the landmark term's noise is the detector's measured spread
+#: (:func:`fxlab.model.correspondence.detector_noise`), so neither is tuned against the other. On the
+#: development renders (data_synth seeds 1202 and 1210, 24 faces) 1 also measured best of 0, 1 and
+#: 3 (:mod:`fxlab.bench.fidelity`).
+EXPRESSION_PRIOR_WEIGHT = 1.0
 #: Floor of the per-shape standard deviation ``s_k`` (weight units), so that a shape the
 #: calibration renders happened to fit perfectly does not pin the fit.
 MIN_SCORE_SIGMA = 0.05
@@ -244,11 +250,9 @@ def write_gain(table, path=None, **meta):
     return p
 
 
-#: Assumed landmark noise (px, per coordinate) for MediaPipe's 478 points in the sparse fit. The
-#: 478 points are not 478 independent measurements (neighbouring mesh points share their errors),
-#: so each is trusted less than one of the 68 (``SparseSettings.landmark_sigma`` = 2 px); chosen
-#: on the development renders (data_synth seed 1202, 16 faces) among 2, 3, 4, 6 and 8 px, see
-#: :mod:`fxlab.bench.fidelity`.
+#: Landmark noise (px, per coordinate) for MediaPipe's 478 points when the correspondence file has
+#: no measured noise model (built without calibration renders); with one, the fit's noise is
+#: :func:`fxlab.model.correspondence.landmark_sigma_px` (the measured noise at the face's size).
 MEDIAPIPE_LANDMARK_SIGMA = 6.0
 
 
@@ -266,6 +270,11 @@ def landmark_fit_kwargs(model, points, *, scheme="mediapipe478", scores=None, pr
     correspondence : a :class:`~fxlab.model.correspondence.SurfaceCorrespondence` instead of
         the shipped one.
 
+    The landmark noise ``landmark_sigma`` (px) is the correspondence's measured noise model at
+    this face's size (:func:`~fxlab.model.correspondence.landmark_sigma_px`), and the weights are
+    its per-point weights (each point's measured noise); without a noise model, 2 px (68 points)
+    or :data:`MEDIAPIPE_LANDMARK_SIGMA`.
+
     Returns
     -------
     dict for :func:`~fxlab.fitting.sparse.fit_landmarks` (and ``sparse_kw`` of
@@ -277,7 +286,10 @@ def landmark_fit_kwargs(model, points, *, scheme="mediapipe478", scores=None, pr
     if pts.shape != (c.n_points, 2):
         raise InvalidInputError(f"the {scheme} scheme has {c.n_points} points, got {pts.shape[0]}")
     kw = {"landmarks": pts, "weights": c.weights.copy(), "correspondence": c.landmark_correspondence()}
-    if scheme == "mediapipe478":
+    sigma = landmark_sigma_px(c, pts)
+    if sigma is not None:
+        kw["landmark_sigma"] = sigma
+    elif scheme == "mediapipe478":
         kw["landmark_sigma"] = MEDIAPIPE_LANDMARK_SIGMA
     if scores is not None and prior_weight > 0:
         kw.update(expression_prior(model, scores, weight=prior_weight))

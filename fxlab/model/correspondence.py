@@ -733,6 +733,129 @@ def calibration_mask(model, corr, *, brow_mm=CALIBRATION_BROW_MM):
     return m & (d > brow_mm)
 
 
+#: Points whose residual RMS the noise model measures must have at least this many renders.
+NOISE_MIN_RENDERS = 8
+
+
+def eye_distance(points, scheme):
+    """Distance (px) between the eye centres of a scheme's points (n, 2): the iris centres
+    468 / 473 for ``mediapipe478``, the means of the eye contours 36-41 / 42-47 for ``ibug68``."""
+    p = np.asarray(points, np.float64)[..., :2]
+    if scheme == "mediapipe478":
+        a, b = p[..., 468, :], p[..., 473, :]
+    else:
+        a, b = p[..., 36:42, :].mean(-2), p[..., 42:48, :].mean(-2)
+    return np.linalg.norm(a - b, axis=-1)
+
+
+def _similarity_2d(src, dst, mask):
+    """``src`` (n, 2) moved by the 2-d similarity that best maps ``src[mask]`` onto ``dst[mask]``."""
+    a = src[mask, 0] + 1j * src[mask, 1]
+    b = dst[mask, 0] + 1j * dst[mask, 1]
+    ma, mb = a.mean(), b.mean()
+    z = np.vdot(a - ma, b - mb) / np.vdot(a - ma, a - ma)
+    w = (src[:, 0] + 1j * src[:, 1] - ma) * z + mb
+    return np.c_[w.real, w.imag]
+
+
+def detector_noise(model, corr, samples):
+    """The detector's error model on renders of known geometry: per-point noise and how many
+    independent measurements the points amount to.
+
+    For each render, the residual ``r_j`` of every non-silhouette point is the detector's pixel
+    minus the projection of the point's (calibrated) place on the true mesh, after the 2-d
+    similarity that best aligns the two point sets (a shift, scale or roll of the whole set is what
+    the fit's camera takes up), over the render's eye distance (:func:`eye_distance` of the
+    projected places), so that the model holds for any face size. Neighbouring points share their errors (the detector regresses one mesh), so the 2n
+    coordinates are far fewer independent measurements: ``n_eff`` is the participation ratio
+    ``(tr C)^2 / tr(C^2)`` of the covariance ``C`` of the whitened residuals over the renders.
+
+    Parameters
+    ----------
+    model : MorphableModel (mm).
+    corr : SurfaceCorrespondence (the places the residuals are taken from).
+    samples : list of ``(camera, alpha, beta, points (n, 2) px, valid (n,) bool)``.
+
+    Returns
+    -------
+    dict with ``sigma`` (n,) per-coordinate RMS residual (eye distances; NaN for silhouette
+    points and points seen in fewer than :data:`NOISE_MIN_RENDERS` renders), ``n_eff`` (float,
+    independent 2-d measurements the measured points amount to), ``n_points`` (int, points
+    measured) and ``renders`` (int).
+    """
+    n = corr.n_points
+    R = []
+    for cam, alpha, beta, pts, valid in samples:
+        X = corr.points(model.geometry(alpha, beta))
+        uv = cam.project(X)
+        q = np.asarray(pts, np.float64)[:, :2]
+        m = np.asarray(valid, bool) & ~corr.contour
+        r = (_similarity_2d(q, uv, m) - uv) / eye_distance(uv, corr.scheme)
+        r[~np.asarray(valid, bool)] = np.nan
+        R.append(r)
+    R = np.array(R)  # (S, n, 2)
+    inner = ~corr.contour
+    counts = np.sum(np.all(np.isfinite(R), axis=2), axis=0)
+    ok = inner & (counts >= NOISE_MIN_RENDERS)
+    sigma = np.full(n, np.nan)
+    sigma[ok] = np.sqrt(np.nanmean(R[:, ok] ** 2, axis=(0, 2)))
+    # whitened residuals of the renders where every measured point was found
+    full = np.all(np.isfinite(R[:, ok]), axis=(1, 2))
+    Z = (R[full][:, ok] / sigma[ok][None, :, None]).reshape(int(full.sum()), -1)
+    Z = Z - Z.mean(0)
+    ev = np.linalg.svd(Z, compute_uv=False) ** 2
+    n_eff = float(ev.sum() ** 2 / np.sum(ev ** 2) / 2.0) if ev.size else float(ok.sum())
+    return {"sigma": sigma, "n_eff": n_eff, "n_points": int(ok.sum()), "renders": int(full.sum())}
+
+
+def with_noise_model(corr, noise):
+    """``corr`` with fit weights and a landmark noise level from :func:`detector_noise`.
+
+    Each measured point's weight becomes its default weight times ``(sigma_ref / sigma_j)^2``
+    (``sigma_ref`` the median over the measured points): a Gaussian likelihood with the point's
+    own noise. Silhouette points (and points too rarely seen) keep their default weight. The meta
+    data record ``noise_sigma_eye`` (``sigma_ref``, eye distances per coordinate), ``noise_n_eff``
+    and ``noise_points``, from which :func:`landmark_sigma_px` gives the fit's noise level.
+
+    Returns
+    -------
+    SurfaceCorrespondence (a copy).
+    """
+    sg = np.asarray(noise["sigma"], np.float64)
+    ok = np.isfinite(sg) & (sg > 0)
+    ref = float(np.median(sg[ok]))
+    w = np.array(corr.weights, np.float64, copy=True)
+    w[ok] *= (ref / sg[ok]) ** 2
+    meta = dict(corr.meta)
+    meta.update(noise_sigma_eye=f"{ref:.5f}", noise_n_eff=f"{noise['n_eff']:.2f}", noise_points=str(int(ok.sum())),
+                noise_renders=str(noise["renders"]))
+    return SurfaceCorrespondence(
+        scheme=corr.scheme, triangle_ids=corr.triangle_ids, vertex_ids=corr.vertex_ids, barycentric=corr.barycentric,
+        contour=corr.contour, iris=corr.iris, weights=w, n_vertices=corr.n_vertices,
+        triangles_hash=corr.triangles_hash, registered_vertex_ids=corr.registered_vertex_ids,
+        registered_barycentric=corr.registered_barycentric, meta=meta)
+
+
+def landmark_sigma_px(corr, points):
+    """The fit's landmark noise (px per coordinate) for a detector's points under ``corr``'s noise
+    model, or None when ``corr`` has none (built without calibration renders).
+
+    ``sigma_ref * eye_distance * sqrt(n / n_eff)``: the measured per-point noise at this face's
+    size, inflated so that the ``n`` correlated points carry the information of ``n_eff``
+    independent ones (:func:`detector_noise`).
+
+    Parameters
+    ----------
+    corr : SurfaceCorrespondence.
+    points : (n, 2) px, the detector's points in ``corr.scheme`` order.
+    """
+    m = corr.meta
+    if "noise_sigma_eye" not in m:
+        return None
+    ref, n_eff, n = float(m["noise_sigma_eye"]), float(m["noise_n_eff"]), float(m["noise_points"])
+    return ref * float(eye_distance(points, corr.scheme)) * np.sqrt(n / max(n_eff, 1.0))
+
+
 def calibrated_correspondence(model, corr, samples):
     """``corr`` with its inner points calibrated on renders (step 2 of the module docstring).
 

@@ -251,6 +251,8 @@ def _fit_photo(model, image, landmarks, weights, dense, refine, fit_max_side, sp
     if s < 1.0:
         img = cv2.resize(image, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
         pts = (pts + 0.5) * s - 0.5
+        if "landmark_sigma" in sparse_kw:  # a noise level in the photo's pixels shrinks with it
+            sparse_kw["landmark_sigma"] = float(sparse_kw["landmark_sigma"]) * s
     h, w = img.shape[:2]
     timings = {}
     t0 = time.perf_counter()
