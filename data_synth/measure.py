@@ -42,6 +42,10 @@ KEY_SHAPES = {
 }
 
 
+#: |yaw| bins (degrees, [lo, hi)) of the NME medians by head turn.
+YAW_BINS = ((0, 20), (20, 30), (30, 45))
+
+
 def key_values(weights, *, arkit=False):
     """:data:`KEY_SHAPES` name -> the mean of its shapes in ``weights`` (name -> value): the ICT
     names (true weights), or with ``arkit`` the ARKit names (MediaPipe's scores); nan where missing."""
@@ -117,7 +121,8 @@ def summarise(records):
 
     Returns
     -------
-    dict with ``n``, ``dlib`` / ``mediapipe`` (``rate``, ``nme_median``, ``nme_mean``), ``r_key``
+    dict with ``n``, ``dlib`` / ``mediapipe`` (``rate``, ``nme_median``, ``nme_mean``,
+    ``nme_median_by_yaw``: ``"lo-hi"`` of :data:`YAW_BINS` -> median, None for an empty bin), ``r_key``
     (:data:`KEY_SHAPES` name -> Pearson r), ``r_all`` (ICT name -> r, where the true weight varies),
     ``render_s_median`` and ``render_cpu_s_median``.
     """
@@ -129,6 +134,10 @@ def summarise(records):
         found = [x for x in rs if x["found"]]
         e = np.array([x["nme"] for x in found]) if found else np.array([np.nan])
         out[name] = {"rate": len(found) / len(rs), "nme_median": float(np.median(e)), "nme_mean": float(np.mean(e))}
+        yaw = np.array([abs(r["yaw_deg"]) for r in records if name in r and r[name]["found"]])
+        out[name]["nme_median_by_yaw"] = {
+            f"{lo}-{hi}": (float(np.median(e[(yaw >= lo) & (yaw < hi)])) if np.any((yaw >= lo) & (yaw < hi)) else None)
+            for lo, hi in YAW_BINS}
     mp = [r for r in records if r.get("mediapipe", {}).get("found") and r["mediapipe"].get("blendshapes")]
     if mp:
         truth = [key_values(r["truth"]) for r in mp]

@@ -32,6 +32,15 @@ def test_names_and_pearson():
     assert np.isnan(pearson([1, 1, 1], [1, 2, 3]))
 
 
+def test_summary_nme_by_yaw():
+    """NME medians per |yaw| bin over the faces each detector found (empty bins None)."""
+    rec = [{"yaw_deg": y, "render_s": 1.0, "render_cpu_s": 0.5, "dlib": {"found": f, "nme": e}}
+           for y, f, e in ((5.0, True, 0.04), (-12.0, True, 0.02), (-33.0, True, 0.07), (-25.0, False, None))]
+    s = summarise(rec)["dlib"]
+    assert s["rate"] == 0.75 and abs(s["nme_median"] - 0.04) < 1e-12
+    assert s["nme_median_by_yaw"] == {"0-20": 0.03, "20-30": None, "30-45": 0.07}
+
+
 def test_mediapipe_reads_the_eyebrows(model):
     """Raising the inner brows raises MediaPipe's browInnerUp on the textured look (eyebrows to read),
     much more than on the untextured one. Measured (seed 7, faces 0 and 2, 384 px, 8 spp): +0.32 and
