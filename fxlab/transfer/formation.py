@@ -50,8 +50,8 @@ from ..render.sh import shade
 from . import interior as itr
 from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
-from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, shading_ratio
-from .warp import (backward_warp, face_outline, face_region, fill_invalid, fill_polygon, minification, mouth_opening,
+from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, light_ratio, shading_ratio
+from .warp import (backward_warp, face_outline, face_region, fill_invalid, fill_polygon, inner_lip, minification,
                    resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
@@ -587,8 +587,11 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         raise InvalidInputError(f"outline must be 68 finite landmarks (x, y), got shape {Lt.shape}")
     Lw = to_work(Lt)
     T_work = cv2.resize(img[y0:y1, x0:x1], (w, h), interpolation=cv2.INTER_AREA) if s < 1 else img[y0:y1, x0:x1]
-    old_mouth_w = mouth_opening(T_work, Lw)
-    valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=outline is not None, opening=old_mouth_w)
+    # the photo's mouth opening (where it shows its interior); a closed mouth's is the line where
+    # the lips meet, part of their look, which skin may read
+    old_mouth_w = fill_polygon(inner_lip(Lw), (h, w))
+    valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=outline is not None,
+                              mouth_open=itr.mouth_is_open(Lw))
     qw = wp["q_work"]
     qi = np.clip(np.rint(np.nan_to_num(qw, nan=-1)).astype(np.int64), 0, [w - 1, h - 1])
     in_old_mouth = old_mouth_w[qi[:, 1], qi[:, 0]] & wp["inside"]
@@ -642,6 +645,17 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         I_px[need] = model_px[need] * gain.astype(np.float32)
         info["model_gain"] = gain
         mouth_need = need & (kind_px == MOUTH)
+        # the interior the photo still shows calibrates the newly visible one: a gain per channel
+        # fitted where the interior's prediction meets the photo's own pixels (same person, same
+        # light; the model's teeth and another photo's are brighter and whiter than this one's)
+        calib = None
+        if mouth_need.any() and raw.sum() >= itr.CALIBRATION_PIXELS:
+            calib = (raw, srgb_to_linear(T_work[qi[raw, 1], qi[raw, 0]]))
+            ap = min(1.0, aperture_light(gap_old) / aperture_light(itr.WIDE_OPEN_MM)) / \
+                min(1.0, aperture_light(gap_new) / aperture_light(itr.WIDE_OPEN_MM))
+            g = itr.model_colour_gain(model_px[raw] * np.float32(ap), calib[1], min_pixels=itr.CALIBRATION_PIXELS)
+            I_px[mouth_need] = model_px[mouth_need] * g.astype(np.float32)
+            info["model_interior_gain"] = g
         interior_source = "model" if mouth_need.any() else None
         if mouth_need.any() and mouth_fill == "source" and source_image is not None and source_fit is not None:
             src = source_image if _is_rgb32(source_image) else as_rgb_float(source_image)
@@ -652,11 +666,31 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                 Ln = cam.project(model.landmark_geometry(new.alpha, new.beta))
                 pts = to_full(np.column_stack([cols[mouth_need], rows[mouth_need]]).astype(np.float64))
                 ratio_t = itr.detail_ratio(T_work @ LUMA.astype(np.float32), valid)
+                lr = None
+                Vs = sp.camera.to_camera(model.geometry(sp.alpha, sp.beta))
+                if old.sh_coeffs is not None and sp.sh_coeffs is not None:
+                    # the interior takes the target's light: the two fits' shadings of the same vertices
+                    lr_v = light_ratio(n_new, L, vertex_normals(Vs, F), sp.sh_coeffs)
+                    lr = np.einsum("mk,mkc->mc", wp["bary"][mouth_need], lr_v[F[tri[mouth_need]]])
                 vals, inf = itr.source_interior(src, Ls, Ln, pts, target_skin_lin=skin_lin,
                                                 target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
-                                                target_detail_ratio=ratio_t, scale=s)
+                                                target_detail_ratio=ratio_t, scale=s, light_ratio=lr)
                 gap_src = mouth_opening_mm(model, model.geometry(sp.alpha, sp.beta))
-                I_px[mouth_need] = vals * np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
+                vals = vals * np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
+                if calib is not None:
+                    # the same carried interior where the photo shows its own (at the old opening)
+                    sel = calib[0]
+                    pr = to_full(np.column_stack([cols[sel], rows[sel]]).astype(np.float64))
+                    lr_r = None if lr is None else \
+                        np.einsum("mk,mkc->mc", wp["bary"][sel], lr_v[F[tri[sel]]])
+                    v_r, _ = itr.source_interior(src, Ls, Ln, pr, target_skin_lin=skin_lin,
+                                                 target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
+                                                 target_detail_ratio=ratio_t, scale=s, light_ratio=lr_r)
+                    g = itr.model_colour_gain(v_r * np.float32(min(1.0, aperture_light(gap_old) / max(
+                        aperture_light(gap_src), 1e-3))), calib[1], min_pixels=itr.CALIBRATION_PIXELS)
+                    vals = vals * g.astype(np.float32)
+                    info["interior_calibration"] = g
+                I_px[mouth_need] = vals
                 info.update(source=inf)
                 interior_source = "source"
         eye_need = need & (kind_px == EYE)

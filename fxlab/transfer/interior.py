@@ -206,14 +206,21 @@ def sclera_colour(image_lin_eye):
     return top.mean(0), float((top @ LUMA).max())
 
 
-def model_colour_gain(model_lin, photo_lin):
+#: Fewest pixels of the photo's own visible interior that calibrate the interior's colour (a gain
+#: per channel): the mean of 20 pixels with JPEG noise 0.02 is known to 0.005, far below the
+#: teeth-to-teeth differences it corrects.
+CALIBRATION_PIXELS = 20
+
+
+def model_colour_gain(model_lin, photo_lin, *, min_pixels=50):
     """Per-channel least-squares gain (3,) taking model colours (M, 3) to photo colours (M, 3).
 
     Clamped to [0.2, 5]: beyond it the albedo model, not the light, is off (a factor 5 either way
-    is more than any camera exposure difference in the development photos).
+    is more than any camera exposure difference in the development photos). Fewer than
+    ``min_pixels`` pairs: no gain (ones).
     """
     m, p = np.asarray(model_lin, np.float64), np.asarray(photo_lin, np.float64)
-    if len(m) < 50:
+    if len(m) < min_pixels:
         return np.ones(3)
     return np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), 0.2, 5.0)
 
@@ -242,7 +249,8 @@ def interior_gain(target_skin_lin, source_skin_lin, target_light=None, source_li
 
 
 def source_interior(source_image, source_landmarks, target_landmarks_new, target_points, *,
-                    target_skin_lin, target_detail_ratio, scale, target_light=None, source_light=None):
+                    target_skin_lin, target_detail_ratio, scale, target_light=None, source_light=None,
+                    light_ratio=None):
     """The source photo's mouth interior carried onto target pixels (linear RGB, matched).
 
     Parameters
@@ -253,6 +261,9 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
     target_points : (M, 2) target px to colour.
     target_skin_lin : (3,) the target's median skin colour (:func:`skin_colour`).
     target_light, source_light : (9, 3) the fits' SH lights, or None (:func:`interior_gain`).
+    light_ratio : (M, 3) or None, the target's over the source's shading at each point's surface
+        (:func:`fxlab.transfer.shading.light_ratio`); None: the photos' skin-brightness ratio and
+        the lights' colours (:func:`interior_gain`).
     target_detail_ratio : the target skin's :func:`detail_ratio` at the working resolution.
     scale : working px per target px (<= 1).
 
@@ -286,8 +297,14 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
     noise = noise_sigma(small @ LUMA.astype(np.float32), ring > 0)
     # map the target points to the source patch
     tps = lip_map(Lt, Lp)
-    q = tps(np.asarray(target_points, np.float64)).astype(np.float32)
+    pts = np.asarray(target_points, np.float64)
+    q = tps(pts).astype(np.float32)
     vals = sample_image(small, q)
-    gain = interior_gain(target_skin_lin, skin_colour(source_image, Ls), target_light, source_light)
-    lin = srgb_to_linear(vals) * gain
+    if light_ratio is not None:
+        gain = np.asarray(light_ratio, np.float32)
+        lin = srgb_to_linear(vals) * gain
+        gain = np.median(gain, 0)
+    else:
+        gain = interior_gain(target_skin_lin, skin_colour(source_image, Ls), target_light, source_light)
+        lin = srgb_to_linear(vals) * gain
     return lin.astype(np.float32), {"gain": gain, "blur_px": blur, "noise": noise}

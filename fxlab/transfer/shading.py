@@ -62,6 +62,37 @@ def shading_ratio(normals_old, normals_new, lighting, *, apply=None, ratio_range
     return r
 
 
+#: Clamp of :func:`light_ratio`: beyond a factor 5 either way the fits' lights, not the scene,
+#: are off (more than any exposure difference between the development photos).
+LIGHT_RATIO_RANGE = (0.2, 5.0)
+
+
+def light_ratio(normals_target, light_target, normals_source, light_source, *, floor=RATIO_FLOOR):
+    """Per-vertex colour ratio (N, 3) of the target's to the source's SH shading of the same vertex.
+
+    A surface point of albedo ``rho`` shows as ``rho s_S(n_S)`` in the source photo and must show
+    as ``rho s_T(n_T)`` in the output: what the source shows of it (its mouth interior) is
+    multiplied by ``(s_T(n_T) + eps) / (s_S(n_S) + eps)`` per channel. The fitted lights carry
+    each photo's exposure and light colour (the albedo is pinned to the model's), so the ratio
+    takes the interior to the target's light without using either person's skin tone. ``eps``:
+    ``floor`` times the median source shading (near-grazing normals); clamped to
+    :data:`LIGHT_RATIO_RANGE`.
+
+    Parameters
+    ----------
+    normals_target, normals_source : (N, 3) unit normals, each in its own camera frame.
+    light_target, light_source : (9, 3) SH coefficients (each photo's camera frame).
+
+    Returns
+    -------
+    (N, 3) float64, unitless.
+    """
+    st = np.maximum(shade(normals_target, light_target), 0.0)
+    ss = np.maximum(shade(normals_source, light_source), 0.0)
+    eps = floor * max(float(np.median(ss @ LUMA)), 1e-3)
+    return np.clip((st + eps) / (ss + eps), *LIGHT_RATIO_RANGE)
+
+
 #: Depth (mm) of the oral cavity behind the lips' opening that sets how fast light gets in: an
 #: opening this wide lets in half the light of a wide open mouth. About the distance from the lips
 #: to the back of the front teeth and tongue tip (~1 cm).

@@ -86,63 +86,7 @@ def face_region(landmarks, shape, *, inset=OUTLINE_INSET):
     return face > 0
 
 
-#: Colour distance (robust z-scores of L*, a*, b*, combined) beyond which a pixel inside the
-#: outer lip contour is not lip: the 1 % tail of a 3-D Gaussian (chi-square, 3 degrees of freedom,
-#: 11.34 = 3.37^2), so about one lip pixel in a hundred is taken for the opening.
-LIP_COLOUR_Z = 3.37
-#: Outer and inner lip contours of the 68 landmarks.
-OUTER_LIP = np.arange(48, 60)
-
-
-def mouth_opening(image, landmarks, shape=None):
-    """The photo's mouth opening: the inner-lip polygon, grown by what is not lip-coloured around it.
-
-    Eight inner-lip landmarks cut the corners of a wide opening, and the detector's inner lip
-    often lies a pixel or two inside the teeth: skin samples read there carry teeth onto lips that
-    now close (a white line between them). The lips (the pixels between the outer and the inner
-    contour, less the opening found so far) give a robust colour model -- median and MAD of
-    L*a*b* -- and the pixels inside the outer contour farther than :data:`LIP_COLOUR_Z` from it
-    (teeth, the dark cavity) that connect to the inner polygon join the opening.
-
-    Parameters
-    ----------
-    image : (H, W, 3) float32 sRGB [0, 1]; landmarks : (68, 2) px in ``image``.
-    shape : (H, W) of the mask (default the image's).
-
-    Returns
-    -------
-    (H, W) bool.
-    """
-    L = np.asarray(landmarks, np.float64)
-    H, W = image.shape[:2] if shape is None else shape
-    inner = fill_polygon(L[INNER_LIP], (H, W))
-    outer = fill_polygon(L[OUTER_LIP], (H, W))
-    ring = outer & ~inner
-    if ring.sum() < 8:
-        return inner
-    ys, xs = np.nonzero(outer)
-    y0, y1, x0, x1 = max(0, ys.min() - 1), min(H, ys.max() + 2), max(0, xs.min() - 1), min(W, xs.max() + 2)
-    lab = cv2.cvtColor(np.ascontiguousarray(image[y0:y1, x0:x1], np.float32), cv2.COLOR_RGB2Lab)
-    inn, out_, rg = inner[y0:y1, x0:x1], outer[y0:y1, x0:x1], ring[y0:y1, x0:x1]
-    seed = cv2.dilate(inn.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    op = inn
-    for _ in range(2):  # the second pass fits the lips without the opening the first one found
-        f = lab[rg & ~op]
-        if len(f) < 8:
-            break
-        med = np.median(f, 0)
-        mad = 1.4826 * np.median(np.abs(f - med), 0) + 1e-3
-        d2 = (((lab - med) / mad) ** 2).sum(-1)
-        cand = (out_ & (d2 > LIP_COLOUR_Z ** 2)) | inn
-        _, lbl = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
-        keep = np.unique(lbl[seed & cand])
-        op = np.isin(lbl, keep[keep > 0]) | inn
-    res = inner.copy()
-    res[y0:y1, x0:x1] = op
-    return res
-
-
-def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET, opening=None):
+def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET, mouth_open=True):
     """Photo pixels a skin or eye sample may be read from, on the raster's grid.
 
     Parameters
@@ -153,13 +97,14 @@ def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, ins
     bound_by_outline : the landmarks are the photo's own (detected): bound the valid places by
         their face outline; False: the mesh is trusted (its coverage is the face).
     inset : the outline's inset (:data:`OUTLINE_INSET`).
-    opening : (H, W) bool, the photo's mouth opening (:func:`mouth_opening`); default the inner-lip
-        polygon 60-67.
+    mouth_open : the photo's mouth shows its interior (:func:`fxlab.transfer.interior.mouth_is_open`);
+        False: the inner-lip polygon and the mesh's mouth are the line where the lips meet, part
+        of their look, and skin may read them.
 
     Returns
     -------
-    (H, W) bool: covered by the old mesh with skin or eye; not in the photo's mouth opening nor
-    within a pixel of it; inside the face's outline, inset (:func:`face_outline`: a moved skin point
+    (H, W) bool: covered by the old mesh with skin or eye (or, closed, its mouth); not in the
+    photo's mouth opening (inner lip 60-67); inside the face's outline, inset (:func:`face_outline`: a moved skin point
     read beyond it would drag hair or background into the face); not on the image's outermost
     pixel ring (a sample there would need neighbours the photo does not have: the stripe at the
     bottom edge).
@@ -168,10 +113,9 @@ def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, ins
     L = np.asarray(landmarks, np.float64)
     tid = raster_old.triangle_id
     v = tid >= 0
-    v[v] = kind[tid[v]] != MOUTH
-    op = fill_polygon(L[INNER_LIP], (H, W)) if opening is None else np.asarray(opening, bool)
-    # grown by a bilinear sample's footprint (1 px): a sample beside the opening mixes it in
-    v &= ~(cv2.dilate(op.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
+    if mouth_open:
+        v[v] = kind[tid[v]] != MOUTH
+        v &= ~fill_polygon(L[INNER_LIP], (H, W))
     if bound_by_outline:
         v &= face_region(L, (H, W), inset=inset)
     v[0, :] = v[-1, :] = False
