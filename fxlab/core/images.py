@@ -41,6 +41,10 @@ def _srgb_float(arr, *, by_values=False):
                                     "integer pixels as 8-bit (0..255) or 16-bit (0..65535) data")
         return arr.astype(np.float32) / (255.0 if hi <= 255 else 65535.0)
     if np.issubdtype(arr.dtype, np.floating):
+        if arr.size:
+            lo, hi = float(arr.min()), float(arr.max())  # NaN propagates: a clean image needs no repair
+            if 0.0 <= lo and hi <= 1.0:
+                return arr.astype(np.float32)
         a = arr.astype(np.float32)  # a copy, changed in place below (fewer full-image passes)
         np.nan_to_num(a, copy=False)  # NaN -> 0, +-inf -> +-max (clipped below)
         # Float images are taken as [0, 1] and clipped (a resampling overshoot such as 1.02 stays
@@ -196,7 +200,7 @@ def as_rgb_float(image, *, what="image"):
         raise InvalidInputError(f"{what} is empty or too small ({a.shape[1]}x{a.shape[0]} pixels)")
     if not (a.dtype == bool or np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
         raise InvalidInputError(f"{what}: unsupported pixel type {a.dtype} (use uint8, uint16 or float in [0, 1])")
-    if np.issubdtype(a.dtype, np.floating) and not np.isfinite(a).any():
+    if np.issubdtype(a.dtype, np.floating) and not np.isfinite(a.min()) and not np.isfinite(a).any():
         raise InvalidInputError(f"{what} has no finite pixel value (all NaN or inf)")
     try:
         return _to_rgb(_srgb_float(a, by_values=True), [], None)
@@ -241,26 +245,33 @@ def _float(c):
     return c if c.dtype == np.float32 else c.astype(np.float64)
 
 
-def srgb_to_linear(c):
+def srgb_to_linear(c, out=None):
     """sRGB-encoded values in [0, 1] -> linear RGB (IEC 61966-2-1); float32 stays float32 (images),
-    anything else becomes float64."""
+    anything else becomes float64. ``out``: an array of that dtype and shape to write into (may be
+    ``c`` itself)."""
     c = _float(c)
     one = c.dtype.type
+    low = c <= one(0.04045)
+    low_vals = c[low] * one(1 / 12.92)  # few pixels of a photo: gathered, not a full pass
     # in place on one buffer: the transfer converts megapixels at a time
-    out = np.asarray(np.multiply(c, one(1 / 1.055)))
+    out = np.asarray(np.multiply(c, one(1 / 1.055), out=out))
     out += one(0.055 / 1.055)
     np.power(out, one(2.4), out=out)
-    np.copyto(out, c * one(1 / 12.92), where=c <= one(0.04045))
+    out[low] = low_vals
     return out
 
 
-def linear_to_srgb(c):
+def linear_to_srgb(c, out=None):
     """Linear RGB -> sRGB-encoded values (inputs clipped to [0, 1]); float32 stays float32 (images),
-    anything else becomes float64."""
-    c = np.asarray(np.clip(_float(c), 0.0, 1.0))
+    anything else becomes float64. ``out``: an array of that dtype and shape to write into (may be
+    ``c`` itself)."""
+    c = _float(c)
     one = c.dtype.type
-    out = np.asarray(np.power(c, one(1 / 2.4)))
+    out = np.asarray(np.clip(c, one(0), one(1), out=out))
+    low = out <= one(0.0031308)
+    low_vals = out[low] * one(12.92)
+    np.power(out, one(1 / 2.4), out=out)
     out *= one(1.055)
     out -= one(0.055)
-    np.copyto(out, c * one(12.92), where=c <= one(0.0031308))
+    out[low] = low_vals
     return out

@@ -17,7 +17,7 @@ import numpy as np
 REMAP_MAX_SIDE = 16384
 
 
-def upsample_rect(field, scale, rows, cols, interpolation=cv2.INTER_LINEAR):
+def upsample_rect(field, scale, rows, cols, interpolation=cv2.INTER_LINEAR, out=None):
     """Output pixels ``rows[0]:rows[1]``, ``cols[0]:cols[1]`` of a coarse-grid field.
 
     Parameters
@@ -26,6 +26,8 @@ def upsample_rect(field, scale, rows, cols, interpolation=cv2.INTER_LINEAR):
     scale : coarse px per output px (``s <= 1``; ``s >= 1`` slices ``field`` itself).
     rows, cols : (start, stop) output pixels (exclusive stop).
     interpolation : ``cv2.INTER_LINEAR`` or ``cv2.INTER_NEAREST``.
+    out : array of the result's shape and dtype to write into (a view of a larger one works),
+        linear interpolation only.
 
     Returns
     -------
@@ -34,6 +36,9 @@ def upsample_rect(field, scale, rows, cols, interpolation=cv2.INTER_LINEAR):
     r0, r1 = rows
     c0, c1 = cols
     if scale >= 1:
+        if out is not None:
+            np.copyto(out, field[r0:r1, c0:c1])
+            return out
         return field[r0:r1, c0:c1]
     s = float(scale)
     if interpolation == cv2.INTER_NEAREST:
@@ -45,9 +50,9 @@ def upsample_rect(field, scale, rows, cols, interpolation=cv2.INTER_LINEAR):
                         borderMode=cv2.BORDER_REPLICATE)
         return out.reshape((r1 - r0, c1 - c0) + field.shape[2:])
     M = np.array([[s, 0.0, (c0 + 0.5) * s - 0.5], [0.0, s, (r0 + 0.5) * s - 0.5]], np.float64)
-    out = cv2.warpAffine(field, M, (c1 - c0, r1 - r0), flags=interpolation | cv2.WARP_INVERSE_MAP,
+    res = cv2.warpAffine(field, M, (c1 - c0, r1 - r0), dst=out, flags=interpolation | cv2.WARP_INVERSE_MAP,
                          borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape((r1 - r0, c1 - c0) + field.shape[2:])
+    return res.reshape((r1 - r0, c1 - c0) + field.shape[2:])
 
 
 def _remap(image, mx, my):
@@ -109,27 +114,46 @@ def remap_prefiltered(image, mx, my, sigma, where, levels):
     first = pos & (sigma <= lv[1])
     if first.any():
         b = _remap(cv2.GaussianBlur(image, (0, 0), lv[1]), mx, my)
-        t = (np.minimum(sigma, lv[1]) / np.float32(lv[1])).astype(np.float32)
+        t = np.minimum(sigma, np.float32(lv[1]))
+        t *= np.float32(1.0 / lv[1])
+        t[~first] = 0.0
         b -= out
         b *= t[..., None]
-        b += out
-        np.copyto(out, b, where=first[..., None])
+        out += b
     rest = pos & (sigma > lv[1])
     if rest.any():
-        yy, xx = np.nonzero(rest)
-        px, py = mx[yy, xx], my[yy, xx]
-        i, t = prefilter_weights(sigma[yy, xx], lv)
-        t = t[:, None]
-        H, W = image.shape[:2]
-        # the window these samples read, with room for the widest kernel they need
-        pad = int(math.ceil(4 * lv[int(i.max()) + 1])) + 2
-        x0 = int(max(0, math.floor(float(px.min())) - pad))
-        x1 = int(min(W, math.ceil(float(px.max())) + pad + 1))
-        y0 = int(max(0, math.floor(float(py.min())) - pad))
-        y1 = int(min(H, math.ceil(float(py.max())) + pad + 1))
+        _sample_rest(image, mx, my, sigma, rest, lv, out)
+    return out
+
+
+#: Side (px of the read image) of the tiles :func:`remap_prefiltered` blurs its strongly
+#: prefiltered samples in: a warp compresses the image strongly only along folds and silhouettes.
+REST_TILE = 256
+
+
+def _sample_rest(image, mx, my, sigma, rest, lv, out):
+    """The samples ``rest`` of :func:`remap_prefiltered` whose blur lies above ``lv[1]``: each tile
+    of the image their points fall in is blurred (with room for the kernel) at the levels its
+    samples need."""
+    yy, xx = np.nonzero(rest)
+    px, py = mx[yy, xx], my[yy, xx]
+    i, t = prefilter_weights(sigma[yy, xx], lv)
+    t = t[:, None]
+    H, W = image.shape[:2]
+    pad = int(math.ceil(4 * lv[-1])) + 2  # beyond the widest kernel
+    tx = np.clip(px, 0, W - 1).astype(np.int64) // REST_TILE
+    ty = np.clip(py, 0, H - 1).astype(np.int64) // REST_TILE
+    tile = ty * (W // REST_TILE + 1) + tx
+    order = np.argsort(tile, kind="stable")
+    bounds = np.flatnonzero(np.diff(tile[order])) + 1
+    vals = np.empty((len(yy),) + image.shape[2:], np.float32)
+    for grp in np.split(order, bounds):
+        gy, gx = int(ty[grp[0]]), int(tx[grp[0]])
+        y0, x0 = max(0, gy * REST_TILE - pad), max(0, gx * REST_TILE - pad)
+        y1, x1 = min(H, (gy + 1) * REST_TILE + pad), min(W, (gx + 1) * REST_TILE + pad)
         win = image[y0:y1, x0:x1]
-        qx, qy = px - np.float32(x0), py - np.float32(y0)
-        vals = np.empty((len(yy),) + image.shape[2:], np.float32)
+        qx, qy = px[grp] - np.float32(x0), py[grp] - np.float32(y0)
+        gi = i[grp]
         blurred = {}
 
         def sample(j, sel):
@@ -137,10 +161,10 @@ def remap_prefiltered(image, mx, my, sigma, where, levels):
                 blurred[j] = cv2.GaussianBlur(win, (0, 0), lv[j])
             return remap_points(blurred[j], qx[sel], qy[sel])
 
-        for k in np.unique(i):
-            sel = i == k
-            lo = sample(k, sel) if k > 0 else out[yy[sel], xx[sel]]
+        for k in np.unique(gi):
+            sel = gi == k
+            idx = grp[sel]
+            lo = sample(k, sel) if k > 0 else out[yy[idx], xx[idx]]
             hi = sample(k + 1, sel)
-            vals[sel] = lo + t[sel] * (hi - lo)
-        out[yy, xx] = vals
-    return out
+            vals[idx] = lo + t[idx] * (hi - lo)
+    out[yy, xx] = vals

@@ -279,16 +279,46 @@ def _target_noise(Tb, C, a_img, s):
     return itr.noise_sigma(np.concatenate(grey), np.concatenate(where))
 
 
+class _SourceBuffer:
+    """One reused buffer for the images a slab reads: ``[S | reflection | reflection | T]``, each
+    continued by its own mirror image (``BORDER_REFLECT_101``, what a separate blur of each would
+    see) over ``gap`` columns, so that one remap and one blur serve both (the prefilter's kernel
+    reaches less than ``gap``). Reusing it spares a fresh allocation per slab."""
+
+    def __init__(self, gap):
+        self.gap, self.buf = gap, None
+
+    def get(self, n, m, both):
+        width = 2 * (m + self.gap) if both else m
+        if self.buf is None or self.buf.shape[0] < n or self.buf.shape[1] < width:
+            shape = (n, width, 3) if self.buf is None else \
+                (max(n, self.buf.shape[0]), max(width, self.buf.shape[1]), 3)
+            self.buf = np.empty(shape, np.float32)
+        return self.buf[:n, :width]
+
+    def mirror(self, src, m):
+        """Fill the gaps of ``src`` (``get(.., both=True)``) from its two halves of width ``m``."""
+        g = self.gap
+        S, T = src[:, :m], src[:, m + 2 * g:]
+        if m >= g + 2:
+            src[:, m:m + g] = S[:, m - 2:m - 2 - g:-1]
+            src[:, m + g:m + 2 * g] = T[:, g:0:-1]
+        else:  # narrower than the gap: reflected more than once
+            src[:, m:m + g] = cv2.copyMakeBorder(S, 0, 0, 0, g, cv2.BORDER_REFLECT_101)[:, m:]
+            src[:, m + g:m + 2 * g] = cv2.copyMakeBorder(T, 0, 0, g, 0, cv2.BORDER_REFLECT_101)[:, :g]
+
+
 def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, grain, rng):
     """The output at full resolution from the fields on the working grid (the module's equation).
 
     Works in slabs of rows (:data:`ASSEMBLE_PIXELS`), each cut to the columns its change reaches,
     with dense OpenCV passes: the fields upsampled together (:func:`~fxlab.render.resample.upsample_rect`;
-    the source point as the displacement ``q - x``, smooth, so the pixel's own position stays exact),
-    the photo read at ``q`` with the warp's prefilter (:func:`~fxlab.render.resample.remap_prefiltered`,
+    the source point as the displacement ``q - x``, smooth, so the pixel's own position stays exact;
+    the interior's fields only on the interior's box), the photo read at ``q`` with the warp's
+    prefilter (:func:`~fxlab.render.resample.remap_prefiltered`,
     :data:`~fxlab.transfer.warp.PREFILTER_SIGMAS`) -- from ``S`` (the photo, its invalid places
-    filled) or, for raw reads, from the photo itself -- then shading, interior, grain and the change
-    weight.
+    filled) or, for raw reads, from the photo itself, both in one image (:class:`_SourceBuffer`) --
+    then shading, interior, grain and the change weight.
 
     Parameters
     ----------
@@ -309,32 +339,34 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
     h, w = cw.shape
     out = img.copy()
     mask = np.zeros((H, W), bool)
+    changed = cw > 0
+    if not changed.any():
+        return out, mask
     Tb = img[y0:y1, x0:x1]
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    fields = np.empty((h, w, 9), np.float32)
+    fields = np.empty((h, w, 4), np.float32)
     # displacement (box px) of the source point; 0 (the pixel itself) where there is none
     fields[..., 0] = qimg[..., 0] - (x0 + (xx + 0.5) / s - 0.5)
     fields[..., 1] = qimg[..., 1] - (y0 + (yy + 0.5) / s - 0.5)
     fields[..., :2] = np.nan_to_num(fields[..., :2], nan=0.0)
     fields[..., 2] = minification(qimg, 1.0 / s)  # compression of the warp, full-resolution px per px
     fields[..., 3] = cw
-    fields[..., 4] = a_img
-    fields[..., 5] = rimg
-    fields[..., 6:] = Iimg
+    ratio = np.ascontiguousarray(rimg, np.float32)
+    inner = np.concatenate([a_img[..., None], Iimg], axis=2).astype(np.float32)
     raw_u8, valid_u8 = rawimg.astype(np.uint8), valid.astype(np.uint8)
-    interior = bool((a_img > 0).any())
     levels = PREFILTER_SIGMAS
-    # the working-grid rows and columns the change reaches, in full-resolution px (+- one cell)
-    changed = cw > 0
-    if not changed.any():
-        return out, mask
-    wr, wc = np.flatnonzero(changed.any(1)), np.flatnonzero(changed.any(0))
+    gap = int(math.ceil(4 * levels[-1])) + 2  # beyond the widest prefilter kernel
+    srcbuf = _SourceBuffer(gap)
 
-    def span(lo_w, hi_w, n):
-        return (int(max(0, math.floor((lo_w - 0.5) / s - 0.5))), int(min(n, math.ceil((hi_w + 1.5) / s - 0.5) + 1)))
+    def span(on, n):
+        # the full-resolution px a working-grid mask reaches along an axis (+- one cell)
+        i = np.flatnonzero(on)
+        return (int(max(0, math.floor((i[0] - 0.5) / s - 0.5))), int(min(n, math.ceil((i[-1] + 1.5) / s - 0.5) + 1)))
 
-    r_lo, r_hi = span(wr[0], wr[-1], bh)
-    c_lo, c_hi = span(wc[0], wc[-1], bw)
+    r_lo, r_hi = span(changed.any(1), bh)
+    c_lo, c_hi = span(changed.any(0), bw)
+    has_int = a_img > 0
+    ir = (span(has_int.any(1), bh), span(has_int.any(0), bw)) if has_int.any() else None
     slab = max(16, ASSEMBLE_PIXELS // max(c_hi - c_lo, 1))
     for a0 in range(r_lo, r_hi, slab):
         a1 = min(r_hi, a0 + slab)
@@ -347,47 +379,55 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
                 continue
             mx = Fs[..., 0] + np.arange(b0, b1, dtype=np.float32)[None, :]
             my = Fs[..., 1] + np.arange(a0, a1, dtype=np.float32)[:, None]
-            k = Fs[..., 2]
-            sig = 0.5 * np.sqrt(np.maximum(k * k - 1.0, 0.0))
+            sig = np.square(Fs[..., 2])  # the prefilter's blur 0.5 sqrt(k^2 - 1), in place
+            sig -= 1.0
+            np.maximum(sig, 0.0, out=sig)
+            np.sqrt(sig, out=sig)
+            sig *= 0.5
             # the window of the photo these samples read (room for the bilinear and blur footprints)
-            lo = int(min(bh - 1, max(0, math.floor(float(my[ch].min())) - 8)))
-            hi = int(max(lo + 1, min(bh, math.ceil(float(my[ch].max())) + 9)))
-            le = int(min(bw - 1, max(0, math.floor(float(mx[ch].min())) - 8)))
-            ri = int(max(le + 1, min(bw, math.ceil(float(mx[ch].max())) + 9)))
+            qy, qx = my[ch], mx[ch]
+            lo = int(min(bh - 1, max(0, math.floor(float(qy.min())) - 8)))
+            hi = int(max(lo + 1, min(bh, math.ceil(float(qy.max())) + 9)))
+            le = int(min(bw - 1, max(0, math.floor(float(qx.min())) - 8)))
+            ri = int(max(le + 1, min(bw, math.ceil(float(qx.max())) + 9)))
             mx -= le
             my -= lo
             Ts = Tb[lo:hi, le:ri]
             raw = upsample_rect(raw_u8, s, (a0, a1), (b0, b1), cv2.INTER_NEAREST) > 0
-            read_s, read_t = ch & ~raw, ch & raw
-            samp = None
-            if read_s.any():
+            read_s, read_t = (ch & ~raw).any(), (ch & raw).any()
+            m = ri - le
+            if read_s:
+                src = srcbuf.get(hi - lo, m, read_t)
+                Ss = upsample_rect(Tfill, s, (lo, hi), (le, ri), out=src[:, :m])
                 if s < 1:
-                    Ss = upsample_rect(Tfill, s, (lo, hi), (le, ri))
                     vs = upsample_rect(valid_u8, s, (lo, hi), (le, ri), cv2.INTER_NEAREST) > 0
                     np.copyto(Ss, Ts, where=vs[..., None])
-                else:
-                    Ss = Tfill[lo:hi, le:ri]
-                samp = remap_prefiltered(Ss, mx, my, sig, read_s, levels)
-            if read_t.any():
-                st = remap_prefiltered(Ts, mx, my, sig, read_t, levels)
-                if samp is None:
-                    samp = st
-                else:
-                    np.copyto(samp, st, where=raw[..., None])
-            lin = srgb_to_linear(samp)
-            r = Fs[..., 5]
-            if interior:
-                a = Fs[..., 4]
-                lin *= ((1.0 - a) * r)[..., None]
-                lin += a[..., None] * Fs[..., 6:]
+                if read_t:
+                    src[:, m + 2 * gap:] = Ts
+                    srcbuf.mirror(src, m)
+                    np.add(mx, np.float32(m + 2 * gap), out=mx, where=raw)
             else:
-                lin *= r[..., None]
-            vals = linear_to_srgb(lin)
-            if grain > 0 and interior:
-                g = ch & (Fs[..., 4] > 0)
+                src = Ts
+            samp = remap_prefiltered(src, mx, my, sig, ch, levels)
+            lin = srgb_to_linear(samp, out=samp)
+            lin *= upsample_rect(ratio, s, (a0, a1), (b0, b1))[..., None]
+            if ir is not None:
+                # the interior's box in this rectangle: (1 - a) r lin + a I, and its grain
+                i0, i1 = max(a0, ir[0][0]), min(a1, ir[0][1])
+                j0, j1 = max(b0, ir[1][0]), min(b1, ir[1][1])
+                if i0 < i1 and j0 < j1:
+                    Fi = upsample_rect(inner, s, (i0, i1), (j0, j1))
+                    av = Fi[..., 0]
+                    sub = lin[i0 - a0:i1 - a0, j0 - b0:j1 - b0]
+                    sub *= (1.0 - av)[..., None]
+                    sub += av[..., None] * Fi[..., 1:]
+            vals = linear_to_srgb(lin, out=lin)
+            if ir is not None and grain > 0 and i0 < i1 and j0 < j1:
+                g = ch[i0 - a0:i1 - a0, j0 - b0:j1 - b0] & (av > 0)
                 if g.any():
                     n = rng.normal(0.0, grain, int(g.sum())).astype(np.float32)
-                    vals[g] = np.clip(vals[g] + (Fs[..., 4][g] * n)[:, None], 0.0, 1.0)
+                    vsub = vals[i0 - a0:i1 - a0, j0 - b0:j1 - b0]
+                    vsub[g] = np.clip(vsub[g] + (av[g] * n)[:, None], 0.0, 1.0)
             t_px = Tb[a0:a1, b0:b1]
             vals -= t_px
             vals *= cws[..., None]
