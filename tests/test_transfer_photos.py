@@ -59,31 +59,33 @@ def test_real_photo_transfer_report(tmp_path):
 
 #: Isolated speckle pixels outside the new mouth interior (fxlab.metrics.speckle_count, threshold
 #: 0.1) of the transfer before the image-formation redesign, measured on these pairs with the same
-#: landmarks and fits (transfer/render.py at commit 8248057, default settings).
+#: landmarks and fits (transfer/render.py at commit 8248057, default settings). The last pair closes
+#: a wide open mouth (the old code's count there was not recorded: None).
 OLD_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 33, ("deca_exp_8.jpg", "d3d_000031.jpg"): 37,
-               ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): 17}
+               ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): 17, ("d3d_000055.jpg", "deca_exp_6.jpg"): None}
 
 
-#: Speckle measured on these pairs with the displacement continued beyond the moved outline
-#: (render_transfer's ``extend_flow``), counted at the same place and at the warp's source points
-#: (``speckle_count(..., source_xy=...)``).
-NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (11, 4), ("deca_exp_8.jpg", "d3d_000031.jpg"): (6, 5),
-               ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (2, 2)}
+#: Speckle measured on these pairs with the current image formation, counted at the same place and
+#: at the warp's source points (``speckle_count(..., source_xy=...)``). Where they come from (each
+#: pixel traced through the warp): the photo's thin edges (spectacle rims, lid lines, the nose's
+#: lower edge) cut by an occlusion boundary of the warp, where one pixel still reads the near side;
+#: pixels kept bit for bit beside moved ones at the change's edge; at the same place, the photo's own
+#: dots moved with the face (hair, a collar's lettering). Not zero: the issue's target is not met.
+NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (9, 2), ("deca_exp_8.jpg", "d3d_000031.jpg"): (8, 3),
+               ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (0, 0), ("d3d_000055.jpg", "deca_exp_6.jpg"): (29, 12)}
 
 
 @pytest.mark.parametrize("pair", sorted(OLD_SPECKLE))
 def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     """Speckle outside the mouth interior at most half the old code's; the blend adds no seam.
 
-    Measured (landmarks detected by transfer_expression): speckle 11, 6, 2 (same place) and 4, 5, 2
-    at the warp's source points (the photo's own dots carried by the warp -- a collar's
-    lettering, hair moved with the jaw -- excused); before the displacement was continued beyond
-    the moved outline 9, 6, 3 and 7, 5, 3; old code, same place, dlib landmarks: 33, 37, 17.
-    Seam score at the changed region's boundary 1.007, 0.985, 0.950 (before: 1.045, 0.994, 1.038,
-    hard paste 1.047, 0.995, 1.044): the change now ends where the continued displacement is
-    below 1/64 px, so no edge is cut into the photo. Bounds: the issue's seam target 1.02;
-    speckle 1.5x the measured count plus 2 (the fits vary a little with the landmark detector's
-    build).
+    Measured (landmarks detected by transfer_expression): speckle 9, 8, 0, 29 (same place) and
+    2, 3, 0, 12 at the warp's source points (the photo's own dots carried by the warp excused); old
+    code, same place, dlib landmarks: 33, 37, 17. Seam score at the changed region's boundary
+    0.986, 0.981, 0.974, 0.988 (hard paste 0.986, 0.981, 0.971, 0.988): the change ends where the
+    continued displacement is below 1/64 px, so no edge is cut into the photo. Bounds: the issue's
+    seam target 1.02; speckle 1.5x the measured count plus 2 (the fits vary a little with the
+    landmark detector's build).
     """
     import cv2
     from fxlab.metrics import seam_score, speckle_count
@@ -102,7 +104,8 @@ def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     print(f"\n{pair}: speckle {sp} at the source points, {sp_same} at the same place (old {OLD_SPECKLE[pair]}), "
           f"seam {seam:.3f} (hard paste {hard:.3f})")
     assert np.array_equal(res.image[~res.blend_mask], tgt[~res.blend_mask])
-    assert sp_same <= OLD_SPECKLE[pair] // 2
+    if OLD_SPECKLE[pair] is not None:
+        assert sp_same <= OLD_SPECKLE[pair] // 2
     assert sp_same <= 1.5 * NEW_SPECKLE[pair][0] + 2 and sp <= 1.5 * NEW_SPECKLE[pair][1] + 2
     assert seam <= hard + 0.005 and seam <= 1.02
 
@@ -117,3 +120,37 @@ def test_transfer_gallery_writes_one_figure_per_pair(tmp_path):
     row = read_image(paths[0])
     assert row.shape[0] == 128 and row.shape[1] > 4 * 100
     assert "pair_deca_exp_8__d3d_000031.png" in paths[1].read_text()
+
+
+def test_closing_a_wide_open_mouth_shows_lips_not_its_old_interior():
+    """Closing lips close: a laughing target (mouth wide open) given a closed-mouth expression shows
+    lip colour between the new lips, no dark dots of the old cavity or line of old teeth.
+
+    Counted: output pixels inside the new outer-lip contour (the new mesh's landmarks 48-59) darker
+    than half the target's median lip luminance. Measured 1 (of about 1000); before the mouth's
+    sub-pixel slivers were resolved (:func:`fxlab.transfer.warp.resolve_slivers`), 17 -- a dotted
+    dark line between the lips. Bound 3: a couple of pixels of the lips' own dark corners.
+    """
+    import cv2
+    src_p, tgt_p = PHOTOS / "d3d_000055.jpg", PHOTOS / "deca_exp_6.jpg"
+    if not (src_p.is_file() and tgt_p.is_file()):
+        pytest.skip("needs the development photos")
+    model = fxlab.load_model()
+    src, tgt = read_image(src_p), read_image(tgt_p)
+    res = transfer_expression(src, tgt, model=model)
+    H, W = tgt.shape[:2]
+
+    def poly(p):
+        m = np.zeros((H, W), np.uint8)
+        cv2.fillPoly(m, [np.round(p).astype(np.int32)], 1)
+        return m > 0
+
+    L = res.landmarks_target
+    luma = np.array([0.2126, 0.7152, 0.0722])
+    lip_luma = float(np.median(tgt[poly(L[48:60]) & ~poly(L[60:68])] @ luma))
+    Ln = res.fit_target.camera.project_camera(res.render.vertices_new[model.landmark_ids])
+    new_lips = poly(Ln[48:60])
+    dark = int(np.count_nonzero(new_lips & (res.image @ luma < 0.5 * lip_luma)))
+    print(f"\ndark pixels between the new lips: {dark} of {int(new_lips.sum())}")
+    assert res.render.opening_mm < 2.0  # the source's closed mouth was transferred
+    assert dark <= 3
