@@ -97,29 +97,28 @@ def box_qp(H, g, lower=None, upper=None, x0=None, *, max_iter=50, tol=1e-10):
         return _box_qp_bounded(H, g, lo, hi, x0, max_iter, tol)
     nb = int(np.count_nonzero(bnd))
     k = n - nb
-    if np.all(bnd[k:]):  # unbounded variables first (as in the sparse fit): slices, no gathers
-        Huu, Hub, Hbb, gu, gb = H[:k, :k], H[:k, k:], H[k:, k:], g[:k], g[k:]
-        lob, hib = lo[k:], hi[k:]
+    ordered = bool(np.all(bnd[k:]))  # unbounded variables first (as in the sparse fit): no gathers
+    if ordered:
+        Hp, gu, gb, lob, hib = H, g[:k], g[k:], lo[k:], hi[k:]
         x0b = None if x0 is None else np.asarray(x0)[k:]
     else:
-        u = ~bnd
-        Huu, Hub, Hbb = H[np.ix_(u, u)], H[np.ix_(u, bnd)], H[np.ix_(bnd, bnd)]
-        gu, gb, lob, hib = g[u], g[bnd], lo[bnd], hi[bnd]
+        perm = np.r_[np.nonzero(~bnd)[0], np.nonzero(bnd)[0]]
+        Hp = H[np.ix_(perm, perm)]
+        gu, gb, lob, hib = g[~bnd], g[bnd], lo[bnd], hi[bnd]
         x0b = None if x0 is None else np.asarray(x0)[bnd]
-    # Huu = L L^T; with [W, w] = L^-1 [Hub, gu]: Hr = Hbb - W^T W, gr = gb - W^T w,
-    # and xu = -L^-T (w + W xb)
-    L = _cholesky(Huu)
-    rhs = np.empty((k, nb + 1))
-    rhs[:, :nb] = Hub
-    rhs[:, nb] = gu
-    Ww = forward_substitute(L, rhs)
-    W, w = Ww[:, :nb], Ww[:, nb]
-    Hr = Hbb - W.T @ W
-    gr = gb - W.T @ w
-    xb = _box_qp_bounded(0.5 * (Hr + Hr.T), gr, lob, hib, x0b, max_iter, tol)
+    # One Cholesky factorisation of the whole matrix, unbounded block first, holds the elimination:
+    # [[Huu, Hub], [Hbu, Hbb]] = [[L1, 0], [L21, L2]] [[L1, 0], [L21, L2]]^T, so with w = L1^-1 gu
+    # the reduced problem is Hr = L2 L2^T (= Hbb - Hbu Huu^-1 Hub), gr = gb - L21 w, and
+    # xu = -L1^-T (w + L21^T xb).
+    Lf = _cholesky(Hp)
+    L1, L21, L2 = Lf[:k, :k], Lf[k:, :k], Lf[k:, k:]
+    w = forward_substitute(L1, np.ascontiguousarray(gu)[:, None].copy())[:, 0]
+    Hr = L2 @ L2.T
+    gr = gb - L21 @ w
+    xb = _box_qp_bounded(Hr, gr, lob, hib, x0b, max_iter, tol)
+    xu = -back_substitute(L1, w + L21.T @ xb)
     x = np.empty(n)
-    xu = -back_substitute(L, np.ascontiguousarray(w + W @ xb))
-    if np.all(bnd[k:]):
+    if ordered:
         x[:k], x[k:] = xu, xb
     else:
         x[bnd], x[~bnd] = xb, xu
@@ -272,9 +271,8 @@ def _chol_solve_small(H, b):
 
 
 def _forward_substitute(L, B):
-    """``L^-1 B`` for a lower-triangular ``L`` (k, k) and ``B`` (k, m), row by row, so that the
-    inner loop runs along a contiguous row (NumPy has no triangular solve; its LU ``solve`` took
-    twice as long as Cholesky and this for the sparse fit's 100 x 100 blocks)."""
+    """``L^-1 B`` for a lower-triangular ``L`` (k, k) (any strides) and ``B`` (k, m), row by row, so
+    that the inner loop runs along a contiguous row (NumPy has no triangular solve)."""
     k, m = B.shape
     Y = np.empty((k, m))
     for a in range(k):
@@ -291,7 +289,7 @@ def _forward_substitute(L, B):
 
 
 def _back_substitute(L, y):
-    """``L^-T y`` for a lower-triangular ``L`` (k, k) and ``y`` (k,)."""
+    """``L^-T y`` for a lower-triangular ``L`` (k, k) (any strides) and ``y`` (k,)."""
     k = y.shape[0]
     x = np.empty(k)
     for a in range(k - 1, -1, -1):
@@ -305,8 +303,8 @@ def _back_substitute(L, y):
 _k = compile_kernels(__name__, {
     "cholesky_lower": (_cholesky_lower, None, {}),
     "chol_solve_small": (_chol_solve_small, "f8[::1](f8[:, ::1], f8[::1])", {}),
-    "forward_substitute": (_forward_substitute, "f8[:, ::1](f8[:, ::1], f8[:, ::1])", {}),
-    "back_substitute": (_back_substitute, "f8[::1](f8[:, ::1], f8[::1])", {}),
+    "forward_substitute": (_forward_substitute, "f8[:, ::1](f8[:, :], f8[:, ::1])", {}),
+    "back_substitute": (_back_substitute, "f8[::1](f8[:, :], f8[::1])", {}),
     "matvec": (_matvec, None, {}),
     "_pn_kernel": (_pn_python, "f8[::1](f8[:, ::1], f8[::1], f8[::1], f8[::1], f8[::1], i8, f8)", {}),
 })
