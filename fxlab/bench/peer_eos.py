@@ -8,7 +8,8 @@ a few blendshapes, a perspective camera, 512 x 512 px, Gaussian landmark noise),
 fxlab's sparse fit and with eos, and measures per fit:
 
 * time: wall-clock and CPU milliseconds of the fit call alone (eos's inputs converted before
-  the clock starts; fxlab warm, its numba kernels compiled before timing);
+  the clock starts; fxlab warm, its compiled kernels loaded before timing: the ahead-of-time
+  library when built, numba's JIT otherwise, :mod:`fxlab.core.numba_cache`);
 * ``rms_input_px`` / ``rms_true_px``: RMS distance of the fitted model's projected landmarks
   (each method through its own camera) to the noisy input points and to the noise-free ones;
 * ``face_mm``: RMS vertex error over the model's ``face`` region after a similarity alignment
