@@ -141,3 +141,53 @@ def test_full_rebuild_matches_shipped(model, tmp_path):
         d = np.linalg.norm(a.points(model.mean) - b.points(model.mean), axis=1)
         print(f"{scheme}: rebuilt vs shipped places, median {np.median(d):.2f} mm, max {d.max():.2f} mm")
         assert np.median(d) < 0.5 and d.max() < 3.0
+
+
+def _noise_samples(model, corr, rng, n, noise):
+    """``n`` renders' samples (camera, alpha, beta, points, valid) with detector points = exact
+    projections + ``noise(uv, iod)`` (px), a shift and a scale of the whole set."""
+    from fxlab.fitting import synthetic_face
+    out = []
+    for k in range(n):
+        f = synthetic_face(model, seed=100 + k)
+        uv = f.camera.project(corr.points(model.geometry(f.alpha, f.beta)))
+        iod = C.eye_distance(uv, corr.scheme)
+        c = uv.mean(0)
+        pts = (uv - c) * rng.uniform(0.97, 1.03) + c + rng.normal(0, 5, 2) + noise(uv, iod)
+        out.append((f.camera, f.alpha, f.beta, pts, np.ones(corr.n_points, bool)))
+    return out
+
+
+def test_detector_noise_measures_a_known_noise(model):
+    """Independent noise of 2 % of the eye distance is measured as such (the whole set's shift and
+    scale, which a fit's camera takes up, are not counted), and many independent points count as
+    many; one shared error field counts as one point."""
+    c = C.load_correspondence("ibug68", model)
+    rng = np.random.default_rng(3)
+    s = _noise_samples(model, c, rng, 24, lambda uv, iod: rng.normal(0, 0.02 * iod, uv.shape))
+    nz = C.detector_noise(model, c, s)
+    inner = ~c.contour
+    assert nz["n_points"] == int(inner.sum()) == 51 and np.all(np.isnan(nz["sigma"][c.contour]))
+    np.testing.assert_allclose(np.median(nz["sigma"][inner]), 0.02, rtol=0.1)
+    # 102 independent coordinates seen in 24 renders: the participation ratio of the sample
+    # covariance is close to 24 * 102 / (24 + 102) = 19 coordinates, i.e. about 10 points
+    assert 7 < nz["n_eff"] < 13, nz["n_eff"]
+    field = rng.normal(0, 1, (68, 2))
+    s1 = _noise_samples(model, c, rng, 24, lambda uv, iod: rng.normal(0, 0.02 * iod) * field)
+    assert C.detector_noise(model, c, s1)["n_eff"] < 1.0
+    # the weights follow the measured noise; the fit's noise level scales with the face
+    w = C.with_noise_model(c, nz)
+    lo = np.nanargmin(nz["sigma"])
+    assert w.weights[lo] > c.weights[lo] and np.array_equal(w.weights[c.contour], c.weights[c.contour])
+    pts = s[0][3]
+    sig = C.landmark_sigma_px(w, pts)
+    np.testing.assert_allclose(C.landmark_sigma_px(w, 2 * pts), 2 * sig)
+    assert C.landmark_sigma_px(C.registered_correspondence(model, "ibug68"), pts) is None
+
+
+@pytest.mark.parametrize("scheme", C.SCHEMES)
+def test_shipped_noise_model(model, scheme):
+    """The shipped files carry the noise model measured on their calibration renders."""
+    c = C.load_correspondence(scheme, model)
+    assert float(c.meta["noise_sigma_eye"]) > 0.005 and 1.0 <= float(c.meta["noise_n_eff"]) < c.n_points
+    assert np.all(c.weights > 0) and np.all(np.isfinite(c.weights))

@@ -123,14 +123,15 @@ def test_expression_features_are_similarity_invariant():
 HELD_OUT_SEED = 1204
 HELD_OUT_N = 6
 #: Floors of the default method (mp478+prior) on the held-out renders. Measured (6 faces each,
-#: 512 px, 8 spp, data_synth's look with eyebrows; mean expression relative error / mean face
-#: vertex error): seed 1203 0.90 / 4.80 mm, seed 1204 (this test) 1.11 / 4.19 mm, seed 1205
-#: 1.29 / 5.24 mm; dlib68 on the same faces 3.34, 2.46, 6.59 (9.0, 8.1, 10.2 mm). Bounds: the
-#: largest of the three plus a margin. The issue's targets (0.35, 4 mm) are not reached: the
-#: detector's own error on these renders (about 4 % of the eye distance per point) limits the
-#: fit (with exact projections of the same points the fit reaches 0.07-0.43).
-EXPR_REL_MAX = 1.5
-VERTEX_MM_MAX = 5.6
+#: 512 px, 8 spp; mean / pooled expression relative error, mean face vertex error): seed 1203
+#: 0.78 / 0.66 / 3.44 mm, seed 1204 (this test) 1.01-1.03 / 0.75-0.76 / 3.80-3.84 mm (two
+#: renders of the set), seed 1205 1.06 / 0.41 / 4.12 mm; dlib68 on the same faces 3.39, 2.54, 5.80
+#: (8.9, 7.6, 9.7 mm). Before the measured noise model (landmark sigma 6 px, prior weight 10):
+#: 0.92, 1.02, 1.24 (4.5, 4.3, 5.2 mm). Bounds: the largest of the three plus a margin. The
+#: issue's targets (0.35, 4 mm) are not reached for the expression: see fxlab.bench.fidelity.
+EXPR_REL_MAX = 1.25
+EXPR_POOLED_MAX = 0.9
+VERTEX_MM_MAX = 4.6
 
 
 @pytest.fixture(scope="module")
@@ -155,6 +156,7 @@ def test_synthetic_fidelity(model, held_out):
     assert best["n"] == HELD_OUT_N
     # floors: see the figures in the module docstring of fxlab.bench.fidelity
     assert best["expression_relative_mean"] < EXPR_REL_MAX
+    assert best["expression_relative_pooled"] < EXPR_POOLED_MAX
     assert best["vertex_mm_mean"] < VERTEX_MM_MAX
     # the 478 points and the scores beat dlib's 68 points on the same faces
     assert best["expression_relative_mean"] < s["dlib68"]["expression_relative_mean"] - 0.3
@@ -164,15 +166,17 @@ def test_synthetic_fidelity(model, held_out):
 # -- real photos: expression moved, identity kept, background untouched ---------------------------
 #: Photos of the default-run check (different people, clear expressions: pucker, smiles, open
 #: mouths, neutral); the slow benchmark takes every shared photo.
-#: Floors on these 30 ordered pairs with the default method. Measured: expression moved 47 % on
-#: average by the blendshape scores (lowest pair 13 %) and 49 % by dlib's geometry (lowest -7 %,
-#: between two near-neutral faces); identity distance to the target at most 0.57; background
-#: identical. The issue's targets (moved >= 70 % on average and never below 30 %, identity
-#: distance < 0.4) are not reached.
-MOVED_SCORES_MEAN_MIN = 0.40
+#: Floors on these 30 ordered pairs with the default method. Measured: expression moved 39 % on
+#: average by the blendshape scores (lowest pair 5 %) and 46 % by dlib's geometry (lowest -13 %,
+#: between two near-neutral faces); identity distance to the target at most 0.54; background
+#: identical. (The previous settings, landmark sigma 6 px and prior weight 10, gave 48 % / 50 %
+#: and 0.58 in the same run: the prior then pulled the fit towards the estimator that also scores
+#: it.) The issue's targets (moved >= 70 % on average and never below 30 %, identity distance
+#: < 0.4) are not reached.
+MOVED_SCORES_MEAN_MIN = 0.33
 MOVED_SCORES_MIN = 0.0
 MOVED_GEOMETRY_MEAN_MIN = 0.38
-IDENTITY_MAX = 0.65
+IDENTITY_MAX = 0.62
 PHOTOS = ("3ddfa_JianzhuGuo.jpg", "d3d_000031.jpg", "deca_AFLW2000_image00302.jpg", "deca_exp_0.jpg",
           "deca_exp_6.jpg", "lenna.png")
 
