@@ -22,35 +22,46 @@ Two measurements, one with ground truth and one without:
 :func:`synthetic_table` and :func:`photo_table` print the tables; ``tests/test_expression_fidelity.py``
 asserts the floors and holds a slow benchmark that prints both.
 
-Measured on the shared 2-core machine (sparse fits only; the dense fit's photometric refinement
-does not take a non-vertex correspondence yet). Held-out renders, ``data_synth`` seeds
-1203-1205 (the look with eyebrows), 18 faces at 512 px, 8 spp (dlib found 16):
+The **pooled** relative error (:func:`summarize`) is the whole set's error relative to its
+expressions; the per-face mean is dominated by near-neutral faces (``data_synth``'s ``neutral``
+preset has only small random weights: a true displacement of 0.2-0.6 mm RMS, so a fitted error
+of 0.3-1.2 mm reads as 1.2-2.4).
 
-==================== ===================== ======== ================
-method               expr. rel. err. mean  median   face vertex (mm)
-==================== ===================== ======== ================
-dlib68               3.82                  2.49     9.0
-dlib68-calibrated    3.62                  2.50     8.0
-mp68                 2.47                  1.84     6.2
-mp478                1.38                  1.03     4.8
-mp478+prior          1.10                  0.79     4.8
-==================== ===================== ======== ================
+Measured on the shared 2-core machine (sparse fits). Held-out renders, ``data_synth`` seeds 1220
+(12 faces) and 1203-1205 (6 each), 30 faces at 512 px, 8 spp (dlib found 27); "before" is the
+previous default (landmark sigma 6 px, prior weight 10, the previous files):
 
-With exact projections of the same 478 surface points instead of the detector's (development
-renders) the fit reaches 0.07-0.43: the detector's own error on these renders (about 4 % of the
-eye distance per point, after calibration) is what remains. The mean is pulled up by faces with a
-small true expression, where any error is large relative to it. The issue's targets (0.35 and
-4 mm) are not reached.
+========================= ====================== ========= ============
+method                    expr. rel. err. mean   median    pooled   face vertex (mm)
+========================= ====================== ========= ============
+dlib68                    3.71                   2.36      1.82     8.65
+dlib68-calibrated         1.76                   1.00      0.94     4.04
+mp478                     0.96                   0.86      0.63     3.70
+mp478+prior               0.90                   0.78      0.57     3.64
+before: mp478+prior       1.05                   0.77      0.60     4.53
+========================= ====================== ========= ============
 
-Photos: the 30 ordered pairs of ``tests/test_expression_fidelity.py`` (6 photos): expression moved
-(blendshape scores / dlib geometry, mean) mp478+prior 47 % / 49 % (lowest pair 13 % / -7 %),
-identity distance at most 0.57, background identical in every pair; with the previous
-calibration (before the renders had eyebrows; places within 0.2 mm median) the baselines were
-dlib68 31 % / 41 %, mp68 36 % / 43 %, mp478 43 % / 49 %. Every ordered pair of the 15 shared
-photos that dlib and MediaPipe both find (208 pairs, mp478+prior, previous calibration): moved
-44 % (scores; median 45 %, 22 % of the pairs under 30 %) and 45 % (geometry); identity distance
-mean 0.32. The score measure uses the same estimator as the prior; the geometry measure is
-independent of it. Targets (70 % on average, never below 30 %, identity < 0.4) not reached.
+Where the error comes from (development renders, seeds 1202 and 1210, 24 faces; exact
+projections of the 478 surface points on the true mesh in place of the detector's): with the
+true camera and identity the fit reaches 0.07 (the model can express the truth from 478 points);
+with camera and identity fitted, 0.33-0.37 (the camera and identity take up part of the
+expression); the detector's points instead of the exact ones, 0.71-0.82. The detector's error
+is systematic, not noise: with the true camera and identity its points give 0.63-1.01, the
+per-point bias left after calibration is 2.6 % of the eye distance against 4.7 % scatter, and
+subtracting a bias measured on other faces makes it worse; 70-80 % of the error energy lies in
+the jaw and mouth shapes (mouthPucker, jawOpen, mouthLeft/Right, smiles), about 12 % in the brows
+(browOuterUp over-estimated by 0.2-0.4, where the brow points are not calibrated; calibrating
+them changed nothing measurable). The scores alone (:func:`~fxlab.fitting.expression_prior.beta_from_scores`)
+give 0.79-0.83. The issue's targets (0.35, 4 mm) are met for the vertex error only.
+
+Photos: the 30 ordered pairs of ``tests/test_expression_fidelity.py`` (6 photos), same run:
+expression moved (blendshape scores / dlib geometry, mean) 39 % / 46 % (lowest pair 5 % /
+-13 %), identity distance at most 0.54 (mean 0.28), background identical in every pair; the
+previous default gave 48 % / 50 % and 0.58 (0.32). The score measure uses the same estimator as
+the prior (a stronger prior raises it); the geometry measure is independent of it. Other
+settings of the same likelihood fit gave 41-44 % / 47-49 % (prior weight 3 or 10, a smaller
+landmark noise, weaker expression priors): the targets (70 % on average, never below 30 %,
+identity < 0.4) are not reached, and changing the fit's weights does not reach them.
 """
 from __future__ import annotations
 
