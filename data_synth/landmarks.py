@@ -17,8 +17,11 @@
   direction from the centre to the vertex). Where the jaw vertex is visible and already the
   outermost (a frontal face, the near side of a turned head) the contour point is the fixed
   point, on the jaw line; where the cheek hides it (the far side) it slides inwards onto the
-  cheek's silhouette. Candidates never lie beyond the jaw vertex, so the point never leaves the
-  jaw line for the under-chin, the neck or the ear.
+  cheek's silhouette. Where the outline runs up the side of the face (the line's direction is
+  more lateral than vertical) the line also continues behind the vertex at its height, towards the
+  ear: on the near side of a turned head the jaw's silhouette lies there. On the lower jaw and
+  the chin it never continues beyond the vertex, so the point never leaves the jaw line for the
+  under-chin or the neck.
 * **Detector-like** 68 points = contour points 0-16 + fixed points 17-67. This is the target the
   sparse fits should use when they model jaw points as silhouettes (fxlab's contour-aware fit,
   matching a real detector's output); the fixed version is the right target for a fit that keeps
@@ -82,6 +85,11 @@ def contour_candidates(model):
         t = rel @ d / length
         perp = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])
         ok = (perp <= band) & (t > 0.0) & (t <= 1.0) & (fv != ids[j])
+        if abs(d[0]) > abs(d[1]):
+            # on the sides the jaw's silhouette may also lie behind the vertex, towards the ear
+            # (the near side of a turned head); on the lower jaw and chin it may not (under-chin, neck)
+            s_j = U[ids[j], 0]
+            ok |= (np.abs(xy[:, 1] - U[ids[j], 1]) <= band) & (np.sign(xy[:, 0]) == np.sign(s_j)) & (np.abs(xy[:, 0]) > abs(s_j))
         outward = np.r_[V[ids[j], :2] - V[ids, :2].mean(0), 0.0]
         out.append((np.r_[ids[j], fv[ok]], outward / max(float(np.linalg.norm(outward)), 1e-9),
                     np.r_[True, outside[ok]]))

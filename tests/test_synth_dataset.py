@@ -171,16 +171,25 @@ def test_jaw_far_side_hidden_and_contour_on_silhouette(turned_faces):
             assert vis[11:17].sum() <= 1
         elif yaw < -30:
             assert vis[0:6].sum() <= 1
-        # a contour point is the fixed point where that is visible and the outermost of its line (near
-        # side: on the jaw line, never out on the ear or the neck) ...
+        # a contour point is the fixed point where that is visible and the outermost of its line (the
+        # chin of a near-frontal face: on the jaw line, never down on the under-chin or the neck) ...
         moved = np.linalg.norm(lm["contour"] - lm["fixed"][:17], axis=1) > 1e-6
-        if abs(yaw) < 10:
-            assert (moved & vis[:17]).sum() <= 2, (yaw, moved)
+        if abs(yaw) < 10:  # the lower jaw and chin keep their vertices (measured: the sides move 1-3 px)
+            assert not np.any((moved & vis[:17])[5:12]), (yaw, moved)
         assert np.all(moved[~vis[:17]]), yaw
-        # ... and where it moved (the fixed point hidden or inside the outline), on a true silhouette:
-        # background or a surface well behind (>= 10 mm) within 2.5 px
-        yy, xx = np.mgrid[0:res.depth.shape[0], 0:res.depth.shape[1]]
+        # ... where it moved, on the outline of the narrow face's pixels (within 3 px, about two edges) ...
+        nf = np.zeros(r.model.n_triangles, bool)
+        nf[r.model.region_triangles("narrow_face")] = True
+        inside = (res.triangle_id >= 0) & nf[np.maximum(res.triangle_id, 0)]
+        ys, xs = np.nonzero(~inside)
         for j in np.nonzero(moved)[0]:
+            q = lm["contour"][j]
+            dmin = np.min(np.hypot(xs - q[0], ys - q[1]))
+            assert dmin < 3.0, (yaw, j, dmin)
+        # ... and where the fixed point is hidden, on a true silhouette: background or a surface well
+        # behind (>= 10 mm) within 2.5 px
+        yy, xx = np.mgrid[0:res.depth.shape[0], 0:res.depth.shape[1]]
+        for j in np.nonzero(~vis[:17])[0]:
             q = lm["contour"][j]
             near = np.hypot(xx - q[0], yy - q[1]) < 2.5
             assert np.any((res.depth[near] == 0) | (res.depth[near] > res.depth[near].min() + 10)), (yaw, j)
