@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import cv2
@@ -220,11 +221,46 @@ def _face_box(cam, pts_cam, H, W):
     return (y0, y1, x0, x1)
 
 
+#: Shapes (and albedos) :func:`_model_mesh` keeps: a batch transfers onto one target, and often
+#: from one source, many times; each entry holds ~1 MB.
+MESH_CACHE_SIZE = 8
+_MESH_CACHE = OrderedDict()
+
+
+def _cached(key, model, compute):
+    """The value of ``compute()`` for ``key`` (bytes) and ``model``, kept for the last
+    :data:`MESH_CACHE_SIZE` keys (read-only arrays)."""
+    hit = _MESH_CACHE.get(key)
+    if hit is not None and hit[0] is model:
+        _MESH_CACHE.move_to_end(key)
+        return hit[1]
+    val = compute()
+    for a in (val if isinstance(val, tuple) else (val,)):
+        a.setflags(write=False)
+    _MESH_CACHE[key] = (model, val)
+    while len(_MESH_CACHE) > MESH_CACHE_SIZE:
+        _MESH_CACHE.popitem(last=False)
+    return val
+
+
+def _model_mesh(model, rm, alpha, beta):
+    """Model-frame vertices (N, 3) mm of ``(alpha, beta)`` and their unit normals (N, 3) on the
+    rendered triangles ``rm.triangles`` (kept for the last few shapes, :func:`_cached`)."""
+    a, b = np.asarray(alpha, np.float64), np.asarray(beta, np.float64)
+
+    def compute():
+        V = model.geometry(a, b)
+        return V, vertex_normals(V, rm.triangles)
+
+    return _cached(b"mesh" + a.tobytes() + b"|" + b.tobytes(), model, compute)
+
+
 def _albedo(model, p):
     if p.albedo is not None and np.shape(p.albedo) == (model.n_vertices, 3):
         return np.clip(np.asarray(p.albedo, np.float64), 0, 1)
     if model.albedo_mean is not None:
-        return model.albedo(p.gamma)
+        g = np.zeros(0) if p.gamma is None else np.asarray(p.gamma, np.float64)
+        return _cached(b"albedo" + g.tobytes(), model, lambda: model.albedo(p.gamma))
     return np.full((model.n_vertices, 3), 0.5)
 
 
@@ -573,7 +609,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         raise InvalidInputError(f"work_max_side must be at least 16 px, got {work_max_side}")
     rm = render_mesh(model)
     F, kind_t = rm.triangles, rm.kind
-    Vo = cam.to_camera(model.geometry(old.alpha, old.beta))
+    V_model, n_model = _model_mesh(model, rm, old.alpha, old.beta)
+    Vo = cam.to_camera(V_model)
     same_shape = np.array_equal(new.beta, old.beta) and np.array_equal(new.alpha, old.alpha)
     regions = (new.meta or {}).get("regions")
     wv = region_support(model, Vo, regions) if (regions and not same_shape) else None
@@ -588,8 +625,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         Vn = Vo + model.expression_displacement(np.asarray(new.beta) - np.asarray(old.beta)) @ cam.R.T
     else:
         Vn = cam.to_camera(model.geometry(new.alpha, new.beta))
-    gap_old = mouth_opening_mm(model, (Vo - cam.t) @ cam.R)
-    gap_new = gap_old if Vn is Vo else mouth_opening_mm(model, (Vn - cam.t) @ cam.R)
+    gap_old = mouth_opening_mm(model, Vo)  # distances: the camera frame does as well as the model's
+    gap_new = gap_old if Vn is Vo else mouth_opening_mm(model, Vn)
     lighting = "fit" if old.sh_coeffs is not None else "frontal"
     L = old.sh_coeffs if old.sh_coeffs is not None else frontal_lighting()
 
@@ -650,7 +687,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     a_px = a_img[rows, cols]
 
     # --- shading: the change of lighting ----------------------------------------------------
-    n_old = vertex_normals(Vo, F)
+    n_old = n_model @ cam.R.T  # normals turn with the mesh
     n_new = n_old if Vn is Vo else vertex_normals(Vn, F)
     if shading and Vn is not Vo:
         r_v = shading_ratio(n_old, n_new, L, apply=rm.vertex_kind == SKIN, ratio_range=(lo, hi))
@@ -753,9 +790,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
 
     # --- what changes -----------------------------------------------------------------------
     t3 = time.perf_counter()
-    # motion of the surface point in the photo: old vs new projection (full-resolution px)
-    Xn = np.einsum("mk,mkc->mc", wp["bary"], Vn[F[tri]])
-    flow = np.hypot(*(wp["q"] - cam.project_camera(Xn)).T)
+    # motion of the surface point in the photo (full-resolution px): the new mesh's point seen at
+    # a pixel projects to the pixel's centre (perspective-correct barycentrics), the old to q
+    flow = np.hypot(*(wp["q"] - to_full(np.column_stack([cols, rows]).astype(np.float64))).T)
     raw = raw | (flow <= RAW_READ_PX)
     change_px = (flow > CHANGE_EPS_PX) | (np.abs(r_px - 1) > CHANGE_EPS_RATIO) | (a_px > 0)
     # skin outside the *moved* face outline (the landmarks displaced with the mesh) keeps the
