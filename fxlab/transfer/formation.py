@@ -744,15 +744,15 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                 pts = to_full(np.column_stack([cols[mouth_need], rows[mouth_need]]).astype(np.float64))
                 ratio_t = itr.detail_ratio(T_work @ LUMA.astype(np.float32), valid)
                 lr = None
-                Vs = sp.camera.to_camera(model.geometry(sp.alpha, sp.beta))
+                Vs_model, ns_model = _model_mesh(model, rm, sp.alpha, sp.beta)
                 if old.sh_coeffs is not None and sp.sh_coeffs is not None:
                     # the interior takes the target's light: the two fits' shadings of the same vertices
-                    lr_v = light_ratio(n_new, L, vertex_normals(Vs, F), sp.sh_coeffs)
+                    lr_v = light_ratio(n_new, L, ns_model @ sp.camera.R.T, sp.sh_coeffs)
                     lr = np.einsum("mk,mkc->mc", wp["bary"][mouth_need], lr_v[F[tri[mouth_need]]])
                 vals, inf = itr.source_interior(src, Ls, Ln, pts, target_skin_lin=skin_lin,
                                                 target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
                                                 target_detail_ratio=ratio_t, scale=s, light_ratio=lr)
-                gap_src = mouth_opening_mm(model, model.geometry(sp.alpha, sp.beta))
+                gap_src = mouth_opening_mm(model, Vs_model)
                 vals = vals * np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
                 if calib is not None:
                     # the same carried interior where the photo shows its own (at the old opening)
