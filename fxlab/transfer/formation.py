@@ -746,9 +746,12 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                 lr = None
                 Vs_model, ns_model = _model_mesh(model, rm, sp.alpha, sp.beta)
                 if old.sh_coeffs is not None and sp.sh_coeffs is not None:
-                    # the interior takes the target's light: the two fits' shadings of the same vertices
+                    # the interior takes the target's light: the two fits' shadings of the same vertices,
+                    # one gain (their median over the interior: the carried pixels keep the source's own
+                    # shading detail, so a per-pixel ratio would only add the mesh's noise)
                     lr_v = light_ratio(n_new, L, ns_model @ sp.camera.R.T, sp.sh_coeffs)
-                    lr = np.einsum("mk,mkc->mc", wp["bary"][mouth_need], lr_v[F[tri[mouth_need]]])
+                    lr_c = np.median(np.einsum("mk,mk->m", wp["bary"][mouth_need], lr_v[F[tri[mouth_need]]]))
+                    lr = np.full((int(mouth_need.sum()), 3), lr_c, np.float32)
                 vals, inf = itr.source_interior(src, Ls, Ln, pts, target_skin_lin=skin_lin,
                                                 target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
                                                 target_detail_ratio=ratio_t, scale=s, light_ratio=lr)
@@ -758,8 +761,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                     # the same carried interior where the photo shows its own (at the old opening)
                     sel = calib[0]
                     pr = to_full(np.column_stack([cols[sel], rows[sel]]).astype(np.float64))
-                    lr_r = None if lr is None else \
-                        np.einsum("mk,mkc->mc", wp["bary"][sel], lr_v[F[tri[sel]]])
+                    lr_r = None if lr is None else np.broadcast_to(lr[0], (int(sel.sum()), 3))
                     v_r, _ = itr.source_interior(src, Ls, Ln, pr, target_skin_lin=skin_lin,
                                                  target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
                                                  target_detail_ratio=ratio_t, scale=s, light_ratio=lr_r)

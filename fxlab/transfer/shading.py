@@ -68,15 +68,16 @@ LIGHT_RATIO_RANGE = (0.2, 5.0)
 
 
 def light_ratio(normals_target, light_target, normals_source, light_source, *, floor=RATIO_FLOOR):
-    """Per-vertex colour ratio (N, 3) of the target's to the source's SH shading of the same vertex.
+    """Per-vertex grey ratio (N,) of the target's to the source's SH shading of the same vertex.
 
     A surface point of albedo ``rho`` shows as ``rho s_S(n_S)`` in the source photo and must show
     as ``rho s_T(n_T)`` in the output: what the source shows of it (its mouth interior) is
-    multiplied by ``(s_T(n_T) + eps) / (s_S(n_S) + eps)`` per channel. The fitted lights carry
-    each photo's exposure and light colour (the albedo is pinned to the model's), so the ratio
-    takes the interior to the target's light without using either person's skin tone. ``eps``:
-    ``floor`` times the median source shading (near-grazing normals); clamped to
-    :data:`LIGHT_RATIO_RANGE`.
+    multiplied by ``(Y(s_T(n_T)) + eps) / (Y(s_S(n_S)) + eps)``. The fitted lights carry each
+    photo's exposure, so the ratio takes the interior to the target's brightness without using
+    either person's skin; luminance only (``Y``), because with the albedo pinned to the model's
+    the lights' colours also hold the two people's skin tones, which must not tint the teeth.
+    ``eps``: ``floor`` times the median source luminance shading (near-grazing normals); clamped
+    to :data:`LIGHT_RATIO_RANGE`.
 
     Parameters
     ----------
@@ -85,12 +86,12 @@ def light_ratio(normals_target, light_target, normals_source, light_source, *, f
 
     Returns
     -------
-    (N, 3) float64, unitless.
+    (N,) float64, unitless.
     """
-    st = np.maximum(shade(normals_target, light_target), 0.0)
-    ss = np.maximum(shade(normals_source, light_source), 0.0)
-    eps = floor * max(float(np.median(ss @ LUMA)), 1e-3)
-    return np.clip((st + eps) / (ss + eps), *LIGHT_RATIO_RANGE)
+    yt = np.maximum(shade(normals_target, light_target) @ LUMA, 0.0)
+    ys = np.maximum(shade(normals_source, light_source) @ LUMA, 0.0)
+    eps = floor * max(float(np.median(ys)), 1e-3)
+    return np.clip((yt + eps) / (ys + eps), *LIGHT_RATIO_RANGE)
 
 
 #: Depth (mm) of the oral cavity behind the lips' opening that sets how fast light gets in: an
