@@ -24,6 +24,10 @@ def _controller():
     return _controller_for("scipy.linalg" in sys.modules)
 
 
+#: the count set by the innermost active :func:`blas_threads` block (a fit's stages nest in it)
+_active = {}
+
+
 @functools.cache
 def _controller_for(scipy_loaded):
     return ThreadpoolController()
@@ -43,11 +47,16 @@ def blas_threads(n=1):
     >>> with blas_threads(1):
     ...     x = np.linalg.solve(np.eye(3), np.ones(3))
     """
-    if n is None:
+    if n is None or _active.get("n") == int(n):  # nested in a block with the same count: nothing to do
         yield
         return
+    outer = _active.get("n")
     with _controller().limit(limits=int(n), user_api="blas"):
-        yield
+        _active["n"] = int(n)
+        try:
+            yield
+        finally:
+            _active["n"] = outer
 
 
 def with_blas_threads(func):

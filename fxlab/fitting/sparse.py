@@ -37,6 +37,7 @@ down-weights outlying landmarks (iteratively re-weighted).
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, replace
 
@@ -355,7 +356,13 @@ class _Problem:
 
 def unobservable_mask(names):
     """(M,) bool: which expression names start with one of :data:`LANDMARK_UNOBSERVABLE`."""
-    return np.array([any(n.startswith(p) for p in LANDMARK_UNOBSERVABLE) for n in names], bool)
+    return _unobservable_mask(tuple(names)).copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _unobservable_mask(names):
+    # once per model's name list: every stage of every fit asks
+    return np.array([n.startswith(LANDMARK_UNOBSERVABLE) for n in names], bool)
 
 
 def _camera_from(cam0, x):
