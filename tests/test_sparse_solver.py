@@ -79,9 +79,18 @@ def test_blas_threads_sets_and_restores():
 
     if not [i for i in threadpool_info() if i["user_api"] == "blas"]:
         pytest.skip("no BLAS library found among the loaded libraries")
+    def counts():
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
     with threadpool_limits(limits=2, user_api="blas"):
         with blas_threads(1):
-            assert all(i["num_threads"] == 1 for i in threadpool_info() if i["user_api"] == "blas")
+            assert counts() == {1}
+            with blas_threads(1):  # nested, same count (a fit's stages): still 1, and 1 after it
+                assert counts() == {1}
+            assert counts() == {1}
+            with blas_threads(2):  # nested, another count: set, then the outer one restored
+                assert counts() == {2}
+            assert counts() == {1}
         assert all(i["num_threads"] == 2 for i in threadpool_info() if i["user_api"] == "blas")
         with blas_threads(None):
             assert all(i["num_threads"] == 2 for i in threadpool_info() if i["user_api"] == "blas")
