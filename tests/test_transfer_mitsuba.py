@@ -25,11 +25,11 @@ the photometric refinement, which changes the geometry; "outline": the target's 
 what is read and what changes, as :func:`~fxlab.transfer.transfer_expression` does.)
 
 The mouth region alone (:func:`_mouth_region`), mean PSNR of the 4 pairs against the truth: true
-parameters 25.30 dB (the code before issue 13: 24.62; per pair 26.43 / 30.50 / 18.53 / 25.72),
+parameters 25.23 dB (the code before issue 13: 24.62; per pair 26.42 / 30.50 / 18.27 / 25.72),
 dense fits with the outline 17.66 dB (before: 17.45); on a second render of the same data set
-24.04 vs 23.54 and 20.68 vs 20.08, on seed 4 34.64 vs 35.18 and 25.42 vs 25.52: on average
-+0.2 dB over the code before issue 13 (sd 0.7 and 0.35 over the three renders), not better by more
-than the spread of repeated renders. The mouth terms: the source's interior takes the
+23.90 vs 23.54 and 20.61 vs 20.08, on seed 4 34.64 vs 35.18 and 25.42 vs 25.52: on average
++0.15 and +0.22 dB over the code before issue 13 (sd 0.6 and 0.3 over the three renders), not
+better by more than the spread of repeated renders. The mouth terms: the source's interior takes the
 target's light through the two fits' shadings and is calibrated on the interior the target still
 shows; a closed target mouth's lip line is read as lip; sub-pixel mouth slivers show the lips.
 
@@ -87,7 +87,7 @@ def _mouth_region(*landmarks, shape):
 #: 8248057, ``mouth_fill="source"``), printed beside the current figures. Not asserted: re-rendering
 #: the "same" data set changes it by about 1 dB (Mitsuba's samples differ between runs: 24.62 and
 #: 23.54 with the true parameters), more than the code's difference (current minus before, three
-#: renders: +0.68 / +0.50 / -0.53 dB true parameters, +0.22 / +0.60 / -0.10 dB fitted).
+#: renders: +0.61 / +0.36 / -0.53 dB true parameters, +0.21 / +0.53 / -0.09 dB fitted).
 MOUTH_PSNR_BEFORE = {"oracle": 24.62, "dense+outline": 17.45}
 
 

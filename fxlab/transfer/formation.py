@@ -758,7 +758,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                 gap_src = mouth_opening_mm(model, Vs_model)
                 vals = vals * np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
                 if calib is not None:
-                    # the same carried interior where the photo shows its own (at the old opening)
+                    # the same carried interior where the photo shows its own (at the old opening): its
+                    # exposure (the lip map need not put the same material there, so no colour)
                     sel = calib[0]
                     pr = to_full(np.column_stack([cols[sel], rows[sel]]).astype(np.float64))
                     lr_r = None if lr is None else np.broadcast_to(lr[0], (int(sel.sum()), 3))
@@ -766,7 +767,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                                                  target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
                                                  target_detail_ratio=ratio_t, scale=s, light_ratio=lr_r)
                     g = itr.model_colour_gain(v_r * np.float32(min(1.0, aperture_light(gap_old) / max(
-                        aperture_light(gap_src), 1e-3))), calib[1], min_pixels=itr.CALIBRATION_PIXELS)
+                        aperture_light(gap_src), 1e-3))), calib[1], min_pixels=itr.CALIBRATION_PIXELS, grey=True)
                     vals = vals * g.astype(np.float32)
                     info["interior_calibration"] = g
                 I_px[mouth_need] = vals

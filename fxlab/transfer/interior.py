@@ -7,14 +7,17 @@ opens, a strip of eyeball under a lid that opens -- gets its colour ``I(x)`` her
   interior is carried across along the lip contours. A thin-plate spline maps the output's lip
   landmarks (the new mesh's 48-67, projected) onto the source's (detected, or its fit's), so the
   inner-lip contour goes onto the inner-lip contour and the cavity, teeth and tongue follow.
-  The carried pixels are matched to the target: brightness by the ratio of the two photos'
-  median skin luminances, colour by the ratio of the two fitted lights' colours (so the interior
-  takes the target's lighting, not the other person's skin tone), sharpness by a Gaussian blur chosen so that the
+  The carried pixels are matched to the target: brightness by the two fits' SH shadings of the
+  same surface points (:func:`fxlab.transfer.shading.light_ratio`; without fitted lights, by the
+  ratio of the two photos' median skin luminances and the lights' colours, :func:`interior_gain`),
+  calibrated where the target still shows part of its own interior (a grey gain fitted on those
+  pixels, at least :data:`CALIBRATION_PIXELS`), sharpness by a Gaussian blur chosen so that the
   source's skin around the mouth has the target's ratio of fine to coarse detail, and grain by
   adding grey noise up to the target's measured noise level (:func:`noise_sigma`).
 * **mouth, from the model** (the source's mouth is closed, or ``mouth_fill="model"``): albedo
   times the SH shading of the target's light times an occlusion factor
-  (:data:`MOUTH_OCCLUSION`), scaled per channel to the photo by a gain fitted on the visible skin.
+  (:data:`MOUTH_OCCLUSION`), scaled per channel to the photo by a gain fitted on the interior
+  the photo still shows (the same surface points), else on the visible skin.
 * **eyeball**: the colour of the sclera the target photo shows (its brightest, least saturated
   eye pixels) times the model's relative shading.
 
@@ -212,17 +215,21 @@ def sclera_colour(image_lin_eye):
 CALIBRATION_PIXELS = 20
 
 
-def model_colour_gain(model_lin, photo_lin, *, min_pixels=50):
+def model_colour_gain(model_lin, photo_lin, *, min_pixels=50, grey=False):
     """Per-channel least-squares gain (3,) taking model colours (M, 3) to photo colours (M, 3).
 
     Clamped to [0.2, 5]: beyond it the albedo model, not the light, is off (a factor 5 either way
     is more than any camera exposure difference in the development photos). Fewer than
-    ``min_pixels`` pairs: no gain (ones).
+    ``min_pixels`` pairs: no gain (ones). ``grey``: one gain for all channels, fitted on the
+    luminances (an exposure, where the pairs need not show the same material).
     """
     m, p = np.asarray(model_lin, np.float64), np.asarray(photo_lin, np.float64)
     if len(m) < min_pixels:
         return np.ones(3)
-    return np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), 0.2, 5.0)
+    if grey:
+        m, p = (m @ LUMA)[:, None], (p @ LUMA)[:, None]
+    g = np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), 0.2, 5.0)
+    return np.broadcast_to(g, (3,)).copy()
 
 
 def interior_gain(target_skin_lin, source_skin_lin, target_light=None, source_light=None):
