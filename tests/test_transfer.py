@@ -463,9 +463,13 @@ def _scaled_pair(model, megapixels, seed=11):
 @pytest.mark.slow
 def test_benchmark_render_composite_sizes(model):
     """Render + composite: two 512x512 photos (target <= 150 ms), 24 MP (<= 5 s warm, <= 2 GB
-    peak), 80 MP (finishes); prints time and peak traced memory (tracemalloc: NumPy's buffers)."""
+    peak), 80 MP (finishes); prints wall and CPU time (the median of 5 runs at 512^2, one run
+    above; CPU time is what matters on a loaded machine), the 512^2 time again with the render's
+    shape cache cleared before each run (a new target), and peak traced memory (tracemalloc:
+    NumPy's buffers). ``FXLAB_BENCH_80MP=0`` skips the 80 MP case."""
     import time
     import tracemalloc
+    import fxlab.transfer.formation as formation
     rows = []
     for mp in (0.262144, 6.0, 24.0, 80.0):
         if mp > 30 and os.environ.get("FXLAB_BENCH_80MP", "1") == "0":
@@ -474,26 +478,35 @@ def test_benchmark_render_composite_sizes(model):
         run = lambda: transfer_fits(model, big, ft, p.source_params, mouth_fill="source",  # noqa: E731
                                     source_image=p.source, outline=lm)
         run()  # warm
-        ts = []
-        for _ in range(5 if mp < 1 else 1):
-            t0 = time.perf_counter()
-            out, rend, dil, _, _ = run()
-            ts.append(time.perf_counter() - t0)
+        times = {}
+        for cold in ((False, True) if mp < 1 else (False,)):
+            ts, cs = [], []
+            for _ in range(5 if mp < 1 else 1):
+                if cold:
+                    formation._MESH_CACHE.clear()
+                t0, c0 = time.perf_counter(), time.process_time()
+                out, rend, dil, _, _ = run()
+                ts.append(time.perf_counter() - t0)
+                cs.append(time.process_time() - c0)
+            times[cold] = (float(np.median(ts)), float(np.median(cs)))
         tracemalloc.start()
         run()
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         assert np.array_equal(out[~dil], big[~dil])
-        rows.append((big.shape[1], big.shape[0], float(np.median(ts)), peak / 2 ** 30, rend.scale))
+        rows.append((big.shape[1], big.shape[0], times, peak / 2 ** 30, rend.scale))
         del big, out, rend, dil
     print("\n=== render + composite (transfer_fits), warm; peak: tracemalloc during one more run ===")
-    for w, h, t, gb, s in rows:
-        print(f"{w}x{h} ({w * h / 1e6:5.1f} MP): {t * 1e3:8.0f} ms, peak {gb:5.2f} GB, working grid scale {s:.3f}",
-              flush=True)
+    for w, h, times, gb, s in rows:
+        (t, c), extra = times[False], ""
+        if True in times:
+            extra = f"; shape cache cleared: {times[True][0] * 1e3:.0f} ms wall, {times[True][1] * 1e3:.0f} ms CPU"
+        print(f"{w}x{h} ({w * h / 1e6:5.1f} MP): {t * 1e3:8.0f} ms wall, {c * 1e3:8.0f} ms CPU, peak {gb:5.2f} GB, "
+              f"working grid scale {s:.3f}{extra}", flush=True)
     print("targets: 512^2 <= 150 ms, 24 MP <= 5 s and <= 2 GB, 80 MP finishes")
-    # linear beyond the face box: time per megapixel from 6 to 24 MP grows by less than 2x
-    t6, t24 = rows[1][2] / 6.0, rows[2][2] / 24.0
-    assert t24 < 2.0 * t6, (t6, t24)
+    # linear beyond the face box: CPU time per megapixel from 6 to 24 MP grows by less than 2x
+    c6, c24 = rows[1][2][False][1] / 6.0, rows[2][2][False][1] / 24.0
+    assert c24 < 2.0 * c6, (c6, c24)
 
 
 def test_mouth_only_transfer_changes_only_around_the_mouth(model, pair):
