@@ -505,13 +505,10 @@ def _extended_flow(rows, cols, q_work, ratio, shape):
     h, w = shape
     u = np.zeros((h, w, 3), np.float32)
     known = np.zeros((h, w), bool)
-    u[rows, cols, 0] = q_work[:, 0] - cols
-    u[rows, cols, 1] = q_work[:, 1] - rows
-    u[rows, cols, 2] = np.log(np.maximum(ratio, 1e-6))
-    ok = np.isfinite(u).all(-1)
-    u[~ok] = 0.0
-    known[rows, cols] = True
-    known &= ok
+    vals = np.column_stack([q_work[:, 0] - cols, q_work[:, 1] - rows, np.log(np.maximum(ratio, 1e-6))])
+    ok = np.isfinite(vals).all(1)
+    u[rows[ok], cols[ok]] = vals[ok]
+    known[rows[ok], cols[ok]] = True
     if not known.any():
         return np.zeros((h, w, 2), np.float32), np.ones((h, w), np.float32), known
     edge = known & ~cv2.erode(known.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
@@ -519,8 +516,9 @@ def _extended_flow(rows, cols, q_work, ratio, shape):
     d = cv2.distanceTransform((~known).astype(np.uint8), cv2.DIST_L2, 3)
     taper = np.clip(1.0 - d / reach, 0.0, 1.0)
     taper[0, :] = taper[-1, :] = taper[:, 0] = taper[:, -1] = 0.0
-    out = fill_invalid(u, known) * taper[..., None]
-    out[known] = u[known]
+    out = fill_invalid(u, known)
+    out *= taper[..., None]
+    np.copyto(out, u, where=known[..., None])
     return out[..., :2], np.exp(out[..., 2]), known
 
 
