@@ -159,3 +159,31 @@ def test_image_without_a_finite_pixel_is_refused():
     ok = np.full((4, 4, 3), 0.5, np.float32)
     ok[0, 0] = np.nan  # one bad pixel is the data's problem, not a refusal
     assert np.isfinite(as_rgb_float(ok)[1:, 1:]).all()
+
+
+def test_srgb_conversions_in_place_and_dtype():
+    """``out=`` writes into the given array (the input itself too) with the same values; float32
+    stays float32, to float32 precision of the float64 result; dark values take the linear branch."""
+    x64 = np.concatenate([np.linspace(0, 1, 2001), [0.001, 0.04045, 0.0031308]])
+    x = x64.astype(np.float32)
+    for f in (srgb_to_linear, linear_to_srgb):
+        ref = f(x64)
+        y = f(x)
+        assert y.dtype == np.float32 and np.abs(y - ref).max() < 3e-7
+        buf = x.copy()
+        assert f(buf, out=buf) is buf and np.array_equal(buf, y)
+    assert srgb_to_linear(0.02) == pytest.approx(0.02 / 12.92, rel=1e-12)
+    assert linear_to_srgb(0.002) == pytest.approx(0.002 * 12.92, rel=1e-12)
+
+
+def test_as_rgb_float_does_not_copy_a_clean_float_image():
+    """A C-contiguous float32 RGB image in [0, 1] comes back as a read-only view (a 100 MP photo
+    is not copied at each check); out-of-range, non-contiguous or other images as new arrays."""
+    a = np.random.default_rng(0).random((6, 7, 3), dtype=np.float32)
+    v = as_rgb_float(a)
+    assert np.shares_memory(v, a) and not v.flags.writeable and np.array_equal(v, a)
+    with pytest.raises(ValueError):
+        v[0, 0, 0] = 1.0
+    for other in (a * 1.2, a[:, ::2], a.astype(np.float64)):
+        w = as_rgb_float(other)
+        assert not np.shares_memory(w, a) and w.flags.writeable and w.dtype == np.float32

@@ -1,0 +1,122 @@
+"""fxlab.render.resample: fields upsampled on rectangles, the prefiltered remap, and the
+transfer's full-resolution assembly pieces built on them (side-by-side source, banded noise)."""
+import cv2
+import numpy as np
+import pytest
+
+from fxlab.render.resample import prefilter_weights, remap_points, remap_prefiltered, upsample_rect
+from fxlab.render.sampling import sample_bilinear
+
+LEVELS = (0.0, 0.5, 1.0, 2.0)
+
+
+def _smooth(shape, seed=0, sigma=2.0):
+    rng = np.random.default_rng(seed)
+    return cv2.GaussianBlur(rng.random(shape, dtype=np.float32), (0, 0), sigma)
+
+
+@pytest.mark.parametrize("s", [0.25, 0.4, 1.0])
+def test_upsample_rect_is_a_window_of_the_whole_upsampled_field(s):
+    """Any rectangle equals that window of cv2.resize of the whole field (the same pixel-centre
+    convention), to OpenCV's 1/32 px interpolation; s >= 1 is the field itself."""
+    f = _smooth((40, 60, 5), 1)
+    H, W = (40, 60) if s >= 1 else (int(round(40 / s)), int(round(60 / s)))
+    whole = cv2.resize(f, (W, H), interpolation=cv2.INTER_LINEAR) if s < 1 else f
+    for rows, cols in (((0, H), (0, W)), ((7, H // 2), (3, W - 5)), ((H - 9, H), (W - 1, W))):
+        part = upsample_rect(f, s, rows, cols)
+        assert part.shape == (rows[1] - rows[0], cols[1] - cols[0], 5)
+        ref = whole[rows[0]:rows[1], cols[0]:cols[1]]
+        # a smooth field changes by at most ~0.05 per cell: 1/32 cell of interpolation error
+        assert np.abs(part - ref).max() < 2e-3
+        out = np.zeros_like(part)
+        assert upsample_rect(f, s, rows, cols, out=out) is not None and np.array_equal(out, part)
+
+
+def test_upsample_rect_nearest_matches_remap_rounding():
+    m = (np.random.default_rng(2).random((30, 50)) > 0.5).astype(np.uint8)
+    s = 0.432
+    mx = np.broadcast_to(((np.arange(5, 90, dtype=np.float32) + 0.5) * s - 0.5)[None, :], (40, 85))
+    my = np.broadcast_to(((np.arange(10, 50, dtype=np.float32) + 0.5) * s - 0.5)[:, None], (40, 85))
+    ref = cv2.remap(m, np.ascontiguousarray(mx), np.ascontiguousarray(my), cv2.INTER_NEAREST,
+                    borderMode=cv2.BORDER_REPLICATE)
+    assert np.array_equal(upsample_rect(m, s, (10, 50), (5, 90), cv2.INTER_NEAREST), ref)
+
+
+def test_remap_points_is_bilinear_sampling():
+    """On points of OpenCV's 1/32 px grid the samples are exact bilinear interpolation."""
+    img = _smooth((30, 40, 3), 3)
+    rng = np.random.default_rng(4)
+    n = 3000  # more than one row of 1024
+    q = np.round(rng.uniform([0, 0], [39, 29], (n, 2)) * 32) / 32
+    v = remap_points(img, q[:, 0].astype(np.float32), q[:, 1].astype(np.float32))
+    ref, ok = sample_bilinear(img, q)
+    assert v.shape == (n, 3) and ok.all()
+    np.testing.assert_allclose(v, ref, atol=2e-6)
+
+
+def test_prefilter_weights_interpolate_between_levels():
+    i, t = prefilter_weights(np.array([0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0]), LEVELS)
+    assert i.tolist() == [0, 0, 1, 1, 2, 2, 2, 2]
+    np.testing.assert_allclose(t, [0, 0.5, 0, 0.5, 0, 0.5, 1, 1])
+
+
+def test_remap_prefiltered_blends_the_blurred_levels():
+    """Each wanted pixel is (1 - t) L_i + t L_{i+1} of the image blurred at the two levels around
+    its sigma, read at its map point; unwanted pixels hold the unblurred sample. The stronger
+    levels are blurred per tile: the same values as a blur of the whole image."""
+    rng = np.random.default_rng(5)
+    img = rng.random((300, 700, 3), dtype=np.float32)  # sharp: the blur levels differ a lot
+    h, w = 60, 80
+    mx = rng.uniform(0, 699, (h, w)).astype(np.float32)
+    my = rng.uniform(0, 299, (h, w)).astype(np.float32)
+    sig = rng.uniform(-0.3, 2.5, (h, w)).astype(np.float32)
+    where = rng.random((h, w)) > 0.2
+    out = remap_prefiltered(img, mx, my, sig, where, LEVELS)
+    blurred = [img] + [cv2.GaussianBlur(img, (0, 0), s) for s in LEVELS[1:]]
+    samples = np.stack([cv2.remap(b, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+                        for b in blurred])
+    i, t = prefilter_weights(np.maximum(sig, 0), LEVELS)
+    yy, xx = np.mgrid[0:h, 0:w]
+    ref = (1 - t[..., None]) * samples[i, yy, xx] + t[..., None] * samples[i + 1, yy, xx]
+    ref = np.where((where & (sig > 0))[..., None], ref, samples[0])
+    assert np.abs(out - ref).max() < 1e-5
+
+
+def test_side_by_side_source_equals_separate_reads():
+    """The slab buffer [S | mirror | mirror | T]: one blur of it equals the separate blurs of S
+    and T on their own columns (the mirror is what BORDER_REFLECT_101 would show each)."""
+    from fxlab.transfer.formation import _SourceBuffer
+    rng = np.random.default_rng(6)
+    for m in (40, 7):  # wider and narrower than the gap
+        S, T = rng.random((25, m, 3), dtype=np.float32), rng.random((25, m, 3), dtype=np.float32)
+        sb = _SourceBuffer(10)
+        src = sb.get(25, m, True)
+        src[:, :m], src[:, m + 20:] = S, T
+        sb.mirror(src, m)
+        for sigma in (0.5, 1.0, 2.0):
+            b = cv2.GaussianBlur(src, (0, 0), sigma)
+            np.testing.assert_allclose(b[:, :m], cv2.GaussianBlur(S, (0, 0), sigma), atol=1e-6)
+            np.testing.assert_allclose(b[:, m + 20:], cv2.GaussianBlur(T, (0, 0), sigma), atol=1e-6)
+
+
+def test_target_noise_on_bands_matches_the_whole_box():
+    """The banded noise estimate (at most NOISE_PIXELS) is within 3 % of Immerkaer's estimate on
+    the whole box, for white noise of a known sigma on a smooth image (sampling error ~1e-3)."""
+    import fxlab.transfer.formation as fm
+    from fxlab.transfer import interior as itr
+    from fxlab.transfer.shading import LUMA
+    rng = np.random.default_rng(7)
+    H, W = 2400, 1500  # 3.6 MP: more than NOISE_PIXELS
+    base = cv2.resize(rng.random((24, 15, 3), dtype=np.float32), (W, H), interpolation=cv2.INTER_CUBIC)
+    Tb = np.clip(base + rng.normal(0, 0.02, (H, W, 3)).astype(np.float32), 0, 1)
+    C = np.zeros((240, 150), bool)
+    C[30:200, 20:130] = True
+    a = np.zeros((240, 150), np.float32)
+    a[100:120, 60:80] = 1.0
+    s = 0.1
+    banded = fm._target_noise(Tb, C, a, s)
+    m = (upsample_rect(C.astype(np.uint8), s, (0, H), (0, W), cv2.INTER_NEAREST) > 0) & \
+        ~(upsample_rect(a, s, (0, H), (0, W)) > 0)
+    whole = itr.noise_sigma(Tb @ LUMA.astype(np.float32), m)
+    assert whole > 0.005
+    assert abs(banded - whole) < 0.03 * whole
