@@ -31,7 +31,7 @@ from .cache import cache_dir
 
 #: The kernel source files (relative to the ``fxlab`` package) compiled into the AOT library, in
 #: the order their modules are imported by :func:`build_aot`.
-AOT_SOURCES = ("camera/kernels.py", "fitting/solver.py", "fitting/sparse.py")
+AOT_SOURCES = ("camera/kernels.py", "fitting/solver.py", "fitting/sparse.py", "render/raster.py")
 #: Environment variable: ``0`` disables the AOT library (numba's JIT compiles every kernel).
 AOT_ENV = "FXLAB_AOT"
 
@@ -130,7 +130,8 @@ def compile_kernels(module, specs):
         Kernel name -> ``(python function, signature, njit options)``. ``signature`` is a numba
         signature string (its arrays C-contiguous, ``f8[::1]``) for a kernel called from Python,
         which the AOT library exports; None for a helper only called from other kernels, which
-        needs no export. Kernels refer to each other by these names (module globals), so the
+        needs no export. One function may be listed under several names, one per signature (the
+        library's functions accept only their own argument types; the JIT gives them one dispatcher). Kernels refer to each other by these names (module globals), so the
         caller binds every returned name at module level.
 
     Returns
@@ -141,17 +142,23 @@ def compile_kernels(module, specs):
     """
     _REGISTRY[module] = dict(specs)
     lib = aot_library()
+    out = {}
     if lib is not None:
-        out = {}
         for name, (func, sig, _opts) in specs.items():
             out[name] = getattr(lib, _export_name(module, name), None) if sig is not None else func
         if all(v is not None for v in out.values()):
             return types.SimpleNamespace(**out)
+        out = {}
     configure_numba_cache()
     from numba import njit
 
-    return types.SimpleNamespace(**{name: njit(cache=True, nogil=True, **opts)(func)
-                                    for name, (func, _sig, opts) in specs.items()})
+    jitted = {}  # one dispatcher per function: names that export one function for several signatures share it
+    for name, (func, _sig, opts) in specs.items():
+        key = (func, tuple(sorted(opts.items())))
+        if key not in jitted:
+            jitted[key] = njit(cache=True, nogil=True, **opts)(func)
+        out[name] = jitted[key]
+    return types.SimpleNamespace(**out)
 
 
 def build_aot(*, quiet=False):

@@ -41,12 +41,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import InvalidInputError
-from ..core.numba_cache import configure_numba_cache
+from ..core.numba_cache import compile_kernels
 from . import raster_gl
-
-configure_numba_cache()
-
-from numba import njit  # noqa: E402  (after the cache folder is set)
 
 BACKENDS = ("numba", "opengl", "python")
 _BACKEND_ALIASES = {"numba": "numba", "opengl": "opengl", "gl": "opengl", "moderngl": "opengl",
@@ -141,7 +137,7 @@ class Raster:
         cols = np.empty(count, dtype=np.int64)
         tri_ids = np.empty(count, dtype=np.int32)
         bary = np.empty((count, 3), dtype=np.float32)
-        _pixels_kernel(self.triangle_id, self.bary, rows, cols, tri_ids, bary)
+        _pixels_kernel(_c(self.triangle_id, np.int32), _c(self.bary, np.float32), rows, cols, tri_ids, bary)
         return rows, cols, tri_ids, bary
 
     def interpolate(self, vertex_attributes, background=0.0) -> np.ndarray:
@@ -180,7 +176,9 @@ class Raster:
         if bg.shape != (C,):
             raise InvalidInputError(f"background must be a scalar or have {C} values.")
         out = np.empty(self.triangle_id.shape + (C,), dtype=dtype)
-        _interpolate_kernel(self.triangle_id, self.bary, self.triangles, attrs, bg, out)
+        kernel = _interpolate_kernel_f4 if dtype == np.float32 else _interpolate_kernel_f8
+        kernel(_c(self.triangle_id, np.int32), _c(self.bary, np.float32), _c(self.triangles, np.int64), attrs, bg,
+               out)
         return out[..., 0] if squeeze else out
 
 
@@ -460,8 +458,8 @@ def vertex_visibility(vertices_cam, triangles, raster: Raster, *, focal_px=None,
             raise InvalidInputError(f"normals must have shape {V.shape}; got {nrm.shape}.")
         use_normals = True
     out = np.zeros(V.shape[0], dtype=np.bool_)
-    _visibility_kernel(V, F, raster.triangle_id, raster.depth, focal_px, cx, cy, near,
-                       tol_abs, tol_rel, use_normals, nrm, out)
+    _visibility_kernel(V, F, _c(raster.triangle_id, np.int32), _c(raster.depth, np.float32), focal_px, cx, cy,
+                       near, tol_abs, tol_rel, use_normals, nrm, out)
     return out
 
 
@@ -575,8 +573,15 @@ def rasterize_reference(vertices_cam, triangles, *, focal_px, cx, cy, width, hei
 # --------------------------------------------------------------------------------------------
 # numba kernels
 # --------------------------------------------------------------------------------------------
-@njit(cache=True, nogil=True, inline="always")
-def _facing(V, a, b, c):
+# Compiled by fxlab.core.numba_cache.compile_kernels (ahead of time into fxlab's kernel library when
+# it is built, numba's JIT otherwise); the bodies call each other by the compiled names bound below.
+def _c(a, dtype):
+    """``a`` as a C-contiguous array of ``dtype`` (no copy when it is one already): the compiled
+    kernels' argument types (an OpenGL raster's buffers may be strided views)."""
+    return np.ascontiguousarray(a, dtype=dtype)
+
+
+def _facing_py(V, a, b, c):
     """``dot(cross(v_b - v_a, v_c - v_a), v_a)`` in camera coordinates: negative = front-facing."""
     e1x = V[b, 0] - V[a, 0]
     e1y = V[b, 1] - V[a, 1]
@@ -588,8 +593,7 @@ def _facing(V, a, b, c):
             + (e1x * e2y - e1y * e2x) * V[a, 2])
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _fill(t, x0, y0, w0, x1, y1, w1, x2, y2, w2, mapped, M, tri_id, bary, depth):
+def _fill_py(t, x0, y0, w0, x1, y1, w1, x2, y2, w2, mapped, M, tri_id, bary, depth):
     """Z-buffer one projected triangle (screen x, y and inverse depth w per corner).
 
     ``mapped``: the corners are sub-triangle corners of a near-clipped triangle and ``M`` (3, 3)
@@ -666,8 +670,7 @@ def _fill(t, x0, y0, w0, x1, y1, w1, x2, y2, w2, mapped, M, tri_id, bary, depth)
                     bary[i, j, 2] = m2
 
 
-@njit(cache=True, nogil=True)
-def _raster_kernel(V, F, f, cx, cy, near, cull, tri_id, bary, depth):
+def _raster_py(V, F, f, cx, cy, near, cull, tri_id, bary, depth):
     N = V.shape[0]
     sx = np.empty(N)
     sy = np.empty(N)
@@ -731,8 +734,7 @@ def _raster_kernel(V, F, f, cx, cy, near, cull, tri_id, bary, depth):
                   True, M, tri_id, bary, depth)
 
 
-@njit(cache=True, nogil=True)
-def _interpolate_kernel(tri_id, bary, F, attrs, background, out):
+def _interpolate_py(tri_id, bary, F, attrs, background, out):
     H, W = tri_id.shape
     C = attrs.shape[1]
     for i in range(H):
@@ -752,8 +754,7 @@ def _interpolate_kernel(tri_id, bary, F, attrs, background, out):
                 out[i, j, c] = b0 * attrs[a, c] + b1 * attrs[b, c] + b2 * attrs[d, c]
 
 
-@njit(cache=True, nogil=True)
-def _pixels_kernel(tri_id, bary, rows, cols, tri_ids, bary_out):
+def _pixels_py(tri_id, bary, rows, cols, tri_ids, bary_out):
     H, W = tri_id.shape
     m = 0
     for i in range(H):
@@ -769,8 +770,7 @@ def _pixels_kernel(tri_id, bary, rows, cols, tri_ids, bary_out):
                 m += 1
 
 
-@njit(cache=True, nogil=True)
-def _visibility_kernel(V, F, tri_id, depth, f, cx, cy, near, tol_abs, tol_rel, use_normals,
+def _visibility_py(V, F, tri_id, depth, f, cx, cy, near, tol_abs, tol_rel, use_normals,
                        normals, out):
     N = V.shape[0]
     H, W = tri_id.shape
@@ -804,3 +804,24 @@ def _visibility_kernel(V, F, tri_id, depth, f, cx, cy, near, tol_abs, tol_rel, u
             out[n] = True
         elif z <= depth[i, j] + tol_abs + tol_rel * z:
             out[n] = True
+
+
+_RASTER_T = "i4[:, ::1], f4[:, :, ::1]"  # triangle ids and barycentrics of a raster
+_k = compile_kernels(__name__, {
+    "_facing": (_facing_py, None, {"inline": "always"}),
+    "_fill": (_fill_py, None, {"inline": "always"}),
+    "_raster_kernel": (_raster_py, "void(f8[:, ::1], i8[:, ::1], f8, f8, f8, f8, b1, i4[:, ::1], f4[:, :, ::1], "
+                                   "f4[:, ::1])", {}),
+    "_interpolate_kernel_f4": (_interpolate_py, f"void({_RASTER_T}, i8[:, ::1], f4[:, ::1], f4[::1], f4[:, :, ::1])", {}),
+    "_interpolate_kernel_f8": (_interpolate_py, f"void({_RASTER_T}, i8[:, ::1], f8[:, ::1], f8[::1], f8[:, :, ::1])", {}),
+    "_pixels_kernel": (_pixels_py, f"void({_RASTER_T}, i8[::1], i8[::1], i4[::1], f4[:, ::1])", {}),
+    "_visibility_kernel": (_visibility_py, "void(f8[:, ::1], i8[:, ::1], i4[:, ::1], f4[:, ::1], f8, f8, f8, f8, f8, f8, "
+                                           "b1, f8[:, ::1], b1[::1])", {}),
+})
+_facing = _k._facing
+_fill = _k._fill
+_raster_kernel = _k._raster_kernel
+_interpolate_kernel_f4 = _k._interpolate_kernel_f4
+_interpolate_kernel_f8 = _k._interpolate_kernel_f8
+_pixels_kernel = _k._pixels_kernel
+_visibility_kernel = _k._visibility_kernel
