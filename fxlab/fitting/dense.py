@@ -23,7 +23,6 @@ import numpy as np
 from ..core.errors import FxlabError, InvalidInputError
 from ..core.images import as_rgb_float, linear_to_srgb
 from ..core.io import read_json, write_json
-from ..data.synthetic import SyntheticPhoto, synthetic_photo  # noqa: F401  (re-exported for callers)
 from ..metrics.image import mse, psnr
 from ..model.morphable import render_triangles
 from ..render.raster import rasterize
@@ -33,6 +32,17 @@ from . import photometric as _photo
 from .blas import blas_threads as _blas_threads
 from .result import SparseFit
 from .sparse import fit_landmarks
+
+
+def __getattr__(name):
+    """``synthetic_photo`` and ``SyntheticPhoto``, re-exported from :mod:`fxlab.data.synthetic` on first
+    use (a cold ``fxlab transfer`` does not import the synthetic-face generator)."""
+    if name in ("synthetic_photo", "SyntheticPhoto"):
+        from ..data import synthetic
+
+        return getattr(synthetic, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 FORMAT = "fxlab.dense_fit/1"
 

@@ -49,7 +49,6 @@ from dataclasses import asdict, dataclass, field
 
 import cv2
 import numpy as np
-import scipy.sparse as sp
 
 from ..camera import FLIP, Camera
 from ..camera.rotation import rodrigues, rodrigues_jacobian, skew
@@ -311,6 +310,8 @@ class _SampleSet:
             e = V_ring[t[f_idx, (k + 2) % 3]] - V_ring[t[f_idx, (k + 1) % 3]]
             vals.append(skew(e).reshape(-1))
         data = np.bincount(inv, weights=np.concatenate(vals), minlength=nnz)
+        import scipy.sparse as sp  # here, not at module top: 0.2-0.4 s of a cold transfer, which need not refine
+
         C = sp.csr_matrix((data, indices, indptr), shape=(3 * len(self.ids), 3 * len(self.ring)))
         return (C @ self.E_ring.reshape(3 * len(self.ring), -1)).reshape(len(self.ids), 3, -1)
 
