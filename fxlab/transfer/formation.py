@@ -379,16 +379,16 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
     if not changed.any():
         return out, mask
     Tb = img[y0:y1, x0:x1]
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
     fields = np.empty((h, w, 4), np.float32)
     # displacement (box px) of the source point; 0 (the pixel itself) where there is none
-    fields[..., 0] = qimg[..., 0] - (x0 + (xx + 0.5) / s - 0.5)
-    fields[..., 1] = qimg[..., 1] - (y0 + (yy + 0.5) / s - 0.5)
-    fields[..., :2] = np.nan_to_num(fields[..., :2], nan=0.0)
+    for c, n, o in ((0, w, x0), (1, h, y0)):
+        at = (o + (np.arange(n, dtype=np.float32) + 0.5) / s - 0.5)
+        d = qimg[..., c] - (at[None, :] if c == 0 else at[:, None])
+        fields[..., c] = np.where(np.isnan(d), np.float32(0.0), d)
     fields[..., 2] = minification(qimg, 1.0 / s)  # compression of the warp, full-resolution px per px
     fields[..., 3] = cw
     ratio = np.ascontiguousarray(rimg, np.float32)
-    inner = np.concatenate([a_img[..., None], Iimg], axis=2).astype(np.float32)
+    a_f, I_f = np.ascontiguousarray(a_img, np.float32), np.ascontiguousarray(Iimg, np.float32)
     raw_u8, valid_u8 = rawimg.astype(np.uint8), valid.astype(np.uint8)
     levels = PREFILTER_SIGMAS
     gap = int(math.ceil(4 * levels[-1])) + 2  # beyond the widest prefilter kernel
@@ -452,11 +452,10 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
                 i0, i1 = max(a0, ir[0][0]), min(a1, ir[0][1])
                 j0, j1 = max(b0, ir[1][0]), min(b1, ir[1][1])
                 if i0 < i1 and j0 < j1:
-                    Fi = upsample_rect(inner, s, (i0, i1), (j0, j1))
-                    av = Fi[..., 0]
+                    av = upsample_rect(a_f, s, (i0, i1), (j0, j1))
                     sub = lin[i0 - a0:i1 - a0, j0 - b0:j1 - b0]
                     sub *= (1.0 - av)[..., None]
-                    sub += av[..., None] * Fi[..., 1:]
+                    sub += av[..., None] * upsample_rect(I_f, s, (i0, i1), (j0, j1))
             vals = linear_to_srgb(lin, out=lin)
             if ir is not None and grain > 0 and i0 < i1 and j0 < j1:
                 g = ch[i0 - a0:i1 - a0, j0 - b0:j1 - b0] & (av > 0)
