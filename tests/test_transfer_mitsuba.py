@@ -25,13 +25,13 @@ the photometric refinement, which changes the geometry; "outline": the target's 
 what is read and what changes, as :func:`~fxlab.transfer.transfer_expression` does.)
 
 The mouth region alone (:func:`_mouth_region`), mean PSNR of the 4 pairs against the truth: true
-parameters 25.23 dB (the code before issue 13: 24.62; per pair 26.42 / 30.50 / 18.27 / 25.72),
-dense fits with the outline 17.66 dB (before: 17.45); on a second render of the same data set
-23.90 vs 23.54 and 20.61 vs 20.08, on seed 4 34.64 vs 35.18 and 25.42 vs 25.52: on average
-+0.15 and +0.22 dB over the code before issue 13 (sd 0.6 and 0.3 over the three renders), not
-better by more than the spread of repeated renders. The mouth terms: the source's interior takes the
-target's light through the two fits' shadings and is calibrated on the interior the target still
-shows; a closed target mouth's lip line is read as lip; sub-pixel mouth slivers show the lips.
+parameters 24.22 dB (the code before issue 13: 23.54; per pair 23.71 / 28.98 / 18.90 / 25.29),
+dense fits with the outline 21.01 dB (before: 20.08). In data_synth's earlier look the same pairs
+gave 24.68 vs 24.62 and 17.63 vs 17.45, seed 4 gives 34.64 vs 35.18 and 25.51 vs 25.52: on
+average +0.07 and +0.37 dB over the code before issue 13, so the mouth is better here, not on
+every data set. The mouth terms: the source's interior takes the
+target's light through the two fits' shadings; a closed target mouth's lip line is read as lip;
+sub-pixel mouth slivers show the lips.
 
 With the true parameters the transfer moves every pair towards the truth (SSIM 0.97-0.99 vs
 0.88-0.95): the image formation is sound. With fitted parameters it wins on the pairs whose
@@ -84,11 +84,18 @@ def _mouth_region(*landmarks, shape):
 
 #: Mouth-region PSNR (dB, mean of the 4 pairs; :func:`_mouth_region` of the target's and the truth's
 #: landmarks, images blurred as here) of the code before issue 13 (transfer/render.py at commit
-#: 8248057, ``mouth_fill="source"``), printed beside the current figures. Not asserted: re-rendering
-#: the "same" data set changes it by about 1 dB (Mitsuba's samples differ between runs: 24.62 and
-#: 23.54 with the true parameters), more than the code's difference (current minus before, three
-#: renders: +0.61 / +0.36 / -0.53 dB true parameters, +0.21 / +0.53 / -0.09 dB fitted).
-MOUTH_PSNR_BEFORE = {"oracle": 24.62, "dense+outline": 17.45}
+#: 8248057, ``mouth_fill="source"``) on this data set as data_synth renders it now (its look's
+#: version 2: vermilion colour, ground light), with the true parameters and with the dense fits and
+#: the landmark outline (the default path); per pair 25.25 / 27.48 / 21.05 / 20.37 and
+#: 19.96 / 24.74 / 16.78 / 18.82. Re-measure it when data_synth's look changes: the same pairs in
+#: the look of version 1 gave 24.62 and 17.45 (the current code 24.68 and 17.63), and seed 4 gives
+#: 35.18 and 25.52 (current 34.64 and 25.51): the mouth is better on average (+0.07 and +0.37 dB
+#: over the three), not on every data set.
+MOUTH_PSNR_BEFORE = {"oracle": 23.54, "dense+outline": 20.08}
+#: Spread (dB, standard deviation) of the current code's mean over repeated runs: its only random
+#: part is the interior's grain (``render_transfer(seed=...)``), 0.02 dB over seeds; the data set
+#: renders the same on a repeat. The improvement asserted is 3 of them.
+MOUTH_PSNR_SD = 0.02
 
 
 def test_mitsuba_pairs(dataset):
@@ -126,7 +133,7 @@ def test_mitsuba_pairs(dataset):
     print({k: np.round(v, 2).tolist() for k, v in gains.items()})
     print("mouth PSNR", {k: np.round(v, 2).tolist() for k, v in mouth.items()}, "before", MOUTH_PSNR_BEFORE)
     # the true parameters: the renderer and compositor move the face towards the truth on every pair
-    # (measured +3.3 to +11.5 dB, mean +7.3)
+    # (measured +3.4 to +11.5 dB, mean +7.3)
     assert min(gains["oracle"]) > 2.0 and np.mean(gains["oracle"]) > 6.0, gains["oracle"]
     # fitted, with the landmark outline (transfer_expression's default): better than the input
     # photo on typical pairs -- measured +2.1, +4.2, -0.8, +5.1 dB, median +3.1; the loss is the
@@ -136,9 +143,13 @@ def test_mitsuba_pairs(dataset):
     # out of the face
     assert np.median(gains["sparse+outline"]) > 0.5, gains["sparse+outline"]
     # the mouth alone, against the unchanged target: with the true parameters better on every pair
-    # (measured +9.0 / +15.0 / +2.4 / +13.0 dB), with the default fits on the median pair (+4.0 /
-    # +8.3 / -3.5 / +0.1: the smiling target's fit error again)
+    # (measured +8.2 / +14.2 / +3.1 / +12.0 dB), with the default fits on the median pair (+3.6 /
+    # +10.1 / -1.0 / +10.0: the smiling target's fit error again)
     for kind, v in mouth.items():
         print(kind, "mouth gain", np.round(np.subtract(v, mouth_in), 2).tolist())
     assert min(np.subtract(mouth["oracle"], mouth_in)) > 1.0 and np.mean(np.subtract(mouth["oracle"], mouth_in)) > 5.0
     assert np.median(np.subtract(mouth["dense+outline"], mouth_in)) > 0.0
+    # and better than the code before issue 13 by more than the spread of repeated runs (measured
+    # 24.22 and 21.01 dB: +0.68 and +0.93)
+    for kind, v in mouth.items():
+        assert np.mean(v) >= MOUTH_PSNR_BEFORE[kind] + 3 * MOUTH_PSNR_SD, (kind, v)

@@ -719,15 +719,14 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         I_px[need] = model_px[need] * gain.astype(np.float32)
         info["model_gain"] = gain
         mouth_need = need & (kind_px == MOUTH)
-        # the interior the photo still shows calibrates the newly visible one: a gain per channel
-        # fitted where the interior's prediction meets the photo's own pixels (same person, same
-        # light; the model's teeth and another photo's are brighter and whiter than this one's)
-        calib = None
+        # the interior the photo still shows calibrates the model's: a gain per channel fitted on
+        # the same surface points where the photo shows them (same person, same light; the
+        # model's teeth are brighter and whiter than this photo's)
         if mouth_need.any() and raw.sum() >= itr.CALIBRATION_PIXELS:
-            calib = (raw, srgb_to_linear(T_work[qi[raw, 1], qi[raw, 0]]))
             ap = min(1.0, aperture_light(gap_old) / aperture_light(itr.WIDE_OPEN_MM)) / \
                 min(1.0, aperture_light(gap_new) / aperture_light(itr.WIDE_OPEN_MM))
-            g = itr.model_colour_gain(model_px[raw] * np.float32(ap), calib[1], min_pixels=itr.CALIBRATION_PIXELS)
+            g = itr.model_colour_gain(model_px[raw] * np.float32(ap), srgb_to_linear(T_work[qi[raw, 1], qi[raw, 0]]),
+                                      min_pixels=itr.CALIBRATION_PIXELS)
             I_px[mouth_need] = model_px[mouth_need] * g.astype(np.float32)
             info["model_interior_gain"] = g
         interior_source = "model" if mouth_need.any() else None
@@ -754,19 +753,6 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                                                 target_detail_ratio=ratio_t, scale=s, light_ratio=lr)
                 gap_src = mouth_opening_mm(model, Vs_model)
                 vals = vals * np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
-                if calib is not None:
-                    # the same carried interior where the photo shows its own (at the old opening): its
-                    # exposure (the lip map need not put the same material there, so no colour)
-                    sel = calib[0]
-                    pr = to_full(np.column_stack([cols[sel], rows[sel]]).astype(np.float64))
-                    lr_r = None if lr is None else np.broadcast_to(lr[0], (int(sel.sum()), 3))
-                    v_r, _ = itr.source_interior(src, Ls, Ln, pr, target_skin_lin=skin_lin,
-                                                 target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
-                                                 target_detail_ratio=ratio_t, scale=s, light_ratio=lr_r)
-                    g = itr.model_colour_gain(v_r * np.float32(min(1.0, aperture_light(gap_old) / max(
-                        aperture_light(gap_src), 1e-3))), calib[1], min_pixels=itr.CALIBRATION_PIXELS, grey=True)
-                    vals = vals * g.astype(np.float32)
-                    info["interior_calibration"] = g
                 I_px[mouth_need] = vals
                 info.update(source=inf)
                 interior_source = "source"

@@ -10,8 +10,7 @@ opens, a strip of eyeball under a lid that opens -- gets its colour ``I(x)`` her
   The carried pixels are matched to the target: brightness by the two fits' SH shadings of the
   same surface points (:func:`fxlab.transfer.shading.light_ratio`; without fitted lights, by the
   ratio of the two photos' median skin luminances and the lights' colours, :func:`interior_gain`),
-  calibrated where the target still shows part of its own interior (a grey gain fitted on those
-  pixels, at least :data:`CALIBRATION_PIXELS`), sharpness by a Gaussian blur chosen so that the
+  sharpness by a Gaussian blur chosen so that the
   source's skin around the mouth has the target's ratio of fine to coarse detail, and grain by
   adding grey noise up to the target's measured noise level (:func:`noise_sigma`).
 * **mouth, from the model** (the source's mouth is closed, or ``mouth_fill="model"``): albedo
@@ -209,27 +208,23 @@ def sclera_colour(image_lin_eye):
     return top.mean(0), float((top @ LUMA).max())
 
 
-#: Fewest pixels of the photo's own visible interior that calibrate the interior's colour (a gain
-#: per channel): the mean of 20 pixels with JPEG noise 0.02 is known to 0.005, far below the
+#: Fewest pixels of the photo's own visible interior that calibrate the model interior's colour (a
+#: gain per channel): the mean of 20 pixels with JPEG noise 0.02 is known to 0.005, far below the
 #: teeth-to-teeth differences it corrects.
 CALIBRATION_PIXELS = 20
 
 
-def model_colour_gain(model_lin, photo_lin, *, min_pixels=50, grey=False):
+def model_colour_gain(model_lin, photo_lin, *, min_pixels=50):
     """Per-channel least-squares gain (3,) taking model colours (M, 3) to photo colours (M, 3).
 
     Clamped to [0.2, 5]: beyond it the albedo model, not the light, is off (a factor 5 either way
     is more than any camera exposure difference in the development photos). Fewer than
-    ``min_pixels`` pairs: no gain (ones). ``grey``: one gain for all channels, fitted on the
-    luminances (an exposure, where the pairs need not show the same material).
+    ``min_pixels`` pairs: no gain (ones).
     """
     m, p = np.asarray(model_lin, np.float64), np.asarray(photo_lin, np.float64)
     if len(m) < min_pixels:
         return np.ones(3)
-    if grey:
-        m, p = (m @ LUMA)[:, None], (p @ LUMA)[:, None]
-    g = np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), 0.2, 5.0)
-    return np.broadcast_to(g, (3,)).copy()
+    return np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), 0.2, 5.0)
 
 
 def interior_gain(target_skin_lin, source_skin_lin, target_light=None, source_light=None):
