@@ -81,3 +81,55 @@ def test_fit_landmarks_loads_no_jit_no_scipy(aot_library, pair_files, tmp_path):
         # 1e-13 to 1e-10 relative differences into the last iterate)
         np.testing.assert_allclose(aot[key], jit[key], rtol=1e-7, atol=1e-9)
     np.testing.assert_allclose(aot["camera"]["t"], jit["camera"]["t"], rtol=1e-9)
+
+
+#: What a default transfer must not load once the AOT library is built: numba's JIT and SciPy
+#: (0.6 s and 0.3 s of a cold call) and the optional landmark backends.
+TRANSFER_UNUSED = ("numba", "llvmlite", "scipy", "dlib", "face_recognition_models", "mediapipe", "fxlab.data.synthetic")
+
+
+def _transfer_image(argv, cwd, env=None):
+    from fxlab.core.images import read_image
+
+    r = subprocess.run([sys.executable, "-c", PROBE, ",".join(TRANSFER_UNUSED)] + [str(a) for a in argv], cwd=cwd,
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])["mods"], read_image(argv[argv.index("-o") + 1])
+
+
+def _same_image(a, b):
+    # the same compiled source both ways: parameters equal to ~1e-9 relative (the fit test above)
+    # move the rendered face by far less than 1e-3 px, below half a level of the 8-bit output except
+    # where a value sits at a rounding tie
+    assert a.shape == b.shape
+    d = np.abs(a.astype(np.float64) - b.astype(np.float64))
+    assert np.mean(d > 0.5 / 255) <= 1e-3, (float(d.max()), int(np.count_nonzero(d)))
+
+
+def test_transfer_loads_no_jit_no_scipy(aot_library, pair_files, tmp_path):
+    """With the AOT kernel library built, a default transfer (given landmark files) renders with the
+    library's raster kernels: no numba, no SciPy, no synthetic-face generator, and the same output
+    image as numba's JIT (``FXLAB_AOT=0``)."""
+    argv = ["transfer", pair_files / "source.png", pair_files / "target.png", "-o", tmp_path / "o.png",
+            "--landmarks-source", pair_files / "source.json", "--landmarks-target", pair_files / "target.json",
+            "--quiet"]
+    mods, aot = _transfer_image(argv, tmp_path)
+    assert mods == []
+    argv[argv.index("-o") + 1] = tmp_path / "o_jit.png"
+    mods, jit = _transfer_image(argv, tmp_path, env={**os.environ, "FXLAB_AOT": "0"})
+    assert "numba" in mods, "FXLAB_AOT=0 should use numba's JIT"
+    _same_image(aot, jit)
+
+
+def test_transfer_with_detection_loads_no_jit_no_scipy(aot_library, tmp_path):
+    """The fully default transfer (landmarks detected on two 512 x 512 photos, as ``fxlab bench``'s
+    cold run) loads neither numba nor SciPy either."""
+    from fxlab.bench.cold import prepare_photos
+    from fxlab.core.errors import InvalidInputError
+
+    try:
+        a, b = prepare_photos(tmp_path)
+    except InvalidInputError as e:  # the shared photos are not there
+        pytest.skip(str(e))
+    mods, _ = _transfer_image(["transfer", a, b, "-o", tmp_path / "o.png", "--quiet"], tmp_path)
+    assert mods == []
