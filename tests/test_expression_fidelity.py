@@ -238,3 +238,30 @@ def test_fidelity_benchmark(model, tmp_path):
     print(f"\nshared photos: {len(photos)} faces, {len(prow)} ordered pairs of distinct people with clearly "
           f"different expressions ({F.DEFAULT_METHOD})")
     print(F.photo_table(prow))
+
+
+#: Synthetic transfer pairs (``data_synth --pairs``, seed 7, 6 pairs, 320 px, 32 spp), the default
+#: transfer path with its detectors: PSNR gain over the unchanged target, changed region.
+#: Measured +0.89, +2.22, +1.04, +0.86, +1.95, +0.81 dB (median +0.97; the true parameters give
+#: +2.4 to +7.1, median +4.4). The previous default (landmark sigma 6 px, prior weight 10) lost on
+#: two pairs (-0.38, -0.33 dB). The issue's median target (+3 dB) is not reached.
+PAIRS_SEED = 7
+PAIR_GAIN_MIN_DB = 0.3
+PAIR_GAIN_MEDIAN_DB = 0.6
+
+
+@pytest.mark.slow
+def test_synthetic_pairs_beat_the_unchanged_target(model, tmp_path):
+    pytest.importorskip("mitsuba")
+    _mediapipe_or_skip()
+    from fxlab.data import load_dataset
+    d = tmp_path / "pairs"
+    subprocess.run([sys.executable, "-m", "data_synth", "generate", "--n", "12", "--seed", str(PAIRS_SEED), "--size",
+                    "320", "--spp", "32", "--pairs", "--out", str(d), "--no-progress"], check=True, capture_output=True)
+    rows = F.evaluate_pairs(model, load_dataset(d))
+    for r in rows:
+        print(f"pair {r['index']} {r['source']} -> {r['target']}: gain {r['gain_db']:+.2f} dB (true parameters "
+              f"{r['oracle_db']:+.2f})")
+    g = np.array([r["gain_db"] for r in rows])
+    assert len(g) == 6 and np.all(np.isfinite(g))
+    assert g.min() > PAIR_GAIN_MIN_DB and np.median(g) > PAIR_GAIN_MEDIAN_DB

@@ -69,12 +69,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ..core.errors import NoFaceError
 from ..fitting import expression_prior as EP
 from ..fitting import fit_landmarks
 from ..metrics.geometry import expression_displacement_error, geometry_error
+from ..metrics.image import psnr
 from ..core.images import read_image, to_uint8
 from ..landmarks import detect_landmarks
 from ..landmarks.mediapipe_backend import get_landmarker
@@ -248,6 +250,70 @@ def synthetic_table(summary):
         lines.append(f"{m:24s} {s['n']:3d} {s['expression_relative_mean']:21.3f} {s['expression_relative_median']:7.3f} "
                      f"{s['expression_relative_pooled']:7.3f} {s['vertex_mm_mean']:10.2f} {s['fit_ms_median']:7.0f}")
     return "\n".join(lines)
+
+
+# -- synthetic transfer pairs --------------------------------------------------------------------
+#: A pixel belongs to the region a transfer should change where the true transfer render and the
+#: target differ by more than this (after a 1 px Gaussian blur, which compares structure rather
+#: than the path tracer's noise), dilated 2 px.
+CHANGED_THRESHOLD = 0.03
+
+
+def changed_region_gain(output, target, truth):
+    """PSNR gain (dB) of a transfer's output over leaving the target unchanged, against the true
+    transfer render, over the region the truth changes (:data:`CHANGED_THRESHOLD`).
+
+    Parameters
+    ----------
+    output, target, truth : (H, W, 3) float sRGB images of one size.
+
+    Returns
+    -------
+    float dB: ``psnr(output, truth) - psnr(target, truth)`` over that region (both blurred).
+    """
+    blur = lambda x: cv2.GaussianBlur(np.asarray(x, np.float32), (0, 0), 1.0)  # noqa: E731
+    Ob, Tb, Gb = blur(output), blur(target), blur(truth)
+    ch = cv2.dilate((np.abs(Gb - Tb).max(-1) > CHANGED_THRESHOLD).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    return float(psnr(Ob, Gb, ch) - psnr(Tb, Gb, ch))
+
+
+def evaluate_pairs(model, dataset, method=DEFAULT_METHOD):
+    """The default transfer path on ``data_synth --pairs`` renders: detectors, fits, transfer.
+
+    Parameters
+    ----------
+    model : MorphableModel; dataset : a ``data_synth`` dataset with pairs.
+    method : a :data:`METHODS` name for both fits (the outline is dlib's 68 points, else the 68
+        taken from MediaPipe's 478).
+
+    Returns
+    -------
+    list of dict rows: ``index``, ``source``, ``target`` (preset names), ``gain_db``
+    (:func:`changed_region_gain`; NaN where a detector found no face), ``oracle_db`` (the same
+    transfer with the true parameters).
+    """
+    from ..transfer.params import FaceParams
+    from ..transfer.pipeline import prepare_photo, transfer_fits, transfer_photos
+    rows = []
+    for pr in dataset.pairs:
+        S, T, G = pr.source, pr.target, pr.transfer
+        truth = [FaceParams(x.camera, x.alpha_id, x.beta, x.gamma, x.lighting) for x in (T, S)]
+        out = transfer_fits(model, T.image, truth[0], truth[1], mouth_fill="source", source_image=S.image,
+                            outline=T.landmarks)[0]
+        row = {"index": pr.index, "source": S.expression, "target": T.expression,
+               "oracle_db": changed_region_gain(out, T.image, G.image), "gain_db": float("nan")}
+        fits = []
+        for x in (S, T):
+            d = detect(x.image)
+            kw = method_kwargs(model, method, d)
+            if kw is None:
+                break
+            l68 = d.dlib68 if d.dlib68 is not None else mediapipe_to_ibug68(d.mp478[:, :2])
+            fits.append(prepare_photo(model, x.image, (l68, None, None), sparse_kw=kw))
+        if len(fits) == 2:
+            row["gain_db"] = changed_region_gain(transfer_photos(model, fits[0], fits[1]).image, T.image, G.image)
+        rows.append(row)
+    return rows
 
 
 # -- real photos --------------------------------------------------------------------------------
