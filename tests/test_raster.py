@@ -530,10 +530,15 @@ def test_sampling_projected_vertices_recovers_rendered_colours():
 # numba cache and warm-up
 # ---------------------------------------------------------------------------------------------
 def test_numba_cache_dir_is_set_and_writable(tmp_path):
+    # the JIT's cache folder (the kernels compile with numba's JIT when the AOT library is absent)
+    from fxlab.core.numba_cache import configure_numba_cache
+
+    configure_numba_cache()
     import numba
     assert numba.config.CACHE_DIR and os.access(numba.config.CACHE_DIR, os.W_OK)
-    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME")}
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME", "FXLAB_CACHE")}
     env["HOME"] = str(tmp_path)
+    env["FXLAB_AOT"] = "0"
     out = subprocess.run([sys.executable, "-c",
                           "import fxlab.render.raster, numba; print(numba.config.CACHE_DIR)"],
                          env=env, capture_output=True, text=True, check=True).stdout.strip()
@@ -551,3 +556,55 @@ def test_warmup_and_import_is_light():
     assert out == ["0", "0"]
     assert isinstance(rasterize(*grid_plane(-1, 1, -1, 1, lambda x, y: 10 + 0 * x), **CAM),
                       Raster)
+
+
+# ---------------------------------------------------------------------------------------------
+# ahead-of-time kernel library
+# ---------------------------------------------------------------------------------------------
+_AOT_SIDE = r"""
+import sys
+import numpy as np
+from fxlab.render import raster
+
+d = np.load(sys.argv[1])
+V, F, W = d["V"], d["F"], int(d["W"])
+out = {"jit": np.array(type(raster._raster_kernel).__name__ == "CPUDispatcher")}
+for name, VV in (("whole", V), ("clipped", V - [0.0, 0.0, 295.0])):  # the second crosses the near plane
+    for cull in (True, False):
+        r = raster.rasterize(VV, F, focal_px=700.0, cx=W / 2 - 0.3, cy=W / 2 + 0.2, width=W, height=W,
+                             cull_backfaces=cull)
+        k = f"{name}{int(cull)}"
+        out[k + "ids"], out[k + "bary"], out[k + "depth"] = r.triangle_id, r.bary, r.depth
+        out[k + "f8"], out[k + "f4"] = r.interpolate(VV, background=-1.0), r.interpolate(VV.astype(np.float32))
+        for j, a in enumerate(r.pixels()):
+            out[k + f"px{j}"] = a
+        out[k + "vis"] = raster.vertex_visibility(VV, F, r)
+        out[k + "visn"] = raster.vertex_visibility(VV, F, r, depth_tolerance=0.5, normals=VV - VV.mean(axis=0))
+np.savez(sys.argv[2], **out)
+"""
+
+
+def test_aot_raster_kernels_equal_the_jit_ones(tmp_path):
+    """The raster kernels from the ahead-of-time library and from numba's JIT (``FXLAB_AOT=0``)
+    are one source compiled twice, without fast-math: bit-identical rasters, interpolations (float32
+    and float64), pixel lists and visibilities, near-plane clipping and both culling modes included."""
+    from fxlab.core.numba_cache import ensure_aot
+
+    if ensure_aot() is None:
+        pytest.skip("the AOT kernel library cannot be built here (numba.pycc needs a C compiler)")
+    rng = np.random.default_rng(5)
+    V, F = uv_sphere(n_lat=60, n_lon=90)
+    V = V + rng.normal(0.0, 0.3, V.shape)  # no symmetric ties
+    np.savez(tmp_path / "in.npz", V=V, F=F, W=160)
+    res = {}
+    for aot in ("1", "0"):
+        r = subprocess.run([sys.executable, "-c", _AOT_SIDE, str(tmp_path / "in.npz"), str(tmp_path / f"{aot}.npz")],
+                           capture_output=True, text=True, timeout=600, env={**os.environ, "FXLAB_AOT": aot})
+        assert r.returncode == 0, r.stderr[-2000:]
+        res[aot] = np.load(tmp_path / f"{aot}.npz")
+    assert not res["1"]["jit"] and res["0"]["jit"]
+    assert set(res["1"].files) == set(res["0"].files)
+    assert res["1"]["whole1ids"].max() >= 0 and (res["1"]["clipped0ids"] >= 0).mean() > 0.3
+    for k in set(res["1"].files) - {"jit"}:
+        a, b = res["1"][k], res["0"][k]
+        assert a.dtype == b.dtype and np.array_equal(a, b), k
