@@ -194,6 +194,15 @@ def test_light_imports_stay_light():
     assert out == ["False", "False"]
 
 
+def test_transfer_pipeline_imports_no_scipy():
+    # the default transfer's modules leave SciPy (the photometric refinement's sparse matrices) and
+    # the synthetic-face generator to the code paths that use them: 0.3 s of a cold ``fxlab transfer``
+    out = _fresh_import("import sys, fxlab.transfer.pipeline, fxlab.cli.transfer; "
+                        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy' "
+                        "or m == 'fxlab.data.synthetic') or 'none')")
+    assert out == ["none"]
+
+
 def test_aot_sources_are_the_modules_with_compiled_kernels():
     """The modules whose kernels go through ``compile_kernels`` are exactly those compiled into the
     ahead-of-time library (a module missing from the list would quietly fall back to the JIT, and
