@@ -10,8 +10,9 @@ DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recomme
     libllvm19 libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libosmesa6 libxrender1 libxext6 gcc > /dev/null
 python3 -m pip install -q --upgrade pip
 python3 -m pip install -q -e ".[dev]"
-# the camera and sparse-fit kernels compiled ahead of time (a cold `fxlab fit-landmarks` then loads
-# no numba; without it they are JIT-compiled as before). Needs a C compiler; about 30 s.
+# the camera, sparse-fit, QP and raster kernels compiled ahead of time (cold `fxlab fit-landmarks` and
+# `fxlab transfer` then load no numba; without it they are JIT-compiled as before). Needs a C
+# compiler; about a minute. Run it again after changing a kernel file.
 python3 -m fxlab.core.numba_cache build || echo "AOT kernel library not built: the kernels use numba's JIT"
 python3 -m ipykernel install --user --name python3 > /dev/null
 echo "fxlab installed: $(python3 -c 'import fxlab; print(fxlab.__version__)')"

@@ -2,7 +2,7 @@
 
 Each call runs in a fresh Python process, timed from just before the process starts until it has
 exited (its output written), so the figure includes the interpreter, every import, loading the
-model (from fxlab's cache) and the landmark detector, numba loading its cached kernels, and the
+model (from fxlab's cache) and the landmark detector, loading the compiled kernels, and the
 work. One untimed call of each command first fills the on-disk caches (decoded model, numba
 kernels, Python's byte code), as any installation's first use does; the timed calls then measure
 what every later call costs. Photos are square copies of the default pair at 512 x 512 pixels.

@@ -2,9 +2,13 @@
 
 The folder is ``$FXLAB_CACHE`` when set, else ``$XDG_CACHE_HOME/fxlab``, else ``~/.cache/fxlab``;
 when none of these can be created or written, a per-user folder in the temporary directory. It
-holds, for example, decoded face models (``models/``, keyed by the SHA-256 of the model file) and
-the numba kernels (``numba/``). Deleting the folder is always safe: everything is rebuilt on
-first use.
+holds, for example, decoded face models (``models/``, keyed by the SHA-256 of the model file), the
+generic albedo basis (``albedo_modes/``), the contour-landmark topology of a model and its
+correspondence (``contour/``), numba's JIT-compiled kernels (``numba/``) and the ahead-of-time
+compiled kernel library (``aot/``, one extension module named by a hash of the kernel sources; see
+:mod:`fxlab.core.numba_cache`). Deleting the folder is always safe: everything is rebuilt on
+first use (the ``aot/`` library by ``python -m fxlab.core.numba_cache build``; until then the
+kernels use numba's JIT).
 
 Entries are folders of ``.npy`` arrays plus a ``manifest.json`` written last; a writer fills a
 temporary folder and renames it into place, so readers never see half an entry, two processes

@@ -3,17 +3,20 @@
 Every module with ``@njit(cache=True)`` kernels calls :func:`configure_numba_cache` before it
 imports numba, so that ``cache=True`` never tries to write next to an installed package.
 
-The small-system kernels of the camera and the sparse fit (:data:`AOT_SOURCES`) are also built
-ahead of time into one extension module (numba's ``pycc``): loading it takes about a millisecond,
-while importing numba and starting its JIT for the first call of a cached kernel took 0.6 s of
-CPU, most of a cold ``fxlab fit-landmarks``. The kernel modules get their functions from
+The kernels of the camera, the sparse fit, the box-constrained QP and the rasteriser
+(:data:`AOT_SOURCES`) are also built ahead of time into one extension module (numba's ``pycc``):
+loading it takes about a millisecond, while importing numba and starting its JIT for the first
+call of a cached kernel took 0.6 s of CPU, most of a cold ``fxlab fit-landmarks`` and a third of a
+cold ``fxlab transfer``. The kernel modules get their functions from
 :func:`compile_kernels`, which takes them from that library when it was built from the current
 source files, and compiles them with numba's JIT otherwise; both are compiled from the same
 Python source, so there is one implementation of each formula. The library lives in fxlab's cache
 folder (``aot/``), named by a hash of the kernel sources and of the Python and NumPy versions, so a
 changed kernel never runs stale compiled code: it falls back to the JIT until :func:`build_aot`
 runs again (``python -m fxlab.core.numba_cache build``, which ``scripts/install.sh`` calls; about
-30 s). ``FXLAB_AOT=0`` in the environment forces the JIT.
+a minute). ``FXLAB_AOT=0`` in the environment forces the JIT. The library's functions take only
+their exported argument types (C-contiguous arrays of the listed dtypes), so the Python wrappers
+around the kernels convert their inputs.
 """
 from __future__ import annotations
 
