@@ -242,9 +242,10 @@ def test_fidelity_benchmark(model, tmp_path):
 
 #: Synthetic transfer pairs (``data_synth --pairs``, seed 7, 6 pairs, 320 px, 32 spp), the default
 #: transfer path with its detectors: PSNR gain over the unchanged target, changed region.
-#: Measured +0.89, +2.22, +1.04, +0.86, +1.95, +0.81 dB (median +0.97; the true parameters give
-#: +2.4 to +7.1, median +4.4). The previous default (landmark sigma 6 px, prior weight 10) lost on
-#: two pairs (-0.38, -0.33 dB). The issue's median target (+3 dB) is not reached.
+#: Measured +0.89, +2.22, +1.04, +0.86, +1.95, +0.81 dB (median +0.97), on a second render of the
+#: set +1.06, +2.22, +0.71, +0.99, +1.92, +0.81 (Mitsuba's samples differ between runs; the true
+#: parameters give +2.4 to +7.1, median +4.4). The previous default (landmark sigma 6 px, prior
+#: weight 10) lost on two pairs (-0.38, -0.33 dB). The issue's median target (+3 dB) is not reached.
 PAIRS_SEED = 7
 PAIR_GAIN_MIN_DB = 0.3
 PAIR_GAIN_MEDIAN_DB = 0.6

@@ -62,6 +62,12 @@ the prior (a stronger prior raises it); the geometry measure is independent of i
 settings of the same likelihood fit gave 41-44 % / 47-49 % (prior weight 3 or 10, a smaller
 landmark noise, weaker expression priors): the targets (70 % on average, never below 30 %,
 identity < 0.4) are not reached, and changing the fit's weights does not reach them.
+
+Synthetic transfer pairs (:func:`evaluate_pairs`: ``data_synth --pairs`` seed 7, 6 pairs, 320 px,
+32 spp, the default path with its detectors): the output beats the unchanged target on every
+pair, +0.7 to +2.2 dB over the changed region (median +1.0 dB; two renders of the set); the
+previous default lost on two pairs (-0.4, -0.3 dB); the true parameters give +2.4 to +7.1 dB
+(median +4.4). The +3 dB median target is not reached.
 """
 from __future__ import annotations
 
