@@ -14,9 +14,9 @@ region (gain in dB):
 ==========================  ======  ======  ======  =======  ==============
 pair                        oracle  sparse  dense   refined  sparse+outline
 ==========================  ======  ======  ======  =======  ==============
-sneer_right -> jaw_right    +6.8    +2.1    +2.3    +5.6     +2.1
+sneer_right -> jaw_right    +6.7    +2.3    +2.7    +5.9     +2.3
 blink -> open_smile         +7.7    +5.1    +6.6    +3.3     +4.2
-open_smile -> smirk_left    +3.3    -0.9    -0.7    +0.5     -0.8
+open_smile -> smirk_left    +4.1    -0.4    -0.2    +0.7     -0.3
 surprise -> sadness         +11.5   +4.9    +5.0    +6.4     +5.1
 ==========================  ======  ======  ======  =======  ==============
 
@@ -25,7 +25,7 @@ the photometric refinement, which changes the geometry; "outline": the target's 
 what is read and what changes, as :func:`~fxlab.transfer.transfer_expression` does.)
 
 The mouth region alone (:func:`_mouth_region`), mean PSNR of the 4 pairs against the truth: true
-parameters 24.22 dB (the code before issue 13: 23.54; per pair 23.71 / 28.98 / 18.90 / 25.29),
+parameters 24.21 dB (the code before issue 13: 23.54; per pair 23.69 / 28.98 / 18.89 / 25.27),
 dense fits with the outline 21.01 dB (before: 20.08). In data_synth's earlier look the same pairs
 gave 24.68 vs 24.62 and 17.63 vs 17.45, seed 4 gives 34.64 vs 35.18 and 25.51 vs 25.52: on
 average +0.07 and +0.37 dB over the code before issue 13, so the mouth is better here, not on
@@ -133,23 +133,23 @@ def test_mitsuba_pairs(dataset):
     print({k: np.round(v, 2).tolist() for k, v in gains.items()})
     print("mouth PSNR", {k: np.round(v, 2).tolist() for k, v in mouth.items()}, "before", MOUTH_PSNR_BEFORE)
     # the true parameters: the renderer and compositor move the face towards the truth on every pair
-    # (measured +3.4 to +11.5 dB, mean +7.3)
+    # (measured +4.1 to +11.5 dB, mean +7.5)
     assert min(gains["oracle"]) > 2.0 and np.mean(gains["oracle"]) > 6.0, gains["oracle"]
     # fitted, with the landmark outline (transfer_expression's default): better than the input
-    # photo on typical pairs -- measured +2.1, +4.2, -0.8, +5.1 dB, median +3.1; the loss is the
+    # photo on typical pairs -- measured +2.3, +4.2, -0.3, +5.1 dB, median +3.2; the loss is the
     # pair whose target already smiles (the fit's 1.3 mm expression error moves pixels that should
-    # stay). The outline does not help here (mean 2.65 vs 2.81 dB without): on these renders the
+    # stay). The outline does not help here (mean 2.81 vs 2.98 dB without): on these renders the
     # fitted mesh's edge is the face's; it is there for photos, where it keeps hair and background
     # out of the face
     assert np.median(gains["sparse+outline"]) > 0.5, gains["sparse+outline"]
     # the mouth alone, against the unchanged target: with the true parameters better on every pair
-    # (measured +8.2 / +14.2 / +3.1 / +12.0 dB), with the default fits on the median pair (+3.6 /
-    # +10.1 / -1.0 / +10.0: the smiling target's fit error again)
+    # (measured +8.1 / +14.2 / +2.6 / +12.0 dB), with the default fits on the median pair (+4.0 /
+    # +10.1 / -0.2 / +10.0: the smiling target's fit error again)
     for kind, v in mouth.items():
         print(kind, "mouth gain", np.round(np.subtract(v, mouth_in), 2).tolist())
     assert min(np.subtract(mouth["oracle"], mouth_in)) > 1.0 and np.mean(np.subtract(mouth["oracle"], mouth_in)) > 5.0
     assert np.median(np.subtract(mouth["dense+outline"], mouth_in)) > 0.0
     # and better than the code before issue 13 by more than the spread of repeated runs (measured
-    # 24.22 and 21.01 dB: +0.68 and +0.93)
+    # 24.21 and 21.01 dB: +0.67 and +0.93)
     for kind, v in mouth.items():
         assert np.mean(v) >= MOUTH_PSNR_BEFORE[kind] + 3 * MOUTH_PSNR_SD, (kind, v)
