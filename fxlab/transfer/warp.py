@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from ..render.raster import MAX_INCIDENCE_DEG
+from ..render.resample import remap_points
 from .mesh import EYE, INNER_LIP, MOUTH
 
 
@@ -165,16 +166,10 @@ def fill_invalid(image, valid):
 def sample_image(img, q):
     """Bilinear samples (M, C) of an (H, W, C) float32 image at points ``q`` (M, 2) px (x, y).
 
-    Edges replicated; ``cv2.remap`` in rows of 1024 points (it takes at most 32767 per side).
+    Edges replicated (:func:`fxlab.render.resample.remap_points`).
     """
-    n = len(q)
-    k = 1024
-    m = -(-n // k) * k
-    qq = np.zeros((m, 2), np.float32)
-    qq[:n] = q
-    v = cv2.remap(img, qq[:, 0].reshape(-1, k), qq[:, 1].reshape(-1, k), cv2.INTER_LINEAR,
-                  borderMode=cv2.BORDER_REPLICATE)
-    return v.reshape(m, -1)[:n]
+    q = np.asarray(q)
+    return remap_points(img, q[:, 0], q[:, 1]).reshape(len(q), -1)
 
 
 #: Prefilter levels (Gaussian sigma, px) for minifying warps, and the largest: a warp that
@@ -215,42 +210,6 @@ def minification(q_grid, step=1.0):
     s2 = np.sqrt(np.maximum(s1 * s1 - 4 * (a * e - b * c) ** 2, 0.0))
     k = np.sqrt(np.maximum(0.5 * (s1 + s2), 0.0))
     return np.nan_to_num(k, nan=0.0).astype(np.float32)
-
-
-def sample_prefiltered(img, q, k):
-    """Bilinear samples of ``img`` at ``q`` (M, 2), prefiltered for the compression ``k`` (M,).
-
-    The Gaussian sigma ``0.5 sqrt(k^2 - 1)`` is interpolated between the images blurred at
-    :data:`PREFILTER_SIGMAS`.
-
-    Returns
-    -------
-    (M, C) float32.
-    """
-    sig = np.clip(0.5 * np.sqrt(np.maximum(np.asarray(k, np.float64) ** 2 - 1.0, 0.0)), 0.0, PREFILTER_SIGMAS[-1])
-    out = sample_image(img, q)
-    levels = np.asarray(PREFILTER_SIGMAS)
-    if not (sig > 0).any():
-        return out
-    i = np.clip(np.searchsorted(levels, sig, side="right") - 1, 0, len(levels) - 2)
-    t = ((sig - levels[i]) / (levels[i + 1] - levels[i])).astype(np.float32)[:, None]
-    blurred = {0: img}
-
-    def level(j):
-        if j not in blurred:
-            blurred[j] = cv2.GaussianBlur(img, (0, 0), float(levels[j]))
-        return blurred[j]
-
-    base = out
-    out = out.copy()
-    for lv in range(len(levels) - 1):
-        sel = (i == lv) & (sig > 0)
-        if not sel.any():
-            continue
-        lo = base[sel] if lv == 0 else sample_image(level(lv), q[sel])
-        hi = sample_image(level(lv + 1), q[sel])
-        out[sel] = (1 - t[sel]) * lo + t[sel] * hi
-    return out
 
 
 def backward_warp(raster_new, raster_old, V_old, triangles, cam, to_work):
