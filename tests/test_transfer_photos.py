@@ -72,7 +72,8 @@ OLD_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 33, ("deca_exp_8.jpg", "d3d
 #: pixels kept bit for bit beside moved ones at the change's edge; at the same place, the photo's own
 #: dots moved with the face (hair, a collar's lettering). Not zero: the issue's target is not met.
 NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (9, 2), ("deca_exp_8.jpg", "d3d_000031.jpg"): (8, 3),
-               ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (0, 0), ("d3d_000055.jpg", "deca_exp_6.jpg"): (29, 12)}
+               ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (0, 0),
+               ("d3d_000055.jpg", "deca_exp_6.jpg"): (29, 12)}
 
 
 @pytest.mark.parametrize("pair", sorted(OLD_SPECKLE))
