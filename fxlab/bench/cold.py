@@ -119,6 +119,10 @@ def benchmark_cold(workdir, *, runs=5, source=None, target=None, model=None, nam
     a, b = prepare_photos(w, source, target)
     cmds = commands(w, a, b, model)
     names = list(names or cmds)
+    unknown = sorted(set(names) - set(cmds))
+    if unknown:
+        raise FxlabError(f"unknown command(s) {', '.join(unknown)}; choose from {', '.join(cmds)}")
+    names = [n for n in cmds if n in names]  # landmarks first: the others read its output
     if "landmarks" not in names and any(n in names for n in ("fit-landmarks", "reconstruct")):
         time_command(cmds["landmarks"], cwd=w)  # their input
     aot = ensure_aot() is not None and os.environ.get("FXLAB_AOT", "1").strip() != "0"
