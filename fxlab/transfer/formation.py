@@ -27,9 +27,12 @@ One equation gives every output pixel (linear RGB, ``lin``/``srgb``: :mod:`fxlab
 
 **Bounded cost**: the fields ``q, r, a, I, c`` are formed on the face's box at most
 :data:`WORK_MAX_SIDE` px long (the fits' resolution), brought back to full resolution by bilinear
-interpolation, and the photo is sampled at full resolution at ``q`` (so its sharpness is kept);
-time and memory beyond the face box grow linearly with the pixel count (a few copies of the
-photo). Photos above :data:`MAX_IMAGE_PIXELS` are refused.
+interpolation, and the photo is sampled at full resolution at ``q`` (so its sharpness is kept):
+:func:`_assemble` does this in slabs of :data:`ASSEMBLE_PIXELS` with a few dense OpenCV passes
+each (:mod:`fxlab.render.resample`), and the target's grain is measured on at most
+:data:`NOISE_PIXELS`. Time and memory beyond the face box grow linearly with the pixel count (a
+few copies of the photo). Photos above :data:`MAX_IMAGE_PIXELS` are refused. The target's mesh,
+normals and albedo are kept for the last :data:`MESH_CACHE_SIZE` shapes (a batch reuses its target).
 """
 from __future__ import annotations
 
