@@ -43,9 +43,9 @@ def test_summary_nme_by_yaw():
 
 def test_mediapipe_reads_the_eyebrows(model):
     """Raising the inner brows raises MediaPipe's browInnerUp on the textured look (eyebrows to read),
-    much more than on the untextured one. Measured (seed 7, faces 0 and 2, 384 px, 8 spp): +0.32 and
-    +0.12 with the new look (brows 3 mm below the landmarks; +0.29, +0.24 with them on the landmark
-    line), +0.10 and +0.02 with the old."""
+    much more than on the untextured one. Measured (seed 7, faces 0 and 2, 384 px, 8 spp): +0.37 and
+    +0.11 with the new look (version 2; +0.32 and +0.12 in version 1, +0.29, +0.24 with the brows on
+    the landmark line), +0.10 and +0.02 with the old."""
     _mediapipe_or_skip()
     from fxlab.landmarks import detect_landmarks
     from data_synth.render import FaceRenderer, RenderSettings
@@ -71,8 +71,9 @@ def test_mediapipe_reads_the_eyebrows(model):
 
 def test_detectors_find_realistic_faces(model):
     """Four realistic 512-px faces (seed 1, yaw +-40): MediaPipe finds all, dlib at least 3, and
-    dlib's median NME against the detector-like truth stays under 8 % (measured at 16 spp: faces
-    0-3 at 5.2, 5.7, 25.8 (a strongly turned face), 4.8 %)."""
+    dlib's median NME against the detector-like truth stays under 6 % (measured at 8 spp: all four
+    found, median 4.2 %, mean 6.4 %, the one face beyond 30 degrees of yaw at 14.2 %; 25.8 % there
+    in the first textured version, with the old contour truth, at 16 spp)."""
     _dlib_or_skip()
     _mediapipe_or_skip()
     rec = measure_faces(4, seed=1, size=512, spp=8, model=model)
@@ -80,7 +81,7 @@ def test_detectors_find_realistic_faces(model):
     print(s)
     assert s["mediapipe"]["rate"] == 1.0
     assert s["dlib"]["rate"] >= 0.75
-    assert s["dlib"]["nme_median"] < 0.08
+    assert s["dlib"]["nme_median"] < 0.06
     assert 0 < s["render_cpu_s_median"]
 
 
