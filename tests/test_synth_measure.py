@@ -94,7 +94,8 @@ def test_realism_benchmark(model):
     rec = measure_faces(100, seed=0, size=512, model=model)
     s = summarise(rec)
     print(f"dlib: found {s['dlib']['rate']:.0%}, NME median {s['dlib']['nme_median']:.2%}, "
-          f"mean {s['dlib']['nme_mean']:.2%} (targets >= 97 %, <= 5 %)")
+          f"mean {s['dlib']['nme_mean']:.2%} (targets >= 97 %, <= 5 %); by |yaw|: "
+          + ", ".join(f"{k} deg {v:.2%}" for k, v in s["dlib"]["nme_median_by_yaw"].items() if v is not None))
     print(f"MediaPipe: found {s['mediapipe']['rate']:.0%} (target >= 99 %); its 68-point NME median "
           f"{s['mediapipe']['nme_median']:.2%}")
     for k, v in s["r_key"].items():
