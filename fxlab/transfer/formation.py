@@ -693,7 +693,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         r_v = shading_ratio(n_old, n_new, L, apply=rm.vertex_kind == SKIN, ratio_range=(lo, hi))
     else:
         r_v = np.ones(model.n_vertices)
-    r_px = np.einsum("mk,mk->m", wp["bary"], r_v[F[tri]]).astype(np.float32)
+    b32 = wp["bary"].astype(np.float32)  # per-pixel mixes of vertex values in float32 (images)
+    r_px = np.einsum("mk,mk->m", b32, r_v.astype(np.float32)[F[tri]])
     if shading and Vn is not Vo:
         # the photo's own interior, read where it still shows, gets the light of the new opening
         r_px[raw] = min(1.0, aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3)) \
@@ -716,7 +717,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         # the light the lip gap lets in, relative to the wide open mouth MOUTH_OCCLUSION is for
         mouth_v = rm.vertex_kind == MOUTH
         col_v[mouth_v] *= min(1.0, aperture_light(gap_new) / aperture_light(itr.WIDE_OPEN_MM))
-        model_px = np.einsum("mk,mkc->mc", wp["bary"], col_v[F[tri]]).astype(np.float32)
+        model_px = np.einsum("mk,mkc->mc", b32, col_v.astype(np.float32)[F[tri]])
         photo_skin = srgb_to_linear(T_work[qi[skin_seen, 1], qi[skin_seen, 0]])
         gain = itr.model_colour_gain(model_px[skin_seen], photo_skin)
         I_px[need] = model_px[need] * gain.astype(np.float32)
