@@ -14,8 +14,9 @@ Albedo split (what a fit's ground truth means)
     ``a_gen`` is the generic albedo model ``albedo_mean + E_alb gamma`` (the fit's own colour space
     and prior) interpolated from the vertices (the *low-frequency part*); ``detail`` is a
     multiplicative texture whose log has zero mean over the skin (pores, fine noise at several
-    scales, redness around nose, cheeks and lips, freckles and moles), so the mean colour of a skin
-    area stays that of ``a_gen``. The ground-truth ``gamma`` is therefore still the true colour in
+    scales, redness around nose, cheeks and lips, freckles and moles, and from version 2 the
+    vermilion's own tint, :func:`lip_mask`), so the mean colour of a skin area stays that of
+    ``a_gen`` (the lips, about 1 % of the texels, shift the rest by well under 1 %). The ground-truth ``gamma`` is therefore still the true colour in
     the fit's space wherever ``c = 0``; the skin mask of a realistic render leaves out the pixels
     where ``c > 0.5`` (hair, eyebrows, clothing).
 Roughness/specular
