@@ -55,8 +55,8 @@ from . import interior as itr
 from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
 from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, light_ratio, shading_ratio
-from .warp import (backward_warp, face_outline, face_region, fill_invalid, fill_polygon, inner_lip, minification,
-                   resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
+from .warp import (antialias_discontinuities, backward_warp, discontinuities, face_outline, face_region, fill_invalid,
+                   fill_polygon, inner_lip, minification, resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
 #: (:data:`fxlab.transfer.pipeline.FIT_MAX_SIDE`); the face is not known more finely than that.
@@ -854,6 +854,14 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         info["noise_target"], info["noise_added"] = sig_t, add
     out, mask = _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, add,
                           np.random.default_rng(seed))
+    # where neighbouring pixels come from far-apart places (occlusion boundaries, folds, the
+    # change's edge), each pixel shows the surfaces its footprint covers, not a lone slice of one
+    own = to_full(np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).astype(np.float64))
+    disc = discontinuities(np.where((cw > 0)[..., None] & np.isfinite(qimg), qimg, own), 1.0 / s)
+    if s < 1:
+        disc = cv2.resize(disc.astype(np.uint8), (bw, bh), interpolation=cv2.INTER_NEAREST) > 0
+    antialias_discontinuities(out[y0:y1, x0:x1], disc)
+    mask[y0:y1, x0:x1] |= disc
     info["colour_gain"] = info.get("model_gain", np.ones(3))
     timings["assemble"] = (time.perf_counter() - t3) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3

@@ -285,3 +285,69 @@ def resolve_slivers(warp, kind_px, shape):
     src[bad] = order[zr, zc][lab[rows[bad], cols[bad]] - 1]
     out = {k: (v if k in ("rows", "cols") else v[src]) for k, v in warp.items()}
     return out, kind_px[src]
+
+
+#: Largest distance (px of the photo) between the source points of two neighbouring output pixels
+#: that their samples still represent together: the support of the bilinear (tent) reconstruction
+#: of one output pixel, 2 px. Farther apart, photo content between them is in neither sample --
+#: the warp is discontinuous there (an occlusion boundary, a fold, the edge of the change).
+CONTINUITY_PX = 2.0
+
+
+def discontinuities(q_grid, step=1.0, *, reach_px=CONTINUITY_PX):
+    """Pixels beside a discontinuity of the warp: a 4-neighbour's source point lies farther than
+    ``reach_px`` (:data:`CONTINUITY_PX`) from their own.
+
+    Parameters
+    ----------
+    q_grid : (h, w, 2) finite source points (px of the photo; a pixel that keeps the photo has
+        its own position).
+    step : px of the photo per grid step (1 at full resolution; ``1 / scale`` on a working grid).
+
+    Returns
+    -------
+    (h, w) bool, both pixels of every discontinuous pair.
+    """
+    q = np.asarray(q_grid, np.float32)
+    h, w = q.shape[:2]
+    lim = np.float32(reach_px * max(1.0, step))
+    out = np.zeros((h, w), bool)
+    jy = np.hypot(*np.moveaxis(q[1:] - q[:-1], -1, 0)) > lim
+    jx = np.hypot(*np.moveaxis(q[:, 1:] - q[:, :-1], -1, 0)) > lim
+    out[1:] |= jy
+    out[:-1] |= jy
+    out[:, 1:] |= jx
+    out[:, :-1] |= jx
+    return out
+
+
+def antialias_discontinuities(image, where):
+    """The output's pixels beside a discontinuity of the warp, each the coverage-weighted mean of
+    the surfaces that meet in its footprint.
+
+    Where neighbouring pixels come from far-apart places of the photo, the boundary between the
+    two surfaces runs somewhere through the pixels on either side; a pixel-centre sample gives each
+    pixel entirely to one surface, so a one-pixel slice of a thin photo edge (a spectacle rim, a lid
+    line) can survive alone as a dot. A camera integrates over the pixel: with the tent footprint
+    of one pixel radius (weights 1/4, 1/2, 1/4 per axis, the bilinear reconstruction) each
+    neighbour's sample stands for the surface on its side with the share of the footprint it
+    covers. Pixels away from discontinuities keep their point samples (their sharpness).
+
+    Parameters
+    ----------
+    image : (H, W, C) float32, the output (modified in place); where : (H, W) bool.
+
+    Returns
+    -------
+    image : the same array.
+    """
+    if not where.any():
+        return image
+    r, c = np.nonzero(where)
+    r0, r1 = max(0, r.min() - 1), min(where.shape[0], r.max() + 2)
+    c0, c1 = max(0, c.min() - 1), min(where.shape[1], c.max() + 2)
+    sub = image[r0:r1, c0:c1]
+    k = np.array([0.25, 0.5, 0.25], np.float32)
+    filt = cv2.sepFilter2D(sub, -1, k, k, borderType=cv2.BORDER_REPLICATE)
+    np.copyto(sub, filt, where=where[r0:r1, c0:c1, None])
+    return image
