@@ -16,9 +16,10 @@ Albedo split (what a fit's ground truth means)
     multiplicative texture whose log has zero mean over the skin (pores, fine noise at several
     scales, redness around nose, cheeks and lips, freckles and moles, and from version 2 the
     vermilion's own tint, :func:`lip_mask`), so the mean colour of a skin area stays that of
-    ``a_gen`` (the lips, 2.6 % of the face texels, raise the rest's green by about 1-2 %). The ground-truth ``gamma`` is therefore still the true colour in
-    the fit's space wherever ``c = 0``; the skin mask of a realistic render leaves out the pixels
-    where ``c > 0.5`` (hair, eyebrows, clothing).
+    ``a_gen`` (the lips, 2.6 % of the face texels, raise the rest's green by about 1-2 %). The
+    ground-truth ``gamma`` is therefore still the true colour in the fit's space wherever
+    ``c = 0``, up to that detail; the skin mask of a realistic render leaves out the pixels where
+    ``c > 0.5`` (hair, eyebrows, clothing).
 Roughness/specular
     Skin is Mitsuba's ``principled`` BSDF with the albedo texture as ``base_color``, a per-face
     ``specular`` level and a roughness texture (oilier, smoother T-zone and lips; rough hair and
