@@ -124,8 +124,8 @@ HELD_OUT_SEED = 1204
 HELD_OUT_N = 6
 #: Floors of the default method (mp478+prior) on the held-out renders. Measured (6 faces each,
 #: 512 px, 8 spp; mean / pooled expression relative error, mean face vertex error): seed 1203
-#: 0.78 / 0.66 / 3.44 mm, seed 1204 (this test) 1.01-1.03 / 0.75-0.76 / 3.80-3.84 mm (two
-#: renders of the set), seed 1205 1.06 / 0.41 / 4.12 mm; dlib68 on the same faces 3.39, 2.54, 5.80
+#: 0.80 / 0.66 / 3.49 mm, seed 1204 (this test) 1.00 / 0.75 / 3.79 mm, seed 1205 1.15 / 0.41 /
+#: 4.12 mm (seed 1220, 12 faces: 0.83 / 0.62 / 3.42 mm); dlib68 on the same faces 3.39, 2.54, 5.80
 #: (8.9, 7.6, 9.7 mm). Before the measured noise model (landmark sigma 6 px, prior weight 10):
 #: 0.92, 1.02, 1.24 (4.5, 4.3, 5.2 mm). Bounds: the largest of the three plus a margin. The
 #: issue's targets (0.35, 4 mm) are not reached for the expression: see fxlab.bench.fidelity.
@@ -166,9 +166,9 @@ def test_synthetic_fidelity(model, held_out):
 # -- real photos: expression moved, identity kept, background untouched ---------------------------
 #: Photos of the default-run check (different people, clear expressions: pucker, smiles, open
 #: mouths, neutral); the slow benchmark takes every shared photo.
-#: Floors on these 30 ordered pairs with the default method. Measured: expression moved 39 % on
-#: average by the blendshape scores (lowest pair 5 %) and 46 % by dlib's geometry (lowest -13 %,
-#: between two near-neutral faces); identity distance to the target at most 0.54; background
+#: Floors on these 30 ordered pairs with the default method. Measured: expression moved 39-41 % on
+#: average by the blendshape scores (lowest pair 5-6 %) and 46-48 % by dlib's geometry (lowest -13 %,
+#: between two near-neutral faces; two calibrations); identity distance to the target at most 0.54; background
 #: identical. (The previous settings, landmark sigma 6 px and prior weight 10, gave 48 % / 50 %
 #: and 0.58 in the same run: the prior then pulled the fit towards the estimator that also scores
 #: it.) The issue's targets (moved >= 70 % on average and never below 30 %, identity distance
@@ -242,8 +242,9 @@ def test_fidelity_benchmark(model, tmp_path):
 
 #: Synthetic transfer pairs (``data_synth --pairs``, seed 7, 6 pairs, 320 px, 32 spp), the default
 #: transfer path with its detectors: PSNR gain over the unchanged target, changed region.
-#: Measured +0.89, +2.22, +1.04, +0.86, +1.95, +0.81 dB (median +0.97), on a second render of the
-#: set +1.06, +2.22, +0.71, +0.99, +1.92, +0.81 (Mitsuba's samples differ between runs; the true
+#: Measured +0.94, +2.09, +1.09, +1.03, +2.68, +0.73 dB (median +1.06); with the previous
+#: calibration +0.89, +2.22, +1.04, +0.86, +1.95, +0.81 and, on a second render of the set, +1.06,
+#: +2.22, +0.71, +0.99, +1.92, +0.81 (Mitsuba's samples differ between runs; the true
 #: parameters give +2.4 to +7.1, median +4.4). The previous default (landmark sigma 6 px, prior
 #: weight 10) lost on two pairs (-0.38, -0.33 dB). The issue's median target (+3 dB) is not reached.
 PAIRS_SEED = 7

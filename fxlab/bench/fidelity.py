@@ -35,11 +35,16 @@ previous default (landmark sigma 6 px, prior weight 10, the previous files):
 method                    expr. rel. err. mean   median    pooled   face vertex (mm)
 ========================= ====================== ========= ============
 dlib68                    3.71                   2.36      1.82     8.65
-dlib68-calibrated         1.76                   1.00      0.94     4.04
-mp478                     0.96                   0.86      0.63     3.70
-mp478+prior               0.90                   0.78      0.57     3.64
+dlib68-calibrated         1.85                   1.07      0.98     4.15
+mp478                     0.98                   0.86      0.63     3.72
+mp478+prior               0.92                   0.77      0.57     3.65
 before: mp478+prior       1.05                   0.77      0.60     4.53
 ========================= ====================== ========= ============
+
+Per seed (mp478+prior, mean / pooled / vertex): 1220 0.83 / 0.62 / 3.42 mm, 1203 0.80 / 0.66 /
+3.49 mm, 1204 1.00 / 0.75 / 3.79 mm, 1205 1.15 / 0.41 / 4.12 mm (before: 1.03 / 0.65 / 4.32,
+0.92 / 0.79 / 4.53, 1.02 / 0.75 / 4.25, 1.24 / 0.47 / 5.22). The default fit's sparse stage takes
+36 ms CPU per face, as before.
 
 Where the error comes from (development renders, seeds 1202 and 1210, 24 faces; exact
 projections of the 478 surface points on the true mesh in place of the detector's): with the
@@ -55,8 +60,8 @@ them changed nothing measurable). The scores alone (:func:`~fxlab.fitting.expres
 give 0.79-0.83. The issue's targets (0.35, 4 mm) are met for the vertex error only.
 
 Photos: the 30 ordered pairs of ``tests/test_expression_fidelity.py`` (6 photos), same run:
-expression moved (blendshape scores / dlib geometry, mean) 39 % / 46 % (lowest pair 5 % /
--13 %), identity distance at most 0.54 (mean 0.28), background identical in every pair; the
+expression moved (blendshape scores / dlib geometry, mean) 41 % / 48 % (lowest pair 6 % /
+-8 %), identity distance at most 0.52 (mean 0.28), background identical in every pair; the
 previous default gave 48 % / 50 % and 0.58 (0.32). The score measure uses the same estimator as
 the prior (a stronger prior raises it); the geometry measure is independent of it. Other
 settings of the same likelihood fit gave 41-44 % / 47-49 % (prior weight 3 or 10, a smaller
@@ -65,7 +70,7 @@ identity < 0.4) are not reached, and changing the fit's weights does not reach t
 
 Synthetic transfer pairs (:func:`evaluate_pairs`: ``data_synth --pairs`` seed 7, 6 pairs, 320 px,
 32 spp, the default path with its detectors): the output beats the unchanged target on every
-pair, +0.7 to +2.2 dB over the changed region (median +1.0 dB; two renders of the set); the
+pair, +0.7 to +2.7 dB over the changed region (median +1.0 to +1.1 dB; two renders of the set); the
 previous default lost on two pairs (-0.4, -0.3 dB); the true parameters give +2.4 to +7.1 dB
 (median +4.4). The +3 dB median target is not reached.
 """
