@@ -66,27 +66,31 @@ OLD_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 33, ("deca_exp_8.jpg", "d3d
 
 
 #: Speckle measured on these pairs with the current image formation, counted at the same place and
-#: at the warp's source points (``speckle_count(..., source_xy=...)``). Where they come from (each
-#: pixel traced through the warp): the photo's thin edges (spectacle rims, lid lines, the nose's
-#: lower edge) cut by an occlusion boundary of the warp, where one pixel still reads the near side;
-#: pixels kept bit for bit beside moved ones at the change's edge; at the same place, the photo's own
-#: dots moved with the face (hair, a collar's lettering). Not zero: the issue's target is not met.
-NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (9, 2), ("deca_exp_8.jpg", "d3d_000031.jpg"): (8, 3),
+#: at the warp's source points (``speckle_count(..., source_xy=...)``). The warp's discontinuities
+#: (occlusion boundaries, folds, the change's edge) are anti-aliased
+#: (:func:`fxlab.transfer.warp.antialias_discontinuities`): before, 9/2, 8/3, 0/0, 29/12 here and
+#: 149/64 on 14 ordered pairs of the photos (fits of an earlier landmark run); now 125/46 there.
+#: What is left (each pixel traced through the warp): the photo's own fine texture (hair, brows, a spectacle rim) just below the
+#: threshold (|T - median| 0.06-0.098) pushed just above it (0.10-0.12) by a sub-pixel resampling or
+#: a few % of shading change, and, at the same place, the photo's own dots moved with the face.
+#: Not zero: the issue's target is not met.
+NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (7, 1), ("deca_exp_8.jpg", "d3d_000031.jpg"): (6, 4),
                ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (0, 0),
-               ("d3d_000055.jpg", "deca_exp_6.jpg"): (29, 12)}
+               ("d3d_000055.jpg", "deca_exp_6.jpg"): (18, 4)}
 
 
 @pytest.mark.parametrize("pair", sorted(OLD_SPECKLE))
 def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     """Speckle outside the mouth interior at most half the old code's; the blend adds no seam.
 
-    Measured (landmarks detected by transfer_expression): speckle 9, 8, 0, 29 (same place) and
-    2, 3, 0, 12 at the warp's source points (the photo's own dots carried by the warp excused); old
+    Measured (landmarks detected by transfer_expression): speckle 7, 6, 0, 18 (same place) and
+    1, 4, 0, 4 at the warp's source points (the photo's own dots carried by the warp excused); old
     code, same place, dlib landmarks: 33, 37, 17. Seam score at the changed region's boundary
-    0.986, 0.981, 0.974, 0.988 (hard paste 0.986, 0.981, 0.971, 0.988): the change ends where the
+    0.978, 0.979, 0.972, 0.980 (hard paste 0.979, 0.979, 0.970, 0.980): the change ends where the
     continued displacement is below 1/64 px, so no edge is cut into the photo. Bounds: the issue's
     seam target 1.02; speckle 1.5x the measured count plus 2 (the fits vary a little with the
-    landmark detector's build).
+    landmark detector's build: the same pairs from an earlier landmark run's fits give 8/2, 5/2,
+    0/0, 17/3).
     """
     import cv2
     from fxlab.metrics import seam_score, speckle_count
@@ -128,7 +132,8 @@ def test_closing_a_wide_open_mouth_shows_lips_not_its_old_interior():
     lip colour between the new lips, no dark dots of the old cavity or line of old teeth.
 
     Counted: output pixels inside the new outer-lip contour (the new mesh's landmarks 48-59) darker
-    than half the target's median lip luminance. Measured 1 (of about 1000); before the mouth's
+    than half the target's median lip luminance. Measured 0 (of about 1000; 1 before the warp's
+    discontinuities were anti-aliased); before the mouth's
     sub-pixel slivers were resolved (:func:`fxlab.transfer.warp.resolve_slivers`), 17 -- a dotted
     dark line between the lips. Bound 3: a couple of pixels of the lips' own dark corners.
     """
@@ -155,3 +160,26 @@ def test_closing_a_wide_open_mouth_shows_lips_not_its_old_interior():
     print(f"\ndark pixels between the new lips: {dark} of {int(new_lips.sum())}")
     assert res.render.opening_mm < 2.0  # the source's closed mouth was transferred
     assert dark <= 3
+
+
+def test_a_warp_discontinuity_leaves_no_lone_slice_of_a_thin_line():
+    """A one-pixel slice of a dark line cut off by an occlusion boundary (the source points of the
+    columns jump by 20 px) is an isolated outlier in a point-sampled output; anti-aliased
+    (:func:`fxlab.transfer.warp.antialias_discontinuities`) it keeps a quarter of its contrast
+    (the tent's centre weight), below the speckle threshold, while the pixels away from the
+    boundary keep their samples exactly."""
+    from fxlab.metrics import outlier_pixels
+    from fxlab.transfer.warp import antialias_discontinuities, discontinuities
+    H, W = 12, 12
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    q = np.stack([xx + np.where(xx >= 6, 20.0, 0.0), yy], -1)  # a jump between columns 5 and 6
+    d = discontinuities(q)
+    assert np.array_equal(np.flatnonzero(d.any(0)), [5, 6]) and d[:, 5:7].all()
+    out = np.full((H, W, 3), 0.6, np.float32)
+    out[6, 5] = 0.2  # the line's lone slice beside the boundary (contrast 0.4)
+    assert outlier_pixels(out)[6, 5]
+    ref = out.copy()
+    antialias_discontinuities(out, d)
+    assert not outlier_pixels(out).any()
+    assert abs(float(out[6, 5, 0]) - (0.6 - 0.4 * 0.25)) < 1e-6  # the centre weight 1/2 x 1/2
+    assert np.array_equal(out[:, :5], ref[:, :5]) and np.array_equal(out[:, 7:], ref[:, 7:])
