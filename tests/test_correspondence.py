@@ -141,6 +141,9 @@ def test_full_rebuild_matches_shipped(model, tmp_path):
         d = np.linalg.norm(a.points(model.mean) - b.points(model.mean), axis=1)
         print(f"{scheme}: rebuilt vs shipped places, median {np.median(d):.2f} mm, max {d.max():.2f} mm")
         assert np.median(d) < 0.5 and d.max() < 3.0
+        # the noise model too (a change of data_synth's look moved it by 9 %: 0.0307 -> 0.0281)
+        ra = float(a.meta["noise_sigma_eye"]) / float(b.meta["noise_sigma_eye"])
+        assert abs(ra - 1) < 0.15, ra
 
 
 def _noise_samples(model, corr, rng, n, noise):
