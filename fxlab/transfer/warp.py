@@ -287,16 +287,18 @@ def resolve_slivers(warp, kind_px, shape):
     return out, kind_px[src]
 
 
-#: Largest distance (px of the photo) between the source points of two neighbouring output pixels
+#: Largest distance (px of the photo) between the source points of two 4-neighbours of the output
 #: that their samples still represent together: the support of the bilinear (tent) reconstruction
-#: of one output pixel, 2 px. Farther apart, photo content between them is in neither sample --
-#: the warp is discontinuous there (an occlusion boundary, a fold, the edge of the change).
+#: of one output pixel, 2 px (diagonal neighbours: 2 sqrt(2) px, the tent's support along the
+#: diagonal). Farther apart, photo content between them is in neither sample -- the warp is
+#: discontinuous there (an occlusion boundary, a fold, the edge of the change).
 CONTINUITY_PX = 2.0
 
 
 def discontinuities(q_grid, step=1.0, *, reach_px=CONTINUITY_PX):
     """Pixels beside a discontinuity of the warp: a 4-neighbour's source point lies farther than
-    ``reach_px`` (:data:`CONTINUITY_PX`) from their own.
+    ``reach_px`` (:data:`CONTINUITY_PX`) from their own, or a diagonal neighbour's farther than
+    ``sqrt(2) reach_px``.
 
     Parameters
     ----------
@@ -306,7 +308,8 @@ def discontinuities(q_grid, step=1.0, *, reach_px=CONTINUITY_PX):
 
     Returns
     -------
-    (h, w) bool, both pixels of every discontinuous pair.
+    (h, w) bool, both pixels of every discontinuous pair (units: ``reach_px`` scales with ``step``
+    on a coarser grid).
     """
     q = np.asarray(q_grid, np.float32)
     h, w = q.shape[:2]
@@ -318,6 +321,12 @@ def discontinuities(q_grid, step=1.0, *, reach_px=CONTINUITY_PX):
     out[:-1] |= jy
     out[:, 1:] |= jx
     out[:, :-1] |= jx
+    ld = lim * np.float32(math.sqrt(2.0))
+    for a, b in (((slice(1, None), slice(1, None)), (slice(None, -1), slice(None, -1))),
+                 ((slice(1, None), slice(None, -1)), (slice(None, -1), slice(1, None)))):
+        j = np.hypot(*np.moveaxis(q[a] - q[b], -1, 0)) > ld
+        out[a] |= j
+        out[b] |= j
     return out
 
 
