@@ -311,20 +311,21 @@ def discontinuities(q_grid, step=1.0, *, reach_px=CONTINUITY_PX):
     (h, w) bool, both pixels of every discontinuous pair (units: ``reach_px`` scales with ``step``
     on a coarser grid).
     """
-    q = np.asarray(q_grid, np.float32)
-    h, w = q.shape[:2]
-    lim = np.float32(reach_px * max(1.0, step))
-    out = np.zeros((h, w), bool)
-    jy = np.hypot(*np.moveaxis(q[1:] - q[:-1], -1, 0)) > lim
-    jx = np.hypot(*np.moveaxis(q[:, 1:] - q[:, :-1], -1, 0)) > lim
-    out[1:] |= jy
-    out[:-1] |= jy
-    out[:, 1:] |= jx
-    out[:, :-1] |= jx
-    ld = lim * np.float32(math.sqrt(2.0))
-    for a, b in (((slice(1, None), slice(1, None)), (slice(None, -1), slice(None, -1))),
-                 ((slice(1, None), slice(None, -1)), (slice(None, -1), slice(1, None)))):
-        j = np.hypot(*np.moveaxis(q[a] - q[b], -1, 0)) > ld
+    qx, qy = (np.ascontiguousarray(q_grid[..., c], np.float32) for c in (0, 1))
+    lim2 = np.float32((reach_px * max(1.0, step)) ** 2)
+    out = np.zeros(qx.shape, bool)
+    # (a, b): the two pixels of each neighbour pair (vertical, horizontal, two diagonals)
+    pairs = (((slice(1, None), slice(None)), (slice(None, -1), slice(None)), 1.0),
+             ((slice(None), slice(1, None)), (slice(None), slice(None, -1)), 1.0),
+             ((slice(1, None), slice(1, None)), (slice(None, -1), slice(None, -1)), 2.0),
+             ((slice(1, None), slice(None, -1)), (slice(None, -1), slice(1, None)), 2.0))
+    for a, b, d2 in pairs:
+        dx = qx[a] - qx[b]
+        dy = qy[a] - qy[b]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        j = dx > lim2 * np.float32(d2)
         out[a] |= j
         out[b] |= j
     return out
