@@ -25,8 +25,9 @@ the photometric refinement, which changes the geometry; "outline": the target's 
 what is read and what changes, as :func:`~fxlab.transfer.transfer_expression` does.)
 
 The mouth region alone (:func:`_mouth_region`), mean PSNR of the 4 pairs against the truth: true
-parameters 24.21 dB (the code before issue 13: 23.54; per pair 23.69 / 28.98 / 18.89 / 25.27),
-dense fits with the outline 21.01 dB (before: 20.08). In data_synth's earlier look the same pairs
+parameters 24.30 dB (the code before issue 13: 23.54; per pair 23.77 / 28.88 / 18.95 / 25.59),
+dense fits with the outline 21.14 dB (before: 20.08); before the warp's discontinuities were
+anti-aliased (:func:`fxlab.transfer.warp.antialias_discontinuities`) 24.21 and 21.01 dB. In data_synth's earlier look the same pairs
 gave 24.68 vs 24.62 and 17.63 vs 17.45, seed 4 gives 34.64 vs 35.18 and 25.51 vs 25.52: on
 average +0.07 and +0.37 dB over the code before issue 13, so the mouth is better here, not on
 every data set. The mouth terms: the source's interior takes the
