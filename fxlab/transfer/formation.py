@@ -856,8 +856,13 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                           np.random.default_rng(seed))
     # where neighbouring pixels come from far-apart places (occlusion boundaries, folds, the
     # change's edge), each pixel shows the surfaces its footprint covers, not a lone slice of one
-    own = to_full(np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).astype(np.float64))
-    disc = discontinuities(np.where((cw > 0)[..., None] & np.isfinite(qimg), qimg, own), 1.0 / s)
+    keep = ~(cw > 0) | np.isnan(qimg[..., 0])  # these show the photo's own pixel
+    at_x = (np.arange(w, dtype=np.float32) + 0.5) / s - 0.5 + x0
+    at_y = (np.arange(h, dtype=np.float32) + 0.5) / s - 0.5 + y0
+    q_eff = np.empty((h, w, 2), np.float32)
+    q_eff[..., 0] = np.where(keep, at_x[None, :], qimg[..., 0])
+    q_eff[..., 1] = np.where(keep, at_y[:, None], qimg[..., 1])
+    disc = discontinuities(q_eff, 1.0 / s)
     if s < 1:
         disc = cv2.resize(disc.astype(np.uint8), (bw, bh), interpolation=cv2.INTER_NEAREST) > 0
     antialias_discontinuities(out[y0:y1, x0:x1], disc)
