@@ -52,8 +52,9 @@ def contour_candidates(model):
 
     Returns
     -------
-    list of 17 ``(vertex_ids (K_j,) int, outward (3,) unit direction, model frame, off_nose (K_j,)
-    bool)``: vertex 0 of each line is the jaw landmark vertex; ``outward`` is the frontal-plane
+    list of 17 tuples ``(vertex_ids, outward, off_nose)``: ``vertex_ids`` (K_j,) int, ``outward``
+    (3,) unit direction in the model frame, ``off_nose`` (K_j,) bool; vertex 0 of each line is the
+    jaw landmark vertex; ``outward`` is the frontal-plane
     direction from the face centre to that vertex; ``off_nose`` marks the candidates outside the
     nose hull (the others are used only where the nose hides all of them). See the module docstring.
     """

@@ -42,7 +42,7 @@ KEY_SHAPES = {
 }
 
 
-#: |yaw| bins (degrees, [lo, hi)) of the NME medians by head turn.
+#: Bins of the absolute yaw (degrees, [lo, hi)) of the NME medians by head turn.
 YAW_BINS = ((0, 20), (20, 30), (30, 45))
 
 
