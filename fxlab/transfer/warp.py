@@ -253,8 +253,8 @@ def resolve_slivers(warp, kind_px, shape):
 
     Parameters
     ----------
-    warp : dict of :func:`backward_warp` (per-pixel arrays ``tri, bary, X_old, q, q_work, seen,
-        inside`` beside ``rows, cols``).
+    warp : dict of :func:`backward_warp`: per-pixel arrays ``tri``, ``bary``, ``X_old``, ``q``,
+        ``q_work``, ``seen``, ``inside`` beside ``rows`` and ``cols``.
     kind_px : (M,) int8 kind of each pixel's triangle; shape : (h, w) of the grid.
 
     Returns
