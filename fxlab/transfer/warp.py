@@ -157,10 +157,11 @@ def fill_invalid(image, valid):
             up = up[..., None]
         wl = ws[lv][..., None]
         if lv == 0:
-            F = np.where(wl > 0.5, img, up)
+            np.copyto(up, img, where=(v > 0.5)[..., None])  # valid pixels keep theirs
+            F = up
         else:
             F = np.where(wl > 1e-3, cs[lv] / np.maximum(wl, 1e-6), up)
-    return F.astype(np.float32)
+    return F.astype(np.float32, copy=False)
 
 
 def sample_image(img, q):
@@ -196,12 +197,17 @@ def minification(q_grid, step=1.0):
 
     def d(axis):
         f = np.diff(q, axis=axis)
-        pad = [(0, 0)] * 3
-        pad[axis] = (1, 0)
-        b = np.pad(f, pad, constant_values=np.nan)
-        pad[axis] = (0, 1)
-        a = np.pad(f, pad, constant_values=np.nan)
-        return np.where(np.abs(a) <= np.abs(b), a, np.where(np.isnan(b), a, b))
+        # at pixel i: the forward difference a = f[i] and the backward one b = f[i - 1] (NaN past
+        # the grid's edge), the smaller in magnitude (a on a tie, the finite one where one is NaN)
+        fa, fb = (f[:, 1:], f[:, :-1]) if axis == 1 else (f[1:], f[:-1])
+        out = np.empty_like(q)
+        if axis == 1:
+            out[:, 0], out[:, -1], mid = f[:, 0], f[:, -1], out[:, 1:-1]
+        else:
+            out[0], out[-1], mid = f[0], f[-1], out[1:-1]
+        np.copyto(mid, fa)
+        np.copyto(mid, fb, where=(np.abs(fb) < np.abs(fa)) | np.isnan(fa))
+        return out
 
     gx, gy = d(1) / np.float32(step), d(0) / np.float32(step)  # (h, w, 2): d(qx, qy)/dx and /dy
     a, b, c, e = gx[..., 0], gy[..., 0], gx[..., 1], gy[..., 1]
@@ -283,8 +289,19 @@ def resolve_slivers(warp, kind_px, shape):
     zr, zc = np.nonzero(free == 0)
     src = np.arange(len(rows))
     src[bad] = order[zr, zc][lab[rows[bad], cols[bad]] - 1]
-    out = {k: (v if k in ("rows", "cols") else v[src]) for k, v in warp.items()}
-    return out, kind_px[src]
+    # only the slivers' entries change: copy each array and overwrite those (not a full gather)
+    ib = np.flatnonzero(bad)
+    sb = src[ib]
+    out = {}
+    for k, v in warp.items():
+        if k in ("rows", "cols"):
+            out[k] = v
+        else:
+            out[k] = v.copy()
+            out[k][ib] = v[sb]
+    kind = kind_px.copy()
+    kind[ib] = kind_px[sb]
+    return out, kind
 
 
 #: Largest distance (px of the photo) between the source points of two 4-neighbours of the output
