@@ -267,19 +267,23 @@ def landmark_fit_kwargs(model, points, *, scheme="mediapipe478", scores=None, pr
     scheme : ``"mediapipe478"`` or ``"ibug68"`` (dlib's points with their calibrated places).
     scores : MediaPipe's blendshape scores (dict or (52,)) or None: with them and
         ``prior_weight > 0`` the expression prior joins the fit (:func:`expression_prior`).
+    prior_weight : float >= 0 (dimensionless), the prior's weight relative to its calibrated
+        likelihood (default :data:`EXPRESSION_PRIOR_WEIGHT`); 0 leaves it out.
     correspondence : a :class:`~fxlab.model.correspondence.SurfaceCorrespondence` instead of
         the shipped one.
-
-    The landmark noise ``landmark_sigma`` (px) is the correspondence's measured noise model at
-    this face's size (:func:`~fxlab.model.correspondence.landmark_sigma_px`), and the weights are
-    its per-point weights (each point's measured noise); without a noise model, 2 px (68 points)
-    or :data:`MEDIAPIPE_LANDMARK_SIGMA`.
 
     Returns
     -------
     dict for :func:`~fxlab.fitting.sparse.fit_landmarks` (and ``sparse_kw`` of
     :func:`fxlab.transfer.pipeline.prepare_photo`): ``landmarks``, ``weights``,
     ``correspondence`` (a LandmarkCorrespondence), ``landmark_sigma`` and, with scores, the prior.
+
+    Notes
+    -----
+    The landmark noise ``landmark_sigma`` (px) is the correspondence's measured noise model at
+    this face's size (:func:`~fxlab.model.correspondence.landmark_sigma_px`), and the weights are
+    its per-point weights (each point's measured noise); without a noise model, 2 px (68 points)
+    or :data:`MEDIAPIPE_LANDMARK_SIGMA`.
     """
     c = load_correspondence(scheme, model) if correspondence is None else correspondence.check_model(model)
     pts = np.asarray(points, np.float64)[:, :2]
