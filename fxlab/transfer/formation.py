@@ -36,6 +36,7 @@ normals and albedo are kept for the last :data:`MESH_CACHE_SIZE` shapes (a batch
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections import OrderedDict
@@ -225,7 +226,8 @@ def _face_box(cam, pts_cam, H, W):
 
 
 #: Shapes (and albedos) :func:`_model_mesh` keeps: a batch transfers onto one target, and often
-#: from one source, many times; each entry holds ~1 MB.
+#: from one source, many times; each entry holds ~1 MB (and one entry, the last target's working
+#: grid fields, :func:`_target_fields`, ~50 bytes per working-grid pixel: <= 50 MB).
 MESH_CACHE_SIZE = 8
 _MESH_CACHE = OrderedDict()
 
@@ -256,6 +258,46 @@ def _model_mesh(model, rm, alpha, beta):
         return V, vertex_normals(V, rm.triangles)
 
     return _cached(b"mesh" + a.tobytes() + b"|" + b.tobytes(), model, compute)
+
+
+def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_outline, backend):
+    """What the render needs of the target alone on the working grid: the old mesh's raster, the
+    photo there (``T``), its valid places and their fill, the mouth opening, the face region,
+    grayscale and skin colour. Kept (read-only) for the last target (:data:`_MESH_CACHE`): a
+    batch or a slider transfers onto one target many times, and only the new mesh changes.
+    The key is ``T``, the old mesh, the grid and the landmarks."""
+    y0, y1, x0, x1 = box
+    h, w = shape
+    crop = img[y0:y1, x0:x1]
+    # everything kept is a function of T (not of the full-resolution photo): T is the key
+    T_work = cv2.resize(crop, (w, h), interpolation=cv2.INTER_AREA) if s < 1 else \
+        np.array(crop, np.float32, order="C", copy=True)
+    hs = hashlib.blake2b(digest_size=20)
+    for a in (T_work, np.ascontiguousarray(Vo, np.float64), np.asarray(Lw, np.float64),
+              np.array([y0, y1, x0, x1, w, h, bool(bound_by_outline)], np.int64),
+              np.array([s, camw.focal_px, camw.cx, camw.cy], np.float64)):
+        hs.update(memoryview(a).cast("B"))
+    key = b"target" + hs.digest() + str(backend).encode()
+    hit = _MESH_CACHE.get(key)
+    if hit is not None and hit[0] is model:
+        _MESH_CACHE.move_to_end(key)
+        return hit[1]
+    r_old = rasterize(Vo, F, camera=camw, backend=backend)
+    mouth_open = itr.mouth_is_open(Lw)
+    valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=bound_by_outline, mouth_open=mouth_open)
+    val = dict(r_old=r_old, T_work=T_work, valid=valid, Tfill=fill_invalid(T_work, valid),
+               old_mouth=fill_polygon(inner_lip(Lw), (h, w)),  # the photo's mouth opening
+               face=face_region(Lw, (h, w)) if bound_by_outline else None,
+               gray=itr.is_grayscale(T_work, valid), skin_lin=itr.skin_colour(T_work, Lw))
+    for a in list(val.values()) + [getattr(r_old, k, None) for k in ("triangle_id", "bary", "depth")]:
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+    for k in [k for k in _MESH_CACHE if k.startswith(b"target")]:  # one target at a time
+        del _MESH_CACHE[k]
+    _MESH_CACHE[key] = (model, val)
+    while len(_MESH_CACHE) > MESH_CACHE_SIZE:
+        _MESH_CACHE.popitem(last=False)
+    return val
 
 
 def _albedo(model, p):
@@ -646,8 +688,14 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     def to_full(q):
         return (q + 0.5) / s - 0.5 + off
 
-    r_new = rasterize(Vn, F, camera=camw, backend=backend)
-    r_old = r_new if Vn is Vo else rasterize(Vo, F, camera=camw, backend=backend)
+    Lt = np.asarray(outline, np.float64) if outline is not None else \
+        cam.project(model.landmark_geometry(old.alpha, old.beta))
+    if Lt.shape != (68, 2) or not np.all(np.isfinite(Lt)):
+        raise InvalidInputError(f"outline must be 68 finite landmarks (x, y), got shape {Lt.shape}")
+    Lw = to_work(Lt)
+    tf = _target_fields(model, img, box, s, (h, w), camw, Vo, F, kind_t, Lw, outline is not None, backend)
+    r_old = tf["r_old"]
+    r_new = r_old if Vn is Vo else rasterize(Vn, F, camera=camw, backend=backend)
     timings["rasterise"] = (time.perf_counter() - t0) * 1e3
 
     # --- warp: where each pixel comes from ---------------------------------------------------
@@ -658,17 +706,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     if Vn is not Vo:  # (an unchanged mesh keeps the photo, slivers included)
         wp, kind_px = resolve_slivers(wp, kind_px, (h, w))
         tri = wp["tri"]
-    Lt = np.asarray(outline, np.float64) if outline is not None else \
-        cam.project(model.landmark_geometry(old.alpha, old.beta))
-    if Lt.shape != (68, 2) or not np.all(np.isfinite(Lt)):
-        raise InvalidInputError(f"outline must be 68 finite landmarks (x, y), got shape {Lt.shape}")
-    Lw = to_work(Lt)
-    T_work = cv2.resize(img[y0:y1, x0:x1], (w, h), interpolation=cv2.INTER_AREA) if s < 1 else img[y0:y1, x0:x1]
+    T_work, valid = tf["T_work"], tf["valid"]
     # the photo's mouth opening (where it shows its interior); a closed mouth's is the line where
     # the lips meet, part of their look, which skin may read
-    old_mouth_w = fill_polygon(inner_lip(Lw), (h, w))
-    valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=outline is not None,
-                              mouth_open=itr.mouth_is_open(Lw))
+    old_mouth_w = tf["old_mouth"]
     qw = wp["q_work"]
     qi = np.clip(np.rint(np.nan_to_num(qw, nan=-1)).astype(np.int64), 0, [w - 1, h - 1])
     in_old_mouth = old_mouth_w[qi[:, 1], qi[:, 0]] & wp["inside"]
@@ -704,8 +745,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # --- interior: what the photo never showed --------------------------------------------
     t2 = time.perf_counter()
     skin_seen = wp["seen"] & (kind_px == SKIN) & valid[qi[:, 1], qi[:, 0]]
-    gray = itr.is_grayscale(T_work, valid)
-    skin_lin = itr.skin_colour(T_work, Lw)
+    gray, skin_lin = tf["gray"], tf["skin_lin"]
     info = {}
     need = a_px > 0
     I_px = np.zeros((len(rows), 3), np.float32)
@@ -797,7 +837,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         if extend_flow:
             # skin whose source lies beyond the photo's face outline is not the photo's face (the
             # fitted head is larger there): it shows what the photo shows there, moved with the face
-            face_q = face_region(Lw, (h, w))[qi[:, 1], qi[:, 0]] & wp["inside"]
+            face_q = tf["face"][qi[:, 1], qi[:, 0]] & wp["inside"]
             mesh_px &= (kind_px != SKIN) | face_q
             change_px &= mesh_px
             # beyond the moved outline the photo (neck, hair, background, the chin's shadow) moves
@@ -844,7 +884,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         a_img[eu] = 0.0
 
     # --- assemble at full resolution, in slabs of rows (memory bounded by the slab) ----------
-    Tfill = fill_invalid(T_work, valid)
+    Tfill = tf["Tfill"]
     add = 0.0
     if (a_img > 0).any():
         # grain: grey noise up to the target's level on the interior (its own noise subtracted)
