@@ -36,7 +36,6 @@ normals and albedo are kept for the last :data:`MESH_CACHE_SIZE` shapes (a batch
 """
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from collections import OrderedDict
@@ -265,22 +264,21 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
     photo there (``T``), its valid places and their fill, the mouth opening, the face region,
     grayscale and skin colour. Kept (read-only) for the last target (:data:`_MESH_CACHE`): a
     batch or a slider transfers onto one target many times, and only the new mesh changes.
-    The key is ``T``, the old mesh, the grid and the landmarks."""
+    Found by ``T``, the old mesh, the grid and the landmarks."""
     y0, y1, x0, x1 = box
     h, w = shape
     crop = img[y0:y1, x0:x1]
     # everything kept is a function of T (not of the full-resolution photo): T is the key
     T_work = cv2.resize(crop, (w, h), interpolation=cv2.INTER_AREA) if s < 1 else \
         np.array(crop, np.float32, order="C", copy=True)
-    hs = hashlib.blake2b(digest_size=20)
-    for a in (T_work, np.ascontiguousarray(Vo, np.float64), np.asarray(Lw, np.float64),
-              np.array([y0, y1, x0, x1, w, h, bool(bound_by_outline)], np.int64),
-              np.array([s, camw.focal_px, camw.cx, camw.cy], np.float64)):
-        hs.update(memoryview(a).cast("B"))
-    key = b"target" + hs.digest() + str(backend).encode()
-    hit = _MESH_CACHE.get(key)
-    if hit is not None and hit[0] is model:
-        _MESH_CACHE.move_to_end(key)
+    # the key: the small inputs exactly, then the arrays compared with the kept ones (cheaper
+    # than hashing them)
+    key = (tuple(int(v) for v in box), int(w), int(h), float(s), float(camw.focal_px), float(camw.cx),
+           float(camw.cy), bool(bound_by_outline), str(backend), np.asarray(Lw, np.float64).tobytes())
+    hit = _MESH_CACHE.get(b"target")
+    if hit is not None and hit[0] is model and hit[1]["key"] == key and np.array_equal(hit[1]["Vo"], Vo) \
+            and np.array_equal(hit[1]["T_work"], T_work):
+        _MESH_CACHE.move_to_end(b"target")
         return hit[1]
     r_old = rasterize(Vo, F, camera=camw, backend=backend)
     mouth_open = itr.mouth_is_open(Lw)
@@ -292,9 +290,9 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
     for a in list(val.values()) + [getattr(r_old, k, None) for k in ("triangle_id", "bary", "depth")]:
         if isinstance(a, np.ndarray):
             a.setflags(write=False)
-    for k in [k for k in _MESH_CACHE if k.startswith(b"target")]:  # one target at a time
-        del _MESH_CACHE[k]
-    _MESH_CACHE[key] = (model, val)
+    val.update(key=key, Vo=np.array(Vo, np.float64))
+    _MESH_CACHE[b"target"] = (model, val)  # one target at a time
+    _MESH_CACHE.move_to_end(b"target")
     while len(_MESH_CACHE) > MESH_CACHE_SIZE:
         _MESH_CACHE.popitem(last=False)
     return val
@@ -735,7 +733,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     else:
         r_v = np.ones(model.n_vertices)
     b32 = wp["bary"].astype(np.float32)  # per-pixel mixes of vertex values in float32 (images)
-    r_px = np.einsum("mk,mk->m", b32, r_v.astype(np.float32)[F[tri]])
+    F_px = np.take(F, tri, axis=0)  # (np.take: fancy indexing's gather, faster)
+    r_px = np.einsum("mk,mk->m", b32, np.take(r_v.astype(np.float32), F_px))
     if shading and Vn is not Vo:
         # the photo's own interior, read where it still shows, gets the light of the new opening
         r_px[raw] = min(1.0, aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3)) \
@@ -757,7 +756,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         # the light the lip gap lets in, relative to the wide open mouth MOUTH_OCCLUSION is for
         mouth_v = rm.vertex_kind == MOUTH
         col_v[mouth_v] *= min(1.0, aperture_light(gap_new) / aperture_light(itr.WIDE_OPEN_MM))
-        model_px = np.einsum("mk,mkc->mc", b32, col_v.astype(np.float32)[F[tri]])
+        model_px = np.einsum("mk,mkc->mc", b32, np.take(col_v.astype(np.float32), F_px, axis=0))
         photo_skin = srgb_to_linear(T_work[qi[skin_seen, 1], qi[skin_seen, 0]])
         gain = itr.model_colour_gain(model_px[skin_seen], photo_skin)
         I_px[need] = model_px[need] * gain.astype(np.float32)

@@ -236,7 +236,8 @@ def backward_warp(raster_new, raster_old, V_old, triangles, cam, to_work):
     """
     rows, cols, tri, bary = raster_new.pixels()
     b = bary.astype(np.float64)
-    X_old = np.einsum("mk,mkc->mc", b, V_old[triangles[tri]])
+    # np.take: the same gather as fancy indexing, without its multi-dimensional index overhead
+    X_old = np.einsum("mk,mkc->mc", b, np.take(V_old, np.take(triangles, tri, axis=0), axis=0))
     q = cam.project_camera(np.column_stack([X_old[:, :2], np.maximum(X_old[:, 2], 1e-6)]))
     qw = to_work(q)
     seen, inside = seen_in(raster_old, X_old, tri, qw)
