@@ -710,20 +710,24 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     old_mouth_w = tf["old_mouth"]
     qw = wp["q_work"]
     qi = np.clip(np.rint(np.nan_to_num(qw, nan=-1)).astype(np.int64), 0, [w - 1, h - 1])
-    in_old_mouth = old_mouth_w[qi[:, 1], qi[:, 0]] & wp["inside"]
+    # flat indices of the pixels and of their nearest source pixels on the grid (np.take/put on
+    # them: the same reads and writes as [rows, cols], without the 2-d fancy-index overhead)
+    flat = rows.astype(np.int64) * w + cols
+    qflat = qi[:, 1] * w + qi[:, 0]
+    in_old_mouth = np.take(old_mouth_w, qflat) & wp["inside"]
     # interior: a mouth point the photo does not show in its own mouth opening, an eye point the
     # old view hides; everything else reads the photo
     interior = np.where(kind_px == MOUTH, ~(wp["seen"] & in_old_mouth), (kind_px == EYE) & ~wp["seen"])
     raw = (kind_px == MOUTH) & ~interior  # the photo's own interior, read unfilled
     a_bin = np.zeros((h, w), np.uint8)
-    a_bin[rows, cols] = interior
+    a_bin.reshape(-1)[flat] = interior
     a_bin = _median3(a_bin).astype(np.float32)
     px_per_mm = camw.focal_px / max(float(np.median(Vn[rm.used, 2])), 1e-6)
     sig = max(0.5, LIP_EDGE_MM * px_per_mm)
     a_img = np.clip(cv2.GaussianBlur(a_bin, (0, 0), sig), 0, 1) if a_bin.any() else a_bin
     cov = r_new.mask
     a_img[~cov] = 0.0
-    a_px = a_img[rows, cols]
+    a_px = np.take(a_img, flat)
 
     # --- shading: the change of lighting ----------------------------------------------------
     n_old = n_model @ cam.R.T  # normals turn with the mesh
@@ -743,7 +747,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
 
     # --- interior: what the photo never showed --------------------------------------------
     t2 = time.perf_counter()
-    skin_seen = wp["seen"] & (kind_px == SKIN) & valid[qi[:, 1], qi[:, 0]]
+    skin_seen = wp["seen"] & (kind_px == SKIN) & np.take(valid, qflat)
     gray, skin_lin = tf["gray"], tf["skin_lin"]
     info = {}
     need = a_px > 0
@@ -757,7 +761,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         mouth_v = rm.vertex_kind == MOUTH
         col_v[mouth_v] *= min(1.0, aperture_light(gap_new) / aperture_light(itr.WIDE_OPEN_MM))
         model_px = np.einsum("mk,mkc->mc", b32, np.take(col_v.astype(np.float32), F_px, axis=0))
-        photo_skin = srgb_to_linear(T_work[qi[skin_seen, 1], qi[skin_seen, 0]])
+        photo_skin = srgb_to_linear(np.take(T_work.reshape(-1, 3), qflat[skin_seen], axis=0))
         gain = itr.model_colour_gain(model_px[skin_seen], photo_skin)
         I_px[need] = model_px[need] * gain.astype(np.float32)
         info["model_gain"] = gain
@@ -768,7 +772,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         if mouth_need.any() and raw.sum() >= itr.CALIBRATION_PIXELS:
             ap = min(1.0, aperture_light(gap_old) / aperture_light(itr.WIDE_OPEN_MM)) / \
                 min(1.0, aperture_light(gap_new) / aperture_light(itr.WIDE_OPEN_MM))
-            g = itr.model_colour_gain(model_px[raw] * np.float32(ap), srgb_to_linear(T_work[qi[raw, 1], qi[raw, 0]]),
+            g = itr.model_colour_gain(model_px[raw] * np.float32(ap), srgb_to_linear(np.take(T_work.reshape(-1, 3), qflat[raw], axis=0)),
                                       min_pixels=itr.CALIBRATION_PIXELS)
             I_px[mouth_need] = model_px[mouth_need] * g.astype(np.float32)
             info["model_interior_gain"] = g
@@ -831,12 +835,12 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     if ids is not None and outline is not None:
         moved = camw.project_camera(Vn[ids]) - camw.project_camera(Vo[ids])
         inside_new = fill_polygon(face_outline(Lw + moved), (h, w))
-        mesh_px = (kind_px != SKIN) | inside_new[rows, cols]
+        mesh_px = (kind_px != SKIN) | np.take(inside_new, flat)
         change_px &= mesh_px
         if extend_flow:
             # skin whose source lies beyond the photo's face outline is not the photo's face (the
             # fitted head is larger there): it shows what the photo shows there, moved with the face
-            face_q = tf["face"][qi[:, 1], qi[:, 0]] & wp["inside"]
+            face_q = np.take(tf["face"], qflat) & wp["inside"]
             mesh_px &= (kind_px != SKIN) | face_q
             change_px &= mesh_px
             # beyond the moved outline the photo (neck, hair, background, the chin's shadow) moves
@@ -852,9 +856,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     else:
         ramp = np.ones((h, w), np.float32)
     C = np.zeros((h, w), bool)
-    C[rows, cols] = change_px
+    C.reshape(-1)[flat] = change_px
     cw = np.zeros((h, w), np.float32)
-    cw[rows, cols] = np.where(kind_px == SKIN, ramp[rows, cols], 1.0) * change_px
+    cw.reshape(-1)[flat] = np.where(kind_px == SKIN, np.take(ramp, flat), 1.0) * change_px
     if ext is not None:
         u, r_ext, known = ext
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -869,13 +873,13 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         x = np.clip(d_c / max(1.0, OUTLINE_RAMP_MM * px_per_mm), 0.0, 1.0)
         cw *= x * x * (3 - 2 * x)
     qimg = np.full((h, w, 2), np.nan, np.float32)
-    qimg[rows, cols] = wp["q"]
+    qimg.reshape(-1, 2)[flat] = wp["q"]
     rimg = np.ones((h, w), np.float32)
-    rimg[rows, cols] = r_px
+    rimg.reshape(-1)[flat] = r_px
     Iimg = np.zeros((h, w, 3), np.float32)
-    Iimg[rows, cols] = I_px
+    Iimg.reshape(-1, 3)[flat] = I_px
     rawimg = np.zeros((h, w), bool)
-    rawimg[rows, cols] = raw
+    rawimg.reshape(-1)[flat] = raw
     if ext is not None:
         # the extended region reads the photo itself (no interior), with the continued light change
         qimg[eu] = to_full(np.stack([xx[eu] + u[eu, 0], yy[eu] + u[eu, 1]], -1)).astype(np.float32)
@@ -910,9 +914,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     timings["assemble"] = (time.perf_counter() - t3) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3
     seen_img = np.zeros((h, w), bool)
-    seen_img[rows, cols] = wp["seen"]
+    seen_img.reshape(-1)[flat] = wp["seen"]
     kind_img = np.full((h, w), -1, np.int8)
-    kind_img[rows, cols] = kind_px
+    kind_img.reshape(-1)[flat] = kind_px
     return TransferRender(image=out, mask=mask, box=box, scale=s, work_kind=kind_img, work_q=qimg,
                           work_ratio=rimg, work_interior=a_img, work_change=C, work_seen=seen_img,
                           work_valid=valid, interior_linear=Iimg, vertices_old=Vo, vertices_new=Vn,
