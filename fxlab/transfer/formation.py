@@ -549,8 +549,9 @@ def _extended_flow(rows, cols, q_work, ratio, shape):
     known = np.zeros((h, w), bool)
     vals = np.column_stack([q_work[:, 0] - cols, q_work[:, 1] - rows, np.log(np.maximum(ratio, 1e-6))])
     ok = np.isfinite(vals).all(1)
-    u[rows[ok], cols[ok]] = vals[ok]
-    known[rows[ok], cols[ok]] = True
+    at = (rows.astype(np.int64) * w + cols)[ok]  # flat indices (put as [rows, cols], faster)
+    u.reshape(-1, 3)[at] = vals[ok]
+    known.reshape(-1)[at] = True
     if not known.any():
         return np.zeros((h, w, 2), np.float32), np.ones((h, w), np.float32), known
     edge = known & ~cv2.erode(known.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)

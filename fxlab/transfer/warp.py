@@ -64,8 +64,9 @@ def seen_in(raster, X, tri, q):
     qi = np.rint(np.where(ok[:, None], q, -1)).astype(np.int64)
     inside = ok & (qi[:, 0] >= 0) & (qi[:, 0] < W) & (qi[:, 1] >= 0) & (qi[:, 1] < H)
     qx, qy = np.clip(qi[:, 0], 0, W - 1), np.clip(qi[:, 1], 0, H - 1)
-    t_old = raster.triangle_id[qy, qx]
-    d_old = raster.depth[qy, qx].astype(np.float64)
+    at = qy * W + qx  # flat index: np.take reads as [qy, qx] does, faster
+    t_old = np.take(raster.triangle_id, at)
+    d_old = np.take(raster.depth, at).astype(np.float64)
     tol = (math.sqrt(2.0) / 2.0) * math.tan(math.radians(MAX_INCIDENCE_DEG)) * X[:, 2] / raster.focal_px
     return inside & ((t_old == tri) | (X[:, 2] <= d_old + tol)), inside
 
@@ -270,6 +271,7 @@ def resolve_slivers(warp, kind_px, shape):
     kind : (M,) int8.
     """
     rows, cols = warp["rows"], warp["cols"]
+    flat = rows.astype(np.int64) * shape[1] + cols  # flat indices (np.take / put as [rows, cols])
     bad = np.zeros(len(rows), bool)
     img = np.zeros(shape, np.uint8)
     for k in (MOUTH, EYE):
@@ -277,19 +279,18 @@ def resolve_slivers(warp, kind_px, shape):
         if not sel.any():
             continue
         img[:] = 0
-        img[rows[sel], cols[sel]] = 1
-        bad |= sel & ~(cv2.medianBlur(img, 3)[rows, cols] > 0)
+        img.reshape(-1)[flat[sel]] = 1
+        bad |= sel & ~(np.take(cv2.medianBlur(img, 3), flat) > 0)
     if not bad.any() or bad.all():
         return warp, kind_px
     # nearest resolved pixel (its label: the order of the zero pixels in a row-major scan)
     free = np.ones(shape, np.uint8)
-    free[rows[~bad], cols[~bad]] = 0
+    free.reshape(-1)[flat[~bad]] = 0
     _, lab = cv2.distanceTransformWithLabels(free, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
     order = np.full(shape, -1, np.int64)
-    order[rows, cols] = np.arange(len(rows))
-    zr, zc = np.nonzero(free == 0)
+    order.reshape(-1)[flat] = np.arange(len(rows))
     src = np.arange(len(rows))
-    src[bad] = order[zr, zc][lab[rows[bad], cols[bad]] - 1]
+    src[bad] = np.take(order, np.flatnonzero(free == 0))[np.take(lab, flat[bad]) - 1]
     # only the slivers' entries change: copy each array and overwrite those (not a full gather)
     ib = np.flatnonzero(bad)
     sb = src[ib]
