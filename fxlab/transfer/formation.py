@@ -671,7 +671,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     lighting = "fit" if old.sh_coeffs is not None else "frontal"
     L = old.sh_coeffs if old.sh_coeffs is not None else frontal_lighting()
 
-    box = _face_box(cam, np.vstack([Vo[rm.used], Vn[rm.used]]), H, W)
+    box = _face_box(cam, np.vstack([np.take(Vo, rm.used, axis=0), np.take(Vn, rm.used, axis=0)]), H, W)
     if box is None:
         box = (0, min(H, 2), 0, min(W, 2))
     y0, y1, x0, x1 = box
@@ -826,7 +826,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     t3 = time.perf_counter()
     # motion of the surface point in the photo (full-resolution px): the new mesh's point seen at
     # a pixel projects to the pixel's centre (perspective-correct barycentrics), the old to q
-    flow = np.hypot(*(wp["q"] - to_full(np.column_stack([cols, rows]).astype(np.float64))).T)
+    flow = np.hypot(wp["q"][:, 0] - ((cols + 0.5) / s - 0.5 + off[0]),  # (to_full, per axis)
+                    wp["q"][:, 1] - ((rows + 0.5) / s - 0.5 + off[1]))
     raw = raw | (flow <= RAW_READ_PX)
     change_px = (flow > CHANGE_EPS_PX) | (np.abs(r_px - 1) > CHANGE_EPS_RATIO) | (a_px > 0)
     # skin outside the *moved* face outline (the landmarks displaced with the mesh) keeps the
@@ -862,7 +863,6 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     cw.reshape(-1)[flat] = np.where(kind_px == SKIN, np.take(ramp, flat), 1.0) * change_px
     if ext is not None:
         u, r_ext, known = ext
-        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         # changed where the continued displacement moves the photo by more than CHANGE_EPS_PX
         eu = ~known & (np.hypot(u[..., 0], u[..., 1]) / s > CHANGE_EPS_PX)
         C |= eu
@@ -883,7 +883,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     rawimg.reshape(-1)[flat] = raw
     if ext is not None:
         # the extended region reads the photo itself (no interior), with the continued light change
-        qimg[eu] = to_full(np.stack([xx[eu] + u[eu, 0], yy[eu] + u[eu, 1]], -1)).astype(np.float32)
+        eu_r, eu_c = np.nonzero(eu)  # (the order of boolean indexing)
+        qimg[eu] = to_full(np.stack([eu_c.astype(np.float32) + u[eu, 0], eu_r.astype(np.float32) + u[eu, 1]],
+                                    -1)).astype(np.float32)
         rimg[eu], Iimg[eu], rawimg[eu] = r_ext[eu], 0.0, True
         a_img[eu] = 0.0
 
