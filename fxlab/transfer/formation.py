@@ -422,14 +422,22 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
     if not changed.any():
         return out, mask
     Tb = img[y0:y1, x0:x1]
-    fields = np.empty((h, w, 4), np.float32)
+    # the fields on the changed cells' box with a margin (the slabs below read cells at most 3
+    # beyond it: the span's cell, the bilinear neighbour; the margin keeps the one-sided
+    # differences of the minification exact there); zero beyond, never read
+    on_r, on_c = np.flatnonzero(changed.any(1)), np.flatnonzero(changed.any(0))
+    g = 7
+    fr0, fr1 = max(0, int(on_r[0]) - g), min(h, int(on_r[-1]) + 1 + g)
+    fc0, fc1 = max(0, int(on_c[0]) - g), min(w, int(on_c[-1]) + 1 + g)
+    fields = np.zeros((h, w, 4), np.float32)
+    fv, qv = fields[fr0:fr1, fc0:fc1], qimg[fr0:fr1, fc0:fc1]
     # displacement (box px) of the source point; 0 (the pixel itself) where there is none
-    for c, n, o in ((0, w, x0), (1, h, y0)):
-        at = (o + (np.arange(n, dtype=np.float32) + 0.5) / s - 0.5)
-        d = qimg[..., c] - (at[None, :] if c == 0 else at[:, None])
-        fields[..., c] = np.where(np.isnan(d), np.float32(0.0), d)
-    fields[..., 2] = minification(qimg, 1.0 / s)  # compression of the warp, full-resolution px per px
-    fields[..., 3] = cw
+    for c, n, o, (i0, i1) in ((0, w, x0, (fc0, fc1)), (1, h, y0, (fr0, fr1))):
+        at = (o + (np.arange(n, dtype=np.float32) + 0.5) / s - 0.5)[i0:i1]
+        d = qv[..., c] - (at[None, :] if c == 0 else at[:, None])
+        fv[..., c] = np.where(np.isnan(d), np.float32(0.0), d)
+    fv[..., 2] = minification(qv, 1.0 / s)  # compression of the warp, full-resolution px per px
+    fv[..., 3] = cw[fr0:fr1, fc0:fc1]
     ratio = np.ascontiguousarray(rimg, np.float32)
     a_f, I_f = np.ascontiguousarray(a_img, np.float32), np.ascontiguousarray(Iimg, np.float32)
     raw_u8, valid_u8 = rawimg.astype(np.uint8), valid.astype(np.uint8)
