@@ -913,10 +913,18 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     keep = ~(cw > 0) | np.isnan(qimg[..., 0])  # these show the photo's own pixel
     at_x = (np.arange(w, dtype=np.float32) + 0.5) / s - 0.5 + x0
     at_y = (np.arange(h, dtype=np.float32) + 0.5) / s - 0.5 + y0
-    q_eff = np.empty((h, w, 2), np.float32)
-    q_eff[..., 0] = np.where(keep, at_x[None, :], qimg[..., 0])
-    q_eff[..., 1] = np.where(keep, at_y[:, None], qimg[..., 1])
-    disc = discontinuities(q_eff, 1.0 / s)
+    disc = np.zeros((h, w), bool)
+    if not keep.all():
+        # two neighbours that both keep their pixel lie 1 / s apart, never a discontinuity: the
+        # test runs on the box of the others with a margin of 2
+        kr, kc = np.flatnonzero(~keep.all(1)), np.flatnonzero(~keep.all(0))
+        i0, i1 = max(0, int(kr[0]) - 2), min(h, int(kr[-1]) + 3)
+        j0, j1 = max(0, int(kc[0]) - 2), min(w, int(kc[-1]) + 3)
+        kv = keep[i0:i1, j0:j1]
+        q_eff = np.empty((i1 - i0, j1 - j0, 2), np.float32)
+        q_eff[..., 0] = np.where(kv, at_x[None, j0:j1], qimg[i0:i1, j0:j1, 0])
+        q_eff[..., 1] = np.where(kv, at_y[i0:i1, None], qimg[i0:i1, j0:j1, 1])
+        disc[i0:i1, j0:j1] = discontinuities(q_eff, 1.0 / s)
     if s < 1:
         disc = cv2.resize(disc.astype(np.uint8), (bw, bh), interpolation=cv2.INTER_NEAREST) > 0
     antialias_discontinuities(out[y0:y1, x0:x1], disc)
