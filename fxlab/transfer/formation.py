@@ -794,7 +794,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             if itr.mouth_is_open(Ls):
                 Ln = cam.project(model.landmark_geometry(new.alpha, new.beta))
                 pts = to_full(np.column_stack([cols[mouth_need], rows[mouth_need]]).astype(np.float64))
-                ratio_t = itr.detail_ratio(T_work @ LUMA.astype(np.float32), valid)
+                if "detail_ratio" not in tf:  # the target's alone: kept with its fields
+                    tf["detail_ratio"] = itr.detail_ratio(T_work @ LUMA.astype(np.float32), valid)
+                ratio_t = tf["detail_ratio"]
                 lr = None
                 Vs_model, ns_model = _model_mesh(model, rm, sp.alpha, sp.beta)
                 if old.sh_coeffs is not None and sp.sh_coeffs is not None:
@@ -814,10 +816,12 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                 interior_source = "source"
         eye_need = need & (kind_px == EYE)
         if eye_need.any():
-            tid = r_old.triangle_id
-            em = tid >= 0
-            em[em] = kind_t[tid[em]] == EYE
-            ref = itr.sclera_colour(srgb_to_linear(T_work[em]))
+            if "sclera" not in tf:  # the target's alone: kept with its fields
+                tid = r_old.triangle_id
+                em = tid >= 0
+                em[em] = kind_t[tid[em]] == EYE
+                tf["sclera"] = itr.sclera_colour(srgb_to_linear(T_work[em]))
+            ref = tf["sclera"]
             if ref is not None:
                 mean, ymax = ref
                 ym = model_px[eye_need].astype(np.float64) @ LUMA
