@@ -741,8 +741,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # --- shading: the change of lighting ----------------------------------------------------
     n_old = n_model @ cam.R.T  # normals turn with the mesh
     n_new = n_old if Vn is Vo else vertex_normals(Vn, F)
+    sh_new = None  # shade(n_new, L): the ratio, the model's colours and the interior's light use it
     if shading and Vn is not Vo:
-        r_v = shading_ratio(n_old, n_new, L, apply=rm.vertex_kind == SKIN, ratio_range=(lo, hi))
+        sh_new = shade(n_new, L)
+        r_v = shading_ratio(n_old, n_new, L, apply=rm.vertex_kind == SKIN, ratio_range=(lo, hi), shaded_new=sh_new)
     else:
         r_v = np.ones(model.n_vertices)
     b32 = wp["bary"].astype(np.float32)  # per-pixel mixes of vertex values in float32 (images)
@@ -765,7 +767,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     if need.any():
         # the model's colours (fallback and eyes): albedo x target light x occlusion, gain on the skin
         occ = _occlusion(model, rm)
-        col_v = _albedo(model, old) * np.maximum(shade(n_new, L), 0) * occ[:, None]
+        if sh_new is None:
+            sh_new = shade(n_new, L)
+        col_v = _albedo(model, old) * np.maximum(sh_new, 0) * occ[:, None]
         # the light the lip gap lets in, relative to the wide open mouth MOUTH_OCCLUSION is for
         mouth_v = rm.vertex_kind == MOUTH
         col_v[mouth_v] *= min(1.0, aperture_light(gap_new) / aperture_light(itr.WIDE_OPEN_MM))
@@ -781,8 +785,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         if mouth_need.any() and raw.sum() >= itr.CALIBRATION_PIXELS:
             ap = min(1.0, aperture_light(gap_old) / aperture_light(itr.WIDE_OPEN_MM)) / \
                 min(1.0, aperture_light(gap_new) / aperture_light(itr.WIDE_OPEN_MM))
-            g = itr.model_colour_gain(model_px[raw] * np.float32(ap), srgb_to_linear(np.take(T_work.reshape(-1, 3), qflat[raw], axis=0)),
-                                      min_pixels=itr.CALIBRATION_PIXELS)
+            photo_raw = srgb_to_linear(np.take(T_work.reshape(-1, 3), qflat[raw], axis=0))
+            g = itr.model_colour_gain(model_px[raw] * np.float32(ap), photo_raw, min_pixels=itr.CALIBRATION_PIXELS)
             I_px[mouth_need] = model_px[mouth_need] * g.astype(np.float32)
             info["model_interior_gain"] = g
         interior_source = "model" if mouth_need.any() else None
@@ -803,7 +807,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                     # the interior takes the target's light: the two fits' shadings of the same vertices,
                     # one gain (their median over the interior: the carried pixels keep the source's own
                     # shading detail, so a per-pixel ratio would only add the mesh's noise)
-                    lr_v = light_ratio(n_new, L, ns_model @ sp.camera.R.T, sp.sh_coeffs)
+                    lr_v = light_ratio(n_new, L, ns_model @ sp.camera.R.T, sp.sh_coeffs, shaded_target=sh_new)
                     lr_c = np.median(np.einsum("mk,mk->m", wp["bary"][mouth_need], lr_v[F[tri[mouth_need]]]))
                     lr = np.full((int(mouth_need.sum()), 3), lr_c, np.float32)
                 vals, inf = itr.source_interior(src, Ls, Ln, pts, target_skin_lin=skin_lin,

@@ -38,7 +38,7 @@ def frontal_lighting(level=1.0, directional=0.35):
 
 
 def shading_ratio(normals_old, normals_new, lighting, *, apply=None, ratio_range=RATIO_RANGE,
-                  floor=RATIO_FLOOR):
+                  floor=RATIO_FLOOR, shaded_new=None):
     """Per-vertex grey shading ratio ``r`` (see the module docstring).
 
     Parameters
@@ -48,13 +48,14 @@ def shading_ratio(normals_old, normals_new, lighting, *, apply=None, ratio_range
     apply : (N,) bool, vertices that get the ratio (others 1), default all.
     ratio_range : (lo, hi) with ``0 < lo <= 1 <= hi``.
     floor : ``eps`` as a fraction of the median old luminance shading.
+    shaded_new : (N, 3) ``shade(normals_new, lighting)`` if the caller has it already (optional).
 
     Returns
     -------
     (N,) float64, unitless.
     """
     yo = np.maximum(shade(normals_old, lighting) @ LUMA, 0.0)
-    yn = np.maximum(shade(normals_new, lighting) @ LUMA, 0.0)
+    yn = np.maximum((shade(normals_new, lighting) if shaded_new is None else shaded_new) @ LUMA, 0.0)
     sel = np.ones(len(yo), bool) if apply is None else np.asarray(apply, bool)
     eps = floor * max(float(np.median(yo[sel])) if sel.any() else 1.0, 1e-3)
     r = np.clip((yn + eps) / (yo + eps), ratio_range[0], ratio_range[1])
@@ -67,7 +68,8 @@ def shading_ratio(normals_old, normals_new, lighting, *, apply=None, ratio_range
 LIGHT_RATIO_RANGE = (0.2, 5.0)
 
 
-def light_ratio(normals_target, light_target, normals_source, light_source, *, floor=RATIO_FLOOR):
+def light_ratio(normals_target, light_target, normals_source, light_source, *, floor=RATIO_FLOOR,
+                shaded_target=None):
     """Per-vertex grey ratio (N,) of the target's to the source's SH shading of the same vertex.
 
     A surface point of albedo ``rho`` shows as ``rho s_S(n_S)`` in the source photo and must show
@@ -83,12 +85,15 @@ def light_ratio(normals_target, light_target, normals_source, light_source, *, f
     ----------
     normals_target, normals_source : (N, 3) unit normals, each in its own camera frame.
     light_target, light_source : (9, 3) SH coefficients (each photo's camera frame).
+    shaded_target : (N, 3) ``shade(normals_target, light_target)`` if the caller has it already
+        (optional).
 
     Returns
     -------
     (N,) float64, unitless.
     """
-    yt = np.maximum(shade(normals_target, light_target) @ LUMA, 0.0)
+    st = shade(normals_target, light_target) if shaded_target is None else shaded_target
+    yt = np.maximum(st @ LUMA, 0.0)
     ys = np.maximum(shade(normals_source, light_source) @ LUMA, 0.0)
     eps = floor * max(float(np.median(ys)), 1e-3)
     return np.clip((yt + eps) / (ys + eps), *LIGHT_RATIO_RANGE)
