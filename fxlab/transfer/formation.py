@@ -864,7 +864,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             # beyond the moved outline the photo (neck, hair, background, the chin's shadow) moves
             # with the face's edge: the displacement continued smoothly from the face to 0 at the
             # box's edge, so the change ends where it is already small (no cut, no ramp)
-            ext = _extended_flow(rows[mesh_px], cols[mesh_px], to_work(wp["q"][mesh_px]), r_px[mesh_px], (h, w))
+            ext = _extended_flow(rows[mesh_px], cols[mesh_px], wp["q_work"][mesh_px], r_px[mesh_px], (h, w))
             ramp = np.ones((h, w), np.float32)
         else:
             # the change fades in over OUTLINE_RAMP_MM inside the moved outline: no step at its edge
