@@ -55,11 +55,14 @@ def vertex_normals(vertices, triangles):
     """
     v = np.asarray(vertices, dtype=np.float64)
     t = np.asarray(triangles)
-    fn = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+    vt = np.take(v, t.T, axis=0)  # (3, T, 3) corners; one gather instead of four
+    a, b = vt[1] - vt[0], vt[2] - vt[0]
+    a0, a1, a2, b0, b1, b2 = a[:, 0], a[:, 1], a[:, 2], b[:, 0], b[:, 1], b[:, 2]
+    fn = (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)  # a x b, the same products as np.cross
     idx = t.reshape(-1)
     n = np.empty_like(v)
     for c in range(3):
-        n[:, c] = np.bincount(idx, weights=np.repeat(fn[:, c], 3), minlength=len(v))
+        n[:, c] = np.bincount(idx, weights=np.repeat(fn[c], 3), minlength=len(v))
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     return n / np.where(ln > 0, ln, 1.0)
 
