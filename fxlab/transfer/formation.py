@@ -212,10 +212,17 @@ def _work_camera(cam, box, s, w, h):
                   (cam.cy - y0 + 0.5) * s - 0.5, w, h)
 
 
-def _face_box(cam, pts_cam, H, W):
-    z = pts_cam[:, 2] > 1e-6
-    p = cam.project_camera(pts_cam[z])
-    lo, hi = np.floor(p.min(0)), np.ceil(p.max(0))
+def _face_box(cam, pts_sets, H, W):
+    # per set, then combined: the same bounds as one stacked array, without stacking the copies
+    ends = []
+    for pts in pts_sets:
+        z = pts[:, 2] > 1e-6
+        p = cam.project_camera(pts if z.all() else pts[z])
+        if len(p):
+            ends += [p.min(0), p.max(0)]
+    if not ends:
+        return None
+    lo, hi = np.floor(np.min(ends[0::2], axis=0)), np.ceil(np.max(ends[1::2], axis=0))
     pad = BOX_MARGIN * float(np.hypot(*(hi - lo)))
     x0, y0 = int(max(0, lo[0] - pad)), int(max(0, lo[1] - pad))
     x1, y1 = int(min(W, hi[0] + pad + 1)), int(min(H, hi[1] + pad + 1))
@@ -679,7 +686,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     lighting = "fit" if old.sh_coeffs is not None else "frontal"
     L = old.sh_coeffs if old.sh_coeffs is not None else frontal_lighting()
 
-    box = _face_box(cam, np.vstack([np.take(Vo, rm.used, axis=0), np.take(Vn, rm.used, axis=0)]), H, W)
+    box = _face_box(cam, [np.take(Vo, rm.used, axis=0)] + ([] if Vn is Vo else [np.take(Vn, rm.used, axis=0)]),
+                    H, W)
     if box is None:
         box = (0, min(H, 2), 0, min(W, 2))
     y0, y1, x0, x1 = box
