@@ -148,9 +148,12 @@ def _sample_rest(image, mx, my, sigma, rest, lv, out):
     bounds = np.flatnonzero(np.diff(tile[order])) + 1
     vals = np.empty((len(yy),) + image.shape[2:], np.float32)
     for grp in np.split(order, bounds):
-        gy, gx = int(ty[grp[0]]), int(tx[grp[0]])
-        y0, x0 = max(0, gy * REST_TILE - pad), max(0, gx * REST_TILE - pad)
-        y1, x1 = min(H, (gy + 1) * REST_TILE + pad), min(W, (gx + 1) * REST_TILE + pad)
+        # the window: the box of the group's points with room for the kernel and the bilinear
+        # neighbour (the samples are those of the whole image blurred: the kernel never reaches
+        # the window's cut edges)
+        gpx, gpy = np.clip(px[grp], 0, W - 1), np.clip(py[grp], 0, H - 1)
+        y0, x0 = max(0, int(gpy.min()) - pad), max(0, int(gpx.min()) - pad)
+        y1, x1 = min(H, int(gpy.max()) + 2 + pad), min(W, int(gpx.max()) + 2 + pad)
         win = image[y0:y1, x0:x1]
         qx, qy = px[grp] - np.float32(x0), py[grp] - np.float32(y0)
         gi = i[grp]
