@@ -574,9 +574,11 @@ def _extended_flow(rows, cols, q_work, ratio, shape):
     d = cv2.distanceTransform((~known).astype(np.uint8), cv2.DIST_L2, 3)
     taper = np.clip(1.0 - d / reach, 0.0, 1.0)
     taper[0, :] = taper[-1, :] = taper[:, 0] = taper[:, -1] = 0.0
-    out = fill_invalid(u, known)
-    out *= taper[..., None]
-    np.copyto(out, u, where=known[..., None])
+    out = fill_invalid(u, known)  # (the known pixels keep u exactly)
+    out *= taper[..., None]  # 1 on the known pixels (d = 0) but on the grid's outer ring: restore them there
+    for o, v, k in ((out[0], u[0], known[0]), (out[-1], u[-1], known[-1]),
+                    (out[:, 0], u[:, 0], known[:, 0]), (out[:, -1], u[:, -1], known[:, -1])):
+        np.copyto(o, v, where=k[:, None])
     return out[..., :2], np.exp(out[..., 2]), known
 
 
