@@ -60,7 +60,7 @@ def seen_in(raster, X, tri, q):
     seen : (M,) bool; inside : (M,) bool, ``q`` lies in the raster's image.
     """
     H, W = raster.shape
-    ok = np.isfinite(q).all(1)
+    ok = np.isfinite(q[:, 0]) & np.isfinite(q[:, 1])  # (per column: faster than .all(1))
     qi = np.rint(np.where(ok[:, None], q, -1)).astype(np.int64)
     inside = ok & (qi[:, 0] >= 0) & (qi[:, 0] < W) & (qi[:, 1] >= 0) & (qi[:, 1] < H)
     qx, qy = np.clip(qi[:, 0], 0, W - 1), np.clip(qi[:, 1], 0, H - 1)
