@@ -563,7 +563,7 @@ def _extended_flow(rows, cols, q_work, ratio, shape):
     u = np.zeros((h, w, 3), np.float32)
     known = np.zeros((h, w), bool)
     vals = np.column_stack([q_work[:, 0] - cols, q_work[:, 1] - rows, np.log(np.maximum(ratio, 1e-6))])
-    ok = np.isfinite(vals).all(1)
+    ok = np.isfinite(vals[:, 0]) & np.isfinite(vals[:, 1]) & np.isfinite(vals[:, 2])  # (faster than .all(1))
     at = (rows.astype(np.int64) * w + cols)[ok]  # flat indices (put as [rows, cols], faster)
     u.reshape(-1, 3)[at] = vals[ok]
     known.reshape(-1)[at] = True
