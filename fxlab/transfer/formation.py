@@ -728,11 +728,12 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # the lips meet, part of their look, which skin may read
     old_mouth_w = tf["old_mouth"]
     qw = wp["q_work"]
-    qi = np.clip(np.rint(np.nan_to_num(qw, nan=-1)).astype(np.int64), 0, [w - 1, h - 1])
     # flat indices of the pixels and of their nearest source pixels on the grid (np.take/put on
-    # them: the same reads and writes as [rows, cols], without the 2-d fancy-index overhead)
+    # them: the same reads and writes as [rows, cols], without the 2-d fancy-index overhead;
+    # per column: clip against a scalar, not a broadcast pair)
+    qx, qy = (np.clip(np.rint(np.nan_to_num(qw[:, c], nan=-1)).astype(np.int64), 0, n - 1) for c, n in ((0, w), (1, h)))
     flat = rows.astype(np.int64) * w + cols
-    qflat = qi[:, 1] * w + qi[:, 0]
+    qflat = qy * w + qx
     in_old_mouth = np.take(old_mouth_w, qflat) & wp["inside"]
     # interior: a mouth point the photo does not show in its own mouth opening, an eye point the
     # old view hides; everything else reads the photo
