@@ -910,11 +910,16 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     rawimg.reshape(-1)[flat] = raw
     if ext is not None:
         # the extended region reads the photo itself (no interior), with the continued light change
-        eu_r, eu_c = np.nonzero(eu)  # (the order of boolean indexing)
-        qimg[eu] = to_full(np.stack([eu_c.astype(np.float32) + u[eu, 0], eu_r.astype(np.float32) + u[eu, 1]],
-                                    -1)).astype(np.float32)
-        rimg[eu], Iimg[eu], rawimg[eu] = r_ext[eu], 0.0, True
-        a_img[eu] = 0.0
+        # (through the flat indices, in the order of boolean indexing: np.take / put, faster)
+        e = np.flatnonzero(eu)
+        eu_r, eu_c = np.divmod(e, w)
+        ux, uy = np.take(u[..., 0], e), np.take(u[..., 1], e)
+        qimg.reshape(-1, 2)[e] = to_full(np.stack([eu_c.astype(np.float32) + ux, eu_r.astype(np.float32) + uy],
+                                                  -1)).astype(np.float32)
+        np.put(rimg, e, np.take(r_ext, e))
+        Iimg.reshape(-1, 3)[e] = 0.0
+        np.put(rawimg, e, True)
+        np.put(a_img, e, 0.0)
 
     # --- assemble at full resolution, in slabs of rows (memory bounded by the slab) ----------
     Tfill = tf["Tfill"]
