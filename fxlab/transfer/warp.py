@@ -200,17 +200,23 @@ def minification(q_grid, step=1.0):
         f = np.diff(q, axis=axis)
         # at pixel i: the forward difference a = f[i] and the backward one b = f[i - 1] (NaN past
         # the grid's edge), the smaller in magnitude (a on a tie, the finite one where one is NaN)
+        af = np.abs(f)  # once: the forward and backward magnitudes are two views of it
         fa, fb = (f[:, 1:], f[:, :-1]) if axis == 1 else (f[1:], f[:-1])
+        aa, ab = (af[:, 1:], af[:, :-1]) if axis == 1 else (af[1:], af[:-1])
         out = np.empty_like(q)
         if axis == 1:
             out[:, 0], out[:, -1], mid = f[:, 0], f[:, -1], out[:, 1:-1]
         else:
             out[0], out[-1], mid = f[0], f[-1], out[1:-1]
-        np.copyto(mid, fa)
-        np.copyto(mid, fb, where=(np.abs(fb) < np.abs(fa)) | np.isnan(fa))
+        pick_b = ab < aa
+        pick_b |= np.isnan(aa)
+        np.copyto(mid, np.where(pick_b, fb, fa))  # (np.where, then one plain copy: faster than copyto's where)
         return out
 
-    gx, gy = d(1) / np.float32(step), d(0) / np.float32(step)  # (h, w, 2): d(qx, qy)/dx and /dy
+    gx, gy = d(1), d(0)  # (h, w, 2): d(qx, qy)/dx and /dy
+    if step != 1:  # (x / 1 is x)
+        gx /= np.float32(step)
+        gy /= np.float32(step)
     a, b, c, e = gx[..., 0], gy[..., 0], gx[..., 1], gy[..., 1]
     # largest singular value of [[a, b], [c, e]]
     s1 = a * a + b * b + c * c + e * e
