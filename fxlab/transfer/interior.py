@@ -125,8 +125,9 @@ def is_grayscale(image, mask=None):
     a = a.reshape(-1, 3)
     if len(a) == 0:
         return False
-    mx = a.max(1)
-    c = (mx - a.min(1)) / np.maximum(mx, 1e-3)
+    r, g, b = a[:, 0], a[:, 1], a[:, 2]  # (per channel: faster than .max(1) / .min(1), the same values)
+    mx = np.maximum(np.maximum(r, g), b)
+    c = (mx - np.minimum(np.minimum(r, g), b)) / np.maximum(mx, 1e-3)
     return bool(float(np.mean(c)) < GRAY_CHROMA)
 
 
