@@ -289,10 +289,11 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
         return hit[1]
     r_old = rasterize(Vo, F, camera=camw, backend=backend)
     mouth_open = itr.mouth_is_open(Lw)
-    valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=bound_by_outline, mouth_open=mouth_open)
+    face = face_region(Lw, (h, w)) if bound_by_outline else None  # (the valid places' bound, kept)
+    valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=bound_by_outline, mouth_open=mouth_open, face=face)
     val = dict(r_old=r_old, T_work=T_work, valid=valid, Tfill=fill_invalid(T_work, valid),
                old_mouth=fill_polygon(inner_lip(Lw), (h, w)),  # the photo's mouth opening
-               face=face_region(Lw, (h, w)) if bound_by_outline else None,
+               face=face,
                gray=itr.is_grayscale(T_work, valid), skin_lin=itr.skin_colour(T_work, Lw))
     for a in list(val.values()) + [getattr(r_old, k, None) for k in ("triangle_id", "bary", "depth")]:
         if isinstance(a, np.ndarray):

@@ -88,7 +88,8 @@ def face_region(landmarks, shape, *, inset=OUTLINE_INSET):
     return face > 0
 
 
-def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET, mouth_open=True):
+def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET, mouth_open=True,
+                      face=None):
     """Photo pixels a skin or eye sample may be read from, on the raster's grid.
 
     Parameters
@@ -102,6 +103,8 @@ def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, ins
     mouth_open : the photo's mouth shows its interior (:func:`fxlab.transfer.interior.mouth_is_open`);
         False: the inner-lip polygon and the mesh's mouth are the line where the lips meet, part
         of their look, and skin may read them.
+    face : (H, W) bool, optional: ``face_region(landmarks, raster_old.shape, inset=inset)`` when the
+        caller has it already (computed here otherwise).
 
     Returns
     -------
@@ -119,7 +122,7 @@ def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, ins
         v[v] = kind[tid[v]] != MOUTH
         v &= ~fill_polygon(L[INNER_LIP], (H, W))
     if bound_by_outline:
-        v &= face_region(L, (H, W), inset=inset)
+        v &= face_region(L, (H, W), inset=inset) if face is None else face
     v[0, :] = v[-1, :] = False
     v[:, 0] = v[:, -1] = False
     return v
