@@ -161,8 +161,7 @@ def fill_invalid(image, valid):
             up = up[..., None]
         wl = ws[lv][..., None]
         if lv == 0:
-            np.copyto(up, img, where=(v > 0.5)[..., None])  # valid pixels keep theirs
-            F = up
+            F = np.where((v > 0.5)[..., None], img, up)  # valid pixels keep theirs (faster than copyto's where)
         else:
             F = np.where(wl > 1e-3, cs[lv] / np.maximum(wl, 1e-6), up)
     return F.astype(np.float32, copy=False)
