@@ -247,7 +247,8 @@ def backward_warp(raster_new, raster_old, V_old, triangles, cam, to_work):
     b = bary.astype(np.float64)
     # np.take: the same gather as fancy indexing, without its multi-dimensional index overhead
     X_old = np.einsum("mk,mkc->mc", b, np.take(V_old, np.take(triangles, tri, axis=0), axis=0))
-    q = cam.project_camera(np.column_stack([X_old[:, :2], np.maximum(X_old[:, 2], 1e-6)]))
+    z_ok = X_old[:, 2] >= 1e-6  # (max(z, 1e-6) is z there: no clamped copy when all are)
+    q = cam.project_camera(X_old if z_ok.all() else np.column_stack([X_old[:, :2], np.maximum(X_old[:, 2], 1e-6)]))
     qw = to_work(q)
     seen, inside = seen_in(raster_old, X_old, tri, qw)
     return dict(rows=rows, cols=cols, tri=tri, bary=b, X_old=X_old, q=q, q_work=qw, seen=seen, inside=inside)
