@@ -167,7 +167,9 @@ def lip_map(points_from, points_to):
     an = (a - mu) / sc
 
     def kernel(p, q):
-        r2 = ((p[:, None, :] - q[None, :, :]) ** 2).sum(-1)
+        dx, dy = p[:, 0, None] - q[None, :, 0], p[:, 1, None] - q[None, :, 1]  # (per axis: no (M, n, 2) temporary)
+        r2 = dx * dx
+        r2 += dy * dy
         return 0.5 * r2 * np.log(np.where(r2 > 0, r2, 1.0))  # r^2 log r = r^2 log(r^2) / 2
 
     P = np.column_stack([np.ones(len(an)), an])
