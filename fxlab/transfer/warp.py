@@ -277,7 +277,7 @@ def resolve_slivers(warp, kind_px, shape):
     Returns
     -------
     warp : dict, the same pixels (``rows, cols``) with the slivers' surface points replaced;
-    kind : (M,) int8.
+    kind : (M,) int8. Both are the arguments, updated in place (copy them first to keep them).
     """
     rows, cols = warp["rows"], warp["cols"]
     flat = rows.astype(np.int64) * shape[1] + cols  # flat indices (np.take / put as [rows, cols])
@@ -300,19 +300,15 @@ def resolve_slivers(warp, kind_px, shape):
     order.reshape(-1)[flat] = np.arange(len(rows))
     src = np.arange(len(rows))
     src[bad] = np.take(order, np.flatnonzero(free == 0))[np.take(lab, flat[bad]) - 1]
-    # only the slivers' entries change: copy each array and overwrite those (not a full gather)
+    # only the slivers' entries change, in place (their sources are resolved pixels, never
+    # slivers: no entry is read after it is overwritten)
     ib = np.flatnonzero(bad)
     sb = src[ib]
-    out = {}
     for k, v in warp.items():
-        if k in ("rows", "cols"):
-            out[k] = v
-        else:
-            out[k] = v.copy()
-            out[k][ib] = v[sb]
-    kind = kind_px.copy()
-    kind[ib] = kind_px[sb]
-    return out, kind
+        if k not in ("rows", "cols"):
+            v[ib] = v[sb]
+    kind_px[ib] = kind_px[sb]
+    return warp, kind_px
 
 
 #: Largest distance (px of the photo) between the source points of two 4-neighbours of the output
