@@ -99,22 +99,31 @@ def test_compiled_data_block_matches_camera_jacobians(model, robust, rvec):
             np.testing.assert_allclose(J[:, :3], J_rvec, rtol=1e-8, atol=1e-9 * np.abs(J_rvec).max())
 
 
+# The kernel calls compared, written once: run in this process on the AOT library's functions and
+# in a child process (FXLAB_AOT=0) on the JIT's.
+_CALLS = """
+import numpy as np
 
-_JIT_SIDE = """
-import sys, numpy as np
+def run_kernels(rodrigues, project, box_qp, data, d):
+    out = {}
+    for i in range(3):
+        out[f"rod{i}_0"], out[f"rod{i}_1"] = rodrigues(d[f"rvec{i}"])
+    for j, a in enumerate(project(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"])):
+        out[f"proj_{j}"] = a
+    out["qp"] = box_qp(d["H"], d["g"], np.zeros(30), np.ones(30), np.full(30, 0.5), 50, 1e-10)
+    for h in (0.0, 1.5):
+        r = data(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["L"], d["w"], 2.0, h, d["Es"], True, True)
+        out[f"data{h}_0"], out[f"data{h}_1"], out[f"data{h}_2"] = r[0], r[1], np.array(r[2])
+    return out
+"""
+
+_JIT_SIDE = _CALLS + """
+import sys
 from fxlab.camera import kernels as ck
 from fxlab.fitting import solver, sparse
 assert "numba" in sys.modules
-d = dict(np.load(sys.argv[1]))
-out = {}
-for i in range(3):
-    out[f"rod{i}_0"], out[f"rod{i}_1"] = ck.rodrigues_with_jacobian(d[f"rvec{i}"])
-for j, a in enumerate(ck.project_with_jacobians(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"])):
-    out[f"proj_{j}"] = a
-out["qp"] = solver._pn_kernel(d["H"], d["g"], np.zeros(30), np.ones(30), np.full(30, 0.5), 50, 1e-10)
-for h in (0.0, 1.5):
-    r = sparse._data_kernel(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["L"], d["w"], 2.0, h, d["Es"], True, True)
-    out[f"data{h}_0"], out[f"data{h}_1"], out[f"data{h}_2"] = r[0], r[1], np.array(r[2])
+out = run_kernels(ck.rodrigues_with_jacobian, ck.project_with_jacobians, solver._pn_kernel, sparse._data_kernel,
+                  dict(np.load(sys.argv[1])))
 np.savez(sys.argv[2], **out)
 """
 
@@ -145,16 +154,10 @@ def test_aot_library_kernels_equal_the_jit_ones(tmp_path):
                        capture_output=True, text=True, timeout=600, env={**os.environ, "FXLAB_AOT": "0"})
     assert r.returncode == 0, r.stderr[-2000:]
     jit = np.load(tmp_path / "out.npz")
-    got = {}
-    for i in range(3):
-        got[f"rod{i}_0"], got[f"rod{i}_1"] = lib.kernels__rodrigues_with_jacobian(d[f"rvec{i}"])
-    for j, a in enumerate(lib.kernels__project_with_jacobians(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"])):
-        got[f"proj_{j}"] = a
-    got["qp"] = lib.solver__pn_kernel(d["H"], d["g"], np.zeros(30), np.ones(30), np.full(30, 0.5), 50, 1e-10)
-    for h in (0.0, 1.5):
-        res = lib.sparse__data_kernel(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["L"], d["w"], 2.0, h, d["Es"],
-                                      True, True)
-        got[f"data{h}_0"], got[f"data{h}_1"], got[f"data{h}_2"] = res[0], res[1], np.array(res[2])
+    ns = {}
+    exec(_CALLS, ns)
+    got = ns["run_kernels"](lib.kernels__rodrigues_with_jacobian, lib.kernels__project_with_jacobians,
+                            lib.solver__pn_kernel, lib.sparse__data_kernel, d)
     assert set(got) == set(jit.files)
     for k, v in got.items():
         np.testing.assert_allclose(v, jit[k], rtol=1e-13, atol=1e-12, err_msg=k)
