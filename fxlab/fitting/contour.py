@@ -245,8 +245,13 @@ def _topology(model, corr):
 
 
 def _side_rows(cache, side):
-    """Padded candidate rows of one side, gathered once per cache: ``(points (J,), pos (J, L),
-    valid (J, L), mean (J, L, 3), E (J * L * 3, K + M), normals (J, L, 3))``."""
+    """Candidate rows of one side, gathered once per cache: ``(points (J,), pos (J, L), valid (J, L),
+    slot (J, L), mean (U, 3), E (U * 3, K + M), normals (U, 3))``.
+
+    ``pos`` pads every row to the longest one (``valid`` marks the real entries). The rows share
+    vertices and are mostly padding (17 rows of up to 65 entries hold 195 on MediaPipe's face
+    oval), so the geometry is kept once per distinct position ``pos[valid]``: ``slot`` indexes
+    those U positions (a padding slot repeats its row's first entry)."""
     store = cache.__dict__.setdefault("_side_rows", {})
     if side not in store:
         pts = cache.sides[side]
@@ -258,11 +263,25 @@ def _side_rows(cache, side):
             pos[i, :len(r)] = r
             pos[i, len(r):] = r[0]
             valid[i, :len(r)] = True
-        flat = pos.reshape(-1)
-        store[side] = (pts, pos, valid, cache.mean[flat].reshape(pos.shape + (3,)),
-                       np.ascontiguousarray(cache.E_shape[flat]).reshape(3 * flat.size, -1),
-                       cache.normals[flat].reshape(pos.shape + (3,)))
+        uniq, slot = np.unique(pos, return_inverse=True)
+        slot = slot.reshape(pos.shape)
+        store[side] = (pts, pos, valid, slot, cache.mean[uniq],
+                       np.ascontiguousarray(cache.E_shape[uniq]).reshape(3 * uniq.size, -1), cache.normals[uniq])
     return store[side]
+
+
+def _side_points(cache, side, shape):
+    """Model-frame points (U, 3) mm of one side's distinct candidates for ``shape`` (K + M,); the
+    last result per side is kept (the camera stage asks again with the same shape every round)."""
+    _, _, _, _, mean, E, _ = _side_rows(cache, side)
+    memo = cache.__dict__.setdefault("_side_points", {})
+    key = shape.tobytes()
+    hit = memo.get(side)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    X = mean + (E @ shape).reshape(mean.shape) if np.any(shape) else mean
+    memo[side] = (key, X)
+    return X
 
 
 def _choose(cache, camera, shape, min_yaw_deg):
@@ -281,12 +300,12 @@ def _choose(cache, camera, shape, min_yaw_deg):
     side = "left" if yaw > 0 else "right"
     if not len(cache.sides[side]):
         return idx
-    pts, pos, valid, mean, E, normals = _side_rows(cache, side)
-    Xc = (mean + (E @ shape).reshape(mean.shape)) @ R.T + camera.t
-    cos = np.sum((normals @ R.T) * Xc, axis=2) / np.sqrt(np.sum(Xc * Xc, axis=2))
+    pts, pos, valid, slot, _, _, normals = _side_rows(cache, side)
+    Xc = _side_points(cache, side, np.ascontiguousarray(shape, dtype=np.float64)) @ R.T + camera.t  # (U, 3)
+    cos = (np.sum((normals @ R.T) * Xc, axis=1) / np.sqrt(np.sum(Xc * Xc, axis=1)))[slot]
     front = (cos < FRONT_COS) & valid
     nrm = (cache.outward[pts] @ R.T)[:, :2]
-    uv = camera.focal_px * Xc[:, :, :2] / Xc[:, :, 2:3] + np.array([camera.cx, camera.cy])
+    uv = (camera.focal_px * Xc[:, :2] / Xc[:, 2:3] + np.array([camera.cx, camera.cy]))[slot]
     score = np.where(front, np.sum(uv * nrm[:, None, :], axis=2), -np.inf)
     pick = np.where(front.any(axis=1), np.argmax(score, axis=1), np.argmin(np.where(valid, cos, np.inf), axis=1))
     idx[pts] = pos[np.arange(len(pts)), pick]
