@@ -209,6 +209,32 @@ def test_no_spurious_sneer_on_photos(model, photos):
     assert ours[:, :2].mean() < 0.5 * dlib[:, :2].mean()
 
 
+def test_the_transferred_face_is_measured(model):
+    """On a photo with two people every measurement reads the face the pipeline fitted and
+    transferred (its own detection and face selection), never the other person: dlib's and
+    MediaPipe's faces are the ones nearest the fitted face, a face farther than its eye distance
+    does not stand in for it, and the output is read in the target's own dlib box."""
+    _mediapipe_or_skip()
+    path = [p for p in F.photo_paths() if p.name == "breakingbad.jpg"]
+    if not path:
+        pytest.skip("the shared two-person photo breakingbad.jpg not found")
+    ph = F.prepare_photos(model, path)[0]
+    assert ph.fit.n_faces >= 2
+    c, iod = F.face_centre(ph.fit.landmarks)
+    for pts in (ph.det.dlib68, ph.det.mp478):
+        assert np.linalg.norm(F.face_centre(pts)[0] - c) < 0.1 * iod
+    # the fitted face blanked out: the other person is not measured in its place
+    img = ph.image.copy()
+    lo, hi = ph.fit.landmarks.min(0) - 0.5 * iod, ph.fit.landmarks.max(0) + 0.5 * iod
+    img[int(max(lo[1], 0)):int(hi[1]), int(max(lo[0], 0)):int(hi[0])] = 0.5
+    d = F.detect(img, near=ph.det.mp478)
+    assert d.dlib68 is None and d.mp478 is None
+    # dlib's shape predictor in the face's own box gives its detected points again
+    d = F.detect(ph.image, near=ph.det.mp478, dlib_box=ph.det.dlib_box)
+    np.testing.assert_allclose(d.dlib68, ph.det.dlib68, atol=1e-9)
+    np.testing.assert_allclose(d.mp478, ph.det.mp478, atol=1e-6)
+
+
 def test_photo_fidelity(photo_rows):
     print("\n" + F.photo_table(photo_rows))
     s = F.photo_summary(photo_rows)

@@ -91,6 +91,7 @@ from ..metrics.image import psnr
 from ..core.images import read_image, to_uint8
 from ..landmarks import detect_landmarks
 from ..landmarks.mediapipe_backend import get_landmarker
+from ..model.correspondence import load_correspondence
 from ..model.loaders import REPO_ROOT
 from ..transfer.quality import face_embedding
 from ..landmarks.scheme import default_point_weights, mediapipe_to_ibug68
@@ -115,48 +116,88 @@ MIN_GEOMETRY_GAP = 0.04
 
 @dataclass
 class Detection:
-    """Both detectors' results on one image (None where a detector found no face).
+    """Both detectors' results on one face (None where a detector found no face).
 
     Attributes
     ----------
     dlib68 : (68, 2) px or None; mp478 : (478, 3) px or None; scores : (52,) or None.
+    dlib_box : (4,) px, the face box dlib's shape predictor ran in (x0, y0, x1, y1 edges), or None.
     """
 
     dlib68: np.ndarray = None
     mp478: np.ndarray = None
     scores: np.ndarray = None
+    dlib_box: np.ndarray = None
 
 
-def detect(image, near=None):
-    """dlib's 68 points and MediaPipe's 478 points and scores on an image (dlib's largest face, and
-    MediaPipe's face nearest to it).
+def face_centre(points):
+    """``(centre (2,) px, eye distance px)``: the midpoint of the outer eye corners of 68 iBUG
+    (36, 45) or 478 MediaPipe (33, 263) points and their distance."""
+    p = np.asarray(points, np.float64)[:, :2]
+    a, b = (36, 45) if len(p) == 68 else (33, 263)
+    return 0.5 * (p[a] + p[b]), float(np.linalg.norm(p[b] - p[a]))
+
+
+def _nearest(candidates, points_of, near):
+    """The candidate whose face centre is nearest the face at ``near`` (points, 68 or 478), or None
+    when even the nearest lies farther than that face's eye distance (another face)."""
+    if not candidates:
+        return None
+    c, iod = face_centre(near)
+    best = min(candidates, key=lambda x: np.linalg.norm(face_centre(points_of(x))[0] - c))
+    return best if np.linalg.norm(face_centre(points_of(best))[0] - c) <= iod else None
+
+
+def detect_dlib(image, near=None, box=None):
+    """dlib's 68 points on one face: ``(points (68, 2) px, box (4,) px)`` or ``(None, None)``.
 
     Parameters
     ----------
     image : (H, W, 3) float32 sRGB.
-    near : (2,) px or None: take dlib's face whose eye-corner midpoint is nearest this point
-        instead of the largest (on a photo with several faces, the face that was transferred).
+    near : (68 or 478, 2+) px or None: the face to measure is the detected face nearest these
+        points (none: when no detected face lies within their eye distance); None: the largest.
+    box : (4,) px or None: run dlib's shape predictor in this box instead of its detector (the
+        same face box on a photo and on a transfer's output of it).
+    """
+    try:
+        if box is not None:
+            r = detect_landmarks(image, backend="dlib", box=tuple(np.asarray(box, float)))
+            return r.points, np.asarray(r.box, np.float64)
+        r = detect_landmarks(image, backend="dlib")
+        if near is not None:
+            cands = [r] + [detect_landmarks(image, backend="dlib", face_index=k) for k in range(1, r.n_faces)]
+            r = _nearest(cands, lambda c: c.points, near)
+            if r is None:
+                return None, None
+        return r.points, np.asarray(r.box, np.float64)
+    except NoFaceError:
+        return None, None
+
+
+def detect(image, near=None, dlib_box=None):
+    """dlib's 68 points and MediaPipe's 478 points and scores of one face in an image.
+
+    Parameters
+    ----------
+    image : (H, W, 3) float32 sRGB.
+    near : (68 or 478, 2+) px or None: the face to measure is each detector's face nearest these
+        points (a face farther than their eye distance does not count); None: dlib's largest face
+        and MediaPipe's face nearest to it (or MediaPipe's largest).
+    dlib_box : (4,) px or None: dlib's shape predictor runs in this box (see :func:`detect_dlib`).
 
     Returns
     -------
     Detection
     """
     d = Detection()
-    try:
-        r = detect_landmarks(image, backend="dlib")
-        if near is not None and r.n_faces > 1:
-            cands = [r] + [detect_landmarks(image, backend="dlib", face_index=k) for k in range(1, r.n_faces)]
-            r = min(cands, key=lambda c: np.linalg.norm(0.5 * (c.points[36] + c.points[45]) - np.asarray(near)))
-        d.dlib68 = r.points
-    except NoFaceError:
-        pass
+    d.dlib68, d.dlib_box = detect_dlib(image, near=near, box=dlib_box)
     faces = get_landmarker()(to_uint8(image))
-    if faces:
-        if d.dlib68 is not None:  # the same face as dlib's: the nearest eye-corner midpoint
-            c = 0.5 * (d.dlib68[36] + d.dlib68[45])
-            f = min(faces, key=lambda f: np.linalg.norm(0.5 * (f["points"][33, :2] + f["points"][263, :2]) - c))
-        else:
-            f = max(faces, key=lambda f: (f["box"][2] - f["box"][0]) * (f["box"][3] - f["box"][1]))
+    ref = near if near is not None else d.dlib68
+    if ref is not None:
+        f = _nearest(faces, lambda f: f["points"], ref)
+    else:
+        f = max(faces, key=lambda f: (f["box"][2] - f["box"][0]) * (f["box"][3] - f["box"][1])) if faces else None
+    if f is not None:
         d.mp478, d.scores = f["points"], f["blendshapes"]
     return d
 
@@ -389,16 +430,41 @@ class PhotoInfo:
 
 
 def prepare_photos(model, paths, method=DEFAULT_METHOD):
-    """Read, detect and fit each photo (skipping photos where a detector finds no face)."""
-    from ..transfer.pipeline import prepare_photo
+    """Read each photo, select and fit its face as the default transfer path does, and detect the
+    same face with both detectors (photos where one finds it not are skipped).
+
+    The face is the one the pipeline selects and fits (:func:`fxlab.transfer.pipeline.prepare_photo`
+    with detected landmarks: the default detector's largest face); dlib's 68 points and the
+    identity embedding are taken on that face (:func:`detect_dlib` with ``near``), so that every
+    measurement reads the face that was transferred.
+
+    Parameters
+    ----------
+    model : MorphableModel; paths : photo files.
+    method : a :data:`METHODS` name: :data:`DEFAULT_METHOD` is the default path's own fit; another
+        name fits the same face with that method's sparse-fit arguments.
+
+    Returns
+    -------
+    list of PhotoInfo
+    """
+    from ..transfer.pipeline import _detect, prepare_photo
     out = []
     for p in paths:
         img = read_image(p)
-        det = detect(img)
+        try:
+            pts, w, res = _detect(img, "photo", None)  # the pipeline's detection and face selection
+        except NoFaceError:
+            continue
+        det = Detection()
+        if res.scheme == "mediapipe478" and res.blendshapes is not None:
+            det.mp478 = np.c_[res.points, res.points_z]
+            det.scores = EP.scores_vector(res.blendshapes)
+        det.dlib68, det.dlib_box = detect_dlib(img, near=res.points)
         if det.dlib68 is None or det.mp478 is None:
             continue
-        kw = method_kwargs(model, method, det)
-        fit = prepare_photo(model, img, (det.dlib68, None, None), sparse_kw=kw)
+        kw = None if method == DEFAULT_METHOD else method_kwargs(model, method, det)
+        fit = prepare_photo(model, img, (pts, w, res), sparse_kw=kw)
         out.append(PhotoInfo(Path(p), img, det, face_embedding(img, det.dlib68), fit))
     return out
 
@@ -416,8 +482,30 @@ def photo_pairs(photos, *, min_score_gap=MIN_SCORE_GAP, same_person=SAME_PERSON)
     return pairs
 
 
+def intended_points(model, params):
+    """The model's 68 iBUG points of a face, where dlib would put them: ``params``' geometry at the
+    calibrated ``ibug68`` surface places (:func:`~fxlab.model.correspondence.load_correspondence`),
+    projected by its camera.
+
+    Parameters
+    ----------
+    model : MorphableModel; params : FaceParams (or a fit: ``camera``, ``alpha``, ``beta``).
+
+    Returns
+    -------
+    (68, 2) float64 px in the camera's image.
+    """
+    mu, Ei, Ee = load_correspondence("ibug68", model).basis(model)
+    X = mu + Ei @ np.asarray(params.alpha, np.float64) + Ee @ np.asarray(params.beta, np.float64)
+    return params.camera.project(X)
+
+
 def evaluate_photos(model, photos, pairs=None):
     """Transfer each pair and measure the output (see the module docstring).
+
+    The output's face is measured where the target's transferred face is: dlib's shape predictor
+    runs in the target's own dlib box, MediaPipe's face is the one nearest the target's
+    (:func:`detect`), so a second face in the photo is never compared.
 
     Parameters
     ----------
@@ -428,9 +516,16 @@ def evaluate_photos(model, photos, pairs=None):
     Returns
     -------
     list of dict rows: ``source``, ``target``, ``moved_scores``, ``moved_geometry`` (NaN where the
-    geometric gap is under :data:`MIN_GEOMETRY_GAP`), ``identity_distance``,
-    ``background_identical``, ``detected`` (the output's face was found by both detectors),
-    ``transfer_ms``.
+    geometric gap is under :data:`MIN_GEOMETRY_GAP`), ``moved_intended`` (the geometric moved
+    score of the geometry the transfer asks for: :func:`intended_points` of the output's
+    parameters, i.e. the target's camera and identity with the transferred expression, against
+    the source's and target's detected points; NaN as ``moved_geometry``),
+    ``moved_intended_delta`` (the same with the target's detected features moved by the model's
+    change of features only, ``ft + f(intended) - f(target's own fit)``, which leaves out how
+    far the model's points of the target's own fit lie from dlib's), ``features`` (dict
+    ``source``, ``target``, ``output``, ``intended``, ``target_fit``: (4,) arrays of
+    :func:`expression_features`), ``identity_distance``, ``background_identical``, ``detected``
+    (the output's face was found by both detectors), ``transfer_ms``.
     """
     from ..transfer.pipeline import transfer_photos
     rows = []
@@ -440,51 +535,93 @@ def evaluate_photos(model, photos, pairs=None):
         res = transfer_photos(model, src.fit, tgt.fit)
         ms = (time.perf_counter() - t0) * 1e3
         out = res.image
-        od = detect(out, near=0.5 * (tgt.det.dlib68[36] + tgt.det.dlib68[45]))
+        od = detect(out, near=tgt.det.mp478, dlib_box=tgt.det.dlib_box)
         row = {"source": src.path.name, "target": tgt.path.name, "transfer_ms": ms,
                "background_identical": bool(np.array_equal(out[~res.blend_mask], tgt.image[~res.blend_mask])),
                "detected": od.dlib68 is not None and od.mp478 is not None}
+        fs, ft = expression_features(src.det.dlib68), expression_features(tgt.det.dlib68)
+        fi = expression_features(intended_points(model, res.params))
+        fti = expression_features(intended_points(model, res.fit_target))
+        geo = np.linalg.norm(ft - fs) >= MIN_GEOMETRY_GAP
+        nan = float("nan")
+        row["moved_intended"] = moved(fi, fs, ft) if geo else nan
+        row["moved_intended_delta"] = moved(ft + fi - fti, fs, ft) if geo else nan
+        row["features"] = {"source": fs, "target": ft, "intended": fi, "target_fit": fti}
         if row["detected"]:
             row["moved_scores"] = moved(score_vector(od.scores), score_vector(src.det.scores),
                                         score_vector(tgt.det.scores))
-            fs, ft, fo = (expression_features(x) for x in (src.det.dlib68, tgt.det.dlib68, od.dlib68))
-            row["moved_geometry"] = moved(fo, fs, ft) if np.linalg.norm(ft - fs) >= MIN_GEOMETRY_GAP else float("nan")
+            fo = expression_features(od.dlib68)
+            row["features"]["output"] = fo
+            row["moved_geometry"] = moved(fo, fs, ft) if geo else nan
             row["identity_distance"] = float(np.linalg.norm(face_embedding(out, od.dlib68) - tgt.embedding))
         rows.append(row)
     return rows
 
 
+def _finite(rows, key):
+    x = np.array([r.get(key, np.nan) for r in rows], np.float64)
+    return x[np.isfinite(x)]
+
+
 def photo_summary(rows):
-    """Means, minima and counts of :func:`evaluate_photos` rows."""
+    """Means, minima and counts of :func:`evaluate_photos` rows (``moved_intended*``: over every
+    pair with a geometric gap, detected output or not)."""
     ok = [r for r in rows if r["detected"]]
-    ms = np.array([r["moved_scores"] for r in ok])
-    mg = np.array([r["moved_geometry"] for r in ok])
-    mg = mg[np.isfinite(mg)]
-    idd = np.array([r["identity_distance"] for r in ok])
+    ms, mg, idd = _finite(ok, "moved_scores"), _finite(ok, "moved_geometry"), _finite(ok, "identity_distance")
+    mi, md = _finite(rows, "moved_intended"), _finite(rows, "moved_intended_delta")
+    f = lambda x, op: float(op(x)) if len(x) else float("nan")  # noqa: E731
     return {"pairs": len(rows), "detected": len(ok),
-            "moved_scores_mean": float(ms.mean()) if len(ms) else float("nan"),
-            "moved_scores_min": float(ms.min()) if len(ms) else float("nan"),
-            "moved_geometry_mean": float(mg.mean()) if len(mg) else float("nan"),
-            "moved_geometry_min": float(mg.min()) if len(mg) else float("nan"),
+            "moved_scores_mean": f(ms, np.mean), "moved_scores_min": f(ms, np.min),
+            "moved_geometry_mean": f(mg, np.mean), "moved_geometry_min": f(mg, np.min),
             "geometry_pairs": int(len(mg)),
-            "identity_distance_max": float(idd.max()) if len(idd) else float("nan"),
-            "identity_distance_mean": float(idd.mean()) if len(idd) else float("nan"),
+            "moved_intended_mean": f(mi, np.mean), "moved_intended_min": f(mi, np.min),
+            "moved_intended_delta_mean": f(md, np.mean), "moved_intended_delta_min": f(md, np.min),
+            "identity_distance_max": f(idd, np.max), "identity_distance_mean": f(idd, np.mean),
             "background_identical": all(r["background_identical"] for r in rows)}
 
 
 def photo_table(rows):
-    """Text table of :func:`evaluate_photos` rows and their summary."""
-    lines = [f"{'source':32s} {'target':32s} {'moved (scores)':>14s} {'moved (dlib geom.)':>18s} {'identity':>8s} {'bg':>3s}"]
+    """Text table of :func:`evaluate_photos` rows and their summary (moved in %; ``intended``
+    and ``intended d``: ``moved_intended`` and ``moved_intended_delta``)."""
+    pc = lambda r, k: f"{100 * r.get(k, np.nan):.0f}%"  # noqa: E731
+    lines = [f"{'source':34s} {'target':34s} {'scores':>7s} {'geom.':>6s} {'intended':>8s} {'intended d':>10s} "
+             f"{'identity':>8s} {'bg':>3s}"]
     for r in rows:
         if not r["detected"]:
-            lines.append(f"{r['source']:32s} {r['target']:32s} {'output face not found':>42s}")
+            lines.append(f"{r['source']:34s} {r['target']:34s} {'output face not found':>14s} "
+                         f"{pc(r, 'moved_intended'):>8s} {pc(r, 'moved_intended_delta'):>10s}")
             continue
-        lines.append(f"{r['source']:32s} {r['target']:32s} {100 * r['moved_scores']:13.0f}% "
-                     f"{100 * r['moved_geometry']:17.0f}% {r['identity_distance']:8.3f} "
-                     f"{'ok' if r['background_identical'] else 'NO':>3s}")
+        lines.append(f"{r['source']:34s} {r['target']:34s} {pc(r, 'moved_scores'):>7s} {pc(r, 'moved_geometry'):>6s} "
+                     f"{pc(r, 'moved_intended'):>8s} {pc(r, 'moved_intended_delta'):>10s} "
+                     f"{r['identity_distance']:8.3f} {'ok' if r['background_identical'] else 'NO':>3s}")
     s = photo_summary(rows)
     lines.append(f"mean moved: scores {100 * s['moved_scores_mean']:.0f}% (min {100 * s['moved_scores_min']:.0f}%), "
                  f"geometry {100 * s['moved_geometry_mean']:.0f}% (min {100 * s['moved_geometry_min']:.0f}%, "
-                 f"{s['geometry_pairs']} pairs); identity distance max {s['identity_distance_max']:.3f}; "
-                 f"background identical: {s['background_identical']}")
+                 f"{s['geometry_pairs']} pairs); intended {100 * s['moved_intended_mean']:.0f}% "
+                 f"(min {100 * s['moved_intended_min']:.0f}%), intended d {100 * s['moved_intended_delta_mean']:.0f}% "
+                 f"(min {100 * s['moved_intended_delta_min']:.0f}%); identity distance max "
+                 f"{s['identity_distance_max']:.3f}; background identical: {s['background_identical']}")
     return "\n".join(lines)
+
+
+def feature_slopes(rows):
+    """How much of each feature's source-target gap arrives, per stage: the least-squares slope of
+    the change against the gap, ``sum (x - ft) (fs - ft) / sum (fs - ft)^2`` over the pairs, per
+    :data:`FEATURE_NAMES` (1: the whole gap arrives, 0: nothing moves).
+
+    Parameters
+    ----------
+    rows : :func:`evaluate_photos` rows (pairs without a detected output are left out).
+
+    Returns
+    -------
+    dict stage -> (4,) float64: ``intended`` (the fit's change, ``f(intended) - f(target's own
+    fit)``: how much of the source's expression the fitted betas carry) and ``output`` (the
+    measured output's change: the whole chain).
+    """
+    ok = [r for r in rows if r["detected"] and "output" in r["features"]]
+    f = {k: np.array([r["features"][k] for r in ok]) for k in ("source", "target", "output", "intended", "target_fit")}
+    gap = f["source"] - f["target"]
+    den = np.maximum(np.sum(gap * gap, 0), 1e-12)
+    return {"intended": np.sum((f["intended"] - f["target_fit"]) * gap, 0) / den,
+            "output": np.sum((f["output"] - f["target"]) * gap, 0) / den}
