@@ -19,15 +19,13 @@ never leaves a half-written file.
 from __future__ import annotations
 
 import csv
-import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from ..core.errors import FxlabError, InvalidInputError
+from ..core.errors import InvalidInputError
 from ..core.outputs import IMAGE_SUFFIXES, check_output_dir, check_output_file
+from ..core.threads import limit_threads, threads_per_worker
 
 #: Largest exit status of a batch (the number of failed pairs, capped).
 MAX_EXIT = 100
@@ -105,18 +103,6 @@ def run(args):
 
 
 # -- one pair ---------------------------------------------------------------------------------
-def _in_target_mode(image, target):
-    """The output in the target's colour mode: one channel when the target photo is gray.
-
-    ``read_image`` repeats a gray file into three equal channels, so equal channels mean a gray target;
-    the transfer gives such a target a gray interior, and the mean of the channels loses nothing.
-    """
-    t = np.asarray(target)
-    if t.ndim == 3 and np.array_equal(t[..., 0], t[..., 1]) and np.array_equal(t[..., 0], t[..., 2]):
-        return np.asarray(image, np.float32).mean(axis=2)
-    return image
-
-
 def _run_single(args):
     if args.jobs != 1:
         raise InvalidInputError("--jobs is for batches (several targets or --pairs)")
@@ -140,7 +126,8 @@ def _run_single(args):
             res = read_landmarks(lm, image_size=(img.shape[1], img.shape[0]), image_name=f"the {who} photo {path}",
                                  scheme="ibug68")
         given[who] = (img, res)
-    from ..transfer.pipeline import STAGE_LABELS, check_model, load_photo, prepare_photo, transfer_photos
+    from ..transfer.pipeline import (STAGE_LABELS, check_model, in_target_mode, load_photo, prepare_photo,
+                                      transfer_photos)
 
     src, lm_src = load_photo(*given["source"], what="source")
     tgt, lm_tgt = load_photo(*given["target"], what="target")
@@ -163,7 +150,7 @@ def _run_single(args):
     res = transfer_photos(model, photos["source"], photos["target"], t_start=t_start,
                           **{k: v for k, v in opts.items() if k not in ("refine", "dense")})
     log(f"  {STAGE_LABELS['render_composite']}: {res.timings_ms['render_composite']:.0f} ms")
-    write_image(out, _in_target_mode(res.image, tgt))
+    write_image(out, in_target_mode(res.image, tgt))
     log(f"wrote {out} ({res.image.shape[1]}x{res.image.shape[0]})")
     if args.figure:
         from ..viz.figures import transfer_figure
@@ -218,67 +205,25 @@ def _batch_outputs(pairs, outdir):
 
 
 class _Worker:
-    """Per-process state of a batch: the model (loaded once) and the fits of recent photos."""
+    """The batch state of this process (a :class:`fxlab.transfer.pipeline.BatchWorker`)."""
 
     state = None
-
-    def __init__(self, model, opts, faces, keep=16):
-        from ..transfer.pipeline import check_model
-
-        self.model = check_model(model)
-        self.opts, self.faces, self.keep = opts, faces, keep
-        self.fits = {}
-
-    def photo(self, path, who):
-        """The fit of one photo in the role ``who``; a photo is fitted once, whichever role it plays
-        first (the fit does not depend on the role, only on the face chosen in it)."""
-        from ..transfer import formation
-        from ..transfer.pipeline import load_photo, prepare_photo
-
-        key = (str(Path(path).resolve()), self.faces[who])
-        if key not in self.fits:
-            img, lm = load_photo(path, None, what=who)
-            self.fits[key] = prepare_photo(self.model, img, lm, what=who, face_index=self.faces[who],
-                                           dense=self.opts["dense"], refine=self.opts["refine"])
-            while len(self.fits) > self.keep:
-                self.fits.pop(next(iter(self.fits)))
-        else:
-            self.fits[key] = self.fits.pop(key)  # most recently used last: the oldest is dropped first
-        fit = self.fits[key]
-        if who == "target":  # fitted first as a source: the target's own check still applies
-            formation.check_target_size(fit.image.shape[1], fit.image.shape[0])
-        return fit
-
-    def do(self, job):
-        from ..core.images import write_image
-        from ..transfer.pipeline import transfer_photos
-
-        k, src, tgt, out = job
-        t0 = time.perf_counter()
-        try:
-            s = self.photo(src, "source")
-            t = self.photo(tgt, "target")
-            res = transfer_photos(self.model, s, t, **{a: v for a, v in self.opts.items()
-                                                       if a not in ("refine", "dense")})
-            write_image(out, _in_target_mode(res.image, t.image))
-            note = ""
-            if t.n_faces > 1:
-                note = f"target holds {t.n_faces} faces, used face {t.detection.face_index}"
-            return k, None, note, time.perf_counter() - t0, os.getpid()
-        except FxlabError as e:
-            return k, str(e), "", time.perf_counter() - t0, os.getpid()
-        except Exception as e:  # a bug must not stop the batch either; it is reported with its type
-            return k, f"{type(e).__name__}: {e}", "", time.perf_counter() - t0, os.getpid()
+    threads = None
 
 
-def _init_worker(model_path, opts, faces):
+def _init_worker(model_path, opts, faces, threads):
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
-    _Worker.state = _Worker(model_path, opts, faces)
+    # one worker per core: its own second thread would only compete with the other worker
+    # (fxlab.core.threads); the limit holds for the worker's life
+    _Worker.threads = limit_threads(threads)
+    _Worker.threads.__enter__()
+    from ..transfer.pipeline import BatchWorker
+    _Worker.state = BatchWorker(model_path, opts, faces)
 
 
 def _do(job):
-    return _Worker.state.do(job)
+    return _Worker.state.run(*job)
 
 
 def _run_batch(args):
@@ -297,7 +242,8 @@ def _run_batch(args):
     opts = _options(args)
     faces = {"source": args.source_face_index, "target": args.face_index}
     quiet = args.quiet
-    from ..transfer.pipeline import check_model  # the fitting stack: only once the arguments are good
+    # the fitting stack: only once the arguments are good
+    from ..transfer.pipeline import BatchWorker, check_model
 
     model = check_model(args.model)  # a bad model fails the whole batch at once
     n_jobs = min(args.jobs, len(jobs))
@@ -306,14 +252,16 @@ def _run_batch(args):
 
     failed, t0 = [], time.perf_counter()
     seen, t_ready, n_after = set(), None, 0  # steady rate: the pairs after every worker's first one
+    cpu_after = 0.0  # the workers' CPU seconds (all their threads) for those pairs
     bar = tqdm(total=len(jobs), unit="pair", file=sys.stderr, disable=quiet, dynamic_ncols=True)
     report = (lambda msg: bar.write(msg, file=sys.stderr))
 
     def done(r):
-        nonlocal t_ready, n_after
-        k, err, note, _, pid = r
+        nonlocal t_ready, n_after, cpu_after
+        k, err, note, _, pid, cpu = r
         if t_ready is not None:
             n_after += 1
+            cpu_after += cpu
         seen.add(pid)
         if t_ready is None and len(seen) == n_jobs:
             t_ready = time.perf_counter()
@@ -327,7 +275,7 @@ def _run_batch(args):
 
     try:
         if n_jobs == 1:
-            _Worker.state = _Worker(model, opts, faces)
+            _Worker.state = BatchWorker(model, opts, faces)
             for j in jobs:
                 done(_do(j))
         else:
@@ -336,7 +284,8 @@ def _run_batch(args):
             # pools are running can hang; each worker imports fxlab and maps the cached model once
             ctx = mp.get_context("spawn")
             model_arg = args.model
-            with ctx.Pool(n_jobs, initializer=_init_worker, initargs=(model_arg, opts, faces)) as pool:
+            init = (model_arg, opts, faces, threads_per_worker(n_jobs))
+            with ctx.Pool(n_jobs, initializer=_init_worker, initargs=init) as pool:
                 # consecutive pairs share photos: hand them out in small chunks to keep fits reused
                 for r in pool.imap_unordered(_do, jobs, chunksize=max(1, min(4, len(jobs) // (4 * n_jobs)))):
                     done(r)
@@ -349,7 +298,7 @@ def _run_batch(args):
         steady = ""
         if t_ready is not None and n_after > 0 and t_end > t_ready:
             steady = (f"; {n_after / (t_end - t_ready):.2f} pairs/s warm, once every process had done "
-                      f"its first pair (after {t_ready - t0:.1f} s)")
+                      f"its first pair (after {t_ready - t0:.1f} s), {cpu_after / n_after * 1e3:.0f} ms CPU per pair")
         print(f"{n_ok} of {len(jobs)} pairs written to {outdir}, {len(failed)} failed "
               f"({dt:.1f} s, {len(jobs) / max(dt, 1e-9):.2f} pairs/s, {n_jobs} process{'es' if n_jobs > 1 else ''}"
               f"{steady})")

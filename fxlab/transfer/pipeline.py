@@ -7,6 +7,7 @@ transfer many times).
 """
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,8 +16,8 @@ import numpy as np
 
 import cv2
 
-from ..core.errors import InvalidInputError, NoFaceError
-from ..core.images import as_rgb_float, read_image
+from ..core.errors import FxlabError, InvalidInputError, NoFaceError
+from ..core.images import as_rgb_float, read_image, write_image
 from ..fitting import fit_landmarks
 from ..fitting.dense import fit_dense
 from ..fitting.expression_prior import landmark_fit_kwargs
@@ -502,3 +503,96 @@ def transfer_expression(source_image, target_image, *, model=None, landmarks_sou
     res.settings.update(refine=bool(refine), dense=bool(dense))
     say("render_composite", res.timings_ms["render_composite"])
     return res
+
+
+def in_target_mode(image, target):
+    """The output in the target's colour mode: one channel when the target photo is gray.
+
+    ``read_image`` repeats a gray file into three equal channels, so equal channels mean a gray target;
+    the transfer gives such a target a gray interior, and the mean of the channels loses nothing.
+
+    Parameters
+    ----------
+    image : (H, W, 3) float32 sRGB, the transfer's output.
+    target : (H, W, 3) the target photo.
+
+    Returns
+    -------
+    (H, W) float32 for a gray target, else ``image`` itself.
+    """
+    t = np.asarray(target)
+    if t.ndim == 3 and np.array_equal(t[..., 0], t[..., 1]) and np.array_equal(t[..., 0], t[..., 2]):
+        return np.asarray(image, np.float32).mean(axis=2)
+    return image
+
+
+class BatchWorker:
+    """Many transfers in one process: the model loaded once, each photo fitted once.
+
+    What ``fxlab transfer SRC TGT... -o DIR`` and ``--pairs`` run in each of their processes. A
+    photo's fit does not depend on its role (source or target), only on the face chosen in it, so
+    a photo is fitted once whichever role it plays first; the ``keep`` most recently used fits are
+    kept, the least recently used is dropped first.
+
+    Parameters
+    ----------
+    model : MorphableModel, a model file path or None (the default model).
+    options : dict
+        ``intensity``, ``regions``, ``mode``, ``refine``, ``dense``, ``composite_method``,
+        ``mouth_fill``, ``use_outline`` (see :func:`transfer_expression`).
+    faces : dict ``{"source": int or None, "target": int or None}``, which face of each photo.
+    keep : int, fits kept.
+    """
+
+    def __init__(self, model, options, faces=None, keep=16):
+        self.model = check_model(model)
+        self.opts = dict(options)
+        self.faces = dict(faces or {"source": None, "target": None})
+        self.keep = int(keep)
+        self.fits = {}
+
+    def photo(self, path, who):
+        """The :class:`PhotoFit` of the photo file ``path`` in the role ``who`` (``"source"``/``"target"``)."""
+        key = (str(Path(path).resolve()), self.faces[who])
+        if key not in self.fits:
+            img, lm = load_photo(path, None, what=who)
+            self.fits[key] = prepare_photo(self.model, img, lm, what=who, face_index=self.faces[who],
+                                           dense=self.opts["dense"], refine=self.opts["refine"])
+            while len(self.fits) > self.keep:
+                self.fits.pop(next(iter(self.fits)))
+        else:
+            self.fits[key] = self.fits.pop(key)  # most recently used last: the oldest is dropped first
+        fit = self.fits[key]
+        if who == "target":  # fitted first as a source: the target's own check still applies
+            formation.check_target_size(fit.image.shape[1], fit.image.shape[0])
+        return fit
+
+    def transfer(self, source, target):
+        """:class:`TransferResult` of the photo files ``source`` -> ``target``."""
+        s = self.photo(source, "source")
+        t = self.photo(target, "target")
+        return transfer_photos(self.model, s, t, **{a: v for a, v in self.opts.items()
+                                                    if a not in ("refine", "dense")})
+
+    def run(self, k, source, target, out):
+        """Transfer one pair and write the output image; errors are returned, not raised.
+
+        Returns
+        -------
+        tuple ``(k, error message or None, note, wall s, process id, CPU s)``: ``note`` says which
+        face of a target with several was used; CPU is this process's (all its threads).
+        """
+        t0, c0 = time.perf_counter(), time.process_time()
+        note = ""
+        try:
+            res = self.transfer(source, target)
+            t = self.fits[(str(Path(target).resolve()), self.faces["target"])]
+            write_image(out, in_target_mode(res.image, t.image))
+            if t.n_faces > 1:
+                note = f"target holds {t.n_faces} faces, used face {t.detection.face_index}"
+            err = None
+        except FxlabError as e:
+            err = str(e)
+        except Exception as e:  # noqa: BLE001 -- a bug must not stop the batch either: reported with its type
+            err = f"{type(e).__name__}: {e}"
+        return k, err, note, time.perf_counter() - t0, os.getpid(), time.process_time() - c0
