@@ -5,7 +5,7 @@ import pytest
 import fxlab
 from fxlab.camera import Camera
 from fxlab.fitting import SparseSettings, synthetic_face
-from fxlab.fitting.sparse import _Problem, _cam_vector, _camera_from, _data_block
+from fxlab.fitting.sparse import _Problem, _cam_vector, _camera_from, _data_block, _lazy
 
 
 @pytest.fixture(scope="module")
@@ -97,6 +97,12 @@ def test_compiled_data_block_matches_camera_jacobians(model, robust, rvec):
             np.testing.assert_allclose(J[:, -J_shape.shape[1]:], J_shape, rtol=1e-8, atol=1e-9 * np.abs(J_shape).max())
         if want_cam:
             np.testing.assert_allclose(J[:, :3], J_rvec, rtol=1e-8, atol=1e-9 * np.abs(J_rvec).max())
+        # the solver's path: the points formed from the bases inside the kernel, the Jacobian on demand
+        rl, Jl, el = _lazy(prob, _CamParams(cam, _cam_vector(cam)), prob.mu, np.r_[face.alpha, face.beta], want_cam,
+                           want_shape)
+        np.testing.assert_allclose(rl, r, rtol=1e-9, atol=1e-9)
+        assert el == pytest.approx(en, rel=1e-10)
+        np.testing.assert_allclose(Jl(), J, rtol=1e-8, atol=1e-9 * np.abs(J).max())
 
 
 # The kernel calls compared, written once: run in this process on the AOT library's functions and
@@ -112,8 +118,12 @@ def run_kernels(rodrigues, project, box_qp, data, d):
         out[f"proj_{j}"] = a
     out["qp"] = box_qp(d["H"], d["g"], np.zeros(30), np.ones(30), np.full(30, 0.5), 50, 1e-10)
     for h in (0.0, 1.5):
-        r = data(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["L"], d["w"], 2.0, h, d["Es"], True, True)
-        out[f"data{h}_0"], out[f"data{h}_1"], out[f"data{h}_2"] = r[0], r[1], np.array(r[2])
+        for x in (np.zeros(0), d["x"]):  # the points given, and formed from the bases in the kernel
+            r = data(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["Es"], x, d["L"], d["w"], 2.0, h, True, True, True)
+            k = f"data{h}_{len(x)}"
+            out[k + "_0"], out[k + "_1"], out[k + "_2"] = r[0], r[1], np.array(r[2])
+            r0 = data(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["Es"], x, d["L"], d["w"], 2.0, h, True, True, False)
+            assert r0[1].shape == (0, 0) and np.array_equal(r0[0], r[0]) and r0[2] == r[2]
     return out
 """
 
@@ -147,7 +157,7 @@ def test_aot_library_kernels_equal_the_jit_ones(tmp_path):
     d = {"rvec0": np.zeros(3), "rvec1": np.array([1e-9, -2e-9, 0.0]), "rvec2": rng.normal(size=3),
          "prv": rng.normal(size=3) * 0.3, "t": np.array([5.0, -3.0, 450.0]), "X": rng.normal(size=(50, 3)) * 60,
          "H": A.T @ A + np.eye(30), "g": rng.normal(size=30) * 10, "L": rng.normal(size=(50, 2)) * 100 + 256,
-         "w": rng.uniform(0.5, 1, 50), "Es": rng.normal(size=(50, 3, 20))}
+         "w": rng.uniform(0.5, 1, 50), "Es": rng.normal(size=(50, 3, 20)), "x": rng.normal(size=20) * 0.5}
     d["L"][:5] += 40.0  # outliers: the Huber branch
     np.savez(tmp_path / "in.npz", **d)
     r = subprocess.run([sys.executable, "-c", _JIT_SIDE, str(tmp_path / "in.npz"), str(tmp_path / "out.npz")],

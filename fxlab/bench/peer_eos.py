@@ -9,7 +9,11 @@ fxlab's sparse fit and with eos, and measures per fit:
 
 * time: wall-clock and CPU milliseconds of the fit call alone (eos's inputs converted before
   the clock starts; fxlab warm, its compiled kernels loaded before timing: the ahead-of-time
-  library when built, numba's JIT otherwise, :mod:`fxlab.core.numba_cache`);
+  library when built, numba's JIT otherwise, :mod:`fxlab.core.numba_cache`). The whole run holds
+  NumPy's BLAS to one thread (eos computes in one thread, fxlab's fit sets one BLAS thread
+  itself): the scoring between fits otherwise ran multi-threaded BLAS whose idle workers kept
+  spinning into the next timed fit, and the process CPU time of either method counted them (up to
+  twice its own);
 * ``rms_input_px`` / ``rms_true_px``: RMS distance of the fitted model's projected landmarks
   (each method through its own camera) to the noisy input points and to the noise-free ones;
 * ``face_mm``: RMS vertex error over the model's ``face`` region after a similarity alignment
@@ -42,6 +46,7 @@ import numpy as np
 
 from ..core.errors import FxlabError
 from ..fitting import fit_landmarks, synthetic_face
+from ..fitting.blas import blas_threads
 from ..fitting.sparse import warmup
 from ..metrics import expression_displacement_error, geometry_error
 from ..model import load_model
@@ -224,6 +229,11 @@ def run_peer_benchmark(model=None, *, n_faces=20, seed=1000, noise_px=1.0, schem
     (sliding jaw/face-oval contour, the default), ``eos blendshapes`` (NNLS), ``eos PCA expr``.
     """
     require_eos()
+    with blas_threads(1):
+        return _run(model, n_faces, seed, noise_px, schemes, eos_settings)
+
+
+def _run(model, n_faces, seed, noise_px, schemes, eos_settings):
     if model is None:
         model = load_model()
     em_blend = eos_model(model)

@@ -157,7 +157,7 @@ def compile_kernels(module, specs):
 
     jitted = {}  # one dispatcher per function: names that export one function for several signatures share it
     for name, (func, _sig, opts) in specs.items():
-        key = (func, tuple(sorted(opts.items())))
+        key = (func, repr(sorted((k, sorted(v) if isinstance(v, set) else v) for k, v in opts.items())))
         if key not in jitted:
             jitted[key] = njit(cache=True, nogil=True, **opts)(func)
         out[name] = jitted[key]

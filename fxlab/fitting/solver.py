@@ -353,7 +353,10 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
     ----------
     fun : callable ``fun(x) -> (r (m,), J (m, n))``, the residuals and their analytic Jacobian.
         It may also return ``(r, J, e)`` where ``e`` replaces ``||r||^2`` as the data energy
-        (used by robust losses evaluated by iteratively re-weighted residuals).
+        (used by robust losses evaluated by iteratively re-weighted residuals). ``J`` may be a
+        callable without arguments that returns the Jacobian: it is then called only for points
+        the solver accepts and goes on from (a rejected trial step or the final point needs no
+        Jacobian).
     x0 : (n,) start.
     prior_weight : (n,) non-negative Tikhonov weights ``p`` (default 0).
     prior_mean : (n,) prior centre ``m`` (default 0).
@@ -415,6 +418,8 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
     dec_prev = None
     for it in range(max_iter):
         res.n_iter = it + 1
+        if callable(J):
+            J = J()
         H = J.T @ J
         H.flat[::n + 1] += p
         g = J.T @ r + p * (x - m) + 0.5 * lin  # half the gradient of E
@@ -481,6 +486,8 @@ def _clip_steps(evaluate, x, r, J, E, p, m, lin, lo, hi, res, max_iter, ftol, da
     res.message = "max_iter reached"
     for it in range(1, max_iter + 1):
         res.n_iter = it
+        if callable(J):
+            J = J()
         H = J.T @ J
         H[np.diag_indices_from(H)] += p
         g = J.T @ r + p * (x - m) + 0.5 * lin

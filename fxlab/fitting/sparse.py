@@ -400,30 +400,51 @@ def _cam_vector(cam):
                                       np.log(cam.focal_px)]])
 
 
-def _data_python(rvec, t, f, cx, cy, X, L, w, sigma, huber, Es, want_cam, want_shape):
+def _model_point(mu, Es, x, n):
+    """``mu[n] + Es[n] @ x`` (3 floats). Compiled with re-association allowed, so that the three
+    dot products vectorise (twice as fast as the ordered sums; the result moves by round-off)."""
+    p0 = 0.0
+    p1 = 0.0
+    p2 = 0.0
+    for k in range(x.shape[0]):
+        p0 += Es[n, 0, k] * x[k]
+        p1 += Es[n, 1, k] * x[k]
+        p2 += Es[n, 2, k] * x[k]
+    return mu[n, 0] + p0, mu[n, 1] + p1, mu[n, 2] + p2
+
+
+def _data_python(rvec, t, f, cx, cy, mu, Es, x, L, w, sigma, huber, want_cam, want_shape, want_jac):
     """Residuals, Jacobian and data energy of :func:`_data_block` as plain loops over the points
     (compiled, :func:`fxlab.core.numba_cache.compile_kernels`: the NumPy version spent most of its
     time in the overhead of small array operations). The projection and its Jacobians come from :mod:`fxlab.camera.kernels`.
 
+    The model points are ``X_n = mu_n + Es_n x`` (``x`` of length 0: ``X = mu``), formed point by
+    point in the same pass that reads ``Es_n`` for the Jacobian. ``want_jac`` False returns an
+    empty (0, 0) Jacobian: the solver asks for it only at accepted points (:func:`_lazy`).
     ``huber`` > 0 is the Huber threshold in px (0: squared loss): the IRLS weight of point ``n`` is
     ``h = min(1, huber / e_n)`` and its energy ``rho = e^2`` (``e <= huber``) or
     ``2 huber e - huber^2``. The camera columns are those of the fit's camera vector
     ``(rvec, u, v, log s, log f)`` (:func:`_camera_from`).
     """
-    N = X.shape[0]
+    N = mu.shape[0]
     KM = Es.shape[2]
+    nx = x.shape[0]
     nc = 7 if want_cam else 0
     ncol = nc + (KM if want_shape else 0)
     R, dR = _ck.camera_rotation(rvec)
     r = np.empty(2 * N)
-    J = np.empty((2 * N, ncol))
+    J = np.empty((2 * N, ncol)) if want_jac else np.empty((0, 0))
     e_data = 0.0
     uv = np.empty(2)
     Dt = np.empty((2, 3))
     Dr = np.empty((2, 3))
     Dp = np.empty((2, 3))
     for n in range(N):
-        _, _, _, xn, yn = _ck.project_point(R, dR, t, f, cx, cy, X[n, 0], X[n, 1], X[n, 2], uv, Dt, Dr, Dp)
+        if nx > 0:
+            p0, p1, p2 = model_point(mu, Es, x, n)
+        else:
+            p0, p1, p2 = mu[n, 0], mu[n, 1], mu[n, 2]
+        _, _, _, xn, yn = _ck.project_point(R, dR, t, f, cx, cy, p0, p1, p2, uv, Dt, Dr, Dp)
         du = uv[0] - L[n, 0]
         dv = uv[1] - L[n, 1]
         e2 = du * du + dv * dv
@@ -436,6 +457,8 @@ def _data_python(rvec, t, f, cx, cy, X, L, w, sigma, huber, Es, want_cam, want_s
         sw = np.sqrt(w[n] * h) / sigma
         r[2 * n] = du * sw
         r[2 * n + 1] = dv * sw
+        if not want_jac:
+            continue
         if want_cam:
             for i in range(3):
                 J[2 * n, i] = Dr[0, i] * sw
@@ -462,18 +485,43 @@ def _data_python(rvec, t, f, cx, cy, X, L, w, sigma, huber, Es, want_cam, want_s
     return r, J, e_data / (sigma * sigma)
 
 
-_data_kernel = compile_kernels(__name__, {"_data_kernel": (
-    _data_python, "Tuple((f8[::1], f8[:, ::1], f8))(f8[::1], f8[::1], f8, f8, f8, f8[:, ::1], f8[:, ::1], f8[::1], "
-                   "f8, f8, f8[:, :, ::1], b1, b1)", {})})._data_kernel
+_kernels = compile_kernels(__name__, {"model_point": (_model_point, None, {"fastmath": {"reassoc", "contract"}}),
+                                      "_data_kernel": (
+    _data_python, "Tuple((f8[::1], f8[:, ::1], f8))(f8[::1], f8[::1], f8, f8, f8, f8[:, ::1], f8[:, :, ::1], f8[::1], "
+                   "f8[:, ::1], f8[::1], f8, f8, b1, b1, b1)", {})})
+model_point = _kernels.model_point
+_data_kernel = _kernels._data_kernel
+
+_NO_SHAPE = np.zeros(0)
+
+
+def _huber(prob):
+    return prob.s.huber_k * prob.s.landmark_sigma if prob.s.robust == "huber" else 0.0
 
 
 def _data_block(prob, cam, X, want_cam, want_shape):
     """Residuals (2N,), Jacobian (2N, n) (camera block, then shape block) and data energy at
     model points X (N, 3)."""
-    huber = prob.s.huber_k * prob.s.landmark_sigma if prob.s.robust == "huber" else 0.0
     return _data_kernel(cam.rvec, cam.t, float(cam.focal_px), float(cam.cx), float(cam.cy), np.ascontiguousarray(X),
-                        prob.L, prob.w, float(prob.s.landmark_sigma), float(huber), prob.Es, bool(want_cam),
-                        bool(want_shape))
+                        prob.Es, _NO_SHAPE, prob.L, prob.w, float(prob.s.landmark_sigma), float(_huber(prob)),
+                        bool(want_cam), bool(want_shape), True)
+
+
+def _lazy(prob, cam, mu, x, want_cam, want_shape, cols=None):
+    """``(r, J, e)`` for :func:`~fxlab.fitting.solver.levenberg_marquardt` at the points ``mu + Es x``
+    (``x`` empty: at ``mu``), with ``J`` a callable: the solver forms the Jacobian only at the
+    points it accepts, not at rejected trial steps nor at the last one. ``cols`` selects Jacobian
+    columns (a fixed focal length drops the log-f column)."""
+    args = (cam.rvec, cam.t, float(cam.focal_px), float(cam.cx), float(cam.cy), np.ascontiguousarray(mu), prob.Es,
+            np.ascontiguousarray(x), prob.L, prob.w,
+            float(prob.s.landmark_sigma), float(_huber(prob)), bool(want_cam), bool(want_shape))
+    r, _, e = _data_kernel(*args, False)
+
+    def jacobian():
+        J = _data_kernel(*args, True)[1]
+        return J if cols is None else J[:, cols]
+
+    return r, jacobian, e
 
 
 def warmup():
@@ -481,8 +529,8 @@ def warmup():
     the JIT out. Called by the benchmark; a first fit does the same implicitly."""
     _lm_warmup()
     X = np.zeros((1, 3))
-    _data_kernel(np.full(3, 0.1), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.zeros((1, 2)), np.ones(1),
-                 1.0, 0.0, np.zeros((1, 3, 2)), True, True)
+    _data_kernel(np.full(3, 0.1), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.zeros((1, 3, 2)), np.ones(2),
+                 np.zeros((1, 2)), np.ones(1), 1.0, 0.0, True, True, True)
 
 
 # -- stages ---------------------------------------------------------------------------------------
@@ -642,12 +690,12 @@ def fit_camera(model, fit, *, settings=None, **kw):
     fix_f = prob.s.fix_focal or prob.s.focal_px is not None
 
     def run_once(cam, alpha, beta):
-        X = prob.points(alpha, beta)
+        X = np.ascontiguousarray(prob.points(alpha, beta))
         cam0 = cam
+        cols = slice(0, 6) if fix_f else None
 
         def fun(x):
-            r, J, e = _data_block(prob, _CamParams(cam0, x), X, True, False)
-            return r, (J[:, :6] if fix_f else J), e
+            return _lazy(prob, _CamParams(cam0, x), X, _NO_SHAPE, True, False, cols)
 
         x0 = _cam_vector(cam)
         if fix_f:
@@ -684,7 +732,7 @@ def fit_shape(model, fit, *, settings=None, **kw):
 
     def run_once(cam, alpha, beta):
         def fun(x):
-            r, J, e = _data_block(prob, cam, prob.points(x[:K], x[K:]), False, True)
+            r, J, e = _lazy(prob, cam, prob.mu, x, False, True)
             return r, J, e + const
 
         res = levenberg_marquardt(fun, np.r_[alpha, beta], prior_weight=p, prior_mean=m, linear=lin, lower=lo,
@@ -725,11 +773,11 @@ def fit_joint(model, fit, *, settings=None, **kw):
             xc = np.r_[x[:6], logf] if fix_f else x[:7]
             return _camera_from(cam0, xc), x[nc:nc + K], x[nc + K:]
 
+        cols = np.r_[0:6, 7:7 + K + prob.M] if fix_f else None
+
         def fun(x):
             xc = np.r_[x[:6], logf] if fix_f else x[:7]
-            r, J, e = _data_block(prob, _CamParams(cam0, xc), prob.points(x[nc:nc + K], x[nc + K:]), True, True)
-            if fix_f:
-                J = np.delete(J, 6, axis=1)
+            r, J, e = _lazy(prob, _CamParams(cam0, xc), prob.mu, x[nc:], True, True, cols)
             return r, J, e + const
 
         x0 = np.r_[_cam_vector(cam)[:nc], alpha, beta]
