@@ -144,6 +144,26 @@ def test_stages_one_by_one_lower_the_energy(model):
     assert set(f3.timings_ms) >= {"init", "camera", "shape", "joint"}
 
 
+@pytest.mark.parametrize("jaw", ["fixed", "contour"])
+def test_fit_landmarks_equals_its_stages_one_by_one(model, jaw):
+    """fit_landmarks runs the stages on one problem; the public stages rebuild it from each fit:
+    the same result, energies, iterations and correspondences (a turned head, so the contour moves)."""
+    face = synthetic_face(model, 6, noise_px=1.0, yaw_range=(35, 45))
+    f = fit_joint(model, fit_shape(model, fit_camera(model, initial_fit(model, face.noisy, SIZE, jaw=jaw))))
+    g = fit_landmarks(model, face.noisy, SIZE, jaw=jaw)
+    for a, b in ((f.camera.rvec, g.camera.rvec), (f.camera.t, g.camera.t), (f.alpha, g.alpha), (f.beta, g.beta),
+                 (f.landmarks_fit, g.landmarks_fit)):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    assert f.camera.focal_px == pytest.approx(g.camera.focal_px, rel=1e-12)
+    assert np.array_equal(f.correspondence, g.correspondence)
+    for st in ("init", "camera", "shape", "joint"):
+        assert f.iterations[st] == g.iterations[st], st
+        np.testing.assert_allclose(f.energy[st], g.energy[st], rtol=1e-12, err_msg=st)
+    assert f.settings == g.settings
+    if jaw == "contour":
+        assert not np.array_equal(g.correspondence, model.landmark_ids)
+
+
 def test_robust_loss_resists_outliers(model):
     face = synthetic_face(model, 2, noise_px=0.5)
     L = face.noisy.copy()

@@ -585,6 +585,13 @@ def initial_fit(model, landmarks, image_size, *, init=None, weights=None, settin
     if init is not None:
         kw["init"] = init
     s = _settings(settings, **kw)
+    prob, L, w, cam = _initial(model, landmarks, image_size, weights, s, correspondence)
+    fit = _new_fit(model, L, w, cam, np.zeros(model.n_identity), np.zeros(model.n_expression), s, prob)
+    return _finish(prob, fit, cam, fit.alpha, fit.beta, "init", [], 0, t0)
+
+
+def _initial(model, landmarks, image_size, weights, s, correspondence):
+    """The problem of a fit and its starting camera: ``(prob, landmarks (N, 2), weights (N,), camera)``."""
     if correspondence is None:
         correspondence = LandmarkCorrespondence.ibug68(model)
     L, w = check_landmarks(landmarks, image_size, weights=weights, correspondence=correspondence)
@@ -603,8 +610,7 @@ def initial_fit(model, landmarks, image_size, *, init=None, weights=None, settin
             cam = pnp_camera(mu[sel], L[sel], (W, H))
     if s.focal_px is not None:
         cam = replace(cam, focal_px=float(s.focal_px))
-    fit = _new_fit(model, L, w, cam, np.zeros(model.n_identity), np.zeros(model.n_expression), s, prob)
-    return _finish(prob, fit, cam, fit.alpha, fit.beta, "init", [], 0, t0)
+    return prob, L, w, cam
 
 
 def _update_contour(prob, cam, alpha, beta):
@@ -617,7 +623,7 @@ def _update_contour(prob, cam, alpha, beta):
     return changed
 
 
-def _rounds(prob, fit, cam, alpha, beta, run_once):
+def _rounds(prob, cam, alpha, beta, run_once):
     """Run ``run_once`` (one LM solve) until the jaw correspondences stop changing.
 
     With ``jaw="contour"`` the correspondences are re-chosen before every round; the energy list
@@ -687,6 +693,12 @@ def fit_camera(model, fit, *, settings=None, **kw):
     """
     t0 = time.perf_counter()
     prob = _problem_for(model, fit, settings, kw)
+    cam, alpha, beta, energy, n_iter = _camera_stage(prob, fit.camera, fit.alpha, fit.beta)
+    return _finish(prob, fit, cam, alpha, beta, "camera", energy, n_iter, t0)
+
+
+def _camera_stage(prob, cam, alpha, beta):
+    """:func:`fit_camera` on a problem: ``(camera, alpha, beta, energies, iterations)``."""
     fix_f = prob.s.fix_focal or prob.s.focal_px is not None
 
     def run_once(cam, alpha, beta):
@@ -709,8 +721,7 @@ def fit_camera(model, fit, *, settings=None, **kw):
             x = res.x
         return _camera_from(cam0, x), alpha, beta, res
 
-    cam, alpha, beta, energy, n_iter = _rounds(prob, fit, fit.camera, fit.alpha, fit.beta, run_once)
-    return _finish(prob, fit, cam, alpha, beta, "camera", energy, n_iter, t0)
+    return _rounds(prob, cam, alpha, beta, run_once)
 
 
 @with_blas_threads
@@ -727,6 +738,12 @@ def fit_shape(model, fit, *, settings=None, **kw):
     """
     t0 = time.perf_counter()
     prob = _problem_for(model, fit, settings, kw)
+    cam, alpha, beta, energy, n_iter = _shape_stage(prob, fit.camera, fit.alpha, fit.beta)
+    return _finish(prob, fit, cam, alpha, beta, "shape", energy, n_iter, t0)
+
+
+def _shape_stage(prob, cam, alpha, beta):
+    """:func:`fit_shape` on a problem: ``(camera, alpha, beta, energies, iterations)``."""
     p, m, lin, lo, hi, const = prob.shape_priors()
     K = prob.K
 
@@ -740,8 +757,7 @@ def fit_shape(model, fit, *, settings=None, **kw):
                                   max_iter=prob.s.max_iter_shape, ftol=prob.s.ftol, extrapolate=True, damping=1e-8)
         return cam, res.x[:K].copy(), res.x[K:].copy(), res
 
-    cam, alpha, beta, energy, n_iter = _rounds(prob, fit, fit.camera, fit.alpha, fit.beta, run_once)
-    return _finish(prob, fit, cam, alpha, beta, "shape", energy, n_iter, t0)
+    return _rounds(prob, cam, alpha, beta, run_once)
 
 
 @with_blas_threads
@@ -754,10 +770,16 @@ def fit_joint(model, fit, *, settings=None, **kw):
     """
     t0 = time.perf_counter()
     prob = _problem_for(model, fit, settings, kw)
+    cam, alpha, beta, energy, n_iter = _joint_stage(prob, fit.camera, fit.alpha, fit.beta)
+    return _finish(prob, fit, cam, alpha, beta, "joint", energy, n_iter, t0)
+
+
+def _joint_stage(prob, cam, alpha, beta):
+    """:func:`fit_joint` on a problem: ``(camera, alpha, beta, energies, iterations)``."""
     p_s, m_s, lin_s, lo_s, hi_s, const = prob.shape_priors()
     fix_f = prob.s.fix_focal or prob.s.focal_px is not None
     nc = 6 if fix_f else 7
-    pw, pm = _focal_prior(prob.s, fit.camera)
+    pw, pm = _focal_prior(prob.s, cam)
     p = np.r_[pw[:nc], p_s]
     m0 = np.r_[pm[:nc], m_s]
     lin = np.r_[np.zeros(nc), lin_s]
@@ -786,8 +808,7 @@ def fit_joint(model, fit, *, settings=None, **kw):
         c, a, b = unpack(res.x)
         return c, a.copy(), b.copy(), res
 
-    cam, alpha, beta, energy, n_iter = _rounds(prob, fit, fit.camera, fit.alpha, fit.beta, run_once)
-    return _finish(prob, fit, cam, alpha, beta, "joint", energy, n_iter, t0)
+    return _rounds(prob, cam, alpha, beta, run_once)
 
 
 @with_blas_threads
@@ -830,10 +851,21 @@ def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None
     if robust is not None:
         over["robust"] = robust
     s = _settings(settings, **over, **kw)
-    fit = initial_fit(model, landmarks, image_size, weights=weights, settings=s, correspondence=correspondence)
-    fit = fit_camera(model, fit, settings=s)
-    fit = fit_shape(model, fit, settings=s)
-    fit = fit_joint(model, fit, settings=s)
+    # the stages of initial_fit, fit_camera, fit_shape and fit_joint on one problem (each of those
+    # rebuilds it from the fit it is given, which here would only repeat work)
+    prob, L, w, cam = _initial(model, landmarks, image_size, weights, s, correspondence)
+    alpha, beta = np.zeros(model.n_identity), np.zeros(model.n_expression)
+    fit = _new_fit(model, L, w, cam, alpha, beta, s, prob)
+    fit.energy["init"], fit.iterations["init"] = [], 0
+    t = time.perf_counter()
+    fit.timings_ms["init"] = 1e3 * (t - t0)
+    for stage, run in (("camera", _camera_stage), ("shape", _shape_stage), ("joint", _joint_stage)):
+        cam, alpha, beta, fit.energy[stage], fit.iterations[stage] = run(prob, cam, alpha, beta)
+        t, t_prev = time.perf_counter(), t
+        fit.timings_ms[stage] = 1e3 * (t - t_prev)
+    fit.camera, fit.alpha, fit.beta = cam, alpha, beta
+    fit.correspondence = prob.cache.ids[prob.corr]
+    fit.landmarks_fit = cam.project(prob.points(alpha, beta))
     fit.timings_ms["total"] = 1e3 * (time.perf_counter() - t0)
     return fit
 
