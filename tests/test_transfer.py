@@ -528,3 +528,53 @@ def test_mouth_only_transfer_changes_only_around_the_mouth(model, pair):
     lips = np.zeros_like(brow, np.uint8)
     cv2.fillPoly(lips, [np.round(L[48:60]).astype(np.int32)], 1)
     assert ch_mouth[lips > 0].mean() > 0.9
+
+
+def test_extended_flow_moves_the_held_face_whole():
+    """Inside ``face`` (the photo's face beyond the mesh's pixels) the displacement is the
+    continuation itself, undecayed; the decay starts at the face's edge."""
+    from fxlab.transfer.formation import EXTEND_SLOPE, _extended_flow
+    h = w = 128
+    yy, xx = np.mgrid[0:h, 0:w]
+    r2 = (yy - 64) ** 2 + (xx - 64) ** 2
+    disc, face = r2 < 20 ** 2, r2 < 28 ** 2
+    rows, cols = np.nonzero(disc)
+    q = np.column_stack([cols, rows - 4.0])             # the face reads 4 px higher: it moved down
+    u, _, known = _extended_flow(rows, cols, q, np.ones(len(rows)), (h, w), face=face)
+    u0, _, _ = _extended_flow(rows, cols, q, np.ones(len(rows)), (h, w))
+    band = face & ~disc
+    assert np.allclose(u[band, 1], -4.0, atol=0.05)     # the jaw line moves as far as the face
+    assert u0[band, 1].mean() > -3.8                    # (without face=: decayed there)
+    d = np.sqrt(r2) - 28
+    assert np.all(u[d > 4.0 / EXTEND_SLOPE + 1.5] == 0.0)
+    assert np.abs(np.diff(u[..., 1], axis=0)).max() < 1.5 * EXTEND_SLOPE
+
+
+def test_a_lid_that_opens_uncovers_the_eyeball_in_place(model):
+    """Eyes widened: inside the photo's eye openings (its landmarks' lid polygons) the eyeball is
+    the photo's, in place (nothing is painted over it); the newly uncovered strip takes the
+    colours of the eyeball the photo shows (its continuation), not a flat fill."""
+    import cv2
+    from fxlab.transfer.mesh import EYE
+    from fxlab.transfer.warp import fill_polygon
+    names = list(model.expression_names)
+    bs = np.zeros(model.n_expression)
+    for n in ("eyeWide_L", "eyeWide_R"):
+        bs[names.index(n)] = 1.0
+    p = synthetic_pair(model, 3, source_beta=bs, target_beta=np.zeros(model.n_expression))
+    t = p.target_params
+    new = t.with_beta(bs)
+    L = t.camera.project(model.landmark_geometry(t.alpha, t.beta))
+    r = render_transfer(model, p.target, t, new, outline=L)
+    poly = fill_polygon(L[36:42], r.mask.shape) | fill_polygon(L[42:48], r.mask.shape)
+    eye_new = r.kind == EYE
+    inside = poly & eye_new
+    assert inside.sum() > 50
+    # in place: the photo's own eyeball pixels (away from the moving lid's anti-aliased edge)
+    edge = cv2.dilate((~eye_new).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    assert np.abs(r.image[inside & ~edge] - p.target[inside & ~edge]).max() < 2e-3  # (< 1/2 level)
+    # uncovered: outside the polygon, eyeball the photo did not show, filled from the eyeball it does
+    new_strip = r.filled & eye_new & ~poly
+    assert new_strip.sum() > 10
+    seen = p.target[poly].mean(0)
+    assert np.abs(r.image[new_strip].mean(0) - seen).max() < 0.15

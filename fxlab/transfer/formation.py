@@ -293,6 +293,7 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
     valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=bound_by_outline, mouth_open=mouth_open, face=face)
     val = dict(r_old=r_old, T_work=T_work, valid=valid, Tfill=fill_invalid(T_work, valid),
                old_mouth=fill_polygon(inner_lip(Lw), (h, w)),  # the photo's mouth opening
+               old_eye=_photo_eyeball(r_old, kind_t, Lw, (h, w)),  # where the photo shows eyeball
                face=face,
                gray=itr.is_grayscale(T_work, valid), skin_lin=itr.skin_colour(T_work, Lw))
     for a in list(val.values()) + [getattr(r_old, k, None) for k in ("triangle_id", "bary", "depth")]:
@@ -304,6 +305,33 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
     while len(_MESH_CACHE) > MESH_CACHE_SIZE:
         _MESH_CACHE.popitem(last=False)
     return val
+
+
+def _photo_eyeball(raster_old, kind, landmarks, shape):
+    """(h, w) bool, where the photo shows eyeball: inside its eye openings (the lid polygons
+    36-41, 42-47 of its landmarks) or where the old mesh shows its eye (the polygon's chords
+    cut the lids' arcs)."""
+    eye = fill_polygon(landmarks[36:42], shape) | fill_polygon(landmarks[42:48], shape)
+    tid = raster_old.triangle_id
+    on = tid >= 0
+    eye[on] |= kind[tid[on]] == EYE
+    return eye
+
+
+def _eyeball_continuation(T_work, eyeball):
+    """(h, w, 3) float32 sRGB: the photo's visible eyeball (``eyeball``) continued smoothly beyond
+    it (:func:`~fxlab.transfer.warp.fill_invalid` on the eyes' box; the photo elsewhere), or None
+    when the photo shows fewer than :data:`~fxlab.transfer.interior.CALIBRATION_PIXELS` of it."""
+    if int(eyeball.sum()) < itr.CALIBRATION_PIXELS:
+        return None
+    r, c = np.flatnonzero(eyeball.any(1)), np.flatnonzero(eyeball.any(0))
+    m = int(c[-1] - c[0] + 1)  # room around the eyes for a lid that opens: about an eye's width
+    h, w = eyeball.shape
+    r0, r1 = max(0, int(r[0]) - m), min(h, int(r[-1]) + 1 + m)
+    c0, c1 = max(0, int(c[0]) - m), min(w, int(c[-1]) + 1 + m)
+    out = np.array(T_work, np.float32, copy=True)
+    out[r0:r1, c0:c1] = fill_invalid(T_work[r0:r1, c0:c1], eyeball[r0:r1, c0:c1])
+    return out
 
 
 def _albedo(model, p):
@@ -413,8 +441,8 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
     qimg : (h, w, 2) full-resolution source points (NaN: none); cw : (h, w) change weight;
     a_img, rimg : (h, w) interior weight and shading ratio; Iimg : (h, w, 3) linear interior colour;
     rawimg : (h, w) bool, read the photo unfilled; valid : (h, w) bool valid places;
-    Tfill : (h, w, 3) working-grid photo filled from its valid places; grain : sigma of the
-    interior's added noise; rng : its generator.
+    Tfill : (h, w, 3) working-grid photo filled from its valid places; grain : (h, w) float32
+    sigma (sRGB) of the interior's added noise, or None (none); rng : its generator.
 
     Returns
     -------
@@ -516,10 +544,11 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
                     sub *= (1.0 - av)[..., None]
                     sub += av[..., None] * upsample_rect(I_f, s, (i0, i1), (j0, j1))
             vals = linear_to_srgb(lin, out=lin)
-            if ir is not None and grain > 0 and i0 < i1 and j0 < j1:
+            if ir is not None and grain is not None and i0 < i1 and j0 < j1:
                 g = ch[i0 - a0:i1 - a0, j0 - b0:j1 - b0] & (av > 0)
                 if g.any():
-                    n = rng.normal(0.0, grain, int(g.sum())).astype(np.float32)
+                    n = (rng.standard_normal(int(g.sum())) * upsample_rect(grain, s, (i0, i1), (j0, j1))[g]
+                         ).astype(np.float32)
                     vsub = vals[i0 - a0:i1 - a0, j0 - b0:j1 - b0]
                     vsub[g] = np.clip(vsub[g] + (av[g] * n)[:, None], 0.0, 1.0)
             t_px = Tb[a0:a1, b0:b1]
@@ -543,18 +572,28 @@ def _is_rgb32(a):
 EXTEND_SLOPE = 0.5
 
 
-def _extended_flow(rows, cols, q_work, ratio, shape):
+def _extended_flow(rows, cols, q_work, ratio, shape, face=None):
     """The displacement ``u = q - x`` and the shading ratio ``r`` of the mesh's pixels continued
     beyond them (``log r`` like ``u``: the change of light fades with the motion, no step).
 
     Known: the pixels the mesh defines (``rows, cols`` with source ``q_work``, working px), where
     ``u`` is the mesh's; ``u = 0`` on the grid's outer ring and farther than
-    ``reach = max |u| / EXTEND_SLOPE`` (the largest displacement on the known region's edge)
-    from the known pixels. In between, ``u`` is the pull-push continuation of the known values
-    (:func:`~fxlab.transfer.warp.fill_invalid`: the nearby face's displacement, smoothly) times a
-    linear decay ``1 - d / reach`` with the distance ``d`` to the known pixels, so what lies
-    beyond the moved face outline is stretched or compressed with it (by about
-    :data:`EXTEND_SLOPE`) instead of being covered or uncovered.
+    ``reach = max |u| / EXTEND_SLOPE`` (the largest displacement on the moving region's edge)
+    from the moving region: the known pixels and ``face``. In between, ``u`` is the pull-push
+    continuation of the known values (:func:`~fxlab.transfer.warp.fill_invalid`: the nearby
+    face's displacement, smoothly); inside ``face`` (the photo's face, whose pixels the mesh does
+    not define: the band between the inset read bound and the outline) it is the continuation
+    itself, so the face's edge -- the jaw line, the chin -- moves as far as the mesh beside it;
+    beyond, it decays linearly, ``1 - d / reach`` with the distance ``d`` to the moving region,
+    so what lies beyond the face (neck, hair, background) is stretched or compressed with it (by
+    about :data:`EXTEND_SLOPE`) instead of being covered or uncovered.
+
+    Parameters
+    ----------
+    rows, cols : (M,) int working-grid pixels of the mesh; q_work : (M, 2) their source points
+        (working px); ratio : (M,) shading ratio; shape : (h, w) of the grid.
+    face : (h, w) bool or None, the face that moves whole (the photo's face outline moved with
+        the mesh); None: only the known pixels.
 
     Returns
     -------
@@ -570,12 +609,13 @@ def _extended_flow(rows, cols, q_work, ratio, shape):
     known.reshape(-1)[at] = True
     if not known.any():
         return np.zeros((h, w, 2), np.float32), np.ones((h, w), np.float32), known
-    edge = known & ~cv2.erode(known.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    reach = max(2.0, float(np.hypot(u[edge, 0], u[edge, 1]).max()) / EXTEND_SLOPE)
-    d = cv2.distanceTransform((~known).astype(np.uint8), cv2.DIST_L2, 3)
+    out = fill_invalid(u, known)  # (the known pixels keep u exactly)
+    moving = known if face is None else known | face
+    edge = moving & ~cv2.erode(moving.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    reach = max(2.0, float(np.hypot(out[edge, 0], out[edge, 1]).max()) / EXTEND_SLOPE)
+    d = cv2.distanceTransform((~moving).astype(np.uint8), cv2.DIST_L2, 3)
     taper = np.clip(1.0 - d / reach, 0.0, 1.0)
     taper[0, :] = taper[-1, :] = taper[:, 0] = taper[:, -1] = 0.0
-    out = fill_invalid(u, known)  # (the known pixels keep u exactly)
     out *= taper[..., None]  # 1 on the known pixels (d = 0) but on the grid's outer ring: restore them there
     for o, v, k in ((out[0], u[0], known[0]), (out[-1], u[-1], known[-1]),
                     (out[:, 0], u[:, 0], known[:, 0]), (out[:, -1], u[:, -1], known[:, -1])):
@@ -736,10 +776,27 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     flat = rows.astype(np.int64) * w + cols
     qflat = qy * w + qx
     in_old_mouth = np.take(old_mouth_w, qflat) & wp["inside"]
-    # interior: a mouth point the photo does not show in its own mouth opening, an eye point the
-    # old view hides; everything else reads the photo
-    interior = np.where(kind_px == MOUTH, ~(wp["seen"] & in_old_mouth), (kind_px == EYE) & ~wp["seen"])
-    raw = (kind_px == MOUTH) & ~interior  # the photo's own interior, read unfilled
+    # the eyeball does not move with the expression, and the photo shows it where it shows it,
+    # whatever the fitted lids say (their margin is not the photo's): skin whose source the photo
+    # shows as eyeball is the eyeball behind the lid, at the pixel itself (a lid that moves
+    # uncovers or covers the eyeball in place; it never drags the eyeball's strip with it)
+    old_eye_w = tf["old_eye"]
+    eye_px = kind_px == EYE
+    if Vn is not Vo:
+        behind = (kind_px == SKIN) & np.take(old_eye_w, qflat) & wp["inside"]
+        if behind.any():
+            wp = dict(wp, q=wp["q"].copy(), q_work=wp["q_work"].copy())
+            wp["q_work"][behind, 0], wp["q_work"][behind, 1] = cols[behind], rows[behind]
+            wp["q"][behind] = to_full(wp["q_work"][behind])
+            qflat = np.where(behind, flat, qflat)
+            eye_px = eye_px | behind
+    else:
+        behind = None
+    # interior: a mouth point the photo does not show in its own mouth opening, an eyeball point
+    # the photo does not show (in its eye opening or where its fit shows the eye); everything
+    # else reads the photo
+    interior = np.where(kind_px == MOUTH, ~(wp["seen"] & in_old_mouth), eye_px & ~np.take(old_eye_w, qflat))
+    raw = ((kind_px == MOUTH) | eye_px) & ~interior  # the photo's own interior, read unfilled
     a_bin = np.zeros((h, w), np.uint8)
     a_bin.reshape(-1)[flat] = interior
     a_bin = _median3(a_bin).astype(np.float32)
@@ -762,20 +819,23 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     b32 = wp["bary"].astype(np.float32)  # per-pixel mixes of vertex values in float32 (images)
     F_px = np.take(F, tri, axis=0)  # (np.take: fancy indexing's gather, faster)
     r_px = np.einsum("mk,mk->m", b32, np.take(r_v.astype(np.float32), F_px))
+    if behind is not None:
+        r_px[behind] = 1.0  # the eyeball behind the lid: its light does not change
     if shading and Vn is not Vo:
         # the photo's own interior, read where it still shows, gets the light of the new opening
-        r_px[raw] = min(1.0, aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3)) \
+        r_px[raw & (kind_px == MOUTH)] = min(1.0, aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3)) \
             if gap_old > 0 else 1.0
     timings["warp_shade"] = (time.perf_counter() - t1) * 1e3
 
     # --- interior: what the photo never showed --------------------------------------------
     t2 = time.perf_counter()
-    skin_seen = wp["seen"] & (kind_px == SKIN) & np.take(valid, qflat)
+    skin_seen = wp["seen"] & (kind_px == SKIN) & ~eye_px & np.take(valid, qflat)
     gray, skin_lin = tf["gray"], tf["skin_lin"]
     info = {}
     need = a_px > 0
     I_px = np.zeros((len(rows), 3), np.float32)
     interior_source = None
+    mouth_from_source = None  # (M,) bool, the pixels whose interior the source photo gave
     if need.any():
         # the model's colours (fallback and eyes): albedo x target light x occlusion, gain on the skin
         occ = _occlusion(model, rm)
@@ -828,23 +888,18 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                 gap_src = mouth_opening_mm(model, Vs_model)
                 vals = vals * np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
                 I_px[mouth_need] = vals
+                mouth_from_source = mouth_need
                 info.update(source=inf)
                 interior_source = "source"
-        eye_need = need & (kind_px == EYE)
+        eye_need = need & eye_px
         if eye_need.any():
-            if "sclera" not in tf:  # the target's alone: kept with its fields
-                tid = r_old.triangle_id
-                em = tid >= 0
-                em[em] = kind_t[tid[em]] == EYE
-                tf["sclera"] = itr.sclera_colour(srgb_to_linear(T_work[em]))
-            ref = tf["sclera"]
-            if ref is not None:
-                mean, ymax = ref
-                ym = model_px[eye_need].astype(np.float64) @ LUMA
-                g = np.clip(ym / max(float(np.mean(ym)), 1e-6), 0.5, 1.25)[:, None]
-                col = g * mean
-                col *= np.minimum(1.0, ymax / np.maximum(col @ LUMA, 1e-9))[:, None]
-                I_px[eye_need] = col.astype(np.float32)
+            # the eyeball under a lid that opens: the photo's visible eyeball continued (the
+            # iris and sclera beside it, in their light and shadow); the model's eyeball where
+            # the photo shows too little of it (a closed eye)
+            if "eye_fill" not in tf:  # the target's alone: kept with its fields
+                tf["eye_fill"] = _eyeball_continuation(T_work, old_eye_w)
+            if tf["eye_fill"] is not None:
+                I_px[eye_need] = srgb_to_linear(np.take(tf["eye_fill"].reshape(-1, 3), qflat[eye_need], axis=0))
         if gray:
             tint = skin_lin / max(float(skin_lin @ LUMA), 1e-6)
             I_px[need] = itr.colour_mode(I_px[need], tint)
@@ -876,7 +931,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             # beyond the moved outline the photo (neck, hair, background, the chin's shadow) moves
             # with the face's edge: the displacement continued smoothly from the face to 0 at the
             # box's edge, so the change ends where it is already small (no cut, no ramp)
-            ext = _extended_flow(rows[mesh_px], cols[mesh_px], wp["q_work"][mesh_px], r_px[mesh_px], (h, w))
+            # the photo's face (its outline moved with the mesh) moves whole: its edge as far as
+            # the mesh beside it; the decay starts beyond it
+            ext = _extended_flow(rows[mesh_px], cols[mesh_px], wp["q_work"][mesh_px], r_px[mesh_px], (h, w),
+                                 face=inside_new)
             ramp = np.ones((h, w), np.float32)
         else:
             # the change fades in over OUTLINE_RAMP_MM inside the moved outline: no step at its edge
@@ -924,14 +982,20 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
 
     # --- assemble at full resolution, in slabs of rows (memory bounded by the slab) ----------
     Tfill = tf["Tfill"]
-    add = 0.0
+    grain = None
     if (a_img > 0).any():
-        # grain: grey noise up to the target's level on the interior (its own noise subtracted)
+        # grain: grey noise up to the target's level on the interior, less the interior's own
+        # (the source photo's carried pixels have theirs; the model's and the eyeball's
+        # continuation are smooth)
         sig_t = _target_noise(img[y0:y1, x0:x1], C, a_img, s)
-        sig_i = info.get("source", {}).get("noise", 0.0) if interior_source == "source" else 0.0
-        add = math.sqrt(max(0.0, sig_t ** 2 - sig_i ** 2))
+        grain = np.full((h, w), sig_t, np.float32)
+        add = sig_t
+        if interior_source == "source":
+            sig_i = info.get("source", {}).get("noise", 0.0)
+            add = math.sqrt(max(0.0, sig_t ** 2 - sig_i ** 2))
+            grain.reshape(-1)[flat[mouth_from_source]] = add
         info["noise_target"], info["noise_added"] = sig_t, add
-    out, mask = _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, add,
+    out, mask = _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, grain,
                           np.random.default_rng(seed))
     # where neighbouring pixels come from far-apart places (occlusion boundaries, folds, the
     # change's edge), each pixel shows the surfaces its footprint covers, not a lone slice of one

@@ -17,8 +17,9 @@ opens, a strip of eyeball under a lid that opens -- gets its colour ``I(x)`` her
   times the SH shading of the target's light times an occlusion factor
   (:data:`MOUTH_OCCLUSION`), scaled per channel to the photo by a gain fitted on the interior
   the photo still shows (the same surface points), else on the visible skin.
-* **eyeball**: the colour of the sclera the target photo shows (its brightest, least saturated
-  eye pixels) times the model's relative shading.
+* **eyeball** (under a lid that opens): the eyeball the target photo shows, continued smoothly
+  beyond its eye opening (:func:`fxlab.transfer.formation.render_transfer`); the model's eyeball
+  (albedo, light, :data:`EYE_OCCLUSION`, the skin's gain) where the photo shows too little of it.
 
 A grayscale (or near-grayscale) target gets a grayscale interior, tinted like its skin
 (:func:`colour_mode`), so the output keeps the target's colour mode.
@@ -44,9 +45,6 @@ WIDE_OPEN_MM = 20.0
 #: The same for a newly visible eyeball (the lids and lashes shadow it); set by eye.
 EYE_OCCLUSION = {"eyeball_left": 0.65, "eyeball_right": 0.65, "eye_socket_left": 0.3,
                  "eye_socket_right": 0.3}
-#: Visible-sclera reference: the brightest, least saturated fraction of the photo's eye pixels
-#: (about the share of an open eye that is sclera rather than iris and lid shadow).
-SCLERA_FRACTION = 0.3
 #: A mouth counts as open when its inner-lip polygon's area exceeds this fraction of the squared
 #: mouth width (48-54): 0.02 is a gap of ~3 % of the width, about one tooth row's edge.
 OPEN_AREA_FRACTION = 0.02
@@ -197,18 +195,6 @@ def skin_colour(image, landmarks, shape=None):
     if len(px) < 10:
         px = img.reshape(-1, 3)
     return np.median(srgb_to_linear(px), axis=0)
-
-
-def sclera_colour(image_lin_eye):
-    """Mean linear RGB (3,) and max luminance of the sclera among a photo's eye pixels (K, 3)."""
-    ref = np.asarray(image_lin_eye, np.float64)
-    if len(ref) < 10:
-        return None
-    y = ref @ LUMA
-    score = y - 0.5 * (ref.max(1) - ref.min(1))  # sclera: bright and grey
-    k = max(5, int(round(SCLERA_FRACTION * len(ref))))
-    top = ref[np.argsort(score)[-k:]]
-    return top.mean(0), float((top @ LUMA).max())
 
 
 #: Fewest pixels of the photo's own visible interior that calibrate the model interior's colour (a
