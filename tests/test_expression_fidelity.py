@@ -73,15 +73,34 @@ def test_mediapipe_left_is_the_subjects_left():
 def test_expression_prior_settings(model):
     rng = np.random.default_rng(0)
     scores = rng.uniform(0, 1, 52)
-    kw = EP.expression_prior(model, scores, weight=2.0)
+    w = 2.0
+    kw = EP.expression_prior(model, scores, weight=w)
     mu, c = np.array(kw["beta_prior_mean"]), np.array(kw["beta_prior_weight"])
-    assert kw["expression_prior_weight"] == 2.0 and mu.shape == c.shape == (model.n_expression,)
+    assert kw["expression_prior_weight"] == w and mu.shape == c.shape == (model.n_expression,)
     g, o, s = EP.load_gain(model.expression_names)
     A = EP.mapping_matrix(model.expression_names)
     measured = A.sum(1) > 0
-    np.testing.assert_allclose(mu[measured], np.clip(g * (A @ scores) + o, 0, 1)[measured])
-    np.testing.assert_allclose(c[measured], 1.0 / s[measured] ** 2)
-    assert np.all(c[~measured] == 0) and np.all(s >= EP.MIN_SCORE_SIGMA)
+    target = np.clip(g * (A @ scores) + o, 0, 1)
+    calibrated = measured & (s < EP.DEFAULT_SCORE_SIGMA)
+    assert calibrated.sum() >= 20 and np.all(c[~measured] == 0) and np.all(s >= EP.MIN_SCORE_SIGMA)
+    # uncalibrated shapes: the score's weak pull on top of the generic prior
+    np.testing.assert_allclose(mu[measured & ~calibrated], target[measured & ~calibrated])
+    np.testing.assert_allclose(c[measured & ~calibrated], 1.0 / s[measured & ~calibrated] ** 2)
+    # calibrated shapes: generic prior + the returned prior = the calibration's N(target, s^2 / w)
+    # in the fit's energy, up to a constant in beta
+    from fxlab.fitting.sparse import SparseSettings, unobservable_mask
+    st = SparseSettings()
+    scale = np.where(unobservable_mask(model.expression_names), st.unobservable_weight, 1.0)
+    b = np.linspace(0, 1, 7)[:, None]
+    total = st.lambda_expression * scale * b ** 2 + st.expression_l1 * scale * b + w * c * (b - mu) ** 2
+    want = w / s ** 2 * (b - target) ** 2
+    d = (total - want)[:, calibrated]
+    np.testing.assert_allclose(d - d[0], 0, atol=1e-9)
+    # the landmark fit's arguments compensate the generic prior they fit with
+    lk = EP.landmark_fit_kwargs(model, rng.uniform(100, 300, (478, 2)), scores=scores)
+    assert lk["lambda_expression"] == EP.LANDMARK_LAMBDA_EXPRESSION
+    ref = EP.expression_prior(model, scores, settings={"lambda_expression": EP.LANDMARK_LAMBDA_EXPRESSION})
+    assert lk["beta_prior_mean"] == ref["beta_prior_mean"] and lk["beta_prior_weight"] == ref["beta_prior_weight"]
     # a dict works the same; a short vector is refused
     kd = EP.expression_prior(model, dict(zip(EP.ARKIT_NAMES, scores)), weight=2.0)
     assert kd["beta_prior_mean"] == kw["beta_prior_mean"]

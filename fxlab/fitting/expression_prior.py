@@ -43,6 +43,7 @@ from ..core.errors import InvalidInputError
 from ..core.io import write_json
 from ..landmarks.mediapipe_backend import BLENDSHAPE_NAMES
 from ..model.correspondence import landmark_sigma_px, load_correspondence
+from .sparse import SparseSettings, unobservable_mask
 
 #: MediaPipe's 52 blendshape names in output order (the detector's table, under its ARKit name here).
 ARKIT_NAMES = BLENDSHAPE_NAMES
@@ -148,8 +149,37 @@ def beta_from_scores(model, scores, *, gain=None):
     return beta, measured
 
 
-def expression_prior(model, scores, *, weight=EXPRESSION_PRIOR_WEIGHT, gain=None):
+#: Weight of the fit's generic blendshape prior ``lambda_expression ||beta||^2`` when the landmarks
+#: come with their measured noise model (:func:`landmark_fit_kwargs`): 1 is a unit Gaussian per
+#: weight (its standard deviation the weights' whole range [0, 1]), the same unit prior as the
+#: identity's N(0, 1). :class:`~fxlab.fitting.sparse.SparseSettings`' default 3 was chosen for
+#: 68 points with 1 px noise, a data term far stronger than the detector's measured one; under
+#: the measured noise 3 halves the fitted expression (the fitted displacement's projection on the
+#: true one was 0.59 of it on the development renders, 0.66 with 1 and the calibrated prior below).
+LANDMARK_LAMBDA_EXPRESSION = 1.0
+
+
+def _generic_prior(model, settings):
+    """``(p (M,), l1 (M,))``: the sparse fit's own quadratic and linear (L1) weights on each
+    blendshape (:meth:`fxlab.fitting.sparse.SparseSettings`' ``lambda_expression``,
+    ``expression_l1``, scaled by ``unobservable_weight`` for the shapes landmarks do not see)."""
+    st = settings if isinstance(settings, SparseSettings) else SparseSettings(**(settings or {}))
+    scale = np.where(unobservable_mask(model.expression_names), st.unobservable_weight, 1.0)
+    return st.lambda_expression * scale, st.expression_l1 * scale
+
+
+def expression_prior(model, scores, *, weight=EXPRESSION_PRIOR_WEIGHT, gain=None, settings=None):
     """Sparse-fit settings that put the scores' expression into the fit as a prior.
+
+    For a shape the calibration measured (``s_k <`` :data:`DEFAULT_SCORE_SIGMA`) the prior *is*
+    the calibration's predictive distribution ``N(mu_k, s_k^2 / weight)`` in the fit's total
+    energy: ``mu_k`` is a regression of the true weight on the score over the calibration
+    renders, i.e. already the expected weight given the score over a population of faces, so the
+    fit's generic blendshape prior (Tikhonov and L1, which the sparse fit applies to every shape)
+    would count a population prior twice. Its quadratic and linear parts are therefore
+    compensated exactly in ``beta_prior_mean`` and ``beta_prior_weight`` (same energy up to a
+    constant, the bounds [0, 1] unchanged) wherever the prior's precision exceeds them. The other
+    mapped shapes keep the generic prior plus the score's weak pull.
 
     Parameters
     ----------
@@ -157,12 +187,15 @@ def expression_prior(model, scores, *, weight=EXPRESSION_PRIOR_WEIGHT, gain=None
     scores : dict name -> score or (52,) array, MediaPipe's blendshape scores of the face.
     weight : float >= 0, :data:`EXPRESSION_PRIOR_WEIGHT` (0 switches the prior off).
     gain : ``(gain, offset, sigma)`` or None for the shipped calibration.
+    settings : :class:`~fxlab.fitting.sparse.SparseSettings` or a dict of its fields, the fit's
+        settings whose generic prior is compensated (default: its defaults).
 
     Returns
     -------
     dict of :class:`~fxlab.fitting.sparse.SparseSettings` fields: ``expression_prior_weight``,
-    ``beta_prior_mean`` (M,) and ``beta_prior_weight`` (M,) (``1 / s_k^2``; 0 for shapes no score
-    measures). Pass them as keyword arguments to :func:`~fxlab.fitting.sparse.fit_landmarks`.
+    ``beta_prior_mean`` (M,) and ``beta_prior_weight`` (M,) (0 for shapes no score measures).
+    Pass them as keyword arguments to :func:`~fxlab.fitting.sparse.fit_landmarks`, with the same
+    ``settings``.
 
     Examples
     --------
@@ -174,8 +207,17 @@ def expression_prior(model, scores, *, weight=EXPRESSION_PRIOR_WEIGHT, gain=None
         raise InvalidInputError(f"the expression prior weight must be a non-negative number, got {weight}")
     gain = load_gain(model.expression_names) if gain is None else gain
     beta, measured = beta_from_scores(model, scores, gain=gain)
-    c = np.where(measured, 1.0 / np.asarray(gain[2]) ** 2, 0.0)
-    return {"expression_prior_weight": w, "beta_prior_mean": tuple(beta), "beta_prior_weight": tuple(c)}
+    sg = np.asarray(gain[2], np.float64)
+    c = np.where(measured, 1.0 / sg ** 2, 0.0)
+    mu = beta.copy()
+    if w > 0:
+        p1, l1 = _generic_prior(model, settings)
+        P = w * c  # the precision the calibration gives
+        ok = measured & (sg < DEFAULT_SCORE_SIGMA) & (P > p1)
+        # p1 b^2 + l1 b + (P - p1) (b - mu')^2 = P (b - mu)^2 + const  for  mu' = (P mu + l1 / 2) / (P - p1)
+        mu[ok] = (P[ok] * beta[ok] + 0.5 * l1[ok]) / (P[ok] - p1[ok])
+        c[ok] = (P[ok] - p1[ok]) / w
+    return {"expression_prior_weight": w, "beta_prior_mean": tuple(mu), "beta_prior_weight": tuple(c)}
 
 
 #: Range of gains :func:`calibrate_gain` accepts. Outside it the score does not follow the shape on
@@ -276,7 +318,8 @@ def landmark_fit_kwargs(model, points, *, scheme="mediapipe478", scores=None, pr
     -------
     dict for :func:`~fxlab.fitting.sparse.fit_landmarks` (and ``sparse_kw`` of
     :func:`fxlab.transfer.pipeline.prepare_photo`): ``landmarks``, ``weights``,
-    ``correspondence`` (a LandmarkCorrespondence), ``landmark_sigma`` and, with scores, the prior.
+    ``correspondence`` (a LandmarkCorrespondence), ``landmark_sigma``, with a measured noise model
+    ``lambda_expression`` (:data:`LANDMARK_LAMBDA_EXPRESSION`), and with scores the prior.
 
     Notes
     -----
@@ -293,8 +336,10 @@ def landmark_fit_kwargs(model, points, *, scheme="mediapipe478", scores=None, pr
     sigma = landmark_sigma_px(c, pts)
     if sigma is not None:
         kw["landmark_sigma"] = sigma
+        kw["lambda_expression"] = LANDMARK_LAMBDA_EXPRESSION
     elif scheme == "mediapipe478":
         kw["landmark_sigma"] = MEDIAPIPE_LANDMARK_SIGMA
     if scores is not None and prior_weight > 0:
-        kw.update(expression_prior(model, scores, weight=prior_weight))
+        kw.update(expression_prior(model, scores, weight=prior_weight,
+                                   settings={k: kw[k] for k in ("lambda_expression",) if k in kw}))
     return kw
