@@ -9,7 +9,12 @@ On ``n`` realistic renders (yaw within +-40 degrees by default) this measures:
   the Pearson r over the faces between its blendshape scores and the true ICT weights, for every
   ICT shape with an ARKit name (``X_L`` -> ``XLeft``: both use the subject's side) whose true
   weight varies, plus the pooled pairs of :data:`KEY_SHAPES` (mean of both sides);
-* the Mitsuba render time per face (wall and CPU).
+* the Mitsuba render time per face (wall and CPU);
+* the *reader's bound*: the same Pearson r when MediaPipe's blendshape network is given the true
+  projected 478 points (:func:`true_point_scores`, the model's MediaPipe correspondence) instead of
+  its own landmarks. No look can do better than the network reading perfect landmarks, so where this
+  bound is below a target, the gap lies in how the network reads the faces' shapes (identity,
+  expression sampling), not in the render. :func:`reader_bound` computes it without rendering.
 
 Faces are drawn exactly as a dataset's (:func:`data_synth.sampler.sample_face` from
 :func:`data_synth.sampler.face_rng` ``(seed, i)``), so face ``i`` here is ``face_i`` of a dataset
@@ -27,6 +32,9 @@ import fxlab
 from fxlab.core.errors import FxlabError
 from fxlab.core.io import write_json
 from fxlab.landmarks import detect_landmarks, nme
+
+from fxlab.landmarks.mediapipe_backend import BLENDSHAPE_NAMES, get_landmarker
+from fxlab.model.correspondence import load_correspondence
 
 from .landmarks import landmark_ground_truth
 from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
@@ -70,6 +78,47 @@ def pearson(a, b):
     return float(np.corrcoef(a, b)[0, 1])
 
 
+def true_point_scores(camera, vertices_cam, corr, landmarker=None):
+    """MediaPipe's 52 blendshape scores for the true projected 478 points of a face.
+
+    Parameters
+    ----------
+    camera : :class:`fxlab.camera.Camera` of the face.
+    vertices_cam : (N, 3) posed vertices in the camera frame, mm.
+    corr : the model's ``"mediapipe478"`` :class:`fxlab.model.correspondence.SurfaceCorrespondence`.
+    landmarker : MediaPipe landmarker (default :func:`fxlab.landmarks.mediapipe_backend.get_landmarker`).
+
+    Returns
+    -------
+    dict ARKit name -> score in [0, 1].
+    """
+    lm = landmarker or get_landmarker()
+    pts = camera.project_camera(corr.points(vertices_cam))
+    return dict(zip(BLENDSHAPE_NAMES, (float(v) for v in lm.blendshapes(pts))))
+
+
+def reader_bound(n=100, seed=0, size=512, *, yaw=(-40.0, 40.0), model=None, start=0):
+    """Records of :func:`measure_faces`'s faces with only ``truth`` and ``true_points`` (no render).
+
+    ``true_points`` are :func:`true_point_scores`; :func:`summarise` turns them into ``r_key_true_points``.
+    Also gives ``true_points_neutral``: the same face with every expression weight 0 (what the
+    network reads from the identity alone).
+    """
+    model = fxlab.load_model() if model is None else model
+    corr = load_correspondence("mediapipe478", model)
+    st = SamplerSettings(yaw=tuple(yaw), appearance=False)
+    out = []
+    for i in range(start, start + n):
+        p = sample_face(model, face_rng(seed, i), size, settings=st)
+        rec = {"index": i, "expression": p.expression,
+               "truth": {nm: float(b) for nm, b in zip(model.expression_names, p.beta)}}
+        for key, beta in (("true_points", p.beta), ("true_points_neutral", np.zeros_like(p.beta))):
+            V = p.camera.to_camera(model.geometry(p.alpha, beta).reshape(-1, 3))
+            rec[key] = true_point_scores(p.camera, V, corr)
+        out.append(rec)
+    return out
+
+
 def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=True, mediapipe=True,
                   model=None, renderer=None, start=0, appearance=True):
     """Render ``n`` realistic faces and run the detectors on them.
@@ -88,9 +137,11 @@ def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=T
     -------
     list of dict, one per face: ``index``, ``expression``, ``yaw_deg``, ``render_s``,
     ``render_cpu_s``, ``truth`` (ICT name -> weight), ``dlib`` (``found``, ``nme``),
-    ``mediapipe`` (``found``, ``blendshapes``, ``nme``).
+    ``mediapipe`` (``found``, ``blendshapes``, ``nme``), and with ``mediapipe`` ``true_points``
+    (:func:`true_point_scores`).
     """
     model = fxlab.load_model() if model is None else model
+    corr = load_correspondence("mediapipe478", model) if mediapipe else None
     r = renderer or FaceRenderer(model, RenderSettings(spp=DEFAULT_SPP if spp is None else int(spp)))
     st = SamplerSettings(yaw=tuple(yaw), appearance=bool(appearance))
     out = []
@@ -103,6 +154,8 @@ def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=T
         rec = {"index": i, "expression": p.expression, "yaw_deg": float(p.camera.pose_angles()[0]),
                "render_s": res.seconds["render"], "render_cpu_s": res.seconds["render_cpu"],
                "truth": {nm: float(b) for nm, b in zip(model.expression_names, p.beta)}}
+        if mediapipe:
+            rec["true_points"] = true_point_scores(p.camera, res.vertices_cam, corr)
         for name, on in (("dlib", dlib), ("mediapipe", mediapipe)):
             if not on:
                 continue
@@ -123,8 +176,11 @@ def summarise(records):
     -------
     dict with ``n``, ``dlib`` / ``mediapipe`` (``rate``, ``nme_median``, ``nme_mean``,
     ``nme_median_by_yaw``: ``"lo-hi"`` of :data:`YAW_BINS` -> median, None for an empty bin), ``r_key``
-    (:data:`KEY_SHAPES` name -> Pearson r), ``r_all`` (ICT name -> r, where the true weight varies),
-    ``render_s_median`` and ``render_cpu_s_median``.
+    (:data:`KEY_SHAPES` name -> Pearson r), ``r_key_true_points`` (the same for the network on the
+    true points, the reader's bound; where the records have ``true_points``), ``true_points_neutral``
+    (``mean`` and ``sd`` of that bound's scores at a zero expression; :func:`reader_bound` records),
+    ``r_all`` (ICT name -> r, where the true weight varies), ``render_s_median`` and
+    ``render_cpu_s_median`` (rendered records).
     """
     out = {"n": len(records)}
     for name in ("dlib", "mediapipe"):
@@ -153,8 +209,18 @@ def summarise(records):
                 continue
             allr[nm] = pearson(t, [r["mediapipe"]["blendshapes"][a] for r in mp])
         out["r_all"] = allr
-    out["render_s_median"] = float(np.median([r["render_s"] for r in records]))
-    out["render_cpu_s_median"] = float(np.median([r["render_cpu_s"] for r in records]))
+    tp = [r for r in records if "true_points" in r]
+    if tp:
+        truth = [key_values(r["truth"]) for r in tp]
+        read = [key_values(r["true_points"], arkit=True) for r in tp]
+        out["r_key_true_points"] = {k: pearson([t[k] for t in truth], [s[k] for s in read]) for k in KEY_SHAPES}
+        if all("true_points_neutral" in r for r in tp):
+            neu = [key_values(r["true_points_neutral"], arkit=True) for r in tp]
+            out["true_points_neutral"] = {k: {"mean": float(np.mean([x[k] for x in neu])),
+                                              "sd": float(np.std([x[k] for x in neu]))} for k in KEY_SHAPES}
+    if all("render_s" in r for r in records):
+        out["render_s_median"] = float(np.median([r["render_s"] for r in records]))
+        out["render_cpu_s_median"] = float(np.median([r["render_cpu_s"] for r in records]))
     return out
 
 
@@ -166,9 +232,14 @@ def main(argv=None):
     ap.add_argument("--spp", type=int, default=None)
     ap.add_argument("--records", default=None, help="also write the per-face records (JSON)")
     ap.add_argument("--old-look", action="store_true", help="the untextured look of earlier versions (baseline)")
+    ap.add_argument("--bound-only", action="store_true",
+                    help="no render: only the reader's bound (MediaPipe's blendshape network on the true points)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    rec = measure_faces(a.n, a.seed, a.size, spp=a.spp, appearance=not a.old_look)
+    if a.bound_only:
+        rec = reader_bound(a.n, a.seed, a.size)
+    else:
+        rec = measure_faces(a.n, a.seed, a.size, spp=a.spp, appearance=not a.old_look)
     s = summarise(rec)
     s["wall_s"] = time.perf_counter() - t0
     if a.records:

@@ -104,3 +104,21 @@ def test_realism_benchmark(model):
     print(f"Mitsuba render per face: median {s['render_s_median']:.2f} s wall, {s['render_cpu_s_median']:.2f} s CPU "
           "(target <= 2 s)")
     assert s["n"] == 100 and 0 <= s["dlib"]["rate"] <= 1
+
+
+def test_reader_bound_on_true_points(model):
+    """MediaPipe's blendshape network on the true projected 478 points (no render): the bound no look
+    can beat. Measured over 40 faces of seeds 0-3: eyeBlink r 0.89-0.94; at a zero expression
+    jawOpen reads 0.004-0.018 on average, but browInnerUp 0.21-0.28 (the identity alone reads as
+    raised brows; the 10 shared photos without a brow raise read 0.00-0.24, median 0.02) and
+    mouthPucker 0.07-0.09 (those photos without a pucker: 0.00-0.25, median 0.00)."""
+    _mediapipe_or_skip()
+    from data_synth.measure import reader_bound
+    rec = reader_bound(40, seed=0, model=model)
+    assert all(set(r) == {"index", "expression", "truth", "true_points", "true_points_neutral"} for r in rec)
+    s = summarise(rec)
+    assert "render_s_median" not in s and "r_key" not in s
+    assert s["r_key_true_points"]["eyeBlink"] > 0.8
+    neutral = s["true_points_neutral"]
+    assert neutral["jawOpen"]["mean"] < 0.03
+    assert 0.12 < neutral["browInnerUp"]["mean"] < 0.4
