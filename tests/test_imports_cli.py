@@ -48,6 +48,25 @@ def test_a_refused_call_imports_no_fitting_stack(pair_files, tmp_path):
         assert _modules(argv, tmp_path, watch=watch, rc=2) == [], argv[0]
 
 
+def test_the_command_line_sets_one_blas_thread_before_numpy_loads(tmp_path):
+    """``import fxlab`` and ``fxlab.cli`` load no NumPy, so the command line's OpenBLAS thread count
+    (one, unless the user set one) is in place when NumPy starts OpenBLAS's threads."""
+    probe = ("import os, sys, fxlab, fxlab.cli, fxlab.core; print('numpy' in sys.modules, "
+             "os.environ.get('OPENBLAS_NUM_THREADS')); import numpy; from threadpoolctl import threadpool_info; "
+             "print(sorted({p['num_threads'] for p in threadpool_info() if p['user_api'] == 'blas'}))")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["False", "1", "[1]"]
+    env["OPENBLAS_NUM_THREADS"] = "2"  # the user's own setting wins
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, env=env)
+    assert r.stdout.split()[:2] == ["False", "2"], r.stderr[-2000:]
+    # write_json still converts NumPy values once NumPy is loaded
+    from fxlab.core.io import read_json, write_json
+    write_json(tmp_path / "a.json", {"a": np.arange(2), "b": np.float32(0.5), "c": np.bool_(True)})
+    assert read_json(tmp_path / "a.json") == {"a": [0, 1], "b": 0.5, "c": True}
+
+
 @pytest.fixture(scope="module")
 def aot_library():
     """The ahead-of-time kernel library for the current sources (built once per machine and source

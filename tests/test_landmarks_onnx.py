@@ -167,3 +167,59 @@ def test_onnx_backend_uses_the_detected_face_box(tmp_path):
         assert np.allclose(res.faces, ref.faces) and res.confidence == pytest.approx(ref.scores[k])
         x0, y0, x1, y1 = res.box
         assert np.allclose(res.points, np.column_stack([x0 + UV[:, 0] * (x1 - x0), y0 + UV[:, 1] * (y1 - y0)]), atol=1e-3)
+
+
+# -- the optimised-graph cache (fxlab.landmarks.onnx_backend.ort_session) ------------------------
+MP_DETECTOR = Path(__file__).resolve().parents[1].parent / "shared" / "models" / "mediapipe" / "face_detector.onnx"
+
+
+def test_optimised_graph_cache(tmp_path, monkeypatch):
+    import onnxruntime as ort
+
+    from fxlab.landmarks import onnx_backend as ob
+
+    monkeypatch.setenv("FXLAB_CACHE", str(tmp_path / "cache"))
+    monkeypatch.delenv(ob.CACHE_ENV_VAR, raising=False)
+    # a network with convolutions (where onnxruntime's layout optimisations apply), else a tiny model
+    path = MP_DETECTOR if MP_DETECTOR.is_file() else constant_model(tmp_path / "c.onnx")
+    entry = ob.optimized_model_path(path, ort.__version__)
+    assert entry.parent == tmp_path / "cache" / ob.CACHE_NAMESPACE and not entry.exists()
+    # the key follows the onnxruntime version and the file's bytes
+    assert ob.optimized_model_path(path, "0.0.0") != entry
+    other = tmp_path / "same_name" / path.name
+    other.parent.mkdir()
+    other.write_bytes(path.read_bytes() + b"\0")  # not a valid model any more, but a different digest
+    assert ob.optimized_model_path(other, ort.__version__) != entry
+
+    inp = None
+
+    def run(session):
+        nonlocal inp
+        i = session.get_inputs()[0]
+        if inp is None:
+            shape = [d if isinstance(d, int) else 1 for d in i.shape]
+            inp = np.random.default_rng(0).random(shape).astype(np.float32)
+        return [np.asarray(o) for o in session.run(None, {i.name: inp})]
+
+    plain = run(ob.ort_session(path, threads=1, cache=False))
+    assert not entry.exists()  # cache=False writes nothing
+    first = ob.ort_session(path, threads=1)  # optimises the graph and stores it
+    assert entry.is_file() and entry.stat().st_size > 0
+    assert not list(entry.parent.glob(".*.tmp"))
+    again = ob.ort_session(path, threads=1)  # opened from the stored graph, optimisations off
+    for a, b, c in zip(plain, run(first), run(again)):
+        assert np.array_equal(a, b) and np.array_equal(a, c)
+    # a damaged entry is replaced, and the session still gives the same outputs
+    entry.write_bytes(b"not an onnx graph")
+    for a, b in zip(plain, run(ob.ort_session(path, threads=1))):
+        assert np.array_equal(a, b)
+    assert entry.stat().st_size > 100
+    # switched off by the environment variable
+    entry.unlink()
+    monkeypatch.setenv(ob.CACHE_ENV_VAR, "0")
+    ob.ort_session(path, threads=1)
+    assert not entry.exists()
+    # a file that is not a model still gets the backend's own message, not a cache error
+    monkeypatch.delenv(ob.CACHE_ENV_VAR)
+    with pytest.raises(LandmarkModelError, match="cannot load"):
+        ob.ort_session(other)

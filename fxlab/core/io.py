@@ -4,10 +4,9 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import sys
 import tempfile
 from pathlib import Path
-
-import numpy as np
 
 from .errors import FxlabError
 
@@ -71,6 +70,11 @@ def _to_jsonable(obj):
         return {str(k): _to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_to_jsonable(v) for v in obj]
+    # NumPy is not imported here (``import fxlab`` must not load it: the command line sets its
+    # thread count first, fxlab.cli); without it loaded there are no NumPy values to convert
+    np = sys.modules.get("numpy")
+    if np is None:
+        return str(obj) if isinstance(obj, Path) else obj
     if isinstance(obj, np.ndarray):
         return _to_jsonable(obj.tolist())
     if isinstance(obj, (np.floating,)):

@@ -25,8 +25,11 @@ The face box comes from dlib's detector or is given by the user.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
+import hashlib
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -37,8 +40,71 @@ from .dlib_backend import LandmarkModelError
 OUTPUT_RANGES = ("unit", "signed", "pixels")
 
 
-def ort_session(path, *, threads=None, backend="onnx"):
+#: fxlab's cache folder (:mod:`fxlab.core.cache`) keeps each model's optimised graph here
+CACHE_NAMESPACE = "onnx"
+#: set to ``0`` to open every model from its own file with onnxruntime's optimisations each time
+CACHE_ENV_VAR = "FXLAB_ORT_CACHE"
+#: bumped when what the cache holds changes, so that old entries are ignored
+CACHE_FORMAT = 1
+
+
+@functools.cache
+def _machine_tag():
+    """What an optimised graph depends on besides the model: the CPU's architecture and features
+    (onnxruntime's full optimisation level may choose kernels and layouts for them)."""
+    import platform
+
+    flags = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith(("flags", "Features")):
+                    flags = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        flags = platform.processor()
+    return f"{platform.machine()}|{flags}"
+
+
+def optimized_model_path(path, ort_version):
+    """Where fxlab's cache keeps the optimised graph of the ONNX file ``path`` (None: no cache folder).
+
+    The name is keyed by the SHA-256 of the file's bytes (:func:`fxlab.core.cache.file_digest`,
+    remembered per unchanged file), the onnxruntime version and the CPU (:func:`_machine_tag`):
+    a changed model, another onnxruntime or another machine sharing the cache folder gets its own
+    entry, never a stale one.
+    """
+    from ..core import cache
+
+    d = cache.cache_dir(CACHE_NAMESPACE)
+    if d is None:
+        return None
+    parts = [cache.file_digest(path), str(ort_version), _machine_tag(), f"format {CACHE_FORMAT}"]
+    key = hashlib.sha256("|".join(parts).encode()).hexdigest()[:32]
+    return d / f"{Path(path).stem}-{key}.onnx"
+
+
+def _options(ort, threads):
+    opts = ort.SessionOptions()
+    opts.log_severity_level = 3
+    if threads is not None:
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    # idle intra-op threads sleep instead of spinning: the machine is often shared (other workers)
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return opts
+
+
+def ort_session(path, *, threads=None, backend="onnx", cache=None):
     """An onnxruntime CPU session for ``path``; the one place fxlab opens an ONNX model.
+
+    onnxruntime optimises a model's graph each time it opens it (fusing and re-laying out
+    operators: about 30 ms of CPU for MediaPipe's three networks, a good part of a cold
+    ``fxlab landmarks``). The first session of a file therefore writes its optimised graph to
+    fxlab's cache folder (:func:`optimized_model_path`), and later sessions, in any process,
+    open that graph with the optimisations switched off: the same operators, the same outputs.
+    An entry that is missing or does not load is rebuilt from the model file.
 
     Parameters
     ----------
@@ -47,6 +113,8 @@ def ort_session(path, *, threads=None, backend="onnx"):
         Intra-op threads, run sequentially (small networks: 1-2 is fastest); None: onnxruntime's
         default.
     backend : str, the landmark backend's name for the message when onnxruntime is missing.
+    cache : bool, optional
+        Use the optimised-graph cache (default: yes, unless ``$FXLAB_ORT_CACHE`` is ``0``).
 
     Raises
     ------
@@ -57,17 +125,41 @@ def ort_session(path, *, threads=None, backend="onnx"):
         import onnxruntime as ort
     except ImportError:
         raise LandmarkModelError(f"the {backend} backend needs onnxruntime: pip install onnxruntime") from None
-    opts = ort.SessionOptions()
-    opts.log_severity_level = 3
-    if threads is not None:
-        opts.intra_op_num_threads = int(threads)
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    if cache is None:
+        cache = os.environ.get(CACHE_ENV_VAR, "1").strip() != "0"
+    providers = ["CPUExecutionProvider"]
+    cached = None
+    if cache:
+        try:
+            cached = optimized_model_path(path, ort.__version__)
+        except OSError:  # the model file cannot be read: onnxruntime's own message below
+            cached = None
+    if cached is not None and cached.is_file():
+        opts = _options(ort, threads)
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+        try:
+            return ort.InferenceSession(str(cached), sess_options=opts, providers=providers)
+        except Exception:  # noqa: BLE001 -- a damaged entry: rebuilt from the model below
+            with contextlib.suppress(OSError):
+                cached.unlink()
+    opts = _options(ort, threads)
+    tmp = None
+    if cached is not None:
+        tmp = cached.with_name(f".{cached.stem}.{os.getpid()}.tmp")  # renamed into place once complete
+        opts.optimized_model_filepath = str(tmp)
     try:
-        return ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(str(path), sess_options=opts, providers=providers)
     except Exception as e:  # onnxruntime raises its own (unexported) exception types
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise LandmarkModelError(f"cannot load {path} as an ONNX model ({first})") from None
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                if tmp.is_file() and tmp.stat().st_size > 0:
+                    os.replace(tmp, cached)
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+    return session
 
 
 def _session(path, mtime):
