@@ -187,3 +187,56 @@ def test_as_rgb_float_does_not_copy_a_clean_float_image():
     for other in (a * 1.2, a[:, ::2], a.astype(np.float64)):
         w = as_rgb_float(other)
         assert not np.shares_memory(w, a) and w.flags.writeable and w.dtype == np.float32
+
+
+def test_plain_pngs_are_read_by_opencv_with_pillows_pixels(tmp_path):
+    """8-bit gray / RGB / RGBA PNGs without metadata take OpenCV's decoder (faster, no Pillow import);
+    every other PNG takes Pillow's path; both give the same image."""
+    from fxlab.core.images import _read_plain_png
+
+    rng = np.random.default_rng(5)
+    rgba = rng.integers(0, 256, (37, 53, 4), dtype=np.uint8)
+    exif = Image.Exif()
+    exif[0x0112] = 6  # rotated: must be applied, so not the plain path
+    cases = {  # name -> (PIL image, save options, plain?)
+        "gray": (Image.fromarray(rgba[..., 0], "L"), {}, True),
+        "rgb": (Image.fromarray(rgba[..., :3], "RGB"), {"compress_level": 9}, True),
+        "rgba": (Image.fromarray(rgba, "RGBA"), {}, True),
+        "la": (Image.fromarray(rgba[..., :2], "LA"), {}, False),
+        "palette": (Image.fromarray(rgba[..., :3], "RGB").quantize(16), {}, False),
+        "transparent colour": (Image.fromarray(rgba[..., :3], "RGB"), {"transparency": (1, 2, 3)}, False),
+        "text": (Image.fromarray(rgba[..., :3], "RGB"), {"pnginfo": _text_chunk()}, False),
+        "exif": (Image.fromarray(rgba[..., :3], "RGB"), {"exif": exif.tobytes()}, False),
+    }
+    for name, (im, opts, plain) in cases.items():
+        p = tmp_path / f"{name.replace(' ', '_')}.png"
+        im.save(p, **opts)
+        got = _read_plain_png(p)
+        assert (got is not None) == plain, name
+        if plain:
+            assert np.array_equal(got, np.asarray(Image.open(p))), name
+        img, alpha = read_image(p, return_alpha=True)
+        ref = Image.open(p)
+        if name == "exif":
+            assert img.shape == (53, 37, 3)  # rotated by its orientation
+            continue
+        ref = np.asarray(ref.convert("RGBA")).astype(np.float32) / 255.0
+        assert img.shape == (37, 53, 3) and np.array_equal(img, ref[..., :3]), name
+        if name in ("rgba", "la"):
+            assert np.array_equal(alpha, ref[..., 3]), name
+    # cv2-written files (fxlab's own outputs) are plain; a truncated one goes to Pillow's error
+    p = tmp_path / "out.png"
+    write_image(p, rgba[..., :3])
+    assert _read_plain_png(p) is not None and np.array_equal(to_uint8(read_image(p)), rgba[..., :3])
+    p.write_bytes(p.read_bytes()[:-30])
+    assert _read_plain_png(p) is None
+    with pytest.raises(ImageReadError):
+        read_image(p)
+
+
+def _text_chunk():
+    from PIL import PngImagePlugin
+
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Comment", "made by a test")
+    return info

@@ -111,7 +111,7 @@ def _has_files(folder):
 
 def candidate_dirs(path=None):
     """The folders searched for the MediaPipe files, in order (see :func:`resolve_mediapipe_dir`)."""
-    from ..model.loaders import REPO_ROOT  # the same anchor as the face model's default
+    from ..core.paths import REPO_ROOT  # the same anchor as the face model's default
 
     if path is not None:
         return [("argument", Path(path).expanduser())]

@@ -17,11 +17,11 @@ import numpy as np
 from ..core import cache as _disk
 from ..core.errors import ModelFileError
 from ..core.images import srgb_to_linear
+from ..core.paths import REPO_ROOT  # noqa: F401  (the anchor of the default data folders)
 from .morphable import MorphableModel, _fresh_meta
 
 #: Environment variable naming a model file.
 ENV_VAR = "FXLAB_MODEL"
-REPO_ROOT = Path(__file__).resolve().parents[2]
 #: The default model, relative to the repository root.
 DEFAULT_MODEL = REPO_ROOT.parent / "shared" / "models" / "ict-facekit" / "ict_facekit_light.h5"
 
