@@ -58,9 +58,10 @@ def test_default_fit_matches_the_code_before_correspondences(model, seed, kw):
     """An anchor outside the new code path: the refactored kernels (camera maths once) differ from
     the old ones only in floating-point rounding; measured 1e-13 (seed 0) to 2e-10 (seed 5)
     relative, as the solver's stopping rule (ftol 1e-4 on the energy) lets rounding move the last
-    iterate. 1e-7 relative still catches any change of the maths."""
+    iterate. 1e-7 relative still catches any change of the maths. The old code ran the camera-fixed
+    shape stage, which the default now leaves out (``shape_stage``)."""
     f = synthetic_face(model, seed, noise_px=1.0)
-    r = fit_landmarks(model, f.noisy, SIZE, **dict(kw))
+    r = fit_landmarks(model, f.noisy, SIZE, shape_stage=True, **dict(kw))
     got = (np.sum(r.alpha), np.sum(r.beta), np.sum(r.camera.rvec), r.camera.t[2], r.camera.focal_px)
     np.testing.assert_allclose(got, OLD_FITS[(seed, kw)], rtol=1e-7, atol=1e-9)
 

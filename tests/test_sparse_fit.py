@@ -150,7 +150,7 @@ def test_fit_landmarks_equals_its_stages_one_by_one(model, jaw):
     the same result, energies, iterations and correspondences (a turned head, so the contour moves)."""
     face = synthetic_face(model, 6, noise_px=1.0, yaw_range=(35, 45))
     f = fit_joint(model, fit_shape(model, fit_camera(model, initial_fit(model, face.noisy, SIZE, jaw=jaw))))
-    g = fit_landmarks(model, face.noisy, SIZE, jaw=jaw)
+    g = fit_landmarks(model, face.noisy, SIZE, jaw=jaw, shape_stage=True)
     for a, b in ((f.camera.rvec, g.camera.rvec), (f.camera.t, g.camera.t), (f.alpha, g.alpha), (f.beta, g.beta),
                  (f.landmarks_fit, g.landmarks_fit)):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
@@ -159,9 +159,15 @@ def test_fit_landmarks_equals_its_stages_one_by_one(model, jaw):
     for st in ("init", "camera", "shape", "joint"):
         assert f.iterations[st] == g.iterations[st], st
         np.testing.assert_allclose(f.energy[st], g.energy[st], rtol=1e-12, err_msg=st)
-    assert f.settings == g.settings
+    assert f.settings == {**g.settings, "shape_stage": False}
     if jaw == "contour":
         assert not np.array_equal(g.correspondence, model.landmark_ids)
+    # the default goes from the camera stage to the joint one
+    f = fit_joint(model, fit_camera(model, initial_fit(model, face.noisy, SIZE, jaw=jaw)))
+    g = fit_landmarks(model, face.noisy, SIZE, jaw=jaw)
+    np.testing.assert_allclose(f.beta, g.beta, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(f.camera.t, g.camera.t, rtol=1e-12)
+    assert g.iterations["shape"] == 0 and g.energy["shape"] == [] and f.energy["joint"] == g.energy["joint"]
 
 
 def test_robust_loss_resists_outliers(model):

@@ -30,7 +30,8 @@ Stages, usable one by one (each takes and returns a :class:`~fxlab.fitting.resul
    weights handled exactly by a box-constrained step (:func:`fxlab.fitting.solver.box_qp`).
 3. :func:`fit_joint` - camera, identity and expression together (bounded LM).
 
-:func:`fit_landmarks` runs all three. The contour points (the jaw points 0-16 by default) either
+:func:`fit_landmarks` runs the initial camera, stage 1 and stage 3 (stage 2 too with
+``SparseSettings.shape_stage``). The contour points (the jaw points 0-16 by default) either
 keep their surface points (``jaw="fixed"``) or are matched to the model's silhouette on the
 turned-away side, re-chosen between solver rounds (``jaw="contour"``, :mod:`fxlab.fitting.contour`). ``robust="huber"``
 down-weights outlying landmarks (iteratively re-weighted).
@@ -106,6 +107,12 @@ class SparseSettings:
         (0.7: a factor of 2 either way).
     focal_px : float or None: a known focal length (px); implies a fixed focal.
     max_iter_camera, max_iter_shape, max_iter_joint : int (default 30, 10, 30).
+    shape_stage : bool (default False), run :func:`fit_shape` (camera held) between the camera and
+        the joint stage in :func:`fit_landmarks`. The joint stage alone, from the camera stage's
+        result, reached the same energies in about half the Gauss-Newton iterations of the two
+        (3.6 instead of 6.7 on 68 points, 4.0 instead of 7.9 on 478, synthetic faces with fixed
+        correspondences), with the same pose and landmark errors and no more failures on hard poses
+        (yaw up to 70 degrees, either initial camera, fixed or contour jaw).
     contour_rounds : int (default 4), re-choice rounds of the jaw correspondences per stage.
     ftol : float (default 1e-4), relative energy decrease at which a stage stops (each solver run
         also stops once the decrease still expected from the last two is below ftol / 10;
@@ -141,6 +148,7 @@ class SparseSettings:
     max_iter_camera: int = 30
     max_iter_shape: int = 10
     max_iter_joint: int = 30
+    shape_stage: bool = False
     contour_rounds: int = 4
     ftol: float = 1e-4
     blas_threads: int | None = 1
@@ -814,7 +822,8 @@ def _joint_stage(prob, cam, alpha, beta):
 @with_blas_threads
 def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None, robust=None, init=None,
                   weights=None, settings=None, correspondence=None, **kw):
-    """The whole sparse fit: initial camera, camera, shape, joint refinement.
+    """The whole sparse fit: initial camera, camera, joint refinement (and the camera-fixed shape
+    stage before it with ``shape_stage=True``).
 
     Parameters
     ----------
@@ -834,7 +843,7 @@ def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None
     Returns
     -------
     SparseFit with the energies, iterations and timings of the stages ``init``, ``camera``,
-    ``shape``, ``joint`` and ``total`` (ms).
+    ``shape`` (empty, 0 and 0 ms unless ``shape_stage``), ``joint`` and ``total`` (ms).
 
     Examples
     --------
@@ -859,7 +868,10 @@ def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None
     fit.energy["init"], fit.iterations["init"] = [], 0
     t = time.perf_counter()
     fit.timings_ms["init"] = 1e3 * (t - t0)
+    fit.energy["shape"], fit.iterations["shape"], fit.timings_ms["shape"] = [], 0, 0.0  # unless shape_stage
     for stage, run in (("camera", _camera_stage), ("shape", _shape_stage), ("joint", _joint_stage)):
+        if stage == "shape" and not s.shape_stage:
+            continue
         cam, alpha, beta, fit.energy[stage], fit.iterations[stage] = run(prob, cam, alpha, beta)
         t, t_prev = time.perf_counter(), t
         fit.timings_ms[stage] = 1e3 * (t - t_prev)
