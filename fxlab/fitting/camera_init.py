@@ -67,7 +67,7 @@ def _reprojection_rmse_batch(sols, cx, cy, P, Q):
     Rs = np.stack([cv2.Rodrigues(s[3])[0] for s in sols])
     T = np.stack([np.asarray(s[4], dtype=np.float64).reshape(3) for s in sols])
     f = np.array([s[1] for s in sols])
-    Xc = np.einsum("sij,nj->sni", Rs, P) + T[:, None, :]
+    Xc = P @ Rs.transpose(0, 2, 1) + T[:, None, :]  # (S, N, 3); einsum took 0.26 ms on 478 points
     z = Xc[:, :, 2]
     good = np.all(np.isfinite(T), axis=1) & (T[:, 2] > 0) & np.all(z > 0, axis=1)
     zs = np.where(z > 0, z, 1.0)
