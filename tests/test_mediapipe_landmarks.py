@@ -396,9 +396,6 @@ def test_auto_prefers_mediapipe_and_falls_back_to_dlib_without_a_face():
     assert detect_landmarks(ANNOTATED / "lenna.png").backend == "mediapipe"
     # MediaPipe's short-range detector finds no face in this photo; dlib does
     assert detect_landmarks(ANNOTATED / "einstein.jpg").backend == "dlib"
-    # the native scheme (what the transfer asks for) falls back too: dlib's own 68 points
-    native = detect_landmarks(ANNOTATED / "einstein.jpg", scheme="native")
-    assert native.backend == "dlib" and native.scheme == "ibug68" and native.points.shape == (68, 2)
     with pytest.raises(NoFaceError, match="MediaPipe"):
         detect_landmarks(ANNOTATED / "einstein.jpg", backend="mediapipe")
     with pytest.raises(InvalidInputError, match="mediapipe"):

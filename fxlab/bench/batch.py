@@ -113,6 +113,25 @@ def make_targets(photos, folder, *, size=512, count=None):
     return out
 
 
+def with_faces(paths):
+    """The photos of ``paths`` in which the transfer's landmark detection finds a face.
+
+    A target without one fails at once (a cheap failed pair that would inflate the rate), so the
+    benchmark leaves such photos out and says how many.
+    """
+    from ..core.errors import NoFaceError
+    from ..transfer.pipeline import _detect, load_photo
+
+    keep = []
+    for p in paths:
+        try:
+            _detect(load_photo(p)[0], "target", None)
+        except NoFaceError:
+            continue
+        keep.append(p)
+    return keep
+
+
 @contextlib.contextmanager
 def _timed_stages(totals):
     """Wrap the functions of :data:`STAGES` so that each call adds its wall and CPU seconds to ``totals``."""
@@ -256,14 +275,17 @@ def main(argv=None):
     photos = shared_photos(a.photos)
     with tempfile.TemporaryDirectory(prefix="fxlab_batch_") as tmp:
         tmp = Path(tmp)
-        targets = make_targets(photos, tmp / "targets", size=a.size, count=a.targets + 1)
+        made = make_targets(photos, tmp / "targets", size=a.size, count=min(4 * len(photos), 2 * a.targets + 2))
+        targets = with_faces(made)
+        n_faces = len(targets)
         if a.source:
             source = Path(a.source)
         else:
             pick = [t for t in targets if t.name.startswith("deca_exp_6_")]
             source = pick[0] if pick else targets[0]
         targets = [t for t in targets if t != source][:a.targets]
-        print(f"source {source.name}; {len(targets)} distinct {a.size}x{a.size} targets from {len(photos)} photos; "
+        print(f"source {source.name}; {len(targets)} distinct {a.size}x{a.size} targets from {len(photos)} photos "
+              f"({len(made) - n_faces} of {len(made)} crops made left out: no face found); "
               f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start", flush=True)
         if not a.no_profile:
             n = max(2, min(len(targets), a.profile_pairs + 1))

@@ -80,8 +80,7 @@ def detect_landmarks(image_or_path, *, backend="auto", face_index=None, model_pa
         ``auto`` (default): ``mediapipe`` where its ONNX files are found (``mediapipe_dir``,
         ``$FXLAB_MEDIAPIPE`` or ``../shared/models/mediapipe``), else ``dlib``; also ``dlib`` when
         MediaPipe finds no face (it is made for faces that fill a good part of the photo) and 68
-        points (or the ``native`` scheme) are asked for, or when ``model_path`` (a dlib model) is
-        given. ``mediapipe``:
+        points are asked for, or when ``model_path`` (a dlib model) is given. ``mediapipe``:
         MediaPipe's Face Landmarker on onnxruntime (:mod:`fxlab.landmarks.mediapipe_backend`;
         Apache 2.0): 478 points, presence, 52 blendshape scores. ``dlib``: HOG face detector +
         the 68-point shape predictor of ``face-recognition-models`` (iBUG 300-W licence: no
@@ -112,8 +111,7 @@ def detect_landmarks(image_or_path, *, backend="auto", face_index=None, model_pa
         478 by :meth:`LandmarkResult.to_ibug68`; blendshapes and presence kept), which is what
         the fits and the transfer take. ``mediapipe478``: the 478 mesh points (needs the
         ``mediapipe`` backend, or ``auto`` with its files, or a 478-point file). ``native``: the
-        own scheme of the backend that found the face (with ``auto``: MediaPipe's 478 points, or
-        dlib's 68 where MediaPipe found none).
+        backend's own scheme.
     mediapipe_dir : str or Path, optional
         Folder with MediaPipe's ONNX files.
     refine : bool
@@ -203,7 +201,7 @@ def detect_landmarks(image_or_path, *, backend="auto", face_index=None, model_pa
             res = _mediapipe(landmarker, img_u8, given, face_index, name, jaw_weight, refine, (W, H))
             return _as_scheme(res, scheme, jaw_weight, "mediapipe")
         except NoFaceError:
-            if not (requested == "auto" and scheme in (IBUG68, "native")):
+            if not (requested == "auto" and scheme == IBUG68):
                 raise
             backend = "dlib"  # MediaPipe's short-range detector misses small faces: try dlib's
 
