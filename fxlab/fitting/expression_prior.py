@@ -149,13 +149,16 @@ def beta_from_scores(model, scores, *, gain=None):
     return beta, measured
 
 
-#: Weight of the fit's generic blendshape prior ``lambda_expression ||beta||^2`` when the landmarks
-#: come with their measured noise model (:func:`landmark_fit_kwargs`): 1 is a unit Gaussian per
-#: weight (its standard deviation the weights' whole range [0, 1]), the same unit prior as the
-#: identity's N(0, 1). :class:`~fxlab.fitting.sparse.SparseSettings`' default 3 was chosen for
-#: 68 points with 1 px noise, a data term far stronger than the detector's measured one; under
-#: the measured noise 3 halves the fitted expression (the fitted displacement's projection on the
-#: true one was 0.59 of it on the development renders, 0.66 with 1 and the calibrated prior below).
+#: Weight of the fit's generic blendshape prior ``lambda_expression ||beta||^2`` when the blendshape
+#: scores join the fit (:func:`landmark_fit_kwargs`): 1, a unit Gaussian per weight (its standard
+#: deviation the weights' whole range [0, 1], as the identity's N(0, 1)). The calibrated shapes do
+#: not feel it (:func:`expression_prior` compensates it); the shapes the renders could not
+#: calibrate (brow raises, squints, sneers, presses) then follow their score's own weak pull
+#: (``N(score, DEFAULT_SCORE_SIGMA^2)``) instead of being held at neutral by
+#: :class:`~fxlab.fitting.sparse.SparseSettings`' default 3, which was chosen for 68 points with
+#: 1 px noise and no scores and stays the prior where no scores are given. Measured on the
+#: development renders: pooled expression error 0.551 (3) / 0.547 (1); on the shared photos the
+#: brows' share of the source-target gap that the fitted expression carries 0.34 / 0.42.
 LANDMARK_LAMBDA_EXPRESSION = 1.0
 
 
@@ -318,8 +321,8 @@ def landmark_fit_kwargs(model, points, *, scheme="mediapipe478", scores=None, pr
     -------
     dict for :func:`~fxlab.fitting.sparse.fit_landmarks` (and ``sparse_kw`` of
     :func:`fxlab.transfer.pipeline.prepare_photo`): ``landmarks``, ``weights``,
-    ``correspondence`` (a LandmarkCorrespondence), ``landmark_sigma``, with a measured noise model
-    ``lambda_expression`` (:data:`LANDMARK_LAMBDA_EXPRESSION`), and with scores the prior.
+    ``correspondence`` (a LandmarkCorrespondence), ``landmark_sigma`` and, with scores, the prior
+    and ``lambda_expression`` (:data:`LANDMARK_LAMBDA_EXPRESSION`).
 
     Notes
     -----
@@ -336,10 +339,10 @@ def landmark_fit_kwargs(model, points, *, scheme="mediapipe478", scores=None, pr
     sigma = landmark_sigma_px(c, pts)
     if sigma is not None:
         kw["landmark_sigma"] = sigma
-        kw["lambda_expression"] = LANDMARK_LAMBDA_EXPRESSION
     elif scheme == "mediapipe478":
         kw["landmark_sigma"] = MEDIAPIPE_LANDMARK_SIGMA
     if scores is not None and prior_weight > 0:
+        kw["lambda_expression"] = LANDMARK_LAMBDA_EXPRESSION
         kw.update(expression_prior(model, scores, weight=prior_weight,
-                                   settings={k: kw[k] for k in ("lambda_expression",) if k in kw}))
+                                   settings={"lambda_expression": LANDMARK_LAMBDA_EXPRESSION}))
     return kw
