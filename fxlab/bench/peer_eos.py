@@ -276,7 +276,9 @@ def peer_table(result):
     """Medians of :func:`run_peer_benchmark` as a table dict (``fxlab.bench.report.to_text``).
 
     Each row's ``x fxlab`` is its median wall time, and its median CPU time, over those of
-    ``fxlab fixed`` on the same faces (on a busy machine the CPU ratio is the steadier one).
+    ``fxlab fixed`` on the same faces (on a busy machine the CPU ratio is the steadier one); an
+    fxlab row's ``eos / this`` is the median CPU time of each eos variant present (blendshapes,
+    PCA expressions) over its own.
     """
     rows = []
     for scheme in SCHEMES:
@@ -284,16 +286,19 @@ def peer_table(result):
             continue
         res = result[scheme]
         base, base_cpu = (float(np.median(res["fxlab fixed"][k])) for k in ("ms", "cpu_ms"))
+        eos_cpu = [float(np.median(r["cpu_ms"])) for m, r in res.items() if m.startswith("eos")]
         for m, r in res.items():
             med = {k: float(np.median(v)) for k, v in r.items()}
+            over = " / ".join(f"{e / med['cpu_ms']:.1f}" for e in eos_cpu) if m.startswith("fxlab") else ""
             rows.append([f"{scheme} {m}", f"{med['ms']:.1f}", f"{med['cpu_ms']:.1f}",
-                         f"{med['ms'] / base:.1f} / {med['cpu_ms'] / base_cpu:.1f}",
+                         f"{med['ms'] / base:.1f} / {med['cpu_ms'] / base_cpu:.1f}", over,
                          f"{med['rms_input_px']:.2f}", f"{med['rms_true_px']:.2f}", f"{med['face_mm']:.2f}",
                          f"{med['expression_rel']:.3f}"])
-    return {"columns": ["scheme / method", "ms/fit", "CPU ms", "x fxlab wall / CPU", "RMS input px", "RMS true px",
-                        "face mm", "expr rel"],
+    return {"columns": ["scheme / method", "ms/fit", "CPU ms", "x fxlab wall / CPU", "eos / this CPU",
+                        "RMS input px", "RMS true px", "face mm", "expr rel"],
             "rows": rows,
             "caption": (f"Medians over the same {result['n_faces']} synthetic faces per scheme (512 x 512 px, "
                         f"{result['noise_px']:g} px noise), same model, warm, one process. face mm: RMS over the "
                         "face region after a similarity alignment; expr rel: ||E(beta - beta_true)|| / "
-                        "||E beta_true||; x fxlab: wall and CPU time over fxlab fixed's.")}
+                        "||E beta_true||; x fxlab: wall and CPU time over fxlab fixed's; eos / this: CPU time of "
+                        "eos blendshapes / eos PCA expr over the row's.")}
