@@ -60,12 +60,24 @@ def _u(rng, lo, hi):
     return float(rng.uniform(lo, hi))
 
 
-def sample_appearance(rng):
+#: Thin-lens depth of field (appearance version 3, only when asked for): aperture diameter range
+#: (mm, drawn log-uniformly: a phone's 2 mm to a portrait lens's 25 mm, e.g. 50 mm at f/2) and the
+#: focus plane's offset from the eyes' depth (mm, uniform; the camera focuses on the eyes).
+DOF_APERTURE_MM = (2.0, 25.0)
+DOF_FOCUS_OFFSET_MM = (-30.0, 30.0)
+
+
+def sample_appearance(rng, depth_of_field=0.0):
     """Draw one face's appearance (a JSON-ready dict; every texture seed inside it).
 
     Parameters
     ----------
     rng : numpy.random.Generator.
+    depth_of_field : probability in [0, 1] of a thin-lens depth of field. 0 (default) draws nothing
+        more (version 2, the images of earlier runs); above 0 the dict is version 3 and has ``dof``:
+        None (a pinhole this time) or ``aperture_mm`` (:data:`DOF_APERTURE_MM`) and
+        ``focus_offset_mm`` (:data:`DOF_FOCUS_OFFSET_MM`, from the eyes' depth), drawn after every
+        draw of version 2, so the rest of a seed's look is unchanged.
 
     Returns
     -------
@@ -125,9 +137,15 @@ def sample_appearance(rng):
     # drawn after everything of version 1, so a seed's other draws are unchanged
     ground = {"reflectance": _u(rng, 0.1, 0.5), "horizon_deg": _u(rng, 10.0, 40.0)}
     lips = {"tint": _u(rng, 0.6, 1.2), "hue": _u(rng, -1.0, 1.0), "edge_mm": _u(rng, 0.3, 0.8)}
-    return {"version": 2, "seed": seed, "hair": hair, "brows": brows, "lashes": lashes,
-            "skin": skin, "lips": lips, "clothing": clothing, "key_light": key, "ambient_scale": ambient,
-            "ground": ground, "background": bg, "camera_fx": fx}
+    out = {"version": 2, "seed": seed, "hair": hair, "brows": brows, "lashes": lashes,
+           "skin": skin, "lips": lips, "clothing": clothing, "key_light": key, "ambient_scale": ambient,
+           "ground": ground, "background": bg, "camera_fx": fx}
+    if depth_of_field > 0:
+        on = rng.random() < depth_of_field
+        lo, hi = np.log(DOF_APERTURE_MM)
+        dof = {"aperture_mm": float(np.exp(rng.uniform(lo, hi))), "focus_offset_mm": _u(rng, *DOF_FOCUS_OFFSET_MM)}
+        out.update(version=3, dof=dof if on else None)
+    return out
 
 
 def sample_background(rng):

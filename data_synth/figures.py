@@ -99,3 +99,62 @@ def look_figure(faces, size=3.0):
     ax[1, 0].set_ylabel("new look")
     fig.tight_layout()
     return fig
+
+
+def readme_figure(n=6, seed=0, size=384, *, spp=None, cols=None, model=None):
+    """Faces ``0 .. n-1`` of dataset seed ``seed`` in the realistic look, tiled with a caption each.
+
+    Parameters
+    ----------
+    n, seed : which faces (the first ``n``, as a dataset of that seed draws them: no picking).
+    size : render width = height, pixels (each tile is the render, unscaled).
+    spp : samples per pixel (default :data:`data_synth.render.DEFAULT_SPP`).
+    cols : tiles per row (default ``n``, one row).
+    model : a loaded model (default :func:`fxlab.load_model`).
+
+    Returns
+    -------
+    (H, W, 3) uint8 RGB image.
+    """
+    import cv2
+    import fxlab
+    from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
+    from .sampler import face_rng, sample_face
+
+    model = fxlab.load_model() if model is None else model
+    r = FaceRenderer(model, RenderSettings(spp=DEFAULT_SPP if spp is None else int(spp)))
+    cols = n if cols is None else int(cols)
+    cap = max(18, size // 14)
+    tiles = []
+    for i in range(n):
+        p = sample_face(model, face_rng(seed, i), size)
+        img = np.round(r.render(p, maps=False).image * 255).astype(np.uint8)
+        strip = np.full((cap, size, 3), 255, np.uint8)
+        text = f"{p.expression}, yaw {p.camera.pose_angles()[0]:+.0f}"
+        cv2.putText(strip, text, (4, int(cap * 0.72)), cv2.FONT_HERSHEY_SIMPLEX, cap / 36.0, (0, 0, 0), 1, cv2.LINE_AA)
+        tiles.append(np.vstack([img, strip]))
+    while len(tiles) % cols:
+        tiles.append(np.full_like(tiles[0], 255))
+    rows = [np.hstack(tiles[k:k + cols]) for k in range(0, len(tiles), cols)]
+    return np.vstack(rows)
+
+
+def main(argv=None):
+    """``python -m data_synth.figures --out docs/images/synthetic_faces.jpg [--n 6 --seed 0 --size 384 --cols 3]``."""
+    import argparse
+    from fxlab.core.images import write_image
+    ap = argparse.ArgumentParser(prog="python -m data_synth.figures",
+                                 description="The README's figure of synthetic faces (the first n faces of a seed)")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--n", type=int, default=6)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--size", type=int, default=384)
+    ap.add_argument("--cols", type=int, default=None)
+    ap.add_argument("--spp", type=int, default=None)
+    a = ap.parse_args(argv)
+    write_image(a.out, readme_figure(a.n, a.seed, a.size, spp=a.spp, cols=a.cols))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -120,7 +120,7 @@ def reader_bound(n=100, seed=0, size=512, *, yaw=(-40.0, 40.0), model=None, star
 
 
 def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=True, mediapipe=True,
-                  model=None, renderer=None, start=0, appearance=True):
+                  model=None, renderer=None, start=0, appearance=True, depth_of_field=0.0):
     """Render ``n`` realistic faces and run the detectors on them.
 
     Parameters
@@ -132,6 +132,7 @@ def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=T
     dlib, mediapipe : which detectors to run (``fxlab.landmarks.detect_landmarks`` backends).
     model, renderer : reuse a loaded model / :class:`data_synth.render.FaceRenderer`.
     appearance : False renders the old, untextured realistic look (the baseline).
+    depth_of_field : chance of a thin-lens depth of field per face (:class:`SamplerSettings`).
 
     Returns
     -------
@@ -143,7 +144,7 @@ def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=T
     model = fxlab.load_model() if model is None else model
     corr = load_correspondence("mediapipe478", model) if mediapipe else None
     r = renderer or FaceRenderer(model, RenderSettings(spp=DEFAULT_SPP if spp is None else int(spp)))
-    st = SamplerSettings(yaw=tuple(yaw), appearance=bool(appearance))
+    st = SamplerSettings(yaw=tuple(yaw), appearance=bool(appearance), depth_of_field=float(depth_of_field))
     out = []
     for i in range(start, start + n):
         p = sample_face(model, face_rng(seed, i), size, settings=st)
@@ -152,6 +153,7 @@ def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=T
         true = np.asarray(lm["detector_like"], float)
         img = np.round(res.image * 255).astype(np.uint8)
         rec = {"index": i, "expression": p.expression, "yaw_deg": float(p.camera.pose_angles()[0]),
+               "dof": (p.appearance or {}).get("dof"),
                "render_s": res.seconds["render"], "render_cpu_s": res.seconds["render_cpu"],
                "truth": {nm: float(b) for nm, b in zip(model.expression_names, p.beta)}}
         if mediapipe:
@@ -232,6 +234,7 @@ def main(argv=None):
     ap.add_argument("--spp", type=int, default=None)
     ap.add_argument("--records", default=None, help="also write the per-face records (JSON)")
     ap.add_argument("--old-look", action="store_true", help="the untextured look of earlier versions (baseline)")
+    ap.add_argument("--dof", type=float, default=0.0, help="chance of a thin-lens depth of field per face")
     ap.add_argument("--bound-only", action="store_true",
                     help="no render: only the reader's bound (MediaPipe's blendshape network on the true points)")
     a = ap.parse_args(argv)
@@ -239,7 +242,7 @@ def main(argv=None):
     if a.bound_only:
         rec = reader_bound(a.n, a.seed, a.size)
     else:
-        rec = measure_faces(a.n, a.seed, a.size, spp=a.spp, appearance=not a.old_look)
+        rec = measure_faces(a.n, a.seed, a.size, spp=a.spp, appearance=not a.old_look, depth_of_field=a.dof)
     s = summarise(rec)
     s["wall_s"] = time.perf_counter() - t0
     if a.records:

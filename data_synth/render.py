@@ -60,6 +60,7 @@ from fxlab.core.images import linear_to_srgb, srgb_to_linear
 from fxlab.render.mitsuba_setup import init_mitsuba, is_vectorized
 from fxlab.render.sh import shade
 import cv2
+from scipy.ndimage import distance_transform_edt
 
 from .appearance import (ATLAS_REGIONS, TextureAtlas, hair_thickness, make_textures, structured_background,
                          texture_atlas)
@@ -144,6 +145,81 @@ def aces_filmic(x):
     """Narkowicz's fit of the ACES filmic tone curve, ``x`` linear >= 0 -> [0, 1]."""
     x = np.maximum(x, 0.0)
     return np.clip(x * (2.51 * x + 0.03) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0)
+
+
+def thin_lens_coc_px(depth_mm, focal_px, aperture_mm, focus_mm):
+    """Diameter (pixels) of a thin lens's circle of confusion for points at ``depth_mm``.
+
+    ``c = focal_px * A * |z - z_f| / (z * z_f)``: the lens's aperture diameter ``A`` (mm) seen from the
+    sensor, for a lens focused at ``z_f`` (mm, camera Z); exact for a thin lens up to the factor
+    ``z_f / (z_f - f)`` (the focal length ``f`` over the focus distance, under 5 % for ``f`` <= 25 mm at
+    the 0.4-1.1 m the sampler places a head).
+
+    Parameters
+    ----------
+    depth_mm : array of camera-frame Z (mm, > 0). focal_px : focal length in pixels.
+    aperture_mm, focus_mm : aperture diameter and focus distance, mm.
+
+    Returns
+    -------
+    array like ``depth_mm``, pixels.
+    """
+    z = np.maximum(np.asarray(depth_mm, np.float64), 1e-3)
+    return focal_px * aperture_mm * np.abs(z - focus_mm) / (z * focus_mm)
+
+
+#: CoC diameters (pixels) of the blur layers :func:`depth_of_field` mixes between (a pixel's own
+#: CoC falls between two of them; beyond the last it takes the last).
+DOF_LEVELS_PX = (0.0, 2.0, 3.0, 4.5, 6.5, 9.0, 12.0)
+
+
+def _pillbox(diameter_px):
+    """An anti-aliased disc kernel (the thin lens's point spread) of a diameter in pixels, sum 1."""
+    r = 0.5 * diameter_px
+    n = int(np.ceil(r + 0.5))
+    s = 8  # each pixel's share of the disc from s x s sub-samples
+    t = (np.arange(s) + 0.5) / s - 0.5
+    y, x = np.mgrid[-n:n + 1, -n:n + 1].astype(np.float64)
+    yy = y[..., None, None] + t[:, None]
+    xx = x[..., None, None] + t[None, :]
+    k = (np.hypot(xx, yy) <= r).mean(axis=(2, 3))
+    return (k / k.sum()).astype(np.float32)
+
+
+def depth_of_field(rgb, alpha, depth, coc_px):
+    """Blur a premultiplied render by each pixel's circle of confusion (a layered gather).
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) linear RGB premultiplied by the coverage (the head over black).
+    alpha : (H, W) coverage in [0, 1].
+    depth : (H, W) camera Z in mm at pixel centres, 0 where no model surface (filled from the
+        nearest surface pixel, so silhouettes and the hair shell blur with the head).
+    coc_px : callable, depth (mm) -> CoC diameter (pixels), e.g. :func:`thin_lens_coc_px` bound.
+
+    Returns
+    -------
+    rgb, alpha : the blurred layers (same shapes, float32).
+    """
+    valid = depth > 0
+    if not valid.any():
+        return rgb, alpha
+    idx = distance_transform_edt(~valid, return_distances=False, return_indices=True)
+    c = coc_px(depth[idx[0], idx[1]])
+    rgba = np.concatenate([rgb, alpha[..., None]], axis=2).astype(np.float32)
+    levels = np.asarray(DOF_LEVELS_PX)
+    c = np.clip(c, 0.0, levels[-1])
+    k = np.clip(np.searchsorted(levels, c, side="right") - 1, 0, len(levels) - 2)
+    w = ((c - levels[k]) / (levels[k + 1] - levels[k]))[..., None].astype(np.float32)
+    out = np.zeros_like(rgba)
+    for j in range(len(levels) - 1):
+        lo = (k == j)
+        if not lo.any():
+            continue
+        a = rgba if levels[j] == 0 else cv2.filter2D(rgba, -1, _pillbox(levels[j]), borderType=cv2.BORDER_REPLICATE)
+        b = cv2.filter2D(rgba, -1, _pillbox(levels[j + 1]), borderType=cv2.BORDER_REPLICATE)
+        out[lo] = ((1 - w) * a + w * b)[lo]
+    return out[..., :3], np.clip(out[..., 3], 0.0, 1.0)
 
 
 def camera_effects(linear, alpha, fx, seed):
@@ -544,6 +620,17 @@ class FaceRenderer:
         return depth, tri
 
     # -- rendering ------------------------------------------------------------------------------
+    def _maps(self, scene, cam, V):
+        """:meth:`pixel_maps` (with uv) over the box of the projected vertices ``V`` (camera frame)."""
+        uv = cam.project_camera(V)
+        x0, y0 = np.floor(uv.min(0)).astype(int) - 1
+        x1, y1 = np.ceil(uv.max(0)).astype(int) + 2
+        bbox = (max(0, x0), max(0, y0), min(cam.width, x1), min(cam.height, y1))
+        if bbox[2] <= bbox[0] or bbox[3] <= bbox[1]:
+            return (np.zeros((cam.height, cam.width), np.float32), -np.ones((cam.height, cam.width), np.int32),
+                    np.zeros((cam.height, cam.width, 2), np.float32))
+        return self.pixel_maps(scene, cam, bbox, uv=True)
+
     def render(self, params, *, maps=True):
         """Render a face: image, coverage, and (``maps=True``) depth, triangle ids and masks.
 
@@ -567,10 +654,19 @@ class FaceRenderer:
         rgb, alpha = raw[..., :3], np.clip(raw[..., 3], 0.0, 1.0)
         app = params.appearance if self.settings.mode == "realistic" else None
         post = {}
+        maps_done = None
+        if app and app.get("dof"):  # thin-lens depth of field (appearance version 3)
+            maps_done = self._maps(scene, cam, V)
+            eyes_z = float(V[self.model.landmark_ids[[36, 39, 42, 45]], 2].mean())
+            focus = max(eyes_z + app["dof"]["focus_offset_mm"], 1.0)
+            rgb, alpha = depth_of_field(rgb, alpha, maps_done[0], lambda z: thin_lens_coc_px(
+                z, cam.focal_px, app["dof"]["aperture_mm"], focus))
+            post["dof_focus_mm"] = focus
         if app:
             bg = srgb_to_linear(structured_background(app["background"], cam.width, cam.height))
             lin = np.clip(rgb, 0.0, None) + (1.0 - alpha[..., None]) * bg
-            image, post = camera_effects(lin, alpha, app["camera_fx"], int(params.render_seed))
+            image, fx_post = camera_effects(lin, alpha, app["camera_fx"], int(params.render_seed))
+            post.update(fx_post)
         else:
             bg = srgb_to_linear(background_image(params.background, cam.width, cam.height))
             lin = np.clip(rgb, 0.0, None) + (1.0 - alpha[..., None]) * bg
@@ -578,15 +674,7 @@ class FaceRenderer:
         depth = tri = None
         face_mask = skin_mask = None
         if maps:
-            uv = cam.project_camera(V)
-            x0, y0 = np.floor(uv.min(0)).astype(int) - 1
-            x1, y1 = np.ceil(uv.max(0)).astype(int) + 2
-            bbox = (max(0, x0), max(0, y0), min(cam.width, x1), min(cam.height, y1))
-            if bbox[2] <= bbox[0] or bbox[3] <= bbox[1]:
-                depth = np.zeros((cam.height, cam.width), np.float32)
-                tri = -np.ones((cam.height, cam.width), np.int32)
-            else:
-                depth, tri, uvm = self.pixel_maps(scene, cam, bbox, uv=True)
+            depth, tri, uvm = maps_done or self._maps(scene, cam, V)
             reg = np.where(tri >= 0, self.region_of_triangle[np.maximum(tri, 0)], -1)
             face_mask = (reg >= 0) & self.face_regions[np.maximum(reg, 0)]
             skin_mask = (reg >= 0) & self.skin_regions[np.maximum(reg, 0)]

@@ -41,11 +41,14 @@ class SamplerSettings:
     directional_prob: float = 0.0     # chance of an extra directional light (realistic mode only)
     backgrounds: tuple = BACKGROUND_KINDS
     appearance: bool = True           # draw the realistic look (data_synth.appearance); exact mode ignores it
+    depth_of_field: float = 0.0       # chance of a thin-lens depth of field (appearance version 3; 0: none drawn)
 
     def validate(self):
         lo, hi = self.fov
         if not (1.0 < lo <= hi < 120.0):
             raise InvalidInputError(f"field of view range must lie inside (1, 120) degrees, got {self.fov}")
+        if not (0.0 <= self.depth_of_field <= 1.0):
+            raise InvalidInputError(f"depth_of_field must be a probability in [0, 1], got {self.depth_of_field}")
         if not (0.0 <= self.directional_prob <= 1.0):
             raise InvalidInputError(f"directional_prob must be in [0, 1], got {self.directional_prob}")
         if not (0.05 <= self.face_fraction[0] <= self.face_fraction[1] <= 1.5):
@@ -232,5 +235,5 @@ def sample_face(model, rng, width=512, height=None, settings=None):
     render_seed = int(rng.integers(2 ** 31))
     appearance = None
     if st.appearance:  # last, from its own child generator: the draws above stay those of older versions
-        appearance = sample_appearance(np.random.default_rng(int(rng.integers(2 ** 63))))
+        appearance = sample_appearance(np.random.default_rng(int(rng.integers(2 ** 63))), st.depth_of_field)
     return SyntheticFace(alpha, beta, name, gamma, cam, lighting, directional, bg, render_seed, appearance)
