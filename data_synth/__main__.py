@@ -1,4 +1,4 @@
-"""``python -m data_synth generate --n 200 --seed 0 --size 512 --out DIR [--spp N] [--mode M] [--pairs]``."""
+"""``python -m data_synth generate --n 200 --seed 0 --size 512 --out DIR [--spp N] [--mode M] [--pairs] [--dof P]``."""
 from __future__ import annotations
 
 import argparse
@@ -59,6 +59,9 @@ def build_parser():
     g.add_argument("--fov-max", type=_fov, default=40.0, help="largest horizontal field of view, degrees")
     g.add_argument("--directional", type=float, default=0.0, metavar="P",
                    help="probability of an extra directional light per face (realistic mode)")
+    g.add_argument("--dof", type=float, default=0.0, metavar="P",
+                   help="probability of a thin-lens depth of field per face (realistic look; default 0: none, "
+                        "the images of earlier versions)")
     g.add_argument("--albedo-scale", type=float, default=1.0, metavar="S",
                    help="standard deviation of the albedo coefficients (default 1: the model's prior)")
     g.add_argument("--eyelashes", action="store_true", default=None,
@@ -77,6 +80,8 @@ def main(argv=None):
         parser.error(f"--fov-min {args.fov_min} is larger than --fov-max {args.fov_max}")
     if not 0.0 <= args.directional <= 1.0:
         parser.error(f"--directional must be a probability in [0, 1], got {args.directional}")
+    if not 0.0 <= args.dof <= 1.0:
+        parser.error(f"--dof must be a probability in [0, 1], got {args.dof}")
     if args.pairs and args.n % 2:
         parser.error(f"--pairs pairs faces 2k and 2k+1: --n must be even, got {args.n} (face {args.n - 1} "
                      f"would have no partner)")
@@ -85,7 +90,8 @@ def main(argv=None):
         from .dataset import generate
         from .sampler import SamplerSettings
         st = SamplerSettings(fov=(args.fov_min, args.fov_max), directional_prob=args.directional,
-                             albedo_scale=args.albedo_scale, appearance=not args.plain)
+                             albedo_scale=args.albedo_scale, appearance=not args.plain,
+                             depth_of_field=args.dof)
         m = generate(args.out, args.n, args.seed, args.size, spp=args.spp, mode=args.mode, pairs=args.pairs,
                      model_path=args.model, sampler_settings=st, variant=args.variant, eyelashes=args.eyelashes,
                      progress=not args.no_progress)

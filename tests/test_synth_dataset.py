@@ -209,7 +209,7 @@ def _cli(*args):
     (["--fov-max", "130"], r"\(1, 120\)"), (["--spp", "0"], "must be > 0"),
     (["--fov-min", "30", "--fov-max", "20"], "larger than"),
     (["--size", "1"], "smaller than 64"), (["--size", "63"], "smaller than 64"),
-    (["--n", "3", "--pairs"], "must be even"),
+    (["--n", "3", "--pairs"], "must be even"), (["--dof", "1.5"], r"--dof must be a probability"),
 ])
 def test_cli_refuses_impossible_settings(tmp_path, args, msg):
     r = _cli("generate", "--out", str(tmp_path / "x"), *args)
