@@ -143,12 +143,12 @@ HELD_OUT_SEED = 1204
 HELD_OUT_N = 6
 #: Floors of the default method (mp478+prior) on the held-out renders. Measured (6 faces each,
 #: 512 px, 8 spp; mean / pooled expression relative error, mean face vertex error): seed 1203
-#: 0.80 / 0.66 / 3.49 mm, seed 1204 (this test) 1.00 / 0.75 / 3.79 mm, seed 1205 1.15 / 0.41 /
-#: 4.12 mm (seed 1220, 12 faces: 0.83 / 0.62 / 3.42 mm); dlib68 on the same faces 3.39, 2.54, 5.80
-#: (8.9, 7.6, 9.7 mm). Before the measured noise model (landmark sigma 6 px, prior weight 10):
-#: 0.92, 1.02, 1.24 (4.5, 4.3, 5.2 mm). Bounds: the largest of the three plus a margin. The
+#: 0.86 / 0.70 / 3.45 mm, seed 1204 (this test) 1.07 / 0.73 / 3.78 mm (two renders: 1.07 / 0.73),
+#: seed 1205 1.26 / 0.38 / 4.11 mm (seed 1220, 12 faces: 0.86 / 0.61 / 3.42 mm); dlib68 on the
+#: same faces 3.04, 2.47, 6.33 (8.4, 7.7, 9.9 mm). The previous prior (uncompensated Tikhonov, weight 3):
+#: 0.82, 1.02, 1.10 (3.5, 3.8, 4.1 mm). Bounds: the largest of the three plus a margin. The
 #: issue's targets (0.35, 4 mm) are not reached for the expression: see fxlab.bench.fidelity.
-EXPR_REL_MAX = 1.25
+EXPR_REL_MAX = 1.4
 EXPR_POOLED_MAX = 0.9
 VERTEX_MM_MAX = 4.6
 
@@ -185,17 +185,19 @@ def test_synthetic_fidelity(model, held_out):
 # -- real photos: expression moved, identity kept, background untouched ---------------------------
 #: Photos of the default-run check (different people, clear expressions: pucker, smiles, open
 #: mouths, neutral); the slow benchmark takes every shared photo.
-#: Floors on these 30 ordered pairs with the default method. Measured: expression moved 39-41 % on
-#: average by the blendshape scores (lowest pair 5-6 %) and 46-48 % by dlib's geometry (lowest -13 %,
-#: between two near-neutral faces; two calibrations); identity distance to the target at most 0.54; background
-#: identical. (The previous settings, landmark sigma 6 px and prior weight 10, gave 48 % / 50 %
-#: and 0.58 in the same run: the prior then pulled the fit towards the estimator that also scores
-#: it.) The issue's targets (moved >= 70 % on average and never below 30 %, identity distance
-#: < 0.4) are not reached.
-MOVED_SCORES_MEAN_MIN = 0.33
+#: Floors on these 30 ordered pairs with the default path (the pipeline's own detection, face
+#: selection and fit). Measured: expression moved 44 % on average by the blendshape scores (lowest
+#: pair 4 %) and 50 % by dlib's geometry (lowest -18 %, between two near-neutral faces); the
+#: geometry the fitted expression asks for (``moved_intended_delta``) 56 %; identity distance to
+#: the target at most 0.52; background identical. The fits are deterministic; the margins are
+#: the spread over the prior's settings measured (fit-side variants moved the means by 1-4 points,
+#: the previous calibration gave 39-41 % / 46-48 % and identity 0.52-0.54). The issue's targets
+#: (moved >= 70 % on average and never below 30 %, identity distance < 0.4) are not reached.
+MOVED_SCORES_MEAN_MIN = 0.40
 MOVED_SCORES_MIN = 0.0
-MOVED_GEOMETRY_MEAN_MIN = 0.38
-IDENTITY_MAX = 0.62
+MOVED_GEOMETRY_MEAN_MIN = 0.45
+MOVED_INTENDED_MEAN_MIN = 0.50
+IDENTITY_MAX = 0.56
 PHOTOS = ("3ddfa_JianzhuGuo.jpg", "d3d_000031.jpg", "deca_AFLW2000_image00302.jpg", "deca_exp_0.jpg",
           "deca_exp_6.jpg", "lenna.png")
 
@@ -261,6 +263,7 @@ def test_photo_fidelity(photo_rows):
     assert s["background_identical"]
     assert s["moved_scores_mean"] > MOVED_SCORES_MEAN_MIN and s["moved_scores_min"] > MOVED_SCORES_MIN
     assert s["moved_geometry_mean"] > MOVED_GEOMETRY_MEAN_MIN
+    assert s["moved_intended_delta_mean"] > MOVED_INTENDED_MEAN_MIN
     assert s["identity_distance_max"] < IDENTITY_MAX
 
 

@@ -22,57 +22,82 @@ Two measurements, one with ground truth and one without:
 :func:`synthetic_table` and :func:`photo_table` print the tables; ``tests/test_expression_fidelity.py``
 asserts the floors and holds a slow benchmark that prints both.
 
+**Which face is measured.** :func:`prepare_photos` selects and fits each photo's face as the
+default transfer path does (:func:`fxlab.transfer.pipeline.prepare_photo`: its detector, its
+largest face); dlib's points and the identity embedding are taken on that face (the detected face
+nearest it; none farther than its eye distance counts), and the output is read where the target's
+transferred face is (dlib's shape predictor in the target's own dlib box, MediaPipe's face nearest
+the target's). On a photo with two people, a second face never stands in for the transferred one
+(before, dlib missed the transferred face in some outputs and its nearest other face was compared:
+identity distance 0.865 and moved ~0 % for every pair with that target).
+
+**Where the expression is lost** (:func:`intended_points`, ``moved_intended_delta``,
+:func:`feature_slopes`): beside the output's measured geometry, each pair has the geometry the
+transfer asks for, the model's 68 points (at their calibrated dlib places) of the target's camera
+and identity with the source's fitted expression. The per-feature share of the source-target gap
+that arrives separates the fit (does the fitted beta carry the source's expression?) from the
+render (does the output show the geometry asked for?). All 15 usable shared photos, 208 ordered
+pairs, default path: mouth opening fit 1.03 / output 0.75, mouth width 0.65 / 0.72, eye opening
+0.42 / 0.21, brow height 0.42 / 0.26. The fit carries the mouth opening fully but only 40 % of the
+eye and brow changes; the render loses a quarter of the mouth opening and half of the eye and brow
+changes it is given. (The gap also holds the two people's differences at rest, which no transfer
+should carry, so 1.0 is not reachable for eyes and brows.)
+
 The **pooled** relative error (:func:`summarize`) is the whole set's error relative to its
 expressions; the per-face mean is dominated by near-neutral faces (``data_synth``'s ``neutral``
 preset has only small random weights: a true displacement of 0.2-0.6 mm RMS, so a fitted error
 of 0.3-1.2 mm reads as 1.2-2.4).
 
-Measured on the shared 2-core machine (sparse fits). Held-out renders, ``data_synth`` seeds 1220
-(12 faces) and 1203-1205 (6 each), 30 faces at 512 px, 8 spp (dlib found 27); "before" is the
-previous default (landmark sigma 6 px, prior weight 10, the previous files):
+Measured on the shared 2-core machine (sparse fits, under load). Held-out renders, ``data_synth``
+seeds 1220 (12 faces) and 1203-1205 (6 each), 30 faces at 512 px, 8 spp (dlib found 27); "before"
+is the previous prior (the calibrated score prior on top of the fit's generic Tikhonov and L1):
 
-========================= ====================== ========= ============
-method                    expr. rel. err. mean   median    pooled   face vertex (mm)
-========================= ====================== ========= ============
-dlib68                    3.71                   2.36      1.82     8.65
-dlib68-calibrated         1.85                   1.07      0.98     4.15
-mp478                     0.98                   0.86      0.63     3.72
-mp478+prior               0.92                   0.77      0.57     3.65
-before: mp478+prior       1.05                   0.77      0.60     4.53
-========================= ====================== ========= ============
+=========================== ====================== ========= ======== ================
+method                      expr. rel. err. mean   median    pooled   face vertex (mm)
+=========================== ====================== ========= ======== ================
+dlib68                      3.60                   2.26      1.77     8.69
+dlib68-calibrated           1.86                   1.09      1.02     4.19
+mp68                        2.66                   1.87      1.14     5.92
+mp478                       0.97                   0.83      0.62     3.69
+mp478+prior                 0.98                   0.81      0.55     3.64
+mp478+prior+refine          1.56                   1.04      0.71     4.04
+before: mp478+prior         0.92                   0.79      0.55     3.63
+=========================== ====================== ========= ======== ================
 
-Per seed (mp478+prior, mean / pooled / vertex): 1220 0.83 / 0.62 / 3.42 mm, 1203 0.80 / 0.66 /
-3.49 mm, 1204 1.00 / 0.75 / 3.79 mm, 1205 1.15 / 0.41 / 4.12 mm (before: 1.03 / 0.65 / 4.32,
-0.92 / 0.79 / 4.53, 1.02 / 0.75 / 4.25, 1.24 / 0.47 / 5.22). The default fit's sparse stage takes
-36 ms CPU per face, as before.
+Per seed (mp478+prior, mean / pooled / vertex): 1220 0.86 / 0.61 / 3.42 mm, 1203 0.86 / 0.70 /
+3.45 mm, 1204 1.07 / 0.73 / 3.78 mm, 1205 1.26 / 0.38 / 4.11 mm. The sparse fit takes 30-50 ms
+CPU per face; the photometric refinement (``refine=True``, colour fit included) about 1 s CPU
+and makes both errors worse on these renders (its landmark term and its trust region towards the
+sparse fit replace the sparse fit's measured likelihood and score prior; with the sparse fit's
+landmark noise instead, 0.66 pooled, 4.0 mm on the development renders), so the default path
+does not use it.
 
-Where the error comes from (development renders, seeds 1202 and 1210, 24 faces; exact
-projections of the 478 surface points on the true mesh in place of the detector's): with the
-true camera and identity the fit reaches 0.07 (the model can express the truth from 478 points);
-with camera and identity fitted, 0.33-0.37 (the camera and identity take up part of the
-expression); the detector's points instead of the exact ones, 0.71-0.82. The detector's error
-is systematic, not noise: with the true camera and identity its points give 0.63-1.01, the
-per-point bias left after calibration is 2.6 % of the eye distance against 4.7 % scatter, and
-subtracting a bias measured on other faces makes it worse; 70-80 % of the error energy lies in
-the jaw and mouth shapes (mouthPucker, jawOpen, mouthLeft/Right, smiles), about 12 % in the brows
-(browOuterUp over-estimated by 0.2-0.4, where the brow points are not calibrated; calibrating
-them changed nothing measurable). The scores alone (:func:`~fxlab.fitting.expression_prior.beta_from_scores`)
-give 0.79-0.83. The issue's targets (0.35, 4 mm) are met for the vertex error only.
+Where the error comes from (development renders, seeds 1202 and 1210, 24 faces): the fitted
+expression displacement's projection on the true one is 0.59 of it before the prior change and
+0.64 after (brows 0.53, eyes 0.31, mouth and jaw 0.68): the fit shrinks the expression by about
+a third. The eyes' estimate is worse than none (pooled error 1.3 over the eye shapes: MediaPipe's
+eyeWide and eyeSquint scores do not follow the renders' eyes, r = -0.1 and -0.25). A stronger
+landmark term (the measured noise halved or quartered), a stronger or weaker identity prior, and
+dlib's 51 inner points added to MediaPipe's 478 (each with its measured noise) left the pooled
+error at 0.55-0.67. Exact projections of the 478 surface points on the true mesh in place of the
+detector's give 0.07 with the true camera and identity and 0.33-0.37 with both fitted; the
+detector's error is systematic (2.6 % of the eye distance of bias against 4.7 % scatter), 70-80 %
+of the error energy lies in the jaw and mouth shapes. The issue's targets (0.35, 4 mm) are met for
+the vertex error only.
 
-Photos: the 30 ordered pairs of ``tests/test_expression_fidelity.py`` (6 photos), same run:
-expression moved (blendshape scores / dlib geometry, mean) 41 % / 48 % (lowest pair 6 % /
--8 %), identity distance at most 0.52 (mean 0.28), background identical in every pair; the
-previous default gave 48 % / 50 % and 0.58 (0.32). The score measure uses the same estimator as
-the prior (a stronger prior raises it); the geometry measure is independent of it. Other
-settings of the same likelihood fit gave 41-44 % / 47-49 % (prior weight 3 or 10, a smaller
-landmark noise, weaker expression priors): the targets (70 % on average, never below 30 %,
-identity < 0.4) are not reached, and changing the fit's weights does not reach them.
+Photos: all 15 usable shared photos (``einstein.jpg``: MediaPipe finds no face), 208 ordered
+pairs, the default path: expression moved (blendshape scores / dlib geometry, mean) 40 % / 47 %
+(lowest pair -4 % / -18 %), identity distance at most 0.55, background identical in every pair;
+the geometry the fitted expression asks for moves 49 % (``moved_intended_delta``). Before the
+prior change 37 % / 45 % and 48 %. The 30 pairs of the test (6 photos) give 44 % / 50 %
+(intended 56 %), identity at most 0.52. The targets (70 % on average, never below 30 %,
+identity < 0.4) are not reached.
 
 Synthetic transfer pairs (:func:`evaluate_pairs`: ``data_synth --pairs`` seed 7, 6 pairs, 320 px,
 32 spp, the default path with its detectors): the output beats the unchanged target on every
-pair, +0.7 to +2.7 dB over the changed region (median +1.0 to +1.1 dB; two renders of the set); the
-previous default lost on two pairs (-0.4, -0.3 dB); the true parameters give +2.4 to +7.1 dB
-(median +4.4). The +3 dB median target is not reached.
+pair, +0.7 to +2.7 dB over the changed region (median +1.0 to +1.1 dB; two renders of the set,
+before the prior change); the true parameters give +2.4 to +7.1 dB (median +4.4). The +3 dB
+median target is not reached.
 """
 from __future__ import annotations
 
