@@ -15,9 +15,15 @@ medians over 60 faces, ms (before: the previous NumPy-only solver, run in the sa
 
     stage          init  camera  shape  joint  total   CPU  | iterations cam/shape/joint
     contour before 1.36   2.29   4.72  10.93  19.97   20.0  |  4 / 3 / 7
-    contour now    0.87   0.76   1.39   3.30   6.64    6.6  |  3 / 2 / 5
+    contour then   0.87   0.76   1.39   3.30   6.64    6.6  |  3 / 2 / 5
+    contour now    0.98   0.59   0.00   3.95   7.62    5.0  |  3 / 0 / 4
     fixed   before 1.37   1.17   3.81   6.06  12.84   13.0  |  3 / 3 / 5
-    fixed   now    0.86   0.47   1.11   2.00   5.13    4.7  |  3 / 2 / 3
+    fixed   then   0.86   0.47   1.11   2.00   5.13    4.7  |  3 / 2 / 3
+    fixed   now    0.91   0.34   0.00   2.58   4.07    3.7  |  3 / 0 / 4
+
+("now": the camera stage goes straight to the joint one, ``SparseSettings.shape_stage``; the
+machine was at load 6 for that run, so its wall-clock stage figures are inflated and the CPU
+column is the one to compare; no failures, median pose error 0.87 / 1.20 deg as before.)
 
 Accuracy is unchanged: median pose error 0.87 deg (fixed jaw) and 1.19 deg (contour; 1.18 before),
 mean landmark RMSE against the noisy points 1.279 / 1.691 px, against the noise-free ones 0.977 /
