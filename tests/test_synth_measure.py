@@ -99,7 +99,8 @@ def test_realism_benchmark(model):
     print(f"MediaPipe: found {s['mediapipe']['rate']:.0%} (target >= 99 %); its 68-point NME median "
           f"{s['mediapipe']['nme_median']:.2%}")
     for k, v in s["r_key"].items():
-        print(f"  r {k:12s} {v:+.2f} (target >= 0.8)")
+        print(f"  r {k:12s} {v:+.2f} (target >= 0.8); MediaPipe's network on the true points (the bound): "
+              f"{s['r_key_true_points'][k]:+.2f}")
     print("  every mappable shape whose truth varies:", {k: round(v, 2) for k, v in s["r_all"].items()})
     print(f"Mitsuba render per face: median {s['render_s_median']:.2f} s wall, {s['render_cpu_s_median']:.2f} s CPU "
           "(target <= 2 s)")
