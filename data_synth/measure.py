@@ -12,9 +12,11 @@ On ``n`` realistic renders (yaw within +-40 degrees by default) this measures:
 * the Mitsuba render time per face (wall and CPU);
 * the *reader's bound*: the same Pearson r when MediaPipe's blendshape network is given the true
   projected 478 points (:func:`true_point_scores`, the model's MediaPipe correspondence) instead of
-  its own landmarks. No look can do better than the network reading perfect landmarks, so where this
-  bound is below a target, the gap lies in how the network reads the faces' shapes (identity,
-  expression sampling), not in the render. :func:`reader_bound` computes it without rendering.
+  its own landmarks: the r of a look that MediaPipe's landmarker read perfectly. Its landmark errors
+  can still add or remove a little correlation (on seed 0's 100 faces jawOpen reads 0.84 from the
+  renders, 0.81 from the true points), but where the bound is far below a target, the gap lies in
+  how the network reads the faces' shapes (identity, expression sampling), not in the render.
+  :func:`reader_bound` computes it without rendering.
 
 Faces are drawn exactly as a dataset's (:func:`data_synth.sampler.sample_face` from
 :func:`data_synth.sampler.face_rng` ``(seed, i)``), so face ``i`` here is ``face_i`` of a dataset

@@ -108,8 +108,8 @@ def test_realism_benchmark(model):
 
 
 def test_reader_bound_on_true_points(model):
-    """MediaPipe's blendshape network on the true projected 478 points (no render): the bound no look
-    can beat. Measured over 40 faces of seeds 0-3: eyeBlink r 0.89-0.94; at a zero expression
+    """MediaPipe's blendshape network on the true projected 478 points (no render): what a look read
+    with perfect landmarks would give. Measured over 40 faces of seeds 0-3: eyeBlink r 0.89-0.94; at a zero expression
     jawOpen reads 0.004-0.018 on average, but browInnerUp 0.21-0.28 (the identity alone reads as
     raised brows; the 13 shared photos without a brow raise read 0.00-0.24, median 0.02) and
     mouthPucker 0.07-0.09 (the 13 without a pucker: 0.00-0.25, median 0.00)."""
