@@ -570,8 +570,10 @@ def test_a_lid_that_opens_uncovers_the_eyeball_in_place(model):
     eye_new = r.kind == EYE
     inside = poly & eye_new
     assert inside.sum() > 50
-    # in place: the photo's own eyeball pixels (away from the moving lid's anti-aliased edge)
+    # in place: the photo's own eyeball pixels (away from the moving lid's anti-aliased edge and
+    # the opening's rim, the lid margin, where the uncovered strip's soft edge begins)
     edge = cv2.dilate((~eye_new).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    edge |= cv2.erode(poly.astype(np.uint8), np.ones((7, 7), np.uint8)) == 0
     assert np.abs(r.image[inside & ~edge] - p.target[inside & ~edge]).max() < 2e-3  # (< 1/2 level)
     # uncovered: outside the polygon, eyeball the photo did not show, filled from the eyeball it does
     new_strip = r.filled & eye_new & ~poly
