@@ -3,22 +3,26 @@
 Run the benchmark with ``python3 -m pytest -m slow -s tests/test_bench_peer_eos.py`` (or
 ``fxlab bench --eos``); it needs eos-py (dev extras) and is skipped without it.
 
-Measured on the 2-core development machine at load average 10-12 (so wall time is about 3.5 x
-CPU time), eos-py 1.5.0, 20 faces per scheme, medians::
+Measured on the 2-core development machine at load average 7-10 (wall time about 2.5 x CPU
+time), eos-py 1.5.0, 20 faces per scheme, medians, the whole run under one BLAS thread
+(``run_peer_benchmark``)::
 
-    scheme / method               ms/fit  CPU ms  x fxlab wall/CPU  RMS true px  face mm  expr rel
-    ibug68 fxlab fixed              93.4    26.5     1.0 / 1.0          0.96       2.36     0.716
-    ibug68 fxlab default           102.0    30.9     1.1 / 1.2          1.57       3.11     0.968
-    ibug68 eos blendshapes         615.3   166.1     6.6 / 6.3          2.77       4.78     1.948
-    ibug68 eos PCA expr            366.3   102.0     3.9 / 3.8          2.59       4.40     1.591
-    mediapipe478 fxlab fixed       161.1    42.7     1.0 / 1.0          0.52       1.17     0.317
-    mediapipe478 fxlab default     213.0    60.9     1.3 / 1.4          1.94       4.11     0.975
-    mediapipe478 eos blendshapes   658.1   179.4     4.1 / 4.2          2.74       4.49     0.931
-    mediapipe478 eos PCA expr      440.1   116.2     2.7 / 2.7          2.59       4.49     1.514
+    scheme / method               CPU ms  eos / this CPU  RMS true px  face mm  expr rel
+    ibug68 fxlab fixed               6.0     22.6 / 12.9        0.96      2.36     0.715
+    ibug68 fxlab default             7.8     17.5 / 10.0        1.57      3.10     0.968
+    ibug68 eos blendshapes         136.4                        2.77      4.78     1.948
+    ibug68 eos PCA expr             77.8                        2.59      4.40     1.591
+    mediapipe478 fxlab fixed        12.0     12.4 / 7.7         0.52      1.16     0.311
+    mediapipe478 fxlab default      22.0      6.8 / 4.2         1.94      4.03     0.948
+    mediapipe478 eos blendshapes   149.4                        2.81      4.50     0.978
+    mediapipe478 eos PCA expr       92.9                        2.64      4.51     1.539
 
-fxlab (fixed correspondences, as eos) is 3-6 x faster (CPU) and more accurate on every measure;
-the issue's target of 10 x is not reached. The synthetic points are fixed surface points, so the
-default sliding contour costs accuracy here that it gains on photos.
+(``eos / this``: eos blendshapes' and eos PCA expr's CPU time over the row's.) fxlab is 10-23 x
+faster than either eos variant on 68 points and 4-12 x on 478, and more accurate on every
+measure; the issue's 10 x is reached on 68 points, not on 478 (the 956 x 164 Gauss-Newton
+products and Cholesky factorisations are at BLAS / LAPACK speed there, about 1 ms per iteration).
+The synthetic points are fixed surface points, so the default sliding contour costs accuracy and
+contour rounds here that it gains on photos.
 """
 import sys
 
