@@ -103,7 +103,10 @@ def ground_truth(renderer, params, result, *, sample_id, seed_info, model_path):
             "lighting_realistic": "envmap = ambient_scale * SH(lighting) * ground factor (below the "
                                   "horizon: appearance.ground.reflectance, version 2 on) + a Gaussian key-light lobe "
                                   "(appearance.key_light); image = camera_effects(exposure gain in post.gain, "
-                                  "tone curve, noise, JPEG) of the linear render",
+                                  "tone curve, noise, JPEG) of the linear render"
+                                  + (", after a thin-lens depth of field (appearance.dof, version 3: aperture_mm; "
+                                     "focus at post.dof_focus_mm camera Z; landmarks and maps are the pinhole's)"
+                                     if params.appearance.get("dof") else ""),
             "background_realistic": "appearance.background (structured) replaces params.background"}
     return {
         "id": sample_id, "format_version": FORMAT_VERSION, "seed": seed_info, "variant": renderer.variant,
