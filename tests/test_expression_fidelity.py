@@ -290,14 +290,13 @@ def test_fidelity_benchmark(model, tmp_path):
 
 #: Synthetic transfer pairs (``data_synth --pairs``, seed 7, 6 pairs, 320 px, 32 spp), the default
 #: transfer path with its detectors: PSNR gain over the unchanged target, changed region.
-#: Measured +0.94, +2.09, +1.09, +1.03, +2.68, +0.73 dB (median +1.06); with the previous
-#: calibration +0.89, +2.22, +1.04, +0.86, +1.95, +0.81 and, on a second render of the set, +1.06,
-#: +2.22, +0.71, +0.99, +1.92, +0.81 (Mitsuba's samples differ between runs; the true
-#: parameters give +2.4 to +7.1, median +4.4). The previous default (landmark sigma 6 px, prior
-#: weight 10) lost on two pairs (-0.38, -0.33 dB). The issue's median target (+3 dB) is not reached.
+#: Measured +1.70, +2.46, +1.04, +1.09, +2.83, +0.49 dB (median +1.40; true parameters +2.5 to
+#: +7.9, median +4.7); with the previous prior +0.94, +2.09, +1.09, +1.03, +2.68, +0.73 (median
+#: +1.06; Mitsuba's samples differ between runs by up to 0.4 dB on a pair). The issue's median
+#: target (+3 dB) is not reached.
 PAIRS_SEED = 7
 PAIR_GAIN_MIN_DB = 0.3
-PAIR_GAIN_MEDIAN_DB = 0.6
+PAIR_GAIN_MEDIAN_DB = 0.8
 
 
 @pytest.mark.slow
@@ -311,7 +310,9 @@ def test_synthetic_pairs_beat_the_unchanged_target(model, tmp_path):
     rows = F.evaluate_pairs(model, load_dataset(d))
     for r in rows:
         print(f"pair {r['index']} {r['source']} -> {r['target']}: gain {r['gain_db']:+.2f} dB (true parameters "
-              f"{r['oracle_db']:+.2f})")
+              f"{r['oracle_db']:+.2f}); moved scores / geometry: output {100 * r['moved_scores']:.0f} / "
+              f"{100 * r['moved_geometry']:.0f} %, true transfer render {100 * r['moved_scores_truth']:.0f} / "
+              f"{100 * r['moved_geometry_truth']:.0f} %")
     g = np.array([r["gain_db"] for r in rows])
     assert len(g) == 6 and np.all(np.isfinite(g))
     assert g.min() > PAIR_GAIN_MIN_DB and np.median(g) > PAIR_GAIN_MEDIAN_DB

@@ -95,9 +95,15 @@ identity < 0.4) are not reached.
 
 Synthetic transfer pairs (:func:`evaluate_pairs`: ``data_synth --pairs`` seed 7, 6 pairs, 320 px,
 32 spp, the default path with its detectors): the output beats the unchanged target on every
-pair, +0.7 to +2.7 dB over the changed region (median +1.0 to +1.1 dB; two renders of the set,
-before the prior change); the true parameters give +2.4 to +7.1 dB (median +4.4). The +3 dB
-median target is not reached.
+pair, +0.5 to +2.8 dB over the changed region (median +1.4 dB; the previous prior +1.06); the
+true parameters give +2.5 to +7.9 dB (median +4.7). The +3 dB median target is not reached. On
+development pairs (seed 11, 12 pairs, 512 px, 8 spp) the median gain is +0.4 dB (true parameters
++5.6), and the photo measures read the **true transfer render** (target identity, source
+expression: exactly right) as moved 23 % by the scores and 21 % by dlib's geometry (8 pairs both
+detectors find), the default output as 37 % / 23 %. The source-target gap of either measure holds
+the two faces' differences at rest and the detectors' identity-dependent response, so a correct
+transfer does not score near 100 %, and the 70 % photo target is not a reachable figure of this
+measure as defined.
 """
 from __future__ import annotations
 
@@ -367,19 +373,24 @@ def evaluate_pairs(model, dataset, method=DEFAULT_METHOD):
     -------
     list of dict rows: ``index``, ``source``, ``target`` (preset names), ``gain_db``
     (:func:`changed_region_gain`; NaN where a detector found no face), ``oracle_db`` (the same
-    transfer with the true parameters).
+    transfer with the true parameters), and the photo measures of :func:`evaluate_photos` for
+    the output and for the true transfer render (``moved_scores``, ``moved_geometry``,
+    ``moved_scores_truth``, ``moved_geometry_truth``; NaN where a detector found no face): what
+    the photo measures give a transfer that is exactly right.
     """
     from ..transfer.params import FaceParams
     from ..transfer.pipeline import prepare_photo, transfer_fits, transfer_photos
     rows = []
+    nan = float("nan")
     for pr in dataset.pairs:
         S, T, G = pr.source, pr.target, pr.transfer
         truth = [FaceParams(x.camera, x.alpha_id, x.beta, x.gamma, x.lighting) for x in (T, S)]
         out = transfer_fits(model, T.image, truth[0], truth[1], mouth_fill="source", source_image=S.image,
                             outline=T.landmarks)[0]
         row = {"index": pr.index, "source": S.expression, "target": T.expression,
-               "oracle_db": changed_region_gain(out, T.image, G.image), "gain_db": float("nan")}
-        fits = []
+               "oracle_db": changed_region_gain(out, T.image, G.image), "gain_db": nan,
+               "moved_scores": nan, "moved_geometry": nan, "moved_scores_truth": nan, "moved_geometry_truth": nan}
+        fits, dets = [], []
         for x in (S, T):
             d = detect(x.image)
             kw = method_kwargs(model, method, d)
@@ -387,8 +398,19 @@ def evaluate_pairs(model, dataset, method=DEFAULT_METHOD):
                 break
             l68 = d.dlib68 if d.dlib68 is not None else mediapipe_to_ibug68(d.mp478[:, :2])
             fits.append(prepare_photo(model, x.image, (l68, None, None), sparse_kw=kw))
+            dets.append(d)
         if len(fits) == 2:
-            row["gain_db"] = changed_region_gain(transfer_photos(model, fits[0], fits[1]).image, T.image, G.image)
+            res = transfer_photos(model, fits[0], fits[1])
+            row["gain_db"] = changed_region_gain(res.image, T.image, G.image)
+            dS, dT = dets
+            if all(x.dlib68 is not None and x.mp478 is not None for x in dets):
+                for key, img in (("", res.image), ("_truth", G.image)):
+                    do = detect(img, near=dT.mp478, dlib_box=dT.dlib_box)
+                    if do.dlib68 is None or do.mp478 is None:
+                        continue
+                    row["moved_scores" + key] = moved(score_vector(do.scores), score_vector(dS.scores),
+                                                      score_vector(dT.scores))
+                    row["moved_geometry" + key] = moved(*(expression_features(x.dlib68) for x in (do, dS, dT)))
         rows.append(row)
     return rows
 
