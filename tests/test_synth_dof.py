@@ -77,3 +77,25 @@ def test_depth_of_field_blur():
     inner = (slice(12, -12), slice(20, -12))
     assert abs(r1[inner].mean() - rgb[inner].mean()) < 0.01
     assert r1[inner].std() < 0.8 * rgb[inner].std()  # blurred
+
+
+def test_dataset_with_depth_of_field_rerenders(model, tmp_path):
+    """A face generated with a depth of field records it (``params.appearance.dof``,
+    ``post.dof_focus_mm``) and re-renders from its ground truth byte for byte; its maps and landmarks
+    are those of the same face without it (the pinhole's)."""
+    from fxlab.core.images import to_uint8
+    from fxlab.data import load_dataset
+    from data_synth.dataset import generate
+    from data_synth.render import FaceRenderer, RenderSettings
+    from data_synth.sampler import SyntheticFace
+    generate(tmp_path / "d", 1, seed=2, size=96, spp=2, sampler_settings=SamplerSettings(depth_of_field=1.0),
+             progress=False)
+    generate(tmp_path / "s", 1, seed=2, size=96, spp=2, progress=False)
+    d, s = load_dataset(tmp_path / "d")[0], load_dataset(tmp_path / "s")[0]
+    dof = d.gt["params"]["appearance"]["dof"]
+    assert d.gt["params"]["appearance"]["version"] == 3 and dof["aperture_mm"] > 0
+    assert d.gt["post"]["dof_focus_mm"] > 0 and "dof" not in s.gt["params"]["appearance"]
+    assert np.array_equal(d.triangle_id, s.triangle_id) and np.allclose(d.landmarks, s.landmarks)
+    assert not np.array_equal(d.image, s.image)
+    out = FaceRenderer(model, RenderSettings(spp=2)).render(SyntheticFace.from_dict(d.gt["params"]))
+    assert np.array_equal(to_uint8(out.image), to_uint8(d.image))
