@@ -101,9 +101,9 @@ development pairs (seed 11, 12 pairs, 512 px, 8 spp) the median gain is +0.4 dB 
 +5.6), and the photo measures read the **true transfer render** (target identity, source
 expression: exactly right) as moved 23 % by the scores and 21 % by dlib's geometry (8 pairs both
 detectors find), the default output as 37 % / 23 %. The source-target gap of either measure holds
-the two faces' differences at rest and the detectors' identity-dependent response, so a correct
-transfer does not score near 100 %, and the 70 % photo target is not a reachable figure of this
-measure as defined.
+the two faces' differences at rest and the detectors' identity-dependent response, so on these
+renders a correct transfer scores far below 100 %: the 70 % photo target may be out of reach of a
+correct transfer under this measure.
 """
 from __future__ import annotations
 
