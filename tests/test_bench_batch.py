@@ -68,6 +68,10 @@ def test_summary_line_is_parsed():
             "every process had done its first pair (after 8.6 s), 421 ms CPU per pair)")
     m = batch._SUMMARY.search(line)
     assert m.group(1, 2, 4, 5, 6, 7, 8) == ("28", "30", "1.16", "2", "1.50", "8.6", "421")
+    m = batch._SUMMARY.search(line.split(", 421")[0] + ")")  # without the CPU figure (older fxlab)
+    assert m.group(6, 7, 8) == ("1.50", "8.6", None)
+    m = batch._SUMMARY.search("3 of 3 pairs written to /x, 0 failed (2.0 s, 1.50 pairs/s, 1 process)")
+    assert m.group(4, 5, 6) == ("1.50", "1", None)
 
 
 @pytest.mark.slow

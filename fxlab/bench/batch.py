@@ -57,7 +57,7 @@ STAGES = {
 }
 _RUN = "import sys; from fxlab.cli import main; sys.exit(main(sys.argv[1:]))"
 _SUMMARY = re.compile(r"(\d+) of (\d+) pairs written.*?\(([\d.]+) s, ([\d.]+) pairs/s, (\d+) process"
-                      r"(?:.*?; ([\d.]+) pairs/s warm.*?after ([\d.]+) s\), (\d+) ms CPU per pair)?")
+                      r"(?:.*?; ([\d.]+) pairs/s warm.*?after ([\d.]+) s\)(?:, (\d+) ms CPU per pair)?)?")
 
 
 def shared_photos(folder=None):
