@@ -868,9 +868,9 @@ def fit_landmarks(model, landmarks, image_size, *, landmark_sigma=None, jaw=None
     fit.energy["init"], fit.iterations["init"] = [], 0
     t = time.perf_counter()
     fit.timings_ms["init"] = 1e3 * (t - t0)
-    fit.energy["shape"], fit.iterations["shape"], fit.timings_ms["shape"] = [], 0, 0.0  # unless shape_stage
     for stage, run in (("camera", _camera_stage), ("shape", _shape_stage), ("joint", _joint_stage)):
         if stage == "shape" and not s.shape_stage:
+            fit.energy[stage], fit.iterations[stage], fit.timings_ms[stage] = [], 0, 0.0
             continue
         cam, alpha, beta, fit.energy[stage], fit.iterations[stage] = run(prob, cam, alpha, beta)
         t, t_prev = time.perf_counter(), t
