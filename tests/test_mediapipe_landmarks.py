@@ -262,6 +262,8 @@ def test_mapping_table():
     p = np.random.default_rng(3).normal(size=(478, 3))
     q = mediapipe_to_ibug68(p)
     assert q.shape == (68, 3) and np.allclose(q[30], p[list(MEDIAPIPE_TO_IBUG68[30])].mean(0))
+    # every point is exactly the mean of its group (the same floating-point numbers as np.mean)
+    assert np.array_equal(q, np.stack([p[list(ix)].mean(0) for ix in MEDIAPIPE_TO_IBUG68]))
     with pytest.raises(InvalidInputError):
         mediapipe_to_ibug68(p[:68])
 

@@ -186,7 +186,20 @@ def mediapipe_to_ibug68(points):
     p = np.asarray(points, dtype=np.float64)
     if p.shape[0] != 478:
         raise InvalidInputError(f"expected 478 MediaPipe points, got {p.shape[0]}")
-    return np.stack([p[list(ix)].mean(axis=0) for ix in MEDIAPIPE_TO_IBUG68])
+    first, second = _IBUG68_PAIRS
+    # the mean of one or two points, (a + b) / 2 with b = a for one: the same numbers as
+    # np.mean of each group, in two gathers instead of 68 small means
+    return (p[first] + p[second]) * 0.5
+
+
+def _pairs(groups):
+    """Index arrays ``(first, second)`` of groups of one or two points (``second = first`` for one)."""
+    if any(len(g) not in (1, 2) for g in groups):
+        raise ValueError("each iBUG point is one or the mean of two mesh points")
+    return (np.array([g[0] for g in groups], np.intp), np.array([g[-1] for g in groups], np.intp))
+
+
+_IBUG68_PAIRS = _pairs(MEDIAPIPE_TO_IBUG68)
 
 
 def default_weights_for(scheme, jaw_weight=0.5):
