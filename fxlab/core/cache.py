@@ -4,9 +4,11 @@ The folder is ``$FXLAB_CACHE`` when set, else ``$XDG_CACHE_HOME/fxlab``, else ``
 when none of these can be created or written, a per-user folder in the temporary directory. It
 holds, for example, decoded face models (``models/``, keyed by the SHA-256 of the model file), the
 generic albedo basis (``albedo_modes/``), the contour-landmark topology of a model and its
-correspondence (``contour/``), numba's JIT-compiled kernels (``numba/``) and the ahead-of-time
+correspondence (``contour/``), numba's JIT-compiled kernels (``numba/``), the ahead-of-time
 compiled kernel library (``aot/``, one extension module named by a hash of the kernel sources; see
-:mod:`fxlab.core.numba_cache`). Deleting the folder is always safe: everything is rebuilt on
+:mod:`fxlab.core.numba_cache`) and onnxruntime's optimised graphs of the ONNX landmark models
+(``onnx/``, keyed by the model file's SHA-256, the onnxruntime version and the CPU; see
+:func:`fxlab.landmarks.onnx_backend.ort_session`). Deleting the folder is always safe: everything is rebuilt on
 first use (the ``aot/`` library by ``python -m fxlab.core.numba_cache build``; until then the
 kernels use numba's JIT).
 
