@@ -293,7 +293,9 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
     valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=bound_by_outline, mouth_open=mouth_open, face=face)
     val = dict(r_old=r_old, T_work=T_work, valid=valid, Tfill=fill_invalid(T_work, valid),
                old_mouth=fill_polygon(inner_lip(Lw), (h, w)),  # the photo's mouth opening
-               old_eye=_photo_eyeball(r_old, kind_t, Lw, (h, w)),  # where the photo shows eyeball
+               # where the photo shows eyeball (its openings less the lid margin at their rim)
+               old_eye=_photo_eyeball(r_old, kind_t, Lw, (h, w),
+                                      LID_MARGIN_MM * camw.focal_px / max(float(np.median(Vo[:, 2])), 1e-6)),
                face=face,
                gray=itr.is_grayscale(T_work, valid), skin_lin=itr.skin_colour(T_work, Lw))
     for a in list(val.values()) + [getattr(r_old, k, None) for k in ("triangle_id", "bary", "depth")]:
@@ -307,11 +309,15 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
     return val
 
 
-def _photo_eyeball(raster_old, kind, landmarks, shape):
+def _photo_eyeball(raster_old, kind, landmarks, shape, margin_px):
     """(h, w) bool, where the photo shows eyeball: inside its eye openings (the lid polygons
-    36-41, 42-47 of its landmarks) or where the old mesh shows its eye (the polygon's chords
-    cut the lids' arcs)."""
+    36-41, 42-47 of its landmarks) less their rim of ``margin_px`` (the lid margin with its lash
+    line, :data:`LID_MARGIN_MM`: it belongs to the lid and moves with it), or where the old mesh
+    shows its eye (the polygon's chords cut the lids' arcs)."""
     eye = fill_polygon(landmarks[36:42], shape) | fill_polygon(landmarks[42:48], shape)
+    b = int(round(margin_px))
+    if b > 0:
+        eye = cv2.erode(eye.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * b + 1,) * 2)) > 0
     tid = raster_old.triangle_id
     on = tid >= 0
     eye[on] |= kind[tid[on]] == EYE
