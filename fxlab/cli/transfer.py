@@ -11,7 +11,11 @@ is loaded once, each photo is fitted once, a progress bar runs, and a pair that 
 and skipped; the exit status is the number of failed pairs (at most 100), 0 when all succeeded.
 ``pairs.csv`` has the columns ``source,target`` and optionally ``output`` (a header line naming
 them is optional; relative paths are relative to the CSV file's folder). Batch outputs are named
-``<target>_from_<source>.png`` in OUTDIR unless the CSV names them.
+``<target>_from_<source>.png`` in OUTDIR unless the CSV names them. With ``--jobs N`` each worker
+process limits OpenBLAS and OpenCV to ``cores // N`` threads (one on two cores:
+:mod:`fxlab.core.threads`; ``$FXLAB_WORKER_THREADS`` overrides, ``0`` keeps the libraries'
+defaults). The summary gives the overall rate, the warm rate (pairs per second from the moment
+every process has done its first pair) and the workers' CPU time per warm pair.
 
 Every output is checked before the work, and written atomically: a failed or interrupted run
 never leaves a half-written file.
@@ -39,7 +43,8 @@ def add_arguments(p):
                    help="output image (one pair), or output folder (several targets, --pairs, or a name "
                         "without a suffix)")
     p.add_argument("--pairs", metavar="PAIRS.csv", help="transfer every pair listed in this CSV file (source,target[,output])")
-    p.add_argument("--jobs", type=int, default=1, metavar="N", help="batch mode: run N processes (default 1)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="batch mode: run N processes, each with cores/N threads (default 1)")
     p.add_argument("--intensity", type=float, default=1.0, help="amount of the source expression (default 1)")
     p.add_argument("--regions", nargs="+", choices=["brows", "eyes", "mouth", "jaw"], default=None,
                    help="transfer only these expression groups (default: all)")
