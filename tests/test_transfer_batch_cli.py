@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fxlab.cli import main
-from fxlab.cli.transfer import MAX_EXIT, read_pairs
+from fxlab.cli.transfer import MAX_EXIT, chunks, read_pairs
 from fxlab.core.errors import InvalidInputError
 from fxlab.core.images import read_image, write_image
 
@@ -90,6 +90,17 @@ def test_read_pairs_and_exit_cap(tmp_path):
     with pytest.raises(InvalidInputError, match="line 1"):
         read_pairs(f)
     assert MAX_EXIT < 126  # above are the shell's own statuses
+
+
+def test_chunks_keep_order_and_shrink_towards_the_end():
+    for n, workers in ((0, 2), (1, 2), (5, 2), (40, 2), (41, 3), (200, 2)):
+        c = chunks(list(range(n)), workers)
+        assert [j for ch in c for j in ch] == list(range(n))
+        sizes = [len(ch) for ch in c]
+        assert all(1 <= s <= 4 for s in sizes) and sizes == sorted(sizes, reverse=True)
+        if n >= 4 * workers:  # the last chunk of every worker holds one pair
+            assert sizes[-workers:] == [1] * workers
+    assert [len(ch) for ch in chunks(list(range(40)), 2)][:3] == [4, 4, 4]  # pairs kept together first
 
 
 @pytest.mark.slow

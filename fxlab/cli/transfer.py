@@ -231,6 +231,30 @@ def _do(job):
     return _Worker.state.run(*job)
 
 
+def _do_chunk(chunk):
+    return [_Worker.state.run(*job) for job in chunk]
+
+
+def chunks(jobs, workers, largest=4):
+    """The jobs in consecutive chunks for ``workers`` processes, smaller towards the end.
+
+    Consecutive pairs often share photos, and a worker fits each photo once: chunks of up to
+    ``largest`` pairs keep them together. Each chunk is about a quarter of the remaining jobs'
+    share per worker, so the last chunks hold one pair and no worker idles through the others'
+    last long chunk (guided scheduling).
+
+    Returns
+    -------
+    list of lists, the jobs in order.
+    """
+    out, i, n = [], 0, len(jobs)
+    while i < n:
+        size = max(1, min(int(largest), (n - i) // (4 * max(1, int(workers)))))
+        out.append(list(jobs[i:i + size]))
+        i += size
+    return out
+
+
 def _run_batch(args):
     if args.pairs is not None:
         pairs = read_pairs(args.pairs)
@@ -291,9 +315,10 @@ def _run_batch(args):
             model_arg = args.model
             init = (model_arg, opts, faces, threads_per_worker(n_jobs))
             with ctx.Pool(n_jobs, initializer=_init_worker, initargs=init) as pool:
-                # consecutive pairs share photos: hand them out in small chunks to keep fits reused
-                for r in pool.imap_unordered(_do, jobs, chunksize=max(1, min(4, len(jobs) // (4 * n_jobs)))):
-                    done(r)
+                # consecutive pairs share photos: small chunks keep fits reused (see chunks)
+                for rs in pool.imap_unordered(_do_chunk, chunks(jobs, n_jobs)):
+                    for r in rs:
+                        done(r)
     finally:
         bar.close()
     t_end = time.perf_counter()
