@@ -87,3 +87,14 @@ def test_bench_one_source_onto_new_targets(tmp_path, capsys):
     with capsys.disabled():
         print("\n" + out)
     assert "40 pairs (0 failed)" in out
+
+
+def test_keep_freed_memory_applies_on_glibc():
+    import platform
+
+    from fxlab.core.threads import keep_freed_memory
+
+    ok = keep_freed_memory()
+    assert isinstance(ok, bool)
+    if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
+        assert ok

@@ -288,6 +288,9 @@ def main(argv=None):
               f"({len(made) - n_faces} of {len(made)} crops made left out: no face found); "
               f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the start", flush=True)
         if not a.no_profile:
+            from ..core.threads import keep_freed_memory
+
+            keep_freed_memory()  # as a batch worker does
             n = max(2, min(len(targets), a.profile_pairs + 1))
             prof = stage_profile(source, targets[:n], tmp / "profile", model=a.model, threads=a.threads)
             print(f"\nstage profile, one worker (threads {a.threads}), per pair:\n{profile_text(prof)}", flush=True)

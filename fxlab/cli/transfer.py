@@ -29,7 +29,7 @@ from pathlib import Path
 
 from ..core.errors import InvalidInputError
 from ..core.outputs import IMAGE_SUFFIXES, check_output_dir, check_output_file
-from ..core.threads import limit_threads, threads_per_worker
+from ..core.threads import keep_freed_memory, limit_threads, threads_per_worker
 
 #: Largest exit status of a batch (the number of failed pairs, capped).
 MAX_EXIT = 100
@@ -223,6 +223,7 @@ def _init_worker(model_path, opts, faces, threads):
     # (fxlab.core.threads); the limit holds for the worker's life
     _Worker.threads = limit_threads(threads)
     _Worker.threads.__enter__()
+    keep_freed_memory()  # a worker's pairs reuse the same working memory (fxlab.core.threads)
     from ..transfer.pipeline import BatchWorker
     _Worker.state = BatchWorker(model_path, opts, faces)
 
@@ -304,6 +305,7 @@ def _run_batch(args):
 
     try:
         if n_jobs == 1:
+            keep_freed_memory()
             _Worker.state = BatchWorker(model, opts, faces)
             for j in jobs:
                 done(_do(j))
