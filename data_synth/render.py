@@ -189,6 +189,9 @@ def _pillbox(diameter_px):
 def depth_of_field(rgb, alpha, depth, coc_px):
     """Blur a premultiplied render by each pixel's circle of confusion (a layered gather).
 
+    The thin lens is applied to the depth map because Mitsuba's ``thinlens`` sensor takes no
+    principal-point offset, which the sampled cameras have.
+
     Parameters
     ----------
     rgb : (H, W, 3) linear RGB premultiplied by the coverage (the head over black).
