@@ -1,4 +1,4 @@
-"""Batch throughput: one source photo onto many *different* targets (``fxlab transfer SRC TGT... -o DIR``).
+"""Batch throughput: one source photo onto many *different* targets (``fxlab transfer SRC TGT1 TGT2 -o DIR``).
 
 Two measurements, both on distinct 512 x 512 targets (every pair fits a new target, as a real
 batch does; a batch in which photos repeat reuses their fits and runs faster):

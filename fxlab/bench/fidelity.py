@@ -652,9 +652,11 @@ def photo_table(rows):
 
 
 def feature_slopes(rows):
-    """How much of each feature's source-target gap arrives, per stage: the least-squares slope of
-    the change against the gap, ``sum (x - ft) (fs - ft) / sum (fs - ft)^2`` over the pairs, per
-    :data:`FEATURE_NAMES` (1: the whole gap arrives, 0: nothing moves).
+    """How much of each feature's source-target gap arrives, per stage.
+
+    The least-squares slope of the change against the gap over the pairs,
+    ``sum (x - ft) (fs - ft) / sum (fs - ft)^2``, per :data:`FEATURE_NAMES` (1: the whole gap
+    arrives, 0: nothing moves).
 
     Parameters
     ----------
@@ -662,9 +664,10 @@ def feature_slopes(rows):
 
     Returns
     -------
-    dict stage -> (4,) float64: ``intended`` (the fit's change, ``f(intended) - f(target's own
-    fit)``: how much of the source's expression the fitted betas carry) and ``output`` (the
-    measured output's change: the whole chain).
+    dict stage -> (4,) float64 slopes (dimensionless), one per feature.
+        ``intended``: the fit's change, the features of the intended points minus those of the
+        target's own fit (how much of the source's expression the fitted betas carry).
+        ``output``: the measured output's change (the whole chain).
     """
     ok = [r for r in rows if r["detected"] and "output" in r["features"]]
     f = {k: np.array([r["features"][k] for r in ok]) for k in ("source", "target", "output", "intended", "target_fit")}
