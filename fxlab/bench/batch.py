@@ -61,7 +61,21 @@ _SUMMARY = re.compile(r"(\d+) of (\d+) pairs written.*?\(([\d.]+) s, ([\d.]+) pa
 
 
 def shared_photos(folder=None):
-    """The photos of the shared folder (``../shared/photos`` and its ``annotated/``), sorted paths."""
+    """The photos of the shared folder (``../shared/photos`` and its ``annotated/``).
+
+    Parameters
+    ----------
+    folder : str or Path, optional, another photo folder (its ``annotated/`` sub-folder included).
+
+    Returns
+    -------
+    list of Path, sorted (the top folder's first).
+
+    Raises
+    ------
+    InvalidInputError
+        The folder holds no photo.
+    """
     if folder is None:
         folder = Path(__file__).resolve().parents[3] / "shared" / "photos"
     folder = Path(folder)
@@ -118,6 +132,14 @@ def with_faces(paths):
 
     A target without one fails at once (a cheap failed pair that would inflate the rate), so the
     benchmark leaves such photos out and says how many.
+
+    Parameters
+    ----------
+    paths : sequence of photo paths.
+
+    Returns
+    -------
+    list of the paths kept, in their order.
     """
     from ..core.errors import NoFaceError
     from ..transfer.pipeline import _detect, load_photo
@@ -248,7 +270,12 @@ def run_batch(source, targets, outdir, *, jobs=2, model=None, timeout=1800):
 
 
 def profile_text(prof):
-    """The stage profile as a text table (ms per pair)."""
+    """The stage profile of :func:`stage_profile` as a text table (wall and CPU ms per pair).
+
+    Returns
+    -------
+    str, one line per stage and a last line for the whole pair.
+    """
     lines = [f"{'stage':10s} {'wall (ms)':>10s} {'CPU (ms)':>9s}"]
     for k, s in prof["stages"].items():
         lines.append(f"{k:10s} {s['wall_ms']:10.1f} {s['cpu_ms']:9.1f}")
