@@ -18,7 +18,12 @@ ENV_VAR = "FXLAB_WORKER_THREADS"
 
 
 def threads_per_worker(jobs, cores=None):
-    """Threads each of ``jobs`` worker processes should use on ``cores`` cores (default: all).
+    """Threads each of ``jobs`` worker processes should use on ``cores`` cores.
+
+    Parameters
+    ----------
+    jobs : int, worker processes.
+    cores : int, optional, cores shared by them (default ``os.cpu_count()``).
 
     Returns
     -------

@@ -73,6 +73,15 @@ def optimized_model_path(path, ort_version):
     remembered per unchanged file), the onnxruntime version and the CPU (:func:`_machine_tag`):
     a changed model, another onnxruntime or another machine sharing the cache folder gets its own
     entry, never a stale one.
+
+    Parameters
+    ----------
+    path : str or Path of the ``.onnx`` file.
+    ort_version : str, ``onnxruntime.__version__``.
+
+    Returns
+    -------
+    Path ``<cache>/onnx/<stem>-<key>.onnx`` (it may not exist yet), or None.
     """
     from ..core import cache
 
