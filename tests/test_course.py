@@ -102,6 +102,11 @@ def test_record_and_claims(capsys):
     assert course.check_claims("<!-- claim: a >= 3.5 -->", recs) == ["<!-- claim: a >= 3.5 -->: recorded 3"]
     assert course.check_claims("<!-- claim: a > b.c --> <!-- claim: b.c > a -->", recs) == [
         "<!-- claim: b.c > a -->: recorded -0.0015"]                      # one record against another
+    # against another record, a tolerance is absolute: |3 - (-0.0015)| = 3.0015
+    assert course.check_claims("<!-- claim: a ~ b.c +- 3.01 -->", recs) == []
+    assert course.check_claims("<!-- claim: a ~ b.c +- 2.99 -->", recs) == ["<!-- claim: a ~ b.c +- 2.99 -->: recorded 3"]
+    with pytest.raises(course.ExerciseFailed.__mro__[1]):
+        course.parse_claims("<!-- claim: a ~ b.c +- 5% -->")
     assert "nothing recorded under 'zz'" in course.check_claims("<!-- claim: a < zz -->", recs)[0]
     with pytest.raises(course.ExerciseFailed.__mro__[1]):  # FxlabError
         course.record("not a name", 1.0)

@@ -81,15 +81,17 @@ def parse_claims(markdown):
     -------
     list of ``(name, op, value, tol, text)``; ``op`` one of ``< <= > >= == ~`` (``~``: within
     ``tol``, absolute or in % of ``value``); ``value`` is a number, or the name of another record
-    (a str) to compare two recorded values.
+    (a str) to compare two recorded values (then ``tol`` is absolute).
     """
     out = []
     for m in _CLAIM.finditer(markdown):
         name, op, val, tol, pct = m.groups()
         try:
             val = float(val)
-        except ValueError:  # another record's name
-            out.append((name, op, val, 0.0, m.group(0)))
+        except ValueError:  # another record's name: an absolute tolerance only
+            if pct:
+                raise InvalidInputError(f"{m.group(0)}: a tolerance in % needs a number, not a record's name")
+            out.append((name, op, val, 0.0 if tol is None else float(tol), m.group(0)))
             continue
         t = 0.0 if tol is None else float(tol) * (abs(val) / 100.0 if pct else 1.0)
         out.append((name, op, val, t, m.group(0)))
