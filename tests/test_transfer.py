@@ -530,26 +530,6 @@ def test_mouth_only_transfer_changes_only_around_the_mouth(model, pair):
     assert ch_mouth[lips > 0].mean() > 0.9
 
 
-def test_extended_flow_moves_the_held_face_whole():
-    """Inside ``face`` (the photo's face beyond the mesh's pixels) the displacement is the
-    continuation itself, undecayed; the decay starts at the face's edge."""
-    from fxlab.transfer.formation import EXTEND_SLOPE, _extended_flow
-    h = w = 128
-    yy, xx = np.mgrid[0:h, 0:w]
-    r2 = (yy - 64) ** 2 + (xx - 64) ** 2
-    disc, face = r2 < 20 ** 2, r2 < 28 ** 2
-    rows, cols = np.nonzero(disc)
-    q = np.column_stack([cols, rows - 4.0])             # the face reads 4 px higher: it moved down
-    u, _, known = _extended_flow(rows, cols, q, np.ones(len(rows)), (h, w), face=face)
-    u0, _, _ = _extended_flow(rows, cols, q, np.ones(len(rows)), (h, w))
-    band = face & ~disc
-    assert np.allclose(u[band, 1], -4.0, atol=0.05)     # the jaw line moves as far as the face
-    assert u0[band, 1].mean() > -3.8                    # (without face=: decayed there)
-    d = np.sqrt(r2) - 28
-    assert np.all(u[d > 4.0 / EXTEND_SLOPE + 1.5] == 0.0)
-    assert np.abs(np.diff(u[..., 1], axis=0)).max() < 1.5 * EXTEND_SLOPE
-
-
 def test_a_lid_that_opens_uncovers_the_eyeball_in_place(model):
     """Eyes widened: inside the photo's eye openings (its landmarks' lid polygons) the eyeball is
     the photo's, in place (nothing is painted over it); the newly uncovered strip takes the

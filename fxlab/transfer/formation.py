@@ -593,28 +593,23 @@ def _is_rgb32(a):
 EXTEND_SLOPE = 0.5
 
 
-def _extended_flow(rows, cols, q_work, ratio, shape, face=None):
+def _extended_flow(rows, cols, q_work, ratio, shape):
     """The displacement ``u = q - x`` and the shading ratio ``r`` of the mesh's pixels continued
     beyond them (``log r`` like ``u``: the change of light fades with the motion, no step).
 
     Known: the pixels the mesh defines (``rows, cols`` with source ``q_work``, working px), where
     ``u`` is the mesh's; ``u = 0`` on the grid's outer ring and farther than
-    ``reach = max |u| / EXTEND_SLOPE`` (the largest displacement on the moving region's edge)
-    from the moving region: the known pixels and ``face``. In between, ``u`` is the pull-push
-    continuation of the known values (:func:`~fxlab.transfer.warp.fill_invalid`: the nearby
-    face's displacement, smoothly); inside ``face`` (the photo's face, whose pixels the mesh does
-    not define: the band between the inset read bound and the outline) it is the continuation
-    itself, so the face's edge -- the jaw line, the chin -- moves as far as the mesh beside it;
-    beyond, it decays linearly, ``1 - d / reach`` with the distance ``d`` to the moving region,
-    so what lies beyond the face (neck, hair, background) is stretched or compressed with it (by
-    about :data:`EXTEND_SLOPE`) instead of being covered or uncovered.
+    ``reach = max |u| / EXTEND_SLOPE`` (the largest displacement on the known region's edge)
+    from the known pixels. In between, ``u`` is the pull-push continuation of the known values
+    (:func:`~fxlab.transfer.warp.fill_invalid`: the nearby face's displacement, smoothly) times a
+    linear decay ``1 - d / reach`` with the distance ``d`` to the known pixels, so what lies
+    beyond the moved face outline is stretched or compressed with it (by about
+    :data:`EXTEND_SLOPE`) instead of being covered or uncovered.
 
     Parameters
     ----------
     rows, cols : (M,) int working-grid pixels of the mesh; q_work : (M, 2) their source points
         (working px); ratio : (M,) shading ratio; shape : (h, w) of the grid.
-    face : (h, w) bool or None, the face that moves whole (the photo's face outline moved with
-        the mesh); None: only the known pixels.
 
     Returns
     -------
@@ -630,13 +625,12 @@ def _extended_flow(rows, cols, q_work, ratio, shape, face=None):
     known.reshape(-1)[at] = True
     if not known.any():
         return np.zeros((h, w, 2), np.float32), np.ones((h, w), np.float32), known
-    out = fill_invalid(u, known)  # (the known pixels keep u exactly)
-    moving = known if face is None else known | face
-    edge = moving & ~cv2.erode(moving.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    reach = max(2.0, float(np.hypot(out[edge, 0], out[edge, 1]).max()) / EXTEND_SLOPE)
-    d = cv2.distanceTransform((~moving).astype(np.uint8), cv2.DIST_L2, 3)
+    edge = known & ~cv2.erode(known.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    reach = max(2.0, float(np.hypot(u[edge, 0], u[edge, 1]).max()) / EXTEND_SLOPE)
+    d = cv2.distanceTransform((~known).astype(np.uint8), cv2.DIST_L2, 3)
     taper = np.clip(1.0 - d / reach, 0.0, 1.0)
     taper[0, :] = taper[-1, :] = taper[:, 0] = taper[:, -1] = 0.0
+    out = fill_invalid(u, known)  # (the known pixels keep u exactly)
     out *= taper[..., None]  # 1 on the known pixels (d = 0) but on the grid's outer ring: restore them there
     for o, v, k in ((out[0], u[0], known[0]), (out[-1], u[-1], known[-1]),
                     (out[:, 0], u[:, 0], known[:, 0]), (out[:, -1], u[:, -1], known[:, -1])):
@@ -952,10 +946,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             # beyond the moved outline the photo (neck, hair, background, the chin's shadow) moves
             # with the face's edge: the displacement continued smoothly from the face to 0 at the
             # box's edge, so the change ends where it is already small (no cut, no ramp)
-            # the photo's face (its outline moved with the mesh) moves whole: its edge as far as
-            # the mesh beside it; the decay starts beyond it
-            ext = _extended_flow(rows[mesh_px], cols[mesh_px], wp["q_work"][mesh_px], r_px[mesh_px], (h, w),
-                                 face=inside_new)
+            ext = _extended_flow(rows[mesh_px], cols[mesh_px], wp["q_work"][mesh_px], r_px[mesh_px], (h, w))
             ramp = np.ones((h, w), np.float32)
         else:
             # the change fades in over OUTLINE_RAMP_MM inside the moved outline: no step at its edge
