@@ -366,7 +366,7 @@ def _check_inputs(model, image, vertices, camera):
 
 
 def solve_colour(model, image, vertices, camera, *, vertex_ids=None, linear=False, light_init=None,
-                 visible=None, normals_cam=None, raster=None, settings=None, **overrides):
+                 visible=None, normals_cam=None, raster=None, normals=None, settings=None, **overrides):
     """Fit albedo coefficients and SH lighting to a photo for a fixed mesh and camera.
 
     Parameters
@@ -378,6 +378,8 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, linear=Fals
     light_init : (9, 3) start lighting (default: ambient at the mean brightness).
     visible, normals_cam, raster : precomputed (N,) visibility, (N, 3) camera normals and the
         Raster from :func:`visibility` (all three skip the rasterisation).
+    normals : (N, 3) model-frame unit vertex normals of ``vertices`` on ``model.triangles``, when
+        the caller has them (:func:`visibility` then does not compute them); None: computed.
     settings : :class:`ColourSettings` (or dict); ``**overrides`` change single fields
         (``w_albedo``, ``w_light``, ``n_iter``, ``tol``, ``min_cos``, ``huber``, ``blas_threads``).
 
@@ -394,10 +396,11 @@ def solve_colour(model, image, vertices, camera, *, vertex_ids=None, linear=Fals
     cs = colour_settings(settings, **overrides)
     with blas_threads(cs.blas_threads):
         return _solve_colour(model, image, vertices, camera, vertex_ids, linear, light_init, visible, normals_cam,
-                             raster, cs)
+                             raster, normals, cs)
 
 
-def _solve_colour(model, image, vertices, camera, vertex_ids, linear, light_init, visible, normals_cam, raster, cs):
+def _solve_colour(model, image, vertices, camera, vertex_ids, linear, light_init, visible, normals_cam, raster,
+                  normals, cs):
     """The work of :func:`solve_colour` (under its BLAS thread limit)."""
     t0 = time.perf_counter()
     w_albedo, w_light, n_iter, tol, huber = cs.w_albedo, cs.w_light, int(cs.n_iter), cs.tol, cs.huber
@@ -405,7 +408,7 @@ def _solve_colour(model, image, vertices, camera, vertex_ids, linear, light_init
     img = np.asarray(image, np.float32) if linear else linearize(image)
     t1 = time.perf_counter()
     if visible is None or normals_cam is None or raster is None:
-        visible, raster, _, normals_cam = visibility(model, V, camera, min_cos=cs.min_cos)
+        visible, raster, _, normals_cam = visibility(model, V, camera, min_cos=cs.min_cos, normals=normals)
     t2 = time.perf_counter()
     ids = skin_vertex_ids(model) if vertex_ids is None else np.asarray(vertex_ids, np.int64)
     ids = ids[visible[ids]]
@@ -466,12 +469,19 @@ def _solve_colour(model, image, vertices, camera, vertex_ids, linear, light_init
 
 
 def fit_vertex_colours(model, image, vertices, camera, *, w_albedo=W_ALBEDO, min_cos=0.0,
-                       linear=False):
+                       linear=False, normals=None):
     """The seed's colour stage: per-vertex colour sampled from the photo, no lighting model.
 
     Every visible vertex (any region) takes the bilinearly sampled colour at its projection (the
     seed's equation 6); ``gamma`` is fitted to the visible skin with shading 1 (so the "albedo"
     absorbs the light), and the albedo model fills in the vertices nobody sees.
+
+    Parameters
+    ----------
+    model, image, vertices, camera, linear : as for :func:`solve_colour`.
+    w_albedo : weight of the albedo prior per sample; min_cos : as :func:`visibility`'s.
+    normals : (N, 3) model-frame unit vertex normals of ``vertices`` (on ``model.triangles``) or
+        None (computed).
 
     Returns
     -------
@@ -481,7 +491,7 @@ def fit_vertex_colours(model, image, vertices, camera, *, w_albedo=W_ALBEDO, min
     t0 = time.perf_counter()
     V = _check_inputs(model, image, vertices, camera)
     img = np.asarray(image, np.float32) if linear else linearize(image)
-    visible, r, _, n_c = visibility(model, V, camera, min_cos=min_cos)
+    visible, r, _, n_c = visibility(model, V, camera, min_cos=min_cos, normals=normals)
     t1 = time.perf_counter()
     all_ids = np.nonzero(visible)[0]
     cols, ok = sample_vertices(img, camera, V, all_ids, r)

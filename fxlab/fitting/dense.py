@@ -30,7 +30,7 @@ from ..render.visibility import camera_normals, render_colours, skin_mask  # noq
 from . import colour as _colour
 from . import photometric as _photo
 from .blas import blas_threads as _blas_threads
-from .result import SparseFit
+from .result import FittedMesh, SparseFit
 from .sparse import fit_landmarks
 
 
@@ -70,6 +70,9 @@ class DenseFit(SparseFit):
     rendered : (H, W, 3) float32 or None, the re-rendered face over the photo (not stored in JSON).
     vertex_colours : (N, 3) float or None, linear per-vertex colour (seed variant; not in JSON).
     sparse : dict, the starting sparse fit's summary (rmse_px, alpha, beta, camera).
+    mesh : :class:`~fxlab.fitting.result.FittedMesh` or None, the vertices (N, 3) mm and model-frame
+        normals (N, 3) of the fitted ``alpha``, ``beta`` that the last colour solve used (not in
+        JSON): the transfer's render of this photo takes them instead of computing them again.
     """
 
     gamma: np.ndarray = None
@@ -86,6 +89,7 @@ class DenseFit(SparseFit):
     rendered: np.ndarray = None
     vertex_colours: np.ndarray = None
     sparse: dict = field(default_factory=dict)
+    mesh: FittedMesh = None
 
     def copy(self):
         """A copy with its own arrays (all fields kept)."""
@@ -103,19 +107,27 @@ class DenseFit(SparseFit):
         """Per-vertex linear albedo (N, 3) of ``gamma`` (unclipped)."""
         return _colour.albedo_unclipped(model, self.gamma)
 
+    def fitted_mesh(self, model):
+        """The :class:`~fxlab.fitting.result.FittedMesh` of this fit's ``alpha``, ``beta``: the kept
+        :attr:`mesh` when it is theirs, else computed."""
+        if self.mesh is not None and self.mesh.matches(model, self.alpha, self.beta):
+            return self.mesh
+        return FittedMesh.of(model, self.alpha, self.beta)
+
     def colours(self, model, vertices=None):
         """Per-vertex linear colour (N, 3): ``albedo * shading`` with the fitted light and normals
-        (the seed variant: its sampled per-vertex colours)."""
+        (the seed variant: its sampled per-vertex colours). ``vertices`` (N, 3) mm: another mesh
+        than the fit's own (default: :meth:`fitted_mesh`)."""
         if self.colour_variant == "seed" and self.vertex_colours is not None:
             return self.vertex_colours
-        V = self.geometry(model) if vertices is None else vertices
-        return _colour.shaded_colours(self.albedo(model), camera_normals(model, V, self.camera),
-                                      self.sh_coeffs)
+        n_cam = (self.camera.normals_to_camera(self.fitted_mesh(model).normals) if vertices is None
+                 else camera_normals(model, vertices, self.camera))
+        return _colour.shaded_colours(self.albedo(model), n_cam, self.sh_coeffs)
 
     def render(self, model, background=None):
         """The fitted face rendered (sRGB (H, W, 3) float32) over ``background`` and its (H, W) mask."""
-        V = self.geometry(model)
-        return render_colours(model, V, self.camera, self.colours(model, V), background=background)
+        return render_colours(model, self.fitted_mesh(model).vertices, self.camera, self.colours(model),
+                              background=background)
 
     # -- JSON -----------------------------------------------------------------------------------
     def to_dict(self):
@@ -181,11 +193,10 @@ def residual_image(model, fit, image, *, mask=None, erode_px=1):
         mask is empty.
     """
     img = as_rgb_float(image)
-    V = fit.geometry(model)
-    Vc = fit.camera.to_camera(V)
     cam = fit.camera
+    Vc = cam.to_camera(fit.fitted_mesh(model).vertices)
     r = rasterize(Vc, model.triangles[render_triangles(model)], camera=cam)
-    rend = linear_to_srgb(r.interpolate(fit.colours(model, V))).astype(np.float32)
+    rend = linear_to_srgb(r.interpolate(fit.colours(model))).astype(np.float32)
     m = skin_mask(model, r)
     if erode_px > 0:
         m = cv2.erode(m.astype(np.uint8), np.ones((2 * erode_px + 1,) * 2, np.uint8)) > 0
@@ -266,13 +277,14 @@ def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=No
         timings["sparse"] = 1e3 * (time.perf_counter() - ts)
     lin = _colour.linearize(img)
     tc = time.perf_counter()
-    V = sp.geometry(model)
+    mesh = FittedMesh.of(model, sp.alpha, sp.beta)  # (the render of a transfer onto this photo reuses it)
     cs = _colour.colour_settings(colour_settings)
     if colour == "seed":
-        cf = _colour.fit_vertex_colours(model, lin, V, sp.camera, linear=True)
+        cf = _colour.fit_vertex_colours(model, lin, mesh.vertices, sp.camera, linear=True, normals=mesh.normals)
         refine = False
     else:
-        cf = _colour.solve_colour(model, lin, V, sp.camera, linear=True, settings=cs)
+        cf = _colour.solve_colour(model, lin, mesh.vertices, sp.camera, linear=True, settings=cs,
+                                  normals=mesh.normals)
     timings["colour"] = 1e3 * (time.perf_counter() - tc)
     cam, alpha, beta, gamma, L = sp.camera, sp.alpha, sp.beta, cf.gamma, cf.sh_coeffs
     history, levels, st = [], [], {}
@@ -285,8 +297,9 @@ def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=No
         history, levels, st = res.energy_history, res.levels, res.settings
         timings["refine"] = 1e3 * (time.perf_counter() - tr)
         tp = time.perf_counter()
-        cf = _colour.solve_colour(model, lin, model.geometry(alpha, beta), cam, linear=True,
-                                  light_init=L, settings=cs)
+        mesh = FittedMesh.of(model, alpha, beta)
+        cf = _colour.solve_colour(model, lin, mesh.vertices, cam, linear=True, light_init=L, settings=cs,
+                                  normals=mesh.normals)
         gamma, L = cf.gamma, cf.sh_coeffs
         timings["polish"] = 1e3 * (time.perf_counter() - tp)
     lm_fit = cam.project(sp.landmark_geometry(model, alpha, beta))
@@ -299,7 +312,8 @@ def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=No
                    refined=bool(refine), energy_history=history, levels=levels,
                    vertex_colours=cf.vertex_colours if colour == "seed" else None,
                    sparse={"rmse_px": sp.rmse_px, "alpha": sp.alpha, "beta": sp.beta,
-                           "camera": sp.camera.to_dict(), "timings_ms": dict(sp.timings_ms)})
+                           "camera": sp.camera.to_dict(), "timings_ms": dict(sp.timings_ms)},
+                   mesh=mesh)
     if residual:
         tq = time.perf_counter()
         fit.residual_image, fit.skin_mask, fit.rendered, fit.psnr_db, fit.photo_rmse = residual_image(model, fit, img)

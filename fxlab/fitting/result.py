@@ -9,9 +9,48 @@ import numpy as np
 from ..camera import Camera
 from ..core.errors import FxlabError
 from ..core.io import read_json, write_json
-from ..model.morphable import LandmarkCorrespondence
+from ..model.morphable import LandmarkCorrespondence, vertex_normals
 
 FORMAT = "fxlab.sparse_fit/1"
+
+
+@dataclass(frozen=True, eq=False)
+class FittedMesh:
+    """The mesh of one fit's coefficients, as the fit computed it, so that later stages (the
+    transfer's render of the fitted photo) take it instead of computing it again.
+
+    Attributes
+    ----------
+    alpha : (K,) float64 identity and beta : (M,) float64 expression coefficients it belongs to.
+    vertices : (N, 3) float64 mm, model frame: ``model.geometry(alpha, beta)``.
+    normals : (N, 3) float64, model frame: the unit area-weighted vertex normals of ``vertices`` on
+        ``model.triangles`` (:func:`~fxlab.model.morphable.vertex_normals`; zero at a vertex of no
+        triangle).
+
+    All four arrays are read-only.
+    """
+
+    alpha: np.ndarray
+    beta: np.ndarray
+    vertices: np.ndarray
+    normals: np.ndarray
+
+    @classmethod
+    def of(cls, model, alpha, beta):
+        """The mesh of ``(alpha, beta)`` (coefficients as :meth:`MorphableModel.check_coefficients`
+        takes them): its vertices and normals computed here."""
+        a, b = model.check_coefficients(alpha, beta)
+        V = model.geometry(a, b)
+        out = cls(np.array(a, np.float64), np.array(b, np.float64), V, vertex_normals(V, model.triangles))
+        for arr in (out.alpha, out.beta, out.vertices, out.normals):
+            arr.setflags(write=False)
+        return out
+
+    def matches(self, model, alpha, beta):
+        """True when this is the mesh of ``model`` (by its vertex and coefficient counts) for
+        exactly these ``alpha`` (K,) and ``beta`` (M,)."""
+        return (self.vertices.shape == (model.n_vertices, 3) and np.array_equal(self.alpha, alpha)
+                and np.array_equal(self.beta, beta))
 
 
 @dataclass

@@ -36,7 +36,7 @@ def camera_normals(model, vertices, camera):
     return camera.normals_to_camera(vertex_normals(vertices, model.triangles))
 
 
-def visibility(model, vertices, camera, *, min_cos=0.0):
+def visibility(model, vertices, camera, *, min_cos=0.0, normals=None):
     """Visible vertices of a fitted mesh and the raster that decided it.
 
     Parameters
@@ -46,6 +46,10 @@ def visibility(model, vertices, camera, *, min_cos=0.0):
     camera : fxlab.camera.Camera
     min_cos : float
         Also require ``cos(angle between normal and line of sight) > min_cos`` (0: front-facing).
+    normals : (N, 3) float or None
+        The model-frame unit vertex normals of ``vertices`` on ``model.triangles``
+        (:func:`~fxlab.model.morphable.vertex_normals`), when the caller has them already; None
+        computes them.
 
     Returns
     -------
@@ -59,7 +63,7 @@ def visibility(model, vertices, camera, *, min_cos=0.0):
     Vc = camera.to_camera(V)
     tri = model.triangles[render_triangles(model)]
     r = rasterize(Vc, tri, camera=camera)
-    n_c = camera_normals(model, V, camera)
+    n_c = camera_normals(model, V, camera) if normals is None else camera.normals_to_camera(normals)
     vis = vertex_visibility(Vc, tri, r)
     view = Vc / np.linalg.norm(Vc, axis=1, keepdims=True)
     vis &= -np.sum(n_c * view, axis=1) > min_cos

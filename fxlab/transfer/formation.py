@@ -254,12 +254,40 @@ def _cached(key, model, compute):
     return val
 
 
-def _model_mesh(model, rm, alpha, beta):
+def _rendered_vertices(model, rm):
+    """(N,) bool, the vertices of the rendered triangles ``rm.triangles``, when no other triangle
+    of the model touches them (ICT: the lashes and overlays are separate shells); else None.
+    Cached on the model."""
+    cache = model.meta.setdefault("_fxlab_cache", {})
+    key = ("transfer_rendered_vertices",)
+    if key not in cache:
+        used = np.zeros(model.n_vertices, bool)
+        used[rm.used] = True
+        other = np.ones(model.n_triangles, bool)
+        other[rm.triangle_ids] = False
+        cache[key] = None if used[model.triangles[other]].any() else used
+    return cache[key]
+
+
+def _fitted_mesh(params, fit):
+    """The FittedMesh a fit brought (``params.meta["mesh"]``, or a DenseFit's ``mesh``), or None."""
+    return (params.meta or {}).get("mesh", getattr(fit, "mesh", None))
+
+
+def _model_mesh(model, rm, alpha, beta, fitted=None):
     """Model-frame vertices (N, 3) mm of ``(alpha, beta)`` and their unit normals (N, 3) on the
-    rendered triangles ``rm.triangles`` (kept for the last few shapes, :func:`_cached`)."""
+    rendered triangles ``rm.triangles`` (kept for the last few shapes, :func:`_cached`).
+
+    ``fitted``: a :class:`~fxlab.fitting.result.FittedMesh` the fit computed (or None); when it is
+    the mesh of ``(alpha, beta)`` its vertices are taken, and its normals on all the model's
+    triangles are those on the rendered ones at the rendered vertices (the same sums, in the same
+    order, when no other triangle touches them: :func:`_rendered_vertices`), zero elsewhere."""
     a, b = np.asarray(alpha, np.float64), np.asarray(beta, np.float64)
 
     def compute():
+        used = _rendered_vertices(model, rm) if fitted is not None else None
+        if used is not None and fitted.matches(model, a, b):
+            return fitted.vertices, np.where(used[:, None], fitted.normals, 0.0)
         V = model.geometry(a, b)
         return V, vertex_normals(V, rm.triangles)
 
@@ -665,7 +693,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     image : (H, W, 3) float32 sRGB [0, 1], the target photo (any size up to
         :data:`MAX_IMAGE_PIXELS`).
     target_fit : fit of ``image`` (camera at the photo's resolution, alpha, beta, optional gamma,
-        sh_coeffs).
+        sh_coeffs). A DenseFit's ``mesh``, or the :class:`~fxlab.fitting.result.FittedMesh` in a
+        FaceParams' ``meta["mesh"]`` (:func:`fxlab.transfer.pipeline.fit_photo` puts it there),
+        lends its vertices and normals (used when it is the mesh of the fit's alpha and beta); a
+        source fit's likewise.
     new_params : fit-like with the new ``beta`` (:func:`fxlab.transfer.transfer_parameters`).
     shading : apply the shading ratio ``r`` (default True).
     ratio_range : (lo, hi) clamp of ``r`` (see :data:`fxlab.transfer.shading.RATIO_RANGE`).
@@ -723,7 +754,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         raise InvalidInputError(f"work_max_side must be at least 16 px, got {work_max_side}")
     rm = render_mesh(model)
     F, kind_t = rm.triangles, rm.kind
-    V_model, n_model = _model_mesh(model, rm, old.alpha, old.beta)
+    V_model, n_model = _model_mesh(model, rm, old.alpha, old.beta, _fitted_mesh(old, target_fit))
     Vo = cam.to_camera(V_model)
     same_shape = np.array_equal(new.beta, old.beta) and np.array_equal(new.alpha, old.alpha)
     regions = (new.meta or {}).get("regions")
@@ -889,7 +920,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                     tf["detail_ratio"] = itr.detail_ratio(T_work @ LUMA.astype(np.float32), valid)
                 ratio_t = tf["detail_ratio"]
                 lr = None
-                Vs_model, ns_model = _model_mesh(model, rm, sp.alpha, sp.beta)
+                Vs_model, ns_model = _model_mesh(model, rm, sp.alpha, sp.beta, _fitted_mesh(sp, source_fit))
                 if old.sh_coeffs is not None and sp.sh_coeffs is not None:
                     # the interior takes the target's light: the two fits' shadings of the same vertices,
                     # one gain (their median over the interior: the carried pixels keep the source's own

@@ -273,6 +273,9 @@ def _fit_photo(model, image, landmarks, weights, dense, refine, fit_max_side, sp
         if refine and "refine" in (d.timings_ms or {}):
             timings["photometric"] = float(d.timings_ms["refine"])
         p = FaceParams.from_fit(d, model)
+        # the fitted mesh (model frame, so valid at any image scale) the colour fit computed: the
+        # render of a transfer onto this photo takes it (fxlab.transfer.formation.render_transfer)
+        p.meta["mesh"] = d.mesh
     if s < 1.0:
         c = p.camera.scaled(1.0 / s)
         if (c.width, c.height) != (W, H):
