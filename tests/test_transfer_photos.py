@@ -70,29 +70,27 @@ OLD_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 33, ("deca_exp_8.jpg", "d3d
 #: (occlusion boundaries, folds, the change's edge) are anti-aliased
 #: (:func:`fxlab.transfer.warp.antialias_discontinuities`): before, 9/2, 8/3, 0/0, 29/12 here and
 #: 149/64 on 14 ordered pairs of the photos (fits of an earlier landmark run); then 118/40 there.
-#: Since the photo's face moves whole up to its moved outline and the eyeball stays in place under
-#: a moving lid (same fits, 14 pairs): 107/34 -> 148/43. The same-place count rose because the jaw
-#: line now carries the photo's own dots at the silhouette with it (excused at the source points);
-#: about 16 of the rest are lash pixels on the edge of a lid that moved, beside the smooth strip
-#: of eyeball it uncovered (the same pairs before: a flat band painted over the visible iris).
+#: Since the eyeball stays in place under a moving lid (same fits, 14 pairs): 107/34 -> 123/42;
+#: the 16 more at the same place lie around the eyes: lash pixels on the edge of a lid that moved,
+#: beside the smooth strip of eyeball it uncovered (before: a flat band painted over the visible iris).
 #: What is left (each pixel traced through the warp): the photo's own fine texture (hair, brows,
 #: a spectacle rim) just below the threshold (|T - median| 0.06-0.098) pushed just above it
 #: (0.10-0.12) by a sub-pixel resampling or a few % of shading change; at the same place, the
 #: photo's own dots moved with the face.
 #: Not zero: the issue's target is not met.
-NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (14, 1), ("deca_exp_8.jpg", "d3d_000031.jpg"): (2, 1),
+NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (8, 1), ("deca_exp_8.jpg", "d3d_000031.jpg"): (2, 1),
                ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (0, 0),
-               ("d3d_000055.jpg", "deca_exp_6.jpg"): (15, 1)}
+               ("d3d_000055.jpg", "deca_exp_6.jpg"): (11, 1)}
 
 
 @pytest.mark.parametrize("pair", sorted(OLD_SPECKLE))
 def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     """Speckle outside the mouth interior at most half the old code's; the blend adds no seam.
 
-    Measured (landmarks detected by transfer_expression): speckle 14, 2, 0, 15 (same place) and
+    Measured (landmarks detected by transfer_expression): speckle 8, 2, 0, 11 (same place) and
     1, 1, 0, 1 at the warp's source points (the photo's own dots carried by the warp excused); old
     code, same place, dlib landmarks: 33, 37, 17. Seam score at the changed region's boundary
-    0.977, 0.983, 0.953, 0.976 (hard paste the same): the change ends where the
+    0.985, 0.986, 0.966, 0.974 (hard paste 0.986, 0.986, 0.963, 0.974): the change ends where the
     continued displacement is below 1/64 px, so no edge is cut into the photo. Bounds: the issue's
     seam target 1.02; speckle 1.5x the measured count plus 3 (the fits vary a little with the
     landmark detector's build: the same pairs from an earlier landmark run's fits give 8/2, 5/2,
