@@ -137,11 +137,9 @@ def test_mitsuba_pairs(dataset):
     # (measured +4.1 to +11.5 dB, mean +7.5)
     assert min(gains["oracle"]) > 2.0 and np.mean(gains["oracle"]) > 6.0, gains["oracle"]
     # fitted, with the landmark outline (transfer_expression's default): better than the input
-    # photo on typical pairs -- measured +1.9, +4.1, -0.7, +5.0 dB, median +3.0 (+2.4, +4.2, -0.3,
-    # +5.2 before the face moved whole to its moved outline, which carries the fit's jaw motion
-    # to the edge); the loss is the
+    # photo on typical pairs -- measured +2.4, +4.2, -0.3, +5.2 dB, median +3.3; the loss is the
     # pair whose target already smiles (the fit's 1.3 mm expression error moves pixels that should
-    # stay). The outline does not help here (mean 2.81 vs 2.98 dB without): on these renders the
+    # stay). The outline does not help here (mean 2.89 vs 2.99 dB without): on these renders the
     # fitted mesh's edge is the face's; it is there for photos, where it keeps hair and background
     # out of the face
     assert np.median(gains["sparse+outline"]) > 0.5, gains["sparse+outline"]
