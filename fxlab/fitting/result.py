@@ -12,6 +12,28 @@ from ..core.io import read_json, write_json
 from ..model.morphable import LandmarkCorrespondence, vertex_normals
 
 FORMAT = "fxlab.sparse_fit/1"
+#: Landmark correspondences whose model rows :func:`correspondence_rows` keeps per model (~2 MB each
+#: for MediaPipe's 478 points on ICT).
+CORRESPONDENCE_ROWS_KEPT = 4
+
+
+def correspondence_rows(model, correspondence):
+    """``model.correspondence_basis(correspondence)``: ``(mean (N, 3) mm, E_id (N, 3, K), E_exp
+    (N, 3, M) mm per unit coefficient)`` float64, read-only, kept on the model for the last
+    :data:`CORRESPONDENCE_ROWS_KEPT` correspondences (by their triangles and barycentric
+    coordinates): every fit with one landmark scheme needs the same rows."""
+    kept = model.meta.setdefault("_fxlab_cache", {}).setdefault("correspondence_rows", {})
+    key = (np.asarray(correspondence.triangles, np.int64).tobytes(),
+           np.asarray(correspondence.bary, np.float64).tobytes())
+    rows = kept.pop(key, None)
+    if rows is None:
+        rows = model.correspondence_basis(correspondence)
+        for a in rows:
+            a.setflags(write=False)
+    kept[key] = rows  # the most recently used last
+    while len(kept) > CORRESPONDENCE_ROWS_KEPT:
+        kept.pop(next(iter(kept)))
+    return rows
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,7 +141,7 @@ class SparseFit:
         ids = np.asarray(self.correspondence, np.int64)
         if self.landmark_correspondence is None or np.all(ids >= 0):
             return model.subset(ids)
-        mu, Ei, Ee = model.correspondence_basis(self.landmark_correspondence)
+        mu, Ei, Ee = (a.copy() for a in correspondence_rows(model, self.landmark_correspondence))
         on = ids >= 0
         if on.any():
             mu[on], Ei[on], Ee[on] = model.subset(ids[on])
