@@ -74,8 +74,14 @@ does not use it.
 
 Where the error comes from (development renders, seeds 1202 and 1210, 24 faces): the fitted
 expression displacement's projection on the true one is 0.59 of it before the prior change and
-0.64 after (brows 0.53, eyes 0.31, mouth and jaw 0.68): the fit shrinks the expression by about
-a third. The eyes' estimate is worse than none (pooled error 1.3 over the eye shapes: MediaPipe's
+0.64 after (brows 0.53, eyes 0.31, mouth and jaw 0.68). This is not a gain that a calibration
+removes: the fitted displacement is 0.76 of the true one in length but points elsewhere (cosine
+0.84), and the least-squares slope of the true displacement on the fitted one is 1.10 +- 0.08
+(per face, jackknife; brows 1.09 +- 0.39, eyes 0.67 +- 0.27, mouth and jaw 1.10 +- 0.09, and
+unstable between the two seeds). Applied to the held-out renders (``clip(slope * beta)``) the
+pooled error goes from 0.551 to 0.558 (one slope) and 0.558 (per group), per-shape slopes 0.60;
+even slopes fitted on the held-out renders themselves give 0.551 (one, 0.997) and 0.542 (per
+group). The error is in the direction of the estimate, not its scale. The eyes' estimate is worse than none (pooled error 1.3 over the eye shapes: MediaPipe's
 eyeWide and eyeSquint scores do not follow the renders' eyes, r = -0.1 and -0.25). A stronger
 landmark term (the measured noise halved or quartered), a stronger or weaker identity prior, and
 dlib's 51 inner points added to MediaPipe's 478 (each with its measured noise) left the pooled
