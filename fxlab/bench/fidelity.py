@@ -81,8 +81,9 @@ removes: the fitted displacement is 0.76 of the true one in length but points el
 unstable between the two seeds). Applied to the held-out renders (``clip(slope * beta)``) the
 pooled error goes from 0.551 to 0.558 (one slope) and 0.558 (per group), per-shape slopes 0.60;
 even slopes fitted on the held-out renders themselves give 0.551 (one, 0.997) and 0.542 (per
-group). The error is in the direction of the estimate, not its scale. The eyes' estimate is worse than none (pooled error 1.3 over the eye shapes: MediaPipe's
-eyeWide and eyeSquint scores do not follow the renders' eyes, r = -0.1 and -0.25). A stronger
+group). The error is in the direction of the estimate, not its scale. The eyes' estimate is
+worse than none (pooled error 1.3 over the eye shapes: MediaPipe's eyeWide and eyeSquint
+scores do not follow the renders' eyes, r = -0.1 and -0.25). A stronger
 landmark term (the measured noise halved or quartered), a stronger or weaker identity prior, and
 dlib's 51 inner points added to MediaPipe's 478 (each with its measured noise) left the pooled
 error at 0.55-0.67. Exact projections of the 478 surface points on the true mesh in place of the
