@@ -36,81 +36,17 @@ identity distance 0.865 and moved ~0 % for every pair with that target).
 transfer asks for, the model's 68 points (at their calibrated dlib places) of the target's camera
 and identity with the source's fitted expression. The per-feature share of the source-target gap
 that arrives separates the fit (does the fitted beta carry the source's expression?) from the
-render (does the output show the geometry asked for?). All 15 usable shared photos, 208 ordered
-pairs, default path: mouth opening fit 1.03 / output 0.75, mouth width 0.65 / 0.72, eye opening
-0.42 / 0.21, brow height 0.42 / 0.26. The fit carries the mouth opening fully but only 40 % of the
-eye and brow changes; the render loses a quarter of the mouth opening and half of the eye and brow
-changes it is given. (The gap also holds the two people's differences at rest, which no transfer
-should carry, so 1.0 is not reachable for eyes and brows.)
+render (does the output show the geometry asked for?). The gap also holds the two people's
+differences at rest, which no transfer should carry, so 1.0 is not reachable for eyes and brows.
 
 The **pooled** relative error (:func:`summarize`) is the whole set's error relative to its
 expressions; the per-face mean is dominated by near-neutral faces (``data_synth``'s ``neutral``
 preset has only small random weights: a true displacement of 0.2-0.6 mm RMS, so a fitted error
 of 0.3-1.2 mm reads as 1.2-2.4).
 
-Measured on the shared 2-core machine (sparse fits, under load). Held-out renders, ``data_synth``
-seeds 1220 (12 faces) and 1203-1205 (6 each), 30 faces at 512 px, 8 spp (dlib found 27); "before"
-is the previous prior (the calibrated score prior on top of the fit's generic Tikhonov and L1):
-
-=========================== ====================== ========= ======== ================
-method                      expr. rel. err. mean   median    pooled   face vertex (mm)
-=========================== ====================== ========= ======== ================
-dlib68                      3.60                   2.26      1.77     8.69
-dlib68-calibrated           1.86                   1.09      1.02     4.19
-mp68                        2.66                   1.87      1.14     5.92
-mp478                       0.97                   0.83      0.62     3.69
-mp478+prior                 0.98                   0.81      0.55     3.64
-mp478+prior+refine          1.56                   1.04      0.71     4.04
-before: mp478+prior         0.92                   0.79      0.55     3.63
-=========================== ====================== ========= ======== ================
-
-Per seed (mp478+prior, mean / pooled / vertex): 1220 0.86 / 0.61 / 3.42 mm, 1203 0.86 / 0.70 /
-3.45 mm, 1204 1.07 / 0.73 / 3.78 mm, 1205 1.26 / 0.38 / 4.11 mm. The sparse fit takes 30-50 ms
-CPU per face; the photometric refinement (``refine=True``, colour fit included) about 1 s CPU
-and makes both errors worse on these renders (its landmark term and its trust region towards the
-sparse fit replace the sparse fit's measured likelihood and score prior; with the sparse fit's
-landmark noise instead, 0.66 pooled, 4.0 mm on the development renders), so the default path
-does not use it.
-
-Where the error comes from (development renders, seeds 1202 and 1210, 24 faces): the fitted
-expression displacement's projection on the true one is 0.59 of it before the prior change and
-0.64 after (brows 0.53, eyes 0.31, mouth and jaw 0.68). This is not a gain that a calibration
-removes: the fitted displacement is 0.76 of the true one in length but points elsewhere (cosine
-0.84), and the least-squares slope of the true displacement on the fitted one is 1.10 +- 0.08
-(per face, jackknife; brows 1.09 +- 0.39, eyes 0.67 +- 0.27, mouth and jaw 1.10 +- 0.09, and
-unstable between the two seeds). Applied to the held-out renders (``clip(slope * beta)``) the
-pooled error goes from 0.551 to 0.558 (one slope) and 0.558 (per group), per-shape slopes 0.60;
-even slopes fitted on the held-out renders themselves give 0.551 (one, 0.997) and 0.542 (per
-group). The error is in the direction of the estimate, not its scale. The eyes' estimate is
-worse than none (pooled error 1.3 over the eye shapes: MediaPipe's eyeWide and eyeSquint
-scores do not follow the renders' eyes, r = -0.1 and -0.25). A stronger
-landmark term (the measured noise halved or quartered), a stronger or weaker identity prior, and
-dlib's 51 inner points added to MediaPipe's 478 (each with its measured noise) left the pooled
-error at 0.55-0.67. Exact projections of the 478 surface points on the true mesh in place of the
-detector's give 0.07 with the true camera and identity and 0.33-0.37 with both fitted; the
-detector's error is systematic (2.6 % of the eye distance of bias against 4.7 % scatter), 70-80 %
-of the error energy lies in the jaw and mouth shapes. The issue's targets (0.35, 4 mm) are met for
-the vertex error only.
-
-Photos: all 15 usable shared photos (``einstein.jpg``: MediaPipe finds no face), 208 ordered
-pairs, the default path: expression moved (blendshape scores / dlib geometry, mean) 40 % / 47 %
-(lowest pair -4 % / -18 %), identity distance at most 0.55, background identical in every pair;
-the geometry the fitted expression asks for moves 49 % (``moved_intended_delta``). Before the
-prior change 37 % / 45 % and 48 %. The 30 pairs of the test (6 photos) give 44 % / 50 %
-(intended 56 %), identity at most 0.52. The targets (70 % on average, never below 30 %,
-identity < 0.4) are not reached.
-
-Synthetic transfer pairs (:func:`evaluate_pairs`: ``data_synth --pairs`` seed 7, 6 pairs, 320 px,
-32 spp, the default path with its detectors): the output beats the unchanged target on every
-pair, +0.5 to +2.8 dB over the changed region (median +1.4 dB; the previous prior +1.06); the
-true parameters give +2.5 to +7.9 dB (median +4.7). The +3 dB median target is not reached. On
-development pairs (seed 11, 12 pairs, 512 px, 8 spp) the median gain is +0.4 dB (true parameters
-+5.6), and the photo measures read the **true transfer render** (target identity, source
-expression: exactly right) as moved 23 % by the scores and 21 % by dlib's geometry (8 pairs both
-detectors find), the default output as 37 % / 23 %. The source-target gap of either measure holds
-the two faces' differences at rest and the detectors' identity-dependent response, so on these
-renders a correct transfer scores far below 100 %: the 70 % photo target may be out of reach of a
-correct transfer under this measure.
+Measured figures (held-out renders, the 208 photo pairs, synthetic pairs) and what was tried
+to lower the error are in ``docs/benchmark.md`` ("Expression fidelity"); the test floors are in
+``tests/test_expression_fidelity.py``.
 """
 from __future__ import annotations
 
