@@ -194,3 +194,19 @@ def test_shipped_noise_model(model, scheme):
     c = C.load_correspondence(scheme, model)
     assert float(c.meta["noise_sigma_eye"]) > 0.005 and 1.0 <= float(c.meta["noise_n_eff"]) < c.n_points
     assert np.all(c.weights > 0) and np.all(np.isfinite(c.weights))
+
+
+def test_interpolate_is_the_barycentric_sum(model):
+    """``LandmarkCorrespondence.interpolate`` (used by ``correspondence_basis`` and the contour
+    cache): the weighted sum of the corner values, exact at a vertex point, shape checked."""
+    rng = np.random.default_rng(11)
+    tri = rng.choice(model.n_triangles, 30)
+    corr = fxlab.model.LandmarkCorrespondence(triangles=tri, bary=rng.dirichlet(np.ones(3), size=30))
+    values = rng.standard_normal((model.n_vertices, 4, 2))
+    got = corr.interpolate(values[corr.corners(model.triangles)])
+    ref = np.einsum("nk,nk...->n...", corr.bary, values[model.triangles[tri]])
+    assert got.shape == (30, 4, 2) and np.max(np.abs(got - ref)) < 1e-14
+    at = fxlab.model.LandmarkCorrespondence.ibug68(model)
+    assert np.array_equal(at.interpolate(model.mean[at.corners(model.triangles)]), model.mean[model.landmark_ids])
+    with pytest.raises(InvalidInputError, match="corner values"):
+        corr.interpolate(values[:30])

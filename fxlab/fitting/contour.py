@@ -67,14 +67,6 @@ class CandidateCache:
     correspondence: LandmarkCorrespondence = None
 
 
-def _interp(model, corr, values):
-    """Barycentric interpolation of per-vertex values (V, d) at the correspondence's points."""
-    corners = np.asarray(model.triangles, np.int64)[corr.triangles]
-    v = values[corners]  # (N, 3, d)
-    b = corr.bary
-    return b[:, 0:1] * v[:, 0] + b[:, 1:2] * v[:, 1] + b[:, 2:3] * v[:, 2]
-
-
 def _outline(corr, P):
     """Tangents (N, 3) along the contour (from the neighbours in ``contour_order``) and the
     outline's centre height (mm): the mean height of an open chain's two ends, or of a closed
@@ -123,7 +115,7 @@ def contour_rows(model, correspondence=None, *, slab_mm=2.0, band_mm=6.0, reach_
     corr = LandmarkCorrespondence.ibug68(model) if correspondence is None else correspondence
     mean = model.mean.astype(np.float64)
     face = model.region_vertices("face") if "face" in model.vertex_regions else np.arange(model.n_vertices)
-    P = _interp(model, corr, mean)
+    P = corr.interpolate(mean[corr.corners(model.triangles)])
     tan, _ = _outline(corr, P)
     sides = _sides(corr, P)
     y_low = P[corr.contour_order, 1].min() if len(corr.contour_order) else 0.0
@@ -219,7 +211,7 @@ def _topology(model, corr):
     cand = np.unique(np.concatenate([np.zeros(0, np.int64)] + list(rows_v.values())))
     cand = cand[~np.isin(cand, own[own >= 0])]
     nv = model.vertex_normals()
-    n_p = _interp(model, corr, nv)
+    n_p = corr.interpolate(nv[corr.corners(model.triangles)])
     at_vertex = own >= 0
     n_p[at_vertex] = nv[own[at_vertex]]  # exactly the vertex normal
     n_p[~at_vertex] /= np.maximum(np.linalg.norm(n_p[~at_vertex], axis=1, keepdims=True), 1e-12)

@@ -265,6 +265,28 @@ class LandmarkCorrespondence:
             model.__dict__["_ibug68"] = hit
         return hit[1]
 
+    def corners(self, triangles):
+        """(N, 3) int64 vertex ids of each point's triangle corners (``triangles``: the model's (T, 3))."""
+        return np.asarray(triangles, np.int64)[self.triangles]
+
+    def interpolate(self, corner_values):
+        """Barycentric interpolation at the points: ``sum_k bary[:, k] * corner_values[:, k]``.
+
+        Parameters
+        ----------
+        corner_values : (N, 3, ...) array, any quantity at each point's triangle corners (in the
+            order of :meth:`corners`), e.g. ``vertex_values[corr.corners(model.triangles)]``.
+
+        Returns
+        -------
+        (N, ...) array, in the quantity's units.
+        """
+        a = np.asarray(corner_values)
+        if a.shape[:2] != (len(self), 3):
+            raise InvalidInputError(f"corner values must have shape ({len(self)}, 3, ...), got {a.shape}")
+        b = self.bary.reshape((len(self), 3) + (1,) * (a.ndim - 2))
+        return b[:, 0] * a[:, 0] + b[:, 1] * a[:, 1] + b[:, 2] * a[:, 2]
+
     def vertex_ids(self, triangles):
         """(N,) vertex id of each point that sits on a vertex (one barycentric coordinate 1), -1 elsewhere."""
         tri = np.asarray(triangles)[self.triangles]
@@ -440,18 +462,8 @@ class MorphableModel:
         c = correspondence
         if np.any(c.triangles < 0) or np.any(c.triangles >= self.n_triangles):
             raise InvalidInputError(f"correspondence {c.name!r} refers to triangles outside 0..{self.n_triangles - 1}")
-        corners = np.asarray(self.triangles, np.int64)[c.triangles]  # (N, 3)
-        mu, Ei, Ee = self.subset(corners.reshape(-1))
-        n = len(c)
-        b = c.bary
-
-        def interp(a):
-            a = a.reshape((n, 3) + a.shape[1:])
-            return (b[:, 0].reshape((n,) + (1,) * (a.ndim - 2)) * a[:, 0]
-                    + b[:, 1].reshape((n,) + (1,) * (a.ndim - 2)) * a[:, 1]
-                    + b[:, 2].reshape((n,) + (1,) * (a.ndim - 2)) * a[:, 2])
-
-        return interp(mu), interp(Ei), interp(Ee)
+        rows = self.subset(c.corners(self.triangles).reshape(-1))
+        return tuple(c.interpolate(a.reshape((len(c), 3) + a.shape[1:])) for a in rows)
 
     def landmark_geometry(self, alpha=None, beta=None):
         """The 68 landmark vertices (68, 3) in mm, computed from the 68 rows only."""
