@@ -560,3 +560,14 @@ def test_a_lid_that_opens_uncovers_the_eyeball_in_place(model):
     assert new_strip.sum() > 10
     seen = p.target[poly].mean(0)
     assert np.abs(r.image[new_strip].mean(0) - seen).max() < 0.15
+
+
+def test_frontal_lighting_adds_its_lights_where_they_face():
+    """The shading of :func:`frontal_lighting`: ``level`` on a normal facing sideways, plus
+    ``directional`` facing the camera (-z) and ``above`` facing up (-y), exactly (linear SH)."""
+    from fxlab.render.sh import shade
+    from fxlab.transfer.shading import frontal_lighting
+    n = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, -1.0, 0]])
+    s = shade(n, frontal_lighting(0.35, 0.75, above=0.25))
+    np.testing.assert_allclose(s, np.repeat([[0.35], [1.1], [0.6]], 3, axis=1), atol=1e-12)
+    assert np.allclose(shade(n, frontal_lighting())[:, 0], [1.0, 1.35, 1.0], atol=1e-12)

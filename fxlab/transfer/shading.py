@@ -27,13 +27,25 @@ RATIO_FLOOR = 0.25
 RATIO_RANGE = (1 / 1.5, 1.5)
 
 
-def frontal_lighting(level=1.0, directional=0.35):
-    """Generic SH shading (9, 3): ambient ``level`` plus a light from the camera's direction.
+def frontal_lighting(level=1.0, directional=0.35, above=0.0):
+    """Generic white SH lighting (9, 3), camera frame: ambient plus lights from the camera and above.
 
-    Used for the shading ratio when a fit has no lighting; white, camera frame.
+    Used for the shading ratio when a fit has no lighting, and for the shaded-mesh figures.
+
+    Parameters
+    ----------
+    level : float, the ambient shading (unitless, 1 = the albedo unchanged).
+    directional : float, the shading the light from the camera adds on a normal facing the camera.
+    above : float, the shading a light from above (image up, -y) adds on a normal facing up.
+
+    Returns
+    -------
+    (9, 3) float64 SH coefficients.
     """
     L = ambient(level)
-    L[2] = -directional * level / 0.488602511902920  # Y10 ~ z: light towards -z (from the camera)
+    # Y10 ~ z and Y1-1 ~ y: lights towards -z (from the camera) and towards -y (from above)
+    L[2] = -directional / 0.488602511902920
+    L[1] = -above / 0.488602511902920
     return L
 
 

@@ -11,7 +11,8 @@ import cv2
 import numpy as np
 
 from ..core.images import as_rgb_float
-from ..render import sh
+from ..render.sh import shade
+from ..transfer.shading import frontal_lighting
 from .landmarks import draw_landmarks
 
 #: RGB (0-255) of given and fitted landmarks in :func:`landmark_overlay`.
@@ -81,10 +82,8 @@ def render_views(model, fit, image):
     col = fit.colours(model, V)
     rend, mask = C.render_colours(model, V, cam, col, background=image)
     blend = np.where(mask[..., None], 0.8 * rend + 0.2 * image, image).astype(np.float32)
-    L = sh.ambient(0.35)
-    L[2] = -0.75 / 0.488602511902920  # light from the camera (towards -z in the camera frame)
-    L[1] = -0.25 / 0.488602511902920  # and a little from above
-    grey, _ = C.render_colours(model, V, cam, np.full((model.n_vertices, 3), 0.55) * sh.shade(nc, L))
+    L = frontal_lighting(0.35, 0.75, above=0.25)
+    grey, _ = C.render_colours(model, V, cam, np.full((model.n_vertices, 3), 0.55) * shade(nc, L))
     albedo = np.clip(fit.albedo(model), 0, 1) if fit.colour_variant != "seed" else np.clip(col, 0, 1)
     colour, _ = C.render_colours(model, V, cam, albedo)
     return {"landmarks": landmark_overlay(image, fit.landmarks, fit.landmarks_fit), "blend": blend,

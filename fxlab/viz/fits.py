@@ -33,7 +33,7 @@ def draw_fit(model, image, params, colour=(0.3, 0.9, 0.4), opacity=0.65):
     F = rm.triangles[rm.kind == SKIN]
     V = cam.to_camera(model.geometry(p.alpha, p.beta))
     r = rasterize(V, F, camera=cam)
-    s = np.clip(shade(vertex_normals(V, F), frontal_lighting(0.7, 0.5)), 0, 1).astype(np.float32)
+    s = np.clip(shade(vertex_normals(V, F), frontal_lighting(0.7, 0.35)), 0, 1).astype(np.float32)
     g = r.interpolate(s)
     out = img.copy()
     m = r.mask
