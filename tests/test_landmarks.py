@@ -155,6 +155,13 @@ def test_map_to_full_pixel_centres():
     assert np.allclose(map_to_full([[-0.5, -0.5, 9.5, 9.5]], (3.0, 3.0)), [[-0.5, -0.5, 29.5, 29.5]])
 
 
+def test_largest_first_orders_by_area_then_score():
+    from fxlab.landmarks.result import largest_first
+    boxes = np.array([[0, 0, 10, 10], [0, 0, 20, 20], [50, 50, 60, 60], [0, 0, 5, 5]], float)
+    assert largest_first(boxes, [0.9, 0.1, 1.5, 3.0]).tolist() == [1, 2, 0, 3]  # equal areas: better score first
+    assert largest_first(np.zeros((0, 4)), []).tolist() == []
+
+
 def test_merge_boxes_keeps_best_of_overlapping_and_sorts_by_area():
     boxes = [[0, 0, 100, 100], [5, 5, 103, 103], [200, 200, 250, 250], [300, 0, 500, 200]]
     scores = [0.5, 0.9, 1.0, 0.1]

@@ -9,7 +9,7 @@ import numpy as np
 from ..core.errors import ImageReadError, InvalidInputError, LandmarkFileError, NoFaceError
 from ..core.images import as_rgb_float, read_image, to_uint8
 from . import dlib_backend, mediapipe_backend as mpb
-from .result import LandmarkResult, read_landmarks
+from .result import LandmarkResult, largest_first, read_landmarks
 from .scheme import IBUG68, MEDIAPIPE478, default_point_weights, default_weights_for
 
 BACKENDS = ("auto", "mediapipe", "dlib", "onnx", "file")
@@ -264,8 +264,7 @@ def _mediapipe(landmarker, img_u8, box, face_index, name, jaw_weight, refine, si
                           "or use the dlib backend")
     boxes = np.array([f["box"] for f in faces]).reshape(-1, 4)
     scores = np.array([f["score"] for f in faces])
-    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
-    order = np.lexsort((-scores, -area))  # fxlab's rule: face 0 is the largest
+    order = largest_first(boxes, scores)
     faces = [faces[i] for i in order]
     boxes, scores = boxes[order], scores[order]
     k = _pick(face_index, len(faces), name)

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..core.errors import FxlabError, InvalidInputError
 from ..core.images import as_rgb_float, to_uint8
+from .result import largest_first
 
 #: faces whose boxes overlap more than this (intersection over union) are one face
 MERGE_IOU = 0.4
@@ -150,8 +151,7 @@ def merge_boxes(boxes, scores):
     keep = np.array(keep, dtype=int)
     if keep.size == 0:
         return np.zeros((0, 4)), np.zeros(0)
-    area = (boxes[keep, 2] - boxes[keep, 0]) * (boxes[keep, 3] - boxes[keep, 1])
-    order = keep[np.lexsort((-scores[keep], -area))]
+    order = keep[largest_first(boxes[keep], scores[keep])]
     return boxes[order], scores[order]
 
 

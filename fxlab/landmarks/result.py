@@ -61,6 +61,24 @@ def image_size_arg(size, what="image_size"):
     return int(v[0]), int(v[1])
 
 
+def largest_first(boxes, scores):
+    """fxlab's numbering of the faces in a photo: by decreasing box area (face 0 is the largest),
+    equal areas by decreasing detector score.
+
+    Parameters
+    ----------
+    boxes : (n, 4) box edges ``(x0, y0, x1, y1)``, px.
+    scores : (n,) detector scores.
+
+    Returns
+    -------
+    (n,) int positions into ``boxes``: ``boxes[order]`` is face 0, 1, ...
+    """
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
+    area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    return np.lexsort((-np.asarray(scores, dtype=np.float64).reshape(-1), -area))
+
+
 @dataclasses.dataclass
 class LandmarkResult:
     """The facial landmarks of one face in one image, in a named scheme.
