@@ -28,8 +28,11 @@ def test_dense_fit_keeps_the_mesh_of_its_coefficients(model, photos):
     m = fit.mesh
     assert isinstance(m, FittedMesh) and m.matches(model, fit.alpha, fit.beta)
     V = model.geometry(fit.alpha, fit.beta)
-    assert np.array_equal(m.vertices, V)
-    assert np.array_equal(m.normals, vertex_normals(V, model.triangles))
+    # model.geometry sums the bases in float32 through BLAS, whose rounding can depend on its thread
+    # count and on the coefficient vector's alignment: 1e-5 mm is float32's epsilon times the
+    # ~100 mm size of the sums; a mesh of other coefficients is off by millimetres
+    np.testing.assert_allclose(m.vertices, V, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(m.normals, vertex_normals(V, model.triangles), rtol=0, atol=1e-5)
     assert not (m.vertices.flags.writeable or m.normals.flags.writeable)
     assert fit.fitted_mesh(model) is m
     # the residual image from the kept mesh equals the one from a recomputed mesh
