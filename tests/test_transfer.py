@@ -571,3 +571,43 @@ def test_frontal_lighting_adds_its_lights_where_they_face():
     s = shade(n, frontal_lighting(0.35, 0.75, above=0.25))
     np.testing.assert_allclose(s, np.repeat([[0.35], [1.1], [0.6]], 3, axis=1), atol=1e-12)
     assert np.allclose(shade(n, frontal_lighting())[:, 0], [1.0, 1.35, 1.0], atol=1e-12)
+
+
+def test_teeth_beside_the_inner_lip_points_are_no_valid_source_for_lips():
+    """The detector's inner-lip points of a wide open mouth lie on the teeth: the rows of teeth
+    between them and the lips are part of the photo's opening (``photo_mouth_opening``), so lips
+    that close never read them, while the lips themselves stay valid.
+
+    A synthetic mouth: red lips (an ellipse ring, with per-pixel noise), white teeth filling the
+    true opening (semi-axes 14 x 7 px), the landmarks' inner-lip polygon on the teeth (10 x 3 px).
+    The old mask (landmark polygon only) let every tooth pixel outside that polygon be read."""
+    from types import SimpleNamespace
+    from fxlab.transfer.mesh import SKIN
+    from fxlab.transfer.warp import CONTINUITY_PX, photo_mouth_opening, valid_source_mask
+    H = W = 64
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    e = lambda a, b: ((xx - 32) / a) ** 2 + ((yy - 32) / b) ** 2 <= 1  # noqa: E731
+    rng = np.random.default_rng(0)
+    img = np.empty((H, W, 3), np.float32)
+    img[:] = (0.9, 0.7, 0.6)  # skin
+    img[e(22, 13)] = (0.85, 0.3, 0.35)  # lips
+    img += rng.normal(0, 0.02, img.shape).astype(np.float32)
+    teeth = e(14, 7)
+    img[teeth] = (0.95, 0.93, 0.9)
+    L = np.zeros((68, 2))
+    t = np.linspace(np.pi, -np.pi, 12, endpoint=False)  # outer lip 48-59 on the lips' outer edge
+    L[48:60] = np.column_stack([32 + 21 * np.cos(t), 32 - 12 * np.sin(t)])
+    t = np.linspace(np.pi, -np.pi, 8, endpoint=False)
+    L[60:68] = np.column_stack([32 + 10 * np.cos(t), 32 - 3 * np.sin(t)])
+    raster = SimpleNamespace(shape=(H, W), triangle_id=np.zeros((H, W), np.int64))
+    kind = np.array([SKIN], np.int8)
+    old = valid_source_mask(raster, kind, L, bound_by_outline=False)
+    new = valid_source_mask(raster, kind, L, bound_by_outline=False, photo=img, footprint_px=CONTINUITY_PX)
+    assert np.count_nonzero(old & teeth) > 150  # the old mask: most teeth were valid places
+    assert np.count_nonzero(new & teeth) == 0
+    # the lips beyond the footprint of the opening stay valid (the colour model calls 1 % of
+    # them interior, chi-square's 99 % quantile; they must not be reached from the opening)
+    far = e(22, 13) & ~e(14 + 2 * CONTINUITY_PX, 7 + 2 * CONTINUITY_PX)
+    assert np.count_nonzero(new & far) >= 0.97 * np.count_nonzero(far)
+    # a closed mouth (the opening empty) is left alone
+    assert not photo_mouth_opening(img, L, np.zeros((H, W), bool)).any()

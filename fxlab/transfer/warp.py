@@ -88,8 +88,72 @@ def face_region(landmarks, shape, *, inset=OUTLINE_INSET):
     return face > 0
 
 
+#: Squared Mahalanobis distance (sRGB) beyond which a photo pixel is not the lips' colour: the
+#: 99 % quantile of chi-square with 3 degrees of freedom, so 1 % of the lips' own pixels are
+#: taken for the interior (harmless: they are filled from the lips around them).
+LIP_COLOUR_CHI2 = 11.34
+
+
+#: Concentration steps of the lips' colour fit (Rousseeuw & Van Driessen's C-steps: each refits
+#: the Gaussian on the pixels the last fit calls lip; a few reach the fixed point).
+LIP_COLOUR_STEPS = 5
+
+
+def photo_mouth_opening(photo, landmarks, base):
+    """(H, W) bool, where the photo shows its mouth interior: ``base`` (the inner-lip polygon and
+    the old mesh's mouth) grown, inside the outer-lip polygon 48-59, over every pixel connected to
+    it whose colour is not the lips' (:data:`LIP_COLOUR_CHI2`).
+
+    The detector's inner-lip points of a wide open mouth lie on the teeth, and the fit follows
+    them: the rows of teeth beside them, and the pixels where teeth and lip mix at the rim, would
+    count as lip, and lips that now close would read them (a pale line of the old teeth between
+    them). The lips' colour is a Gaussian fitted robustly to the lip band (outer less inner
+    polygon: median, and the covariance of the pixels within 3 robust deviations of it per
+    channel, so the teeth in the band do not widen it).
+
+    Parameters
+    ----------
+    photo : (H, W, 3) float32 sRGB on the grid; landmarks : (68, 2) px on the grid;
+    base : (H, W) bool, the opening the landmarks and the mesh give.
+
+    Returns
+    -------
+    (H, W) bool, ``base`` or more.
+    """
+    L = np.asarray(landmarks, np.float64)
+    H, W = base.shape
+    outer = fill_polygon(L[48:60], (H, W))
+    band = outer & ~base
+    if int(band.sum()) < 20 or not base.any():
+        return base
+    x = np.asarray(photo, np.float64)[band]
+    med = np.median(x, 0)
+    mad = 1.4826 * np.median(np.abs(x - med), 0) + 1e-3
+    inl = np.all(np.abs(x - med) <= 3 * mad, 1)
+    if int(inl.sum()) < 10:
+        return base
+    for _ in range(LIP_COLOUR_STEPS):  # concentration steps: refit on the pixels the fit calls lip
+        med = x[inl].mean(0)
+        cov = np.cov(x[inl].T) + 1e-6 * np.eye(3)
+        dx = x - med
+        nxt = np.einsum("mi,ij,mj->m", dx, np.linalg.inv(cov), dx) <= LIP_COLOUR_CHI2
+        if int(nxt.sum()) < 10 or np.array_equal(nxt, inl):
+            break
+        inl = nxt
+    r, c = np.nonzero(outer)
+    d = np.asarray(photo, np.float64)[r, c] - med
+    m2 = np.einsum("mi,ij,mj->m", d, np.linalg.inv(cov), d)
+    cand = base.copy()
+    cand[r[m2 > LIP_COLOUR_CHI2], c[m2 > LIP_COLOUR_CHI2]] = True
+    n, lab = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
+    keep = np.zeros(n, bool)
+    keep[np.unique(lab[base])] = True
+    keep[0] = False
+    return keep[lab] | base
+
+
 def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET, mouth_open=True,
-                      face=None):
+                      face=None, footprint_px=0.0, photo=None):
     """Photo pixels a skin or eye sample may be read from, on the raster's grid.
 
     Parameters
@@ -105,11 +169,18 @@ def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, ins
         of their look, and skin may read them.
     face : (H, W) bool, optional: ``face_region(landmarks, raster_old.shape, inset=inset)`` when the
         caller has it already (computed here otherwise).
+    footprint_px : radius (px of this grid) of the footprint a read of the photo integrates
+        (:data:`CONTINUITY_PX` photo px: its own pixel's and the bilinear sample's tent, one pixel
+        each). A photo pixel that near the mouth opening holds some of the interior's light (the
+        pale rim of teeth along the inner lip), so the opening is grown by it: skin read there
+        would draw a faint line of the old teeth between lips that now close.
+    photo : (H, W, 3) float32 sRGB on the grid, optional: the opening is grown over what the photo
+        shows as interior beside it (:func:`photo_mouth_opening`).
 
     Returns
     -------
     (H, W) bool: covered by the old mesh with skin or eye (or, closed, its mouth); not in the
-    photo's mouth opening (inner lip 60-67); inside the face's outline, inset (:func:`face_outline`: a moved skin point
+    photo's mouth opening (inner lip 60-67 and the mesh's mouth, grown by ``footprint_px``); inside the face's outline, inset (:func:`face_outline`: a moved skin point
     read beyond it would drag hair or background into the face); not on the image's outermost
     pixel ring (a sample there would need neighbours the photo does not have: the stripe at the
     bottom edge).
@@ -119,8 +190,16 @@ def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, ins
     tid = raster_old.triangle_id
     v = tid >= 0
     if mouth_open:
-        v[v] = kind[tid[v]] != MOUTH
-        v &= ~fill_polygon(L[INNER_LIP], (H, W))
+        opening = fill_polygon(L[INNER_LIP], (H, W))
+        on = tid >= 0
+        opening[on] |= kind[tid[on]] == MOUTH
+        if photo is not None:
+            opening = photo_mouth_opening(photo, L, opening)
+        b = int(math.ceil(footprint_px - 1e-9))
+        if b > 0:  # every pixel whose footprint reaches the opening (a disc of that radius)
+            d = cv2.distanceTransform((~opening).astype(np.uint8), cv2.DIST_L2, 5)
+            opening = d <= footprint_px
+        v &= ~opening
     if bound_by_outline:
         v &= face_region(L, (H, W), inset=inset) if face is None else face
     v[0, :] = v[-1, :] = False
