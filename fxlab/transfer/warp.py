@@ -108,8 +108,9 @@ def photo_mouth_opening(photo, landmarks, base):
     them: the rows of teeth beside them, and the pixels where teeth and lip mix at the rim, would
     count as lip, and lips that now close would read them (a pale line of the old teeth between
     them). The lips' colour is a Gaussian fitted robustly to the lip band (outer less inner
-    polygon: median, and the covariance of the pixels within 3 robust deviations of it per
-    channel, so the teeth in the band do not widen it).
+    polygon): started on the pixels within 3 robust deviations (1.4826 MAD) of the median per
+    channel, then refitted on the pixels it calls lip (:data:`LIP_COLOUR_STEPS`), so the teeth
+    in the band do not widen it. The work is done on the outer-lip polygon's box.
 
     Parameters
     ----------
@@ -122,11 +123,18 @@ def photo_mouth_opening(photo, landmarks, base):
     """
     L = np.asarray(landmarks, np.float64)
     H, W = base.shape
-    outer = fill_polygon(L[48:60], (H, W))
-    band = outer & ~base
-    if int(band.sum()) < 20 or not base.any():
+    # on the outer-lip polygon's box (the growth stays inside the polygon)
+    c0, r0 = np.clip(np.floor(L[48:60].min(0)).astype(int) - 1, 0, [W, H])
+    c1, r1 = np.clip(np.ceil(L[48:60].max(0)).astype(int) + 2, 0, [W, H])
+    if c1 <= c0 or r1 <= r0:
         return base
-    x = np.asarray(photo, np.float64)[band]
+    sub = base[r0:r1, c0:c1]
+    outer = fill_polygon(L[48:60] - [c0, r0], sub.shape)
+    band = outer & ~sub
+    if int(band.sum()) < 20 or not sub.any():
+        return base
+    pix = np.asarray(photo[r0:r1, c0:c1], np.float64)
+    x = pix[band]
     med = np.median(x, 0)
     mad = 1.4826 * np.median(np.abs(x - med), 0) + 1e-3
     inl = np.all(np.abs(x - med) <= 3 * mad, 1)
@@ -140,16 +148,17 @@ def photo_mouth_opening(photo, landmarks, base):
         if int(nxt.sum()) < 10 or np.array_equal(nxt, inl):
             break
         inl = nxt
-    r, c = np.nonzero(outer)
-    d = np.asarray(photo, np.float64)[r, c] - med
-    m2 = np.einsum("mi,ij,mj->m", d, np.linalg.inv(cov), d)
-    cand = base.copy()
-    cand[r[m2 > LIP_COLOUR_CHI2], c[m2 > LIP_COLOUR_CHI2]] = True
+    d = pix[outer] - med
+    cand = sub.copy()
+    cand[outer] = np.einsum("mi,ij,mj->m", d, np.linalg.inv(cov), d) > LIP_COLOUR_CHI2
+    cand |= sub
     n, lab = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
     keep = np.zeros(n, bool)
-    keep[np.unique(lab[base])] = True
+    keep[np.unique(lab[sub])] = True
     keep[0] = False
-    return keep[lab] | base
+    out = base.copy()
+    out[r0:r1, c0:c1] |= keep[lab]
+    return out
 
 
 def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET, mouth_open=True,
