@@ -583,7 +583,7 @@ def test_teeth_beside_the_inner_lip_points_are_no_valid_source_for_lips():
     The old mask (landmark polygon only) let every tooth pixel outside that polygon be read."""
     from types import SimpleNamespace
     from fxlab.transfer.mesh import SKIN
-    from fxlab.transfer.warp import CONTINUITY_PX, photo_mouth_opening, valid_source_mask
+    from fxlab.transfer.warp import photo_mouth_opening, valid_source_mask
     H = W = 64
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
     e = lambda a, b: ((xx - 32) / a) ** 2 + ((yy - 32) / b) ** 2 <= 1  # noqa: E731
@@ -602,12 +602,12 @@ def test_teeth_beside_the_inner_lip_points_are_no_valid_source_for_lips():
     raster = SimpleNamespace(shape=(H, W), triangle_id=np.zeros((H, W), np.int64))
     kind = np.array([SKIN], np.int8)
     old = valid_source_mask(raster, kind, L, bound_by_outline=False)
-    new = valid_source_mask(raster, kind, L, bound_by_outline=False, photo=img, footprint_px=CONTINUITY_PX)
+    new = valid_source_mask(raster, kind, L, bound_by_outline=False, photo=img)
     assert np.count_nonzero(old & teeth) > 150  # the old mask: most teeth were valid places
     assert np.count_nonzero(new & teeth) == 0
-    # the lips beyond the footprint of the opening stay valid (the colour model calls 1 % of
-    # them interior, chi-square's 99 % quantile; they must not be reached from the opening)
-    far = e(22, 13) & ~e(14 + 2 * CONTINUITY_PX, 7 + 2 * CONTINUITY_PX)
+    # the lips stay valid (the colour model calls 1 % of them not lip, chi-square's 99 %
+    # quantile; they must not be reached from the opening)
+    far = e(22, 13) & ~e(16, 9)
     assert np.count_nonzero(new & far) >= 0.97 * np.count_nonzero(far)
     # a closed mouth (the opening empty) is left alone
     assert not photo_mouth_opening(img, L, np.zeros((H, W), bool)).any()

@@ -56,8 +56,7 @@ from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
 from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, light_ratio, shading_ratio
 from .warp import (antialias_discontinuities, backward_warp, discontinuities, face_outline, face_region, fill_invalid,
-                   fill_polygon, inner_lip, minification, resolve_slivers, CONTINUITY_PX, PREFILTER_SIGMAS,
-                   valid_source_mask)
+                   fill_polygon, inner_lip, minification, resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
 #: (:data:`fxlab.transfer.pipeline.FIT_MAX_SIDE`); the face is not known more finely than that.
@@ -319,9 +318,8 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
     r_old = rasterize(Vo, F, camera=camw, backend=backend)
     mouth_open = itr.mouth_is_open(Lw)
     face = face_region(Lw, (h, w)) if bound_by_outline else None  # (the valid places' bound, kept)
-    # (the footprint of a read, CONTINUITY_PX photo px, on the working grid)
     valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=bound_by_outline, mouth_open=mouth_open, face=face,
-                              footprint_px=CONTINUITY_PX * s, photo=T_work)
+                              photo=T_work)
     val = dict(r_old=r_old, T_work=T_work, valid=valid, Tfill=fill_invalid(T_work, valid),
                old_mouth=fill_polygon(inner_lip(Lw), (h, w)),  # the photo's mouth opening
                # where the photo shows eyeball (its openings less the lid margin at their rim)

@@ -94,6 +94,9 @@ def face_region(landmarks, shape, *, inset=OUTLINE_INSET):
 LIP_COLOUR_CHI2 = 11.34
 
 
+_LUMA_SRGB = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709 luma weights
+
+
 #: Concentration steps of the lips' colour fit (Rousseeuw & Van Driessen's C-steps: each refits
 #: the Gaussian on the pixels the last fit calls lip; a few reach the fixed point).
 LIP_COLOUR_STEPS = 5
@@ -102,12 +105,13 @@ LIP_COLOUR_STEPS = 5
 def photo_mouth_opening(photo, landmarks, base):
     """(H, W) bool, where the photo shows its mouth interior: ``base`` (the inner-lip polygon and
     the old mesh's mouth) grown, inside the outer-lip polygon 48-59, over every pixel connected to
-    it whose colour is not the lips' (:data:`LIP_COLOUR_CHI2`).
+    it whose colour is not the lips' (:data:`LIP_COLOUR_CHI2`) and is brighter than theirs: the
+    teeth. (A rim darker than the lips is their own shading beside the cavity's shadow, and the
+    lips that close should read it.)
 
     The detector's inner-lip points of a wide open mouth lie on the teeth, and the fit follows
-    them: the rows of teeth beside them, and the pixels where teeth and lip mix at the rim, would
-    count as lip, and lips that now close would read them (a pale line of the old teeth between
-    them). The lips' colour is a Gaussian fitted robustly to the lip band (outer less inner
+    them: the rows of teeth beside them would count as lip, and lips that now close would read
+    them (a pale line of the old teeth between them). The lips' colour is a Gaussian fitted robustly to the lip band (outer less inner
     polygon): started on the pixels within 3 robust deviations (1.4826 MAD) of the median per
     channel, then refitted on the pixels it calls lip (:data:`LIP_COLOUR_STEPS`), so the teeth
     in the band do not widen it. The work is done on the outer-lip polygon's box.
@@ -150,7 +154,9 @@ def photo_mouth_opening(photo, landmarks, base):
         inl = nxt
     d = pix[outer] - med
     cand = sub.copy()
-    cand[outer] = np.einsum("mi,ij,mj->m", d, np.linalg.inv(cov), d) > LIP_COLOUR_CHI2
+    # brighter than the lips: the teeth (a lip rim darker than the lips is their own shading, next
+    # to the cavity's shadow, and stays lip)
+    cand[outer] = (np.einsum("mi,ij,mj->m", d, np.linalg.inv(cov), d) > LIP_COLOUR_CHI2) & (d @ _LUMA_SRGB > 0)
     cand |= sub
     n, lab = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
     keep = np.zeros(n, bool)
@@ -162,7 +168,7 @@ def photo_mouth_opening(photo, landmarks, base):
 
 
 def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET, mouth_open=True,
-                      face=None, footprint_px=0.0, photo=None):
+                      face=None, photo=None):
     """Photo pixels a skin or eye sample may be read from, on the raster's grid.
 
     Parameters
@@ -178,18 +184,13 @@ def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, ins
         of their look, and skin may read them.
     face : (H, W) bool, optional: ``face_region(landmarks, raster_old.shape, inset=inset)`` when the
         caller has it already (computed here otherwise).
-    footprint_px : radius (px of this grid) of the footprint a read of the photo integrates
-        (:data:`CONTINUITY_PX` photo px: its own pixel's and the bilinear sample's tent, one pixel
-        each). A photo pixel that near the mouth opening holds some of the interior's light (the
-        pale rim of teeth along the inner lip), so the opening is grown by it: skin read there
-        would draw a faint line of the old teeth between lips that now close.
     photo : (H, W, 3) float32 sRGB on the grid, optional: the opening is grown over what the photo
         shows as interior beside it (:func:`photo_mouth_opening`).
 
     Returns
     -------
     (H, W) bool: covered by the old mesh with skin or eye (or, closed, its mouth); not in the
-    photo's mouth opening (inner lip 60-67 and the mesh's mouth, grown by ``footprint_px``); inside the face's outline, inset (:func:`face_outline`: a moved skin point
+    photo's mouth opening (inner lip 60-67 and the mesh's mouth, grown by ``photo``); inside the face's outline, inset (:func:`face_outline`: a moved skin point
     read beyond it would drag hair or background into the face); not on the image's outermost
     pixel ring (a sample there would need neighbours the photo does not have: the stripe at the
     bottom edge).
@@ -204,10 +205,6 @@ def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, ins
         opening[on] |= kind[tid[on]] == MOUTH
         if photo is not None:
             opening = photo_mouth_opening(photo, L, opening)
-        b = int(math.ceil(footprint_px - 1e-9))
-        if b > 0:  # every pixel whose footprint reaches the opening (a disc of that radius)
-            d = cv2.distanceTransform((~opening).astype(np.uint8), cv2.DIST_L2, 5)
-            opening = d <= footprint_px
         v &= ~opening
     if bound_by_outline:
         v &= face_region(L, (H, W), inset=inset) if face is None else face
