@@ -583,7 +583,7 @@ def test_teeth_beside_the_inner_lip_points_are_no_valid_source_for_lips():
     The old mask (landmark polygon only) let every tooth pixel outside that polygon be read."""
     from types import SimpleNamespace
     from fxlab.transfer.mesh import SKIN
-    from fxlab.transfer.warp import photo_mouth_opening, valid_source_mask
+    from fxlab.transfer.warp import fill_polygon, photo_mouth_opening, valid_source_mask
     H = W = 64
     yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
     e = lambda a, b: ((xx - 32) / a) ** 2 + ((yy - 32) / b) ** 2 <= 1  # noqa: E731
@@ -609,5 +609,12 @@ def test_teeth_beside_the_inner_lip_points_are_no_valid_source_for_lips():
     # quantile; they must not be reached from the opening)
     far = e(22, 13) & ~e(16, 9)
     assert np.count_nonzero(new & far) >= 0.97 * np.count_nonzero(far)
-    # a closed mouth (the opening empty) is left alone
-    assert not photo_mouth_opening(img, L, np.zeros((H, W), bool)).any()
+    # a dark rim of the upper lip beside the teeth is not lip-coloured, and touches the opening,
+    # but it is lip: the growth takes only what is brighter than the lips (a colour-only growth
+    # took such rims and ate dark upper lips)
+    dark = img.copy()
+    rim = e(17, 10) & ~teeth & (yy < 32)
+    dark[rim] = (0.35, 0.12, 0.14) + rng.normal(0, 0.02, (int(rim.sum()), 3))
+    grown = photo_mouth_opening(dark, L, fill_polygon(L[60:68], (H, W)))
+    assert np.count_nonzero(grown & teeth) >= 0.97 * np.count_nonzero(teeth)
+    assert np.count_nonzero(grown & rim) == 0

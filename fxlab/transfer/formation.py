@@ -320,11 +320,11 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
     face = face_region(Lw, (h, w)) if bound_by_outline else None  # (the valid places' bound, kept)
     valid = valid_source_mask(r_old, kind_t, Lw, bound_by_outline=bound_by_outline, mouth_open=mouth_open, face=face,
                               photo=T_work)
+    eye_margin_px = LID_MARGIN_MM * camw.focal_px / max(float(np.median(Vo[:, 2])), 1e-6)
     val = dict(r_old=r_old, T_work=T_work, valid=valid, Tfill=fill_invalid(T_work, valid),
                old_mouth=fill_polygon(inner_lip(Lw), (h, w)),  # the photo's mouth opening
                # where the photo shows eyeball (its openings less the lid margin at their rim)
-               old_eye=_photo_eyeball(r_old, kind_t, Lw, (h, w),
-                                      LID_MARGIN_MM * camw.focal_px / max(float(np.median(Vo[:, 2])), 1e-6)),
+               old_eye=_photo_eyeball(r_old, kind_t, Lw, (h, w), eye_margin_px),
                face=face,
                gray=itr.is_grayscale(T_work, valid), skin_lin=itr.skin_colour(T_work, Lw))
     for a in list(val.values()) + [getattr(r_old, k, None) for k in ("triangle_id", "bary", "depth")]:
@@ -360,27 +360,21 @@ def _photo_eyeball(raster_old, kind, landmarks, shape, margin_px):
 LID_MARGIN_MM = 1.0
 
 
-def _eyeball_continuation(T_work, eyeball, margin_px):
-    """(h, w, 3) float32 sRGB: the photo's visible eyeball (``eyeball`` less its rim of
-    ``margin_px``: the lid margin, :data:`LID_MARGIN_MM`) continued smoothly beyond it
+def _eyeball_continuation(T_work, eyeball):
+    """(h, w, 3) float32 sRGB: the photo's visible eyeball (``eyeball``, from
+    :func:`_photo_eyeball`: the openings already less the lid margin) continued smoothly beyond it
     (:func:`~fxlab.transfer.warp.fill_invalid` on the eyes' box: a weighted mean of the visible
     eyeball nearby, so a catch light is not dragged along; the photo elsewhere), or None when the
     photo shows fewer than :data:`~fxlab.transfer.interior.CALIBRATION_PIXELS` of it."""
     if int(eyeball.sum()) < itr.CALIBRATION_PIXELS:
         return None
-    inner = eyeball
-    b = int(round(margin_px))
-    if b > 0:
-        e = cv2.erode(eyeball.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * b + 1,) * 2)) > 0
-        if int(e.sum()) >= itr.CALIBRATION_PIXELS:
-            inner = e
     r, c = np.flatnonzero(eyeball.any(1)), np.flatnonzero(eyeball.any(0))
     m = int(c[-1] - c[0] + 1)  # room around the eyes for a lid that opens: about an eye's width
     h, w = eyeball.shape
     r0, r1 = max(0, int(r[0]) - m), min(h, int(r[-1]) + 1 + m)
     c0, c1 = max(0, int(c[0]) - m), min(w, int(c[-1]) + 1 + m)
     out = np.array(T_work, np.float32, copy=True)
-    out[r0:r1, c0:c1] = fill_invalid(T_work[r0:r1, c0:c1], inner[r0:r1, c0:c1])
+    out[r0:r1, c0:c1] = fill_invalid(T_work[r0:r1, c0:c1], eyeball[r0:r1, c0:c1])
     return out
 
 
@@ -944,7 +938,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             # iris and sclera beside it, in their light and shadow); the model's eyeball where
             # the photo shows too little of it (a closed eye)
             if "eye_fill" not in tf:  # the target's alone: kept with its fields
-                tf["eye_fill"] = _eyeball_continuation(T_work, old_eye_w, LID_MARGIN_MM * px_per_mm)
+                tf["eye_fill"] = _eyeball_continuation(T_work, old_eye_w)
             if tf["eye_fill"] is not None:
                 I_px[eye_need] = srgb_to_linear(np.take(tf["eye_fill"].reshape(-1, 3), qflat[eye_need], axis=0))
         if gray:

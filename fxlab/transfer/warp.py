@@ -111,7 +111,7 @@ def photo_mouth_opening(photo, landmarks, base):
 
     The detector's inner-lip points of a wide open mouth lie on the teeth, and the fit follows
     them: the rows of teeth beside them would count as lip, and lips that now close would read
-    them (a pale line of the old teeth between them). The lips' colour is a Gaussian fitted robustly to the lip band (outer less inner
+    them. The lips' colour is a Gaussian fitted robustly to the lip band (outer less inner
     polygon): started on the pixels within 3 robust deviations (1.4826 MAD) of the median per
     channel, then refitted on the pixels it calls lip (:data:`LIP_COLOUR_STEPS`), so the teeth
     in the band do not widen it. The work is done on the outer-lip polygon's box.
