@@ -29,6 +29,14 @@ def test_limit_threads_sets_and_restores_every_pool():
         assert cv2.getNumThreads() == before_cv
 
 
+def test_limit_threads_never_raises_a_pool():
+    """An upper bound: a pool already below it (the command line's one-thread OpenBLAS) stays."""
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1, user_api="blas"):
+        with limit_threads(64):
+            assert _blas_counts() and set(_blas_counts()) == {1}
+
+
 def test_threads_per_worker(monkeypatch):
     monkeypatch.delenv(ENV_VAR, raising=False)
     assert threads_per_worker(2, cores=2) == 1

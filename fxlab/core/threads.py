@@ -2,10 +2,10 @@
 
 A batch with one worker process per core gains nothing from a second thread inside each worker:
 the other core is busy with the other worker. The threads cost CPU all the same (OpenBLAS's
-threads wait for work by spinning, OpenCV's pool splits small images into chunks), and on two
-cores two workers each running two-thread BLAS calls took about 0.2 s more CPU per transfer pair
-at 512 x 512 than single-threaded workers (``python -m fxlab.bench.batch``). :func:`limit_threads`
-sets one count for every pool a process has loaded and restores the old counts afterwards.
+threads wait for work by spinning, OpenCV's pool splits small images into chunks);
+``python -m fxlab.bench.batch`` measures the difference. :func:`limit_threads` lowers every pool a
+process has loaded to one count (never raising one: the command line already runs OpenBLAS on one
+thread, ``fxlab.cli``) and restores the old counts afterwards.
 """
 from __future__ import annotations
 
@@ -68,13 +68,15 @@ def limit_threads(n):
         yield
         return
     import cv2
-    from threadpoolctl import threadpool_limits
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     n = max(1, int(n))
     old_cv = cv2.getNumThreads()
-    cv2.setNumThreads(n)
+    cv2.setNumThreads(min(n, old_cv) if old_cv > 0 else n)
+    # "at most": a pool already below n (OPENBLAS_NUM_THREADS=1 of the command line) stays there
+    pools = {p["prefix"]: min(n, int(p["num_threads"])) for p in threadpool_info()}
     try:
-        with threadpool_limits(limits=n):
+        with threadpool_limits(limits=pools or n):
             yield
     finally:
         cv2.setNumThreads(old_cv)
