@@ -43,7 +43,7 @@ from ..core.errors import InvalidInputError
 from ..core.io import write_json
 from ..landmarks.mediapipe_backend import BLENDSHAPE_NAMES
 from ..model.correspondence import landmark_sigma_px, load_correspondence
-from .sparse import SparseSettings, unobservable_mask
+from .sparse import generic_expression_prior
 
 #: MediaPipe's 52 blendshape names in output order (the detector's table, under its ARKit name here).
 ARKIT_NAMES = BLENDSHAPE_NAMES
@@ -156,19 +156,8 @@ def beta_from_scores(model, scores, *, gain=None):
 #: calibrate (brow raises, squints, sneers, presses) then follow their score's own weak pull
 #: (``N(score, DEFAULT_SCORE_SIGMA^2)``) instead of being held at neutral by
 #: :class:`~fxlab.fitting.sparse.SparseSettings`' default 3, which was chosen for 68 points with
-#: 1 px noise and no scores and stays the prior where no scores are given. Measured on the
-#: development renders: pooled expression error 0.551 (3) / 0.547 (1); on the shared photos the
-#: brows' share of the source-target gap that the fitted expression carries 0.34 / 0.42.
+#: 1 px noise and no scores and stays the prior where no scores are given.
 LANDMARK_LAMBDA_EXPRESSION = 1.0
-
-
-def _generic_prior(model, settings):
-    """``(p (M,), l1 (M,))``: the sparse fit's own quadratic and linear (L1) weights on each
-    blendshape (:meth:`fxlab.fitting.sparse.SparseSettings`' ``lambda_expression``,
-    ``expression_l1``, scaled by ``unobservable_weight`` for the shapes landmarks do not see)."""
-    st = settings if isinstance(settings, SparseSettings) else SparseSettings(**(settings or {}))
-    scale = np.where(unobservable_mask(model.expression_names), st.unobservable_weight, 1.0)
-    return st.lambda_expression * scale, st.expression_l1 * scale
 
 
 def expression_prior(model, scores, *, weight=EXPRESSION_PRIOR_WEIGHT, gain=None, settings=None):
@@ -214,7 +203,8 @@ def expression_prior(model, scores, *, weight=EXPRESSION_PRIOR_WEIGHT, gain=None
     c = np.where(measured, 1.0 / sg ** 2, 0.0)
     mu = beta.copy()
     if w > 0:
-        p1, l1 = _generic_prior(model, settings)
+        p1, l1 = generic_expression_prior(model.expression_names, settings,
+                                          blend=model.expression_kind == "blendshape")
         P = w * c  # the precision the calibration gives
         ok = measured & (sg < DEFAULT_SCORE_SIGMA) & (P > p1)
         # p1 b^2 + l1 b + (P - p1) (b - mu')^2 = P (b - mu)^2 + const  for  mu' = (P mu + l1 / 2) / (P - p1)

@@ -108,11 +108,9 @@ class SparseSettings:
     focal_px : float or None: a known focal length (px); implies a fixed focal.
     max_iter_camera, max_iter_shape, max_iter_joint : int (default 30, 10, 30).
     shape_stage : bool (default False), run :func:`fit_shape` (camera held) between the camera and
-        the joint stage in :func:`fit_landmarks`. The joint stage alone, from the camera stage's
-        result, reached the same energies in about half the Gauss-Newton iterations of the two
-        (3.6 instead of 6.7 on 68 points, 4.0 instead of 7.9 on 478, synthetic faces with fixed
-        correspondences), with the same pose and landmark errors and no more failures on hard poses
-        (yaw up to 70 degrees, either initial camera, fixed or contour jaw).
+        the joint stage in :func:`fit_landmarks` (the seed's order). Off, the joint stage starts
+        from the camera stage's result; it reaches the same energies with fewer iterations
+        (``docs/benchmark.md``).
     contour_rounds : int (default 4), re-choice rounds of the jaw correspondences per stage.
     ftol : float (default 1e-4), relative energy decrease at which a stage stops (each solver run
         also stops once the decrease still expected from the last two is below ftol / 10;
@@ -336,10 +334,8 @@ class _Problem:
         ``sum p (x - m)^2 + const`` (Tikhonov plus the expression prior), the linear (L1) term and
         the bounds."""
         s = self.s
-        scale = np.ones(self.M)
-        if self.blend:
-            scale[unobservable_mask(self.names)] = s.unobservable_weight
-        p = np.concatenate([np.full(self.K, s.lambda_identity), s.lambda_expression * scale])
+        quad, l1 = generic_expression_prior(self.names, s, blend=self.blend)
+        p = np.concatenate([np.full(self.K, s.lambda_identity), quad])
         m = np.zeros(self.K + self.M)
         const = 0.0
         if s.beta_prior_mean is not None and s.expression_prior_weight > 0:
@@ -356,10 +352,34 @@ class _Problem:
         lo = np.full(self.K + self.M, -np.inf)
         hi = np.full(self.K + self.M, np.inf)
         if self.blend:
-            lin[self.K:] = s.expression_l1 * scale
+            lin[self.K:] = l1
             lo[self.K:] = 0.0
             hi[self.K:] = 1.0
         return p, m, lin, lo, hi, const
+
+
+def generic_expression_prior(names, settings=None, *, blend=True):
+    """The sparse fit's generic prior on each expression coefficient.
+
+    Parameters
+    ----------
+    names : sequence of M expression names (the model's).
+    settings : :class:`SparseSettings`, a dict of its fields, or None (its defaults).
+    blend : bool, the model's expressions are blendshapes (weights in [0, 1]; False: PCA modes,
+        no L1 term and no extra weight for unobservable shapes).
+
+    Returns
+    -------
+    quad : (M,) float64, the weights of ``quad * beta^2`` (``lambda_expression``, times
+        ``unobservable_weight`` for the shapes 2D landmarks do not see).
+    l1 : (M,) float64, the weights of ``l1 * beta`` (``expression_l1``, scaled alike; zeros unless
+        ``blend``).
+    """
+    s = _settings(settings)
+    scale = np.ones(len(names))
+    if blend:
+        scale[unobservable_mask(names)] = s.unobservable_weight
+    return s.lambda_expression * scale, (s.expression_l1 * scale if blend else np.zeros(len(names)))
 
 
 def unobservable_mask(names):
