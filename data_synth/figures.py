@@ -118,6 +118,7 @@ def readme_figure(n=6, seed=0, size=384, *, spp=None, cols=None, model=None):
     """
     import cv2
     import fxlab
+    from fxlab.core.images import to_uint8
     from .render import DEFAULT_SPP, FaceRenderer, RenderSettings
     from .sampler import face_rng, sample_face
 
@@ -128,7 +129,7 @@ def readme_figure(n=6, seed=0, size=384, *, spp=None, cols=None, model=None):
     tiles = []
     for i in range(n):
         p = sample_face(model, face_rng(seed, i), size)
-        img = np.round(r.render(p, maps=False).image * 255).astype(np.uint8)
+        img = to_uint8(r.render(p, maps=False).image)
         strip = np.full((cap, size, 3), 255, np.uint8)
         text = f"{p.expression}, yaw {p.camera.pose_angles()[0]:+.0f}"
         cv2.putText(strip, text, (4, int(cap * 0.72)), cv2.FONT_HERSHEY_SIMPLEX, cap / 36.0, (0, 0, 0), 1, cv2.LINE_AA)

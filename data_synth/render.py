@@ -215,13 +215,19 @@ def depth_of_field(rgb, alpha, depth, coc_px):
     k = np.clip(np.searchsorted(levels, c, side="right") - 1, 0, len(levels) - 2)
     w = ((c - levels[k]) / (levels[k + 1] - levels[k]))[..., None].astype(np.float32)
     out = np.zeros_like(rgba)
+    blurred = {}  # each level blurred once: the upper end of one interval is the next one's lower
+
+    def level(j):
+        if j not in blurred:
+            blurred[j] = rgba if levels[j] == 0 else \
+                cv2.filter2D(rgba, -1, _pillbox(levels[j]), borderType=cv2.BORDER_REPLICATE)
+        return blurred[j]
+
     for j in range(len(levels) - 1):
         lo = (k == j)
         if not lo.any():
             continue
-        a = rgba if levels[j] == 0 else cv2.filter2D(rgba, -1, _pillbox(levels[j]), borderType=cv2.BORDER_REPLICATE)
-        b = cv2.filter2D(rgba, -1, _pillbox(levels[j + 1]), borderType=cv2.BORDER_REPLICATE)
-        out[lo] = ((1 - w) * a + w * b)[lo]
+        out[lo] = ((1 - w) * level(j) + w * level(j + 1))[lo]
     return out[..., :3], np.clip(out[..., 3], 0.0, 1.0)
 
 
