@@ -570,13 +570,6 @@ class BatchWorker:
             formation.check_target_size(fit.image.shape[1], fit.image.shape[0])
         return fit
 
-    def transfer(self, source, target):
-        """:class:`TransferResult` of the photo files ``source`` -> ``target``."""
-        s = self.photo(source, "source")
-        t = self.photo(target, "target")
-        return transfer_photos(self.model, s, t, **{a: v for a, v in self.opts.items()
-                                                    if a not in ("refine", "dense")})
-
     def run(self, k, source, target, out):
         """Transfer one pair and write the output image; errors are returned, not raised.
 
@@ -588,8 +581,9 @@ class BatchWorker:
         t0, c0 = time.perf_counter(), time.process_time()
         note = ""
         try:
-            res = self.transfer(source, target)
-            t = self.fits[(str(Path(target).resolve()), self.faces["target"])]
+            s, t = self.photo(source, "source"), self.photo(target, "target")
+            res = transfer_photos(self.model, s, t, **{a: v for a, v in self.opts.items()
+                                                       if a not in ("refine", "dense")})
             write_image(out, in_target_mode(res.image, t.image))
             if t.n_faces > 1:
                 note = f"target holds {t.n_faces} faces, used face {t.detection.face_index}"
