@@ -15,10 +15,9 @@ import sys
 #: Set (unless the user set it) before NumPy and OpenCV load in a command: one OpenBLAS thread.
 BLAS_THREADS_VAR = "OPENBLAS_NUM_THREADS"
 # OpenBLAS starts its worker threads when NumPy (and OpenCV, which bundles its own copy) is
-# imported -- 40 ms of CPU of every cold command on the 2-core machine -- and after each call
-# they spin before sleeping, which doubled the render's CPU time without shortening it. fxlab's
-# products are small (the fits limit themselves to one thread anyway, fxlab.fitting.blas), so a
-# command runs them on one thread; its --jobs workers inherit the setting.
+# imported, and after each call they spin before sleeping: CPU time without a shorter wall time.
+# fxlab's products are small (the fits limit themselves to one thread anyway, fxlab.fitting.blas),
+# so a command runs them on one thread; its --jobs workers inherit the setting.
 os.environ.setdefault(BLAS_THREADS_VAR, "1")
 
 from ..core.errors import FxlabError

@@ -286,9 +286,8 @@ def write_image(path, image):
 
     A 16-bit PNG is written when ``image`` is uint16. PNG encoding (lossless whatever the
     settings) is the slowest step of writing a photo, so PNGs use zlib level 1, the "up" row
-    filter and the RLE strategy: on photos from 512 px to 24 MP that took 55-60 % of the CPU time
-    of level 1 with libpng's adaptive filter choice, with files 0-12 % smaller (8.6 against
-    14.4 ms at 512 x 512, 0.56 against 0.99 s at 24 MP); OpenCV's default level 3 is slower still.
+    filter and the RLE strategy: about half the CPU time of level 1 with libpng's adaptive filter
+    choice, for files no larger on photos (OpenCV's default level 3 is slower still).
     """
     import cv2
 

@@ -95,8 +95,7 @@ def keep_freed_memory():
     fresh pages from the system and hands them back when they are freed, so every pair of a
     batch faults its working memory in again (about 2,600 page faults per 512 px pair). With
     :data:`ALLOCATOR_MMAP_BYTES` and :data:`ALLOCATOR_TRIM_BYTES` set (``mallopt``) the worker
-    keeps and reuses them: page faults fell 4-8 fold and the CPU per pair by 0-6 % in alternating
-    runs, at the same peak memory. Does nothing where the C library is not glibc.
+    keeps and reuses them, at the same peak memory. Does nothing where the C library is not glibc.
 
     Returns
     -------
