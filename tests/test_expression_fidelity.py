@@ -126,6 +126,24 @@ def test_calibrate_gain_recovers_a_known_gain(model):
     assert t["mouthRollUpper"] == {"gain": 1.0, "offset": 0.0, "sigma": EP.DEFAULT_SCORE_SIGMA, "n": 0}
 
 
+def test_feature_slopes_are_the_share_of_the_gap_that_arrives():
+    """Rows whose output carries a known share of each feature's gap (and the fit another) give
+    those shares back exactly (a least-squares slope through the origin of a noiseless line)."""
+    rng = np.random.default_rng(3)
+    share_out, share_fit = np.array([0.7, 0.2, 1.0, 0.0]), np.array([1.0, 0.5, 0.4, 0.9])
+    rows = []
+    for _ in range(6):
+        src, tgt, tfit = rng.normal(size=4), rng.normal(size=4), rng.normal(size=4)
+        gap = src - tgt
+        rows.append({"detected": True, "features": {
+            "source": src, "target": tgt, "output": tgt + share_out * gap,
+            "target_fit": tfit, "intended": tfit + share_fit * gap}})
+    rows.append({"detected": False, "features": {}})  # left out
+    got = F.feature_slopes(rows)
+    np.testing.assert_allclose(got["output"], share_out, atol=1e-12)
+    np.testing.assert_allclose(got["intended"], share_fit, atol=1e-12)
+
+
 def test_expression_features_are_similarity_invariant():
     rng = np.random.default_rng(2)
     p = rng.uniform(100, 200, (68, 2))

@@ -48,7 +48,7 @@ VARIANTS = ((1.0, False), (1.0, True), (0.88, False), (0.88, True))
 #: Stage name -> (module, function) timed by :func:`stage_profile`, in pipeline order.
 STAGES = {
     "read": ("fxlab.transfer.pipeline", "check_image"),
-    "detect": ("fxlab.transfer.pipeline", "_detect"),
+    "detect": ("fxlab.transfer.pipeline", "detect_photo"),
     "sparse": ("fxlab.transfer.pipeline", "fit_landmarks"),
     "colour": ("fxlab.transfer.pipeline", "fit_dense"),
     "render": ("fxlab.transfer.pipeline", "render_transfer"),
@@ -142,12 +142,12 @@ def with_faces(paths):
     list of the paths kept, in their order.
     """
     from ..core.errors import NoFaceError
-    from ..transfer.pipeline import _detect, load_photo
+    from ..transfer.pipeline import detect_photo, load_photo
 
     keep = []
     for p in paths:
         try:
-            _detect(load_photo(p)[0], "target", None)
+            detect_photo(load_photo(p)[0], "target", None)
         except NoFaceError:
             continue
         keep.append(p)

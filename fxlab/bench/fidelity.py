@@ -27,9 +27,8 @@ default transfer path does (:func:`fxlab.transfer.pipeline.prepare_photo`: its d
 largest face); dlib's points and the identity embedding are taken on that face (the detected face
 nearest it; none farther than its eye distance counts), and the output is read where the target's
 transferred face is (dlib's shape predictor in the target's own dlib box, MediaPipe's face nearest
-the target's). On a photo with two people, a second face never stands in for the transferred one
-(before, dlib missed the transferred face in some outputs and its nearest other face was compared:
-identity distance 0.865 and moved ~0 % for every pair with that target).
+the target's). On a photo with two people, a second face never stands in for the transferred one,
+even where dlib's detector misses the transferred face in the output.
 
 **Where the expression is lost** (:func:`intended_points`, ``moved_intended_delta``,
 :func:`feature_slopes`): beside the output's measured geometry, each pair has the geometry the
@@ -438,12 +437,12 @@ def prepare_photos(model, paths, method=DEFAULT_METHOD):
     -------
     list of PhotoInfo
     """
-    from ..transfer.pipeline import _detect, prepare_photo
+    from ..transfer.pipeline import detect_photo, prepare_photo
     out = []
     for p in paths:
         img = read_image(p)
         try:
-            pts, w, res = _detect(img, "photo", None)  # the pipeline's detection and face selection
+            pts, w, res = detect_photo(img, "photo", None)  # the pipeline's detection and face selection
         except NoFaceError:
             continue
         det = Detection()

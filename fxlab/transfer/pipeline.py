@@ -175,9 +175,20 @@ def check_landmarks(given, what, image_size):
     return pts, None, None
 
 
-def _detect(image, what, face_index):
-    """Detected landmarks: ``(points (68, 2), weights, LandmarkResult)``; with MediaPipe's files the
-    result is the 478-point one (its ``to_ibug68()`` gives the 68 points returned)."""
+def detect_photo(image, what, face_index):
+    """The transfer's face detection and selection on one photo.
+
+    Parameters
+    ----------
+    image : (H, W, 3) float32 sRGB photo.
+    what : str, the photo's role in messages (``"source"``, ``"target"``, ``"photo"``).
+    face_index : int or None, the face to take (None: the largest).
+
+    Returns
+    -------
+    ``(points (68, 2) px, weights (68,) or None, LandmarkResult)``: with MediaPipe's files the
+    result is the 478-point one (its ``to_ibug68()`` gives the 68 points returned).
+    """
     # the HOG detector misses faces much larger than it was trained on: on a large photo,
     # find the face box on a copy with a DETECT_MAX_SIDE longest side, then place the 68
     # points at full resolution inside that box
@@ -386,7 +397,7 @@ def prepare_photo(model, image, landmarks=None, *, what="target", face_index=Non
     returned by :func:`load_photo`. ``face_index``: which detected face (default: the largest)."""
     t0 = time.perf_counter()
     if landmarks is None:
-        pts, w, res = _detect(image, what, face_index)
+        pts, w, res = detect_photo(image, what, face_index)
     else:
         pts, w, res = landmarks
     t_lm = (time.perf_counter() - t0) * 1e3
