@@ -164,6 +164,26 @@ def test_lm_predicted_stop_saves_an_iteration_not_accuracy():
     assert fast.energy[-1] - ref.energy[-1] <= 0.1 * 1e-6 * fast.energy[-1]
 
 
+def test_lm_predicted_stop_without_history():
+    """With no earlier decrease to extrapolate from (here the first step), the step's model error
+    gates the predicted test: on a linear problem the first Gauss-Newton step is exact (model error
+    0), the test sees no decrease left and the solver stops after one iteration instead of taking a
+    second step to see it; on a nonlinear one the energy stays within ftol * E / 10 of a tight solve."""
+    A = np.array([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0]])
+    b = np.array([1.0, 2.0, 3.0])
+    kw = dict(ftol=1e-6, extrapolate=True, damping=1e-12)
+    plain = levenberg_marquardt(lambda x: (A @ x - b, A), np.zeros(2), **kw)
+    fast = levenberg_marquardt(lambda x: (A @ x - b, A), np.zeros(2), predict=True, **kw)
+    assert plain.n_iter == 2 and fast.n_iter == 1
+    assert fast.message == "predicted decrease below ftol"
+    np.testing.assert_allclose(fast.x, np.linalg.lstsq(A, b, rcond=None)[0], rtol=1e-9)
+    fun, _, _ = _exp_fit_problem()
+    x0 = np.array([1.0, 0.5, 0.0])
+    ref = levenberg_marquardt(fun, x0, ftol=1e-14, xtol=1e-14)
+    got = levenberg_marquardt(fun, x0, ftol=1e-6, xtol=1e-14, extrapolate=True, predict=True)
+    assert got.energy[-1] - ref.energy[-1] <= 0.1 * 1e-6 * got.energy[-1]
+
+
 @pytest.mark.parametrize("kw", [dict(bounds="clip", update=lambda x, e: False), dict(bounds="clip", normal=lambda J: J.T @ J),
                                 dict(bounds="clip", predict=True, extrapolate=True), dict(predict=True)])
 def test_lm_rejects_options_it_would_ignore(kw):

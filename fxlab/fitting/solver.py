@@ -386,6 +386,9 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
         come is below ``ftol * E`` but not below ``ftol * E / 10``, read it instead from the last
         Gauss-Newton model: stop when the decrease that model (this iteration's ``J^T J``, the
         Jacobian and gradient at the new point, the bounds) still predicts is below ``ftol * E / 10``.
+        Where there is no earlier decrease to extrapolate from (the first step, or the first one
+        after ``update`` changed the objective), the step's model error ``|predicted - achieved
+        decrease|`` stands for the decrease still to come in that first test.
         This costs the new point's Jacobian, which the next iteration needs anyway, and one step
         solve, and saves that iteration's normal matrix where the run has converged
         (``bounds="exact"``).
@@ -490,6 +493,11 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
             rest = dec * ratio / (1.0 - ratio)
             small_decrease = rest <= 0.1 * ftol * max(En, 1e-300)
             near = rest <= ftol * max(En, 1e-300)
+        elif dec_prev is None:
+            # no decrease before this one to extrapolate from (the first step, or the first after
+            # ``update`` changed the objective): the step's model error |pred - dec| estimates the
+            # decrease still to come (the Gauss-Newton model's error is what the step left over)
+            near = abs(pred - dec) <= ftol * max(En, 1e-300)
         dec_prev = dec
         E_old = E
         x, r, J, E = xn, rn, Jn, En

@@ -581,8 +581,8 @@ def _normal_matrix(J, nc, prior_min):
     shape priors, smallest weight ``prior_min``) is at most ``trace / prior_min``, and float32's
     rounding moves a step by about ``eps * trace / prior_min`` of its length (an estimate, see
     :data:`F32_STEP_ERROR`); above :data:`F32_STEP_ERROR` (a small ``landmark_sigma`` makes the
-    data term dominate the priors) the block is formed in float64. The trace, the sum of squares of
-    the shape columns, is computed in float64 first, so the block is formed once. The solver forms
+    data term dominate the priors) the block is formed again in float64. The trace is read from the
+    float32 block's diagonal, so where float32 is safe the block is formed once. The solver forms
     the gradient in float64, so the minimum does not depend on it.
 
     Parameters
@@ -601,10 +601,12 @@ def _normal_matrix(J, nc, prior_min):
     H[:nc] = Jc.T @ J
     H[nc:, :nc] = H[:nc, nc:].T
     Js = J[:, nc:]
-    trace = float(np.einsum("ij,ij->", Js, Js))
-    if np.finfo(np.float32).eps * trace <= F32_STEP_ERROR * prior_min:
-        Js = Js.astype(np.float32)
-    H[nc:, nc:] = Js.T @ Js
+    Js32 = Js.astype(np.float32)
+    Hs = Js32.T @ Js32
+    # the trace from the float32 block's diagonal: sums of squares, relative error below m * eps32,
+    # far inside the test's margin
+    trace = float(np.trace(Hs, dtype=np.float64))
+    H[nc:, nc:] = Hs if np.finfo(np.float32).eps * trace <= F32_STEP_ERROR * prior_min else Js.T @ Js
     return H
 
 
