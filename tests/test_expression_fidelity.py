@@ -411,3 +411,50 @@ def test_fit_detector_slopes_read_the_fit_against_each_detector(model):
     np.testing.assert_allclose(s["mediapipe_on_dlib"][[0, 2]], 0.5, rtol=0.1)
     with pytest.raises(ValueError):
         F.fit_detector_slopes(model, photos[:2])
+
+
+def test_with_identity_holds_the_identity(model):
+    """The model with an identity built in has that identity's geometry for every expression, and
+    a fit with it keeps the identity whatever its coefficients."""
+    rng = np.random.default_rng(3)
+    alpha = rng.normal(0, 1, model.n_identity)
+    beta = np.zeros(model.n_expression)
+    beta[model.expression_names.index("jawOpen")] = 0.6
+    mi = F.with_identity(model, alpha)
+    np.testing.assert_allclose(mi.geometry(rng.normal(0, 3, model.n_identity), beta), model.geometry(alpha, beta),
+                               atol=1e-3)
+    assert not mi.identity_basis.any() and model.identity_basis.any()  # the original is untouched
+
+
+def test_oracles_on_exact_points(model):
+    """Renders whose detections are the model's own 478 points, trusted (0.05 px noise): with the
+    camera and identity fitted, the expression takes part of the face's shape (their ambiguity);
+    with the true identity and camera held, most of that error goes. Measured (4 faces, mouth and
+    jaw shapes): pooled error 0.41 fitted, 0.16 with both held; face vertex error 3.2 and 0.45 mm;
+    the eyes, which the truth leaves at rest, made true change the error by 0.002."""
+    from types import SimpleNamespace
+    from fxlab.camera.pinhole import Camera
+    rng = np.random.default_rng(5)
+    names = model.expression_names
+    mouth = [names.index(n) for n in ("jawOpen", "mouthSmile_L", "mouthSmile_R", "mouthPucker")]
+    faces = []
+    for k in range(4):
+        beta = np.zeros(model.n_expression)
+        beta[mouth] = rng.uniform(0.2, 0.7, len(mouth))
+        cam = Camera.from_pose(yaw=rng.uniform(-20, 20), pitch=rng.uniform(-5, 5), distance=450.0, width=512,
+                               height=512)
+        alpha = rng.normal(0, 0.7, model.n_identity)
+        p = SimpleNamespace(camera=cam, alpha=alpha, beta=beta)
+        mp = F.model_points(model, p, "mediapipe478")
+        faces.append(SimpleNamespace(id=f"f{k}", image=np.zeros((512, 512, 3), np.float32), camera=cam, alpha_id=alpha,
+                                     beta=beta, geometry=lambda m, a=alpha, b=beta: m.geometry(a, b),
+                                     det=F.Detection(mp478=np.c_[mp, np.zeros(478)])))
+    rows = F.evaluate_oracles(model, faces, "mp478", detections={f.id: f.det for f in faces}, landmark_sigma=0.05)
+    s = F.summarize(rows)
+    print("\n" + F.synthetic_table(s))
+    fit, held = s["fit"], s["true identity and camera"]
+    assert all(s[k]["n"] == 4 for k in s) and len(s) == 4 + len(F.ORACLE_GROUPS)
+    assert held["expression_relative_pooled"] < 0.6 * fit["expression_relative_pooled"]
+    assert held["vertex_mm_mean"] < 0.3 * fit["vertex_mm_mean"]
+    assert s["true mouth"]["expression_relative_pooled"] < fit["expression_relative_pooled"]
+    assert abs(s["true eyes"]["expression_relative_pooled"] - fit["expression_relative_pooled"]) < 0.05

@@ -41,6 +41,10 @@ differences at rest, which no transfer should carry, so 1.0 is not reachable for
 follow dlib's, how the fit's points follow MediaPipe's (the points it was fitted to), and which
 part of the fit's feature its expression carries and which its face at rest.
 
+**Where the synthetic error comes from** (:func:`evaluate_oracles`): the same fit with parts of
+it given their true values (the camera, the identity, both, or one group of expression weights),
+so that the error each part leaves is measured rather than guessed.
+
 The **pooled** relative error (:func:`summarize`) is the whole set's error relative to its
 expressions; the per-face mean is dominated by near-neutral faces (``data_synth``'s ``neutral``
 preset has only small random weights: a true displacement of 0.2-0.6 mm RMS, so a fitted error
@@ -246,13 +250,93 @@ def evaluate_synthetic(model, dataset, methods=METHODS, *, detections=None, refi
                 t1 = time.perf_counter()
                 d = fit_dense(model, s.image, fit, refine=True, residual=False)
                 fits.append((m + "+refine", d, fits[0][2] + (time.perf_counter() - t1) * 1e3))
-            for name, f, ms in fits:
-                ex = expression_displacement_error(model, f.beta, s.beta)
-                rows.append({"id": s.id, "method": name, "expression_relative": ex["relative"],
-                             "expression_rmse_mm": ex["rmse"], "expression_true_rmse_mm": ex["true_rmse"],
-                             "vertex_mm": geometry_error(model, model.geometry(f.alpha, f.beta), V_true, region="face",
-                                                         align="similarity")["rmse"],
-                             "fit_ms": ms})
+            rows += [_synthetic_row(model, s, name, f.alpha, f.beta, V_true, ms) for name, f, ms in fits]
+    return rows
+
+
+def _synthetic_row(model, sample, name, alpha, beta, V_true, ms):
+    """One :func:`evaluate_synthetic` row: a fit's ``alpha`` (K,), ``beta`` (M,) against a render's truth."""
+    ex = expression_displacement_error(model, beta, sample.beta)
+    return {"id": sample.id, "method": name, "expression_relative": ex["relative"],
+            "expression_rmse_mm": ex["rmse"], "expression_true_rmse_mm": ex["true_rmse"],
+            "vertex_mm": geometry_error(model, model.geometry(alpha, beta), V_true, region="face",
+                                        align="similarity")["rmse"],
+            "fit_ms": ms}
+
+
+#: Expression groups of :func:`evaluate_oracles`: ICT-FaceKit's expression names by their prefix.
+ORACLE_GROUPS = {"brows": ("brow",), "eyes": ("eye",), "jaw": ("jaw",), "mouth": ("mouth",),
+                 "cheeks and nose": ("cheek", "nose")}
+
+
+def with_identity(model, alpha):
+    """The model with one identity built into its mean and no identity modes left: fits with it
+    hold that identity (the zero identity basis leaves the coefficients at their prior's 0).
+
+    Parameters
+    ----------
+    model : MorphableModel; alpha : (K,) identity coefficients.
+
+    Returns
+    -------
+    MorphableModel (a copy; the expression basis, landmarks and regions are shared).
+    """
+    a = np.asarray(alpha, np.float32)
+    mean = (model.mean.astype(np.float64) + (model.identity_basis @ a).reshape(-1, 3)).astype(model.mean.dtype)
+    return model.copy_with(mean=mean, identity_basis=np.zeros_like(model.identity_basis))
+
+
+def evaluate_oracles(model, dataset, method=DEFAULT_METHOD, *, detections=None, **overrides):
+    """Where the fit's expression error comes from: the same fit with parts of it given their true
+    values, per render.
+
+    Rows (``method``): ``fit`` (the method's sparse fit); ``true camera`` (its identity and
+    expression re-fitted with the true camera held, :func:`fxlab.fitting.sparse.fit_shape`);
+    ``true identity`` (the fit with the true identity held, :func:`with_identity`); ``true
+    identity and camera``; and per :data:`ORACLE_GROUPS` entry ``true <group>`` (the fit's
+    expression with that group's weights replaced by the true ones: the error the group leaves
+    when it alone is made right). ``vertex_mm`` is the face vertex error of each row's identity
+    and expression (for the identity rows, of the held true identity).
+
+    Parameters
+    ----------
+    model : MorphableModel (the renders' model); dataset : a ``data_synth`` dataset.
+    method : a :data:`METHODS` name.
+    detections : dict id -> Detection (default: :func:`detect` on each render).
+    **overrides : sparse-fit settings that replace the method's (e.g. ``landmark_sigma``).
+
+    Returns
+    -------
+    list of dict rows as :func:`evaluate_synthetic`'s (``fit_ms`` 0), for :func:`summarize`.
+    """
+    from ..fitting.sparse import fit_shape
+    names = list(model.expression_names)
+    groups = {g: np.array([k for k, n in enumerate(names) if n.startswith(pre)], np.int64)
+              for g, pre in ORACLE_GROUPS.items()}
+    rows = []
+    for s in dataset:
+        det = detections[s.id] if detections is not None else detect(s.image)
+        size = (s.image.shape[1], s.image.shape[0])
+        fit = fit_method(model, method, det, size, **overrides)
+        if fit is None:
+            continue
+        V_true = s.geometry(model)
+        a_true = np.asarray(s.alpha_id, np.float64)
+        held = fit.copy()
+        held.camera = s.camera
+        tc = fit_shape(model, held)
+        mi = with_identity(model, a_true)
+        ti = fit_method(mi, method, det, size, **overrides)
+        held = ti.copy()
+        held.camera = s.camera
+        tic = fit_shape(mi, held)
+        out = [("fit", fit.alpha, fit.beta), ("true camera", tc.alpha, tc.beta), ("true identity", a_true, ti.beta),
+               ("true identity and camera", a_true, tic.beta)]
+        for g, ix in groups.items():
+            b = np.array(fit.beta, np.float64)
+            b[ix] = np.asarray(s.beta, np.float64)[ix]
+            out.append((f"true {g}", fit.alpha, b))
+        rows += [_synthetic_row(model, s, name, a, b, V_true, 0.0) for name, a, b in out]
     return rows
 
 
