@@ -119,10 +119,12 @@ def run_kernels(rodrigues, project, box_qp, data, pick, d):
     out["qp"] = box_qp(d["H"], d["g"], np.zeros(30), np.ones(30), np.full(30, 0.5), 50, 1e-10)
     for h in (0.0, 1.5):
         for x in (np.zeros(0), d["x"]):  # the points given, and formed from the bases in the kernel
-            r = data(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["Es"], x, d["L"], d["w"], 2.0, h, True, True, True)
+            r = data(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["Es"], d["idx"], x, d["L"], d["w"], 2.0, h, True,
+                     True, True)
             k = f"data{h}_{len(x)}"
             out[k + "_0"], out[k + "_1"], out[k + "_2"] = r[0], r[1], np.array(r[2])
-            r0 = data(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["Es"], x, d["L"], d["w"], 2.0, h, True, True, False)
+            r0 = data(d["prv"], d["t"], 600.0, 255.5, 250.0, d["X"], d["Es"], d["idx"], x, d["L"], d["w"], 2.0, h, True,
+                      True, False)
             assert r0[1].shape == (0, 0) and np.array_equal(r0[0], r[0]) and r0[2] == r[2]
     R, _ = rodrigues(d["prv"])
     for front_cos in (0.0, -2.0):  # camera-facing entries, and none facing
@@ -161,7 +163,8 @@ def test_aot_library_kernels_equal_the_jit_ones(tmp_path):
     d = {"rvec0": np.zeros(3), "rvec1": np.array([1e-9, -2e-9, 0.0]), "rvec2": rng.normal(size=3),
          "prv": rng.normal(size=3) * 0.3, "t": np.array([5.0, -3.0, 450.0]), "X": rng.normal(size=(50, 3)) * 60,
          "H": A.T @ A + np.eye(30), "g": rng.normal(size=30) * 10, "L": rng.normal(size=(50, 2)) * 100 + 256,
-         "w": rng.uniform(0.5, 1, 50), "Es": rng.normal(size=(50, 3, 20)), "x": rng.normal(size=20) * 0.5}
+         "w": rng.uniform(0.5, 1, 50), "Es": rng.normal(size=(70, 3, 20)), "x": rng.normal(size=20) * 0.5,
+         "idx": rng.integers(0, 70, size=50)}  # each point's rows of the bases, as a contour choice picks them
     d["L"][:5] += 40.0  # outliers: the Huber branch
     d["nrm"] = rng.normal(size=(50, 3))
     d["slot"] = rng.integers(0, 50, size=(8, 12))
@@ -249,3 +252,30 @@ def test_aot_library_names_the_cpu(monkeypatch, tmp_path):
     nc._remove_stale(final)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         [final.name, f"fxlab_kernels_{'1' * 16}_{nc.cpu_key()}.cpu", f"fxlab_kernels_{'0' * 16}_0badc0de{suffix}"])
+
+
+def test_kernels_read_the_chosen_contour_rows(model):
+    """After a contour choice the kernels read each landmark's bases through its cache row
+    (``corr``), without copying them: the same residuals, Jacobian and points as the bases gathered
+    into one array per landmark."""
+    from fxlab.fitting import contour
+    from fxlab.fitting.sparse import _CamParams, _data_kernel
+
+    face = synthetic_face(model, 3, noise_px=1.0)
+    cam = face.camera.copy()
+    cam.rvec = np.array([0.1, 0.6, 0.0])  # turned: the far side's jaw points move to the silhouette
+    prob = _Problem(model, face.noisy, np.ones(68), SparseSettings())
+    new = contour.choose_contour(prob.cache, cam, face.alpha, face.beta)
+    assert np.count_nonzero(new != prob.corr) >= 3
+    prob.set_correspondence(new)
+    x = np.r_[face.alpha, face.beta]
+    Es = prob.Es  # gathered: row n is landmark n's
+    np.testing.assert_allclose(prob.points(face.alpha, face.beta),
+                               prob.cache.mean[new] + np.einsum("nak,k->na", Es, x), rtol=1e-12, atol=1e-9)
+    cp = _CamParams(cam, _cam_vector(cam))
+    r, Jf, e = _lazy(prob, cp, prob.mu, x, True, True)
+    ref = _data_kernel(cp.rvec, cp.t, cp.focal_px, cp.cx, cp.cy, prob.mu, np.ascontiguousarray(Es),
+                       np.arange(68, dtype=np.int64), x, prob.L, prob.w, 2.0, 0.0, True, True, True)
+    np.testing.assert_allclose(r, ref[0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(Jf(), ref[1], rtol=1e-12, atol=1e-12 * np.abs(ref[1]).max())
+    assert e == pytest.approx(ref[2], rel=1e-12)

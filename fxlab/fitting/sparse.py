@@ -295,28 +295,22 @@ class _Problem:
         self.set_correspondence(self.cache.landmark_index.copy())
 
     def set_correspondence(self, idx):
-        """Use the cache rows ``idx`` (N,) as the landmarks' surface points. Only the rows that
-        change are copied (a full gather of the bases took a tenth of a 478-point fit); the
-        points' own rows, the start of every stage, are a view of the cache, copied on first change."""
+        """Use the cache rows ``idx`` (N,) as the landmarks' surface points. The kernels read the
+        bases through ``idx`` from the cache itself (:attr:`E_rows`), so a change copies nothing
+        but the means (a full gather of the bases took a tenth of a 478-point fit)."""
         c = self.cache
-        idx = np.asarray(idx)
-        old = getattr(self, "corr", None)
-        if old is None or len(old) != len(idx):
-            if np.array_equal(idx, c.landmark_index):
-                self.mu, self.Es = c.mean[:len(idx)], c.E_shape[:len(idx)]
-                self._own = False
-            else:
-                self.mu, self.Es = c.mean[idx], c.E_shape[idx]
-                self._own = True
-        else:
-            changed = np.nonzero(idx != old)[0]
-            if len(changed):
-                if not self._own:  # never write into the cache
-                    self.mu, self.Es = self.mu.copy(), self.Es.copy()
-                    self._own = True
-                self.mu[changed] = c.mean[idx[changed]]
-                self.Es[changed] = c.E_shape[idx[changed]]
-        self.corr = idx.copy()
+        self.corr = np.ascontiguousarray(idx, dtype=np.int64).copy()
+        self.mu = np.ascontiguousarray(c.mean[self.corr])
+
+    @property
+    def E_rows(self):
+        """(N + C, 3, K + M) the cache's bases, of which ``corr`` picks the landmarks' rows."""
+        return self.cache.E_shape
+
+    @property
+    def Es(self):
+        """(N, 3, K + M) the landmarks' bases (a gathered copy; the kernels index :attr:`E_rows`)."""
+        return self.cache.E_shape[self.corr]
 
     @property
     def Ei(self):
@@ -327,9 +321,9 @@ class _Problem:
         return self.Es[:, :, self.K:]
 
     def points(self, alpha, beta):
-        n = self.Es.shape[0]
-        x = np.concatenate([alpha, beta])
-        return self.mu + (self.Es.reshape(3 * n, -1) @ x).reshape(n, 3)
+        """(N, 3) mm, the landmarks' model points of the shape ``(alpha, beta)``."""
+        return _points_kernel(self.mu, self.E_rows, self.corr, np.ascontiguousarray(np.concatenate([alpha, beta]),
+                                                                                  dtype=np.float64))
 
     # priors over the shape block [alpha, beta]
     def shape_priors(self):
@@ -441,26 +435,36 @@ def _cam_vector(cam):
                                       np.log(cam.focal_px)]])
 
 
-def _model_point(mu, Es, x, n):
-    """``mu[n] + Es[n] @ x`` (3 floats). Compiled with re-association allowed, so that the three
+def _model_point(mu, Es, x, n, e):
+    """``mu[n] + Es[e] @ x`` (3 floats). Compiled with re-association allowed, so that the three
     dot products vectorise (twice as fast as the ordered sums; the result moves by round-off)."""
     p0 = 0.0
     p1 = 0.0
     p2 = 0.0
     for k in range(x.shape[0]):
-        p0 += Es[n, 0, k] * x[k]
-        p1 += Es[n, 1, k] * x[k]
-        p2 += Es[n, 2, k] * x[k]
+        p0 += Es[e, 0, k] * x[k]
+        p1 += Es[e, 1, k] * x[k]
+        p2 += Es[e, 2, k] * x[k]
     return mu[n, 0] + p0, mu[n, 1] + p1, mu[n, 2] + p2
 
 
-def _data_python(rvec, t, f, cx, cy, mu, Es, x, L, w, sigma, huber, want_cam, want_shape, want_jac):
+def _points_python(mu, Es, idx, x):
+    """(N, 3) model points ``mu_n + Es[idx_n] x`` (:func:`_model_point`), compiled."""
+    N = mu.shape[0]
+    X = np.empty((N, 3))
+    for n in range(N):
+        X[n, 0], X[n, 1], X[n, 2] = model_point(mu, Es, x, n, idx[n])
+    return X
+
+
+def _data_python(rvec, t, f, cx, cy, mu, Es, idx, x, L, w, sigma, huber, want_cam, want_shape, want_jac):
     """Residuals, Jacobian and data energy of :func:`_data_block` as plain loops over the points
     (compiled, :func:`fxlab.core.numba_cache.compile_kernels`: the NumPy version spent most of its
     time in the overhead of small array operations). The projection and its Jacobians come from :mod:`fxlab.camera.kernels`.
 
-    The model points are ``X_n = mu_n + Es_n x`` (``x`` of length 0: ``X = mu``), formed point by
-    point in the same pass that reads ``Es_n`` for the Jacobian. ``want_jac`` False returns an
+    The model points are ``X_n = mu_n + Es_{idx_n} x`` (``x`` of length 0: ``X = mu``), formed point
+    by point in the same pass that reads the bases ``Es_{idx_n}`` for the Jacobian; ``idx`` (N,)
+    picks each landmark's rows of the candidate cache, so a changed contour choice copies no bases. ``want_jac`` False returns an
     empty (0, 0) Jacobian: the solver asks for it only at accepted points (:func:`_lazy`).
     ``huber`` > 0 is the Huber threshold in px (0: squared loss): the IRLS weight of point ``n`` is
     ``h = min(1, huber / e_n)`` and its energy ``rho = e^2`` (``e <= huber``) or
@@ -481,8 +485,9 @@ def _data_python(rvec, t, f, cx, cy, mu, Es, x, L, w, sigma, huber, want_cam, wa
     Dr = np.empty((2, 3))
     Dp = np.empty((2, 3))
     for n in range(N):
+        row = idx[n]
         if nx > 0:
-            p0, p1, p2 = model_point(mu, Es, x, n)
+            p0, p1, p2 = model_point(mu, Es, x, n, row)
         else:
             p0, p1, p2 = mu[n, 0], mu[n, 1], mu[n, 2]
         _, _, _, xn, yn = _ck.project_point(R, dR, t, f, cx, cy, p0, p1, p2, uv, Dt, Dr, Dp)
@@ -520,17 +525,20 @@ def _data_python(rvec, t, f, cx, cy, mu, Es, x, L, w, sigma, huber, want_cam, wa
             a0, a1, a2 = Dp[0, 0] * sw, Dp[0, 1] * sw, Dp[0, 2] * sw
             b0, b1, b2 = Dp[1, 0] * sw, Dp[1, 1] * sw, Dp[1, 2] * sw
             for k in range(KM):
-                e0, e1_, e2_ = Es[n, 0, k], Es[n, 1, k], Es[n, 2, k]
+                e0, e1_, e2_ = Es[row, 0, k], Es[row, 1, k], Es[row, 2, k]
                 J[2 * n, nc + k] = a0 * e0 + a1 * e1_ + a2 * e2_
                 J[2 * n + 1, nc + k] = b0 * e0 + b1 * e1_ + b2 * e2_
     return r, J, e_data / (sigma * sigma)
 
 
 _kernels = compile_kernels(__name__, {"model_point": (_model_point, None, {"fastmath": {"reassoc", "contract"}}),
+                                      "_points_kernel": (_points_python, "f8[:, ::1](f8[:, ::1], f8[:, :, ::1], i8[::1], "
+                                                                         "f8[::1])", {}),
                                       "_data_kernel": (
-    _data_python, "Tuple((f8[::1], f8[:, ::1], f8))(f8[::1], f8[::1], f8, f8, f8, f8[:, ::1], f8[:, :, ::1], f8[::1], "
-                   "f8[:, ::1], f8[::1], f8, f8, b1, b1, b1)", {})})
+    _data_python, "Tuple((f8[::1], f8[:, ::1], f8))(f8[::1], f8[::1], f8, f8, f8, f8[:, ::1], f8[:, :, ::1], i8[::1], "
+                   "f8[::1], f8[:, ::1], f8[::1], f8, f8, b1, b1, b1)", {})})
 model_point = _kernels.model_point
+_points_kernel = _kernels._points_kernel
 _data_kernel = _kernels._data_kernel
 
 _NO_SHAPE = np.zeros(0)
@@ -544,7 +552,7 @@ def _data_block(prob, cam, X, want_cam, want_shape):
     """Residuals (2N,), Jacobian (2N, n) (camera block, then shape block) and data energy at
     model points X (N, 3)."""
     return _data_kernel(cam.rvec, cam.t, float(cam.focal_px), float(cam.cx), float(cam.cy), np.ascontiguousarray(X),
-                        prob.Es, _NO_SHAPE, prob.L, prob.w, float(prob.s.landmark_sigma), float(_huber(prob)),
+                        prob.E_rows, prob.corr, _NO_SHAPE, prob.L, prob.w, float(prob.s.landmark_sigma), float(_huber(prob)),
                         bool(want_cam), bool(want_shape), True)
 
 
@@ -553,8 +561,8 @@ def _lazy(prob, cam, mu, x, want_cam, want_shape, cols=None):
     (``x`` empty: at ``mu``), with ``J`` a callable: the solver forms the Jacobian only at the
     points it accepts, not at rejected trial steps nor at the last one. ``cols`` selects Jacobian
     columns (a fixed focal length drops the log-f column)."""
-    args = (cam.rvec, cam.t, float(cam.focal_px), float(cam.cx), float(cam.cy), np.ascontiguousarray(mu), prob.Es,
-            np.ascontiguousarray(x), prob.L, prob.w,
+    args = (cam.rvec, cam.t, float(cam.focal_px), float(cam.cx), float(cam.cy), np.ascontiguousarray(mu), prob.E_rows,
+            prob.corr, np.ascontiguousarray(x), prob.L, prob.w,
             float(prob.s.landmark_sigma), float(_huber(prob)), bool(want_cam), bool(want_shape))
     r, _, e = _data_kernel(*args, False)
 
@@ -615,8 +623,9 @@ def warmup():
     kernel and the contour choice), so that timings leave the JIT out. Called by the benchmark; a first fit does the same implicitly."""
     _lm_warmup()
     X = np.zeros((1, 3))
-    _data_kernel(np.full(3, 0.1), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.zeros((1, 3, 2)), np.ones(2),
-                 np.zeros((1, 2)), np.ones(1), 1.0, 0.0, True, True, True)
+    _data_kernel(np.full(3, 0.1), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.zeros((1, 3, 2)),
+                 np.zeros(1, np.int64), np.ones(2), np.zeros((1, 2)), np.ones(1), 1.0, 0.0, True, True, True)
+    _points_kernel(X, np.zeros((1, 3, 2)), np.zeros(1, np.int64), np.ones(2))
     _contour._pick_kernel(np.eye(3), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.array([[0.0, 0.0, -1.0]]),
                           np.zeros((1, 1), np.int64), np.ones((1, 1), bool), np.array([[1.0, 0.0, 0.0]]), 0.0)
 
