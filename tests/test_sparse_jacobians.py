@@ -163,7 +163,7 @@ def test_aot_library_kernels_equal_the_jit_ones(tmp_path):
     d = {"rvec0": np.zeros(3), "rvec1": np.array([1e-9, -2e-9, 0.0]), "rvec2": rng.normal(size=3),
          "prv": rng.normal(size=3) * 0.3, "t": np.array([5.0, -3.0, 450.0]), "X": rng.normal(size=(50, 3)) * 60,
          "H": A.T @ A + np.eye(30), "g": rng.normal(size=30) * 10, "L": rng.normal(size=(50, 2)) * 100 + 256,
-         "w": rng.uniform(0.5, 1, 50), "Es": rng.normal(size=(70, 3, 20)), "x": rng.normal(size=20) * 0.5,
+         "w": rng.uniform(0.5, 1, 50), "Es": rng.normal(size=(70, 3, 20)).astype(np.float32), "x": rng.normal(size=20) * 0.5,
          "idx": rng.integers(0, 70, size=50)}  # each point's rows of the bases, as a contour choice picks them
     d["L"][:5] += 40.0  # outliers: the Huber branch
     d["nrm"] = rng.normal(size=(50, 3))

@@ -46,7 +46,10 @@ class CandidateCache:
     ----------
     ids : (N + C,) vertex id of every row: the N landmark points first (their vertex id where the
         point sits on a vertex, -1 elsewhere), then the C candidate vertices.
-    mean : (N + C, 3) mm; E_shape (N + C, 3, K + M) identity and expression bases side by side.
+    mean : (N + C, 3) mm; E_shape (N + C, 3, K + M) float32, identity and expression bases side by
+        side, in the model's own precision (its bases are stored in float32; the landmarks' rows,
+        interpolated on their triangles, are rounded to it). The kernels read them in float32 (half
+        the memory traffic of the fit's largest array) and compute in float64.
     normals : (N + C, 3) unit normals of the mean face (interpolated at the landmark points).
     outward : (N, 3) model-frame outward directions of the contour points (in the frontal plane,
         away from the outline's centre; zero for the other points).
@@ -179,7 +182,7 @@ def candidate_cache(model, correspondence=None):
     E = np.concatenate([np.concatenate([Ei_p, Ee_p], axis=2), np.concatenate([Ei_c, Ee_c], axis=2)])
     ptr, keys = topo["row_ptr"], topo["row_keys"]
     rows = {int(j): topo["row_pos"][ptr[i]:ptr[i + 1]] for i, j in enumerate(keys)}
-    cache = CandidateCache(ids=ids, mean=mean, E_shape=np.ascontiguousarray(E), normals=topo["normals"],
+    cache = CandidateCache(ids=ids, mean=mean, E_shape=np.ascontiguousarray(E, dtype=np.float32), normals=topo["normals"],
                            outward=_outward(corr, mu_p), landmark_index=np.arange(n), rows=rows,
                            sides={"left": topo["side_left"], "right": topo["side_right"]}, correspondence=corr)
     store[key] = store[id(corr)] = cache
@@ -261,7 +264,7 @@ def _side_rows(cache, side):
         slot = slot.reshape(pos.shape)
         store[side] = (pts, pos, valid, np.ascontiguousarray(slot, dtype=np.int64),
                        np.ascontiguousarray(cache.mean[uniq], dtype=np.float64),
-                       np.ascontiguousarray(cache.E_shape[uniq]).reshape(3 * uniq.size, -1),
+                       np.ascontiguousarray(cache.E_shape[uniq], dtype=np.float64).reshape(3 * uniq.size, -1),
                        np.ascontiguousarray(cache.normals[uniq], dtype=np.float64),
                        np.ascontiguousarray(cache.outward[pts], dtype=np.float64))
     return store[side]

@@ -304,7 +304,7 @@ class _Problem:
 
     @property
     def E_rows(self):
-        """(N + C, 3, K + M) the cache's bases, of which ``corr`` picks the landmarks' rows."""
+        """(N + C, 3, K + M) float32, the cache's bases, of which ``corr`` picks the landmarks' rows."""
         return self.cache.E_shape
 
     @property
@@ -532,10 +532,10 @@ def _data_python(rvec, t, f, cx, cy, mu, Es, idx, x, L, w, sigma, huber, want_ca
 
 
 _kernels = compile_kernels(__name__, {"model_point": (_model_point, None, {"fastmath": {"reassoc", "contract"}}),
-                                      "_points_kernel": (_points_python, "f8[:, ::1](f8[:, ::1], f8[:, :, ::1], i8[::1], "
+                                      "_points_kernel": (_points_python, "f8[:, ::1](f8[:, ::1], f4[:, :, ::1], i8[::1], "
                                                                          "f8[::1])", {}),
                                       "_data_kernel": (
-    _data_python, "Tuple((f8[::1], f8[:, ::1], f8))(f8[::1], f8[::1], f8, f8, f8, f8[:, ::1], f8[:, :, ::1], i8[::1], "
+    _data_python, "Tuple((f8[::1], f8[:, ::1], f8))(f8[::1], f8[::1], f8, f8, f8, f8[:, ::1], f4[:, :, ::1], i8[::1], "
                    "f8[::1], f8[:, ::1], f8[::1], f8, f8, b1, b1, b1)", {})})
 model_point = _kernels.model_point
 _points_kernel = _kernels._points_kernel
@@ -623,9 +623,10 @@ def warmup():
     kernel and the contour choice), so that timings leave the JIT out. Called by the benchmark; a first fit does the same implicitly."""
     _lm_warmup()
     X = np.zeros((1, 3))
-    _data_kernel(np.full(3, 0.1), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.zeros((1, 3, 2)),
-                 np.zeros(1, np.int64), np.ones(2), np.zeros((1, 2)), np.ones(1), 1.0, 0.0, True, True, True)
-    _points_kernel(X, np.zeros((1, 3, 2)), np.zeros(1, np.int64), np.ones(2))
+    E = np.zeros((1, 3, 2), np.float32)
+    _data_kernel(np.full(3, 0.1), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, E, np.zeros(1, np.int64),
+                 np.ones(2), np.zeros((1, 2)), np.ones(1), 1.0, 0.0, True, True, True)
+    _points_kernel(X, E, np.zeros(1, np.int64), np.ones(2))
     _contour._pick_kernel(np.eye(3), np.array([0.0, 0.0, 400.0]), 500.0, 0.0, 0.0, X, np.array([[0.0, 0.0, -1.0]]),
                           np.zeros((1, 1), np.int64), np.ones((1, 1), bool), np.array([[1.0, 0.0, 0.0]]), 0.0)
 
