@@ -16,7 +16,12 @@ On ``n`` realistic renders (yaw within +-40 degrees by default) this measures:
   can still add or remove a little correlation (on seed 0's 100 faces jawOpen reads 0.84 from the
   renders, 0.81 from the true points), but where the bound is far below a target, the gap lies in
   how the network reads the faces' shapes (identity, expression sampling), not in the render.
-  :func:`reader_bound` computes it without rendering.
+  :func:`reader_bound` computes it without rendering;
+* the reader's *response* to one pure expression (:func:`paired_response`, ``--paired``): each face
+  rendered neutral and with only the given weights, read from the renders and from the true
+  points; the per-face difference is free of the identity's offset, and
+  :func:`summarise_paired` sets it against the neutral scores' spread over the faces (what limits r)
+  and gives the share of the true points' response that the renders keep.
 
 Faces are drawn exactly as a dataset's (:func:`data_synth.sampler.sample_face` from
 :func:`data_synth.sampler.face_rng` ``(seed, i)``), so face ``i`` here is ``face_i`` of a dataset
@@ -151,6 +156,84 @@ def reader_bound(n=100, seed=0, size=512, *, yaw=(-40.0, 40.0), model=None, star
     return out
 
 
+def paired_response(weights, n=10, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), model=None,
+                    renderer=None, start=0):
+    """How much of one pure expression MediaPipe reads on the renders, against the true points.
+
+    Each of :func:`measure_faces`'s faces (its identity, look, pose and lighting) is rendered twice:
+    with a zero expression and with only ``weights``. Both renders are read by MediaPipe's landmarker
+    and blendshape network, and both true 478-point sets by the network alone
+    (:func:`true_point_scores`). The difference of a pair is the reader's response to the
+    expression on that face, free of the identity's offset; :func:`summarise_paired` compares it
+    with the spread of the neutral scores over the faces, which is what limits a Pearson r.
+
+    Parameters
+    ----------
+    weights : dict ICT name -> weight in [0, 1] (e.g. ``{"browInnerUp_L": 0.8, "browInnerUp_R": 0.8}``).
+    n, seed, start, size, spp, yaw, model, renderer : as :func:`measure_faces`.
+
+    Returns
+    -------
+    list of dict, one per face: ``index``, ``render`` and ``true_points``, each
+    ``{"neutral": {ARKit name -> score}, "expressed": {...}}``; ``render`` is None where the
+    landmarker found no face in either image.
+    """
+    model = fxlab.load_model() if model is None else model
+    unknown = sorted(set(weights) - set(model.expression_names))
+    if unknown:
+        raise FxlabError(f"paired_response: unknown blendshape name(s) {unknown}; use the model's "
+                         "expression_names (ICT names such as browInnerUp_L)")
+    corr = load_correspondence("mediapipe478", model)
+    lmk = get_landmarker()
+    r = renderer or FaceRenderer(model, RenderSettings(spp=DEFAULT_SPP if spp is None else int(spp)))
+    st = SamplerSettings(yaw=tuple(yaw))
+    expressed = model.expression_vector(**weights)
+    out = []
+    for i in range(start, start + n):
+        p0 = sample_face(model, face_rng(seed, i), size, settings=st)
+        rec = {"index": i, "render": {}, "true_points": {}}
+        for key, beta in (("neutral", np.zeros_like(p0.beta)), ("expressed", expressed)):
+            p = p0.with_expression(beta, key)
+            res = r.render(p)
+            rec["true_points"][key] = true_point_scores(p.camera, res.vertices_cam, corr, lmk)
+            faces = lmk(np.round(res.image * 255).astype(np.uint8))
+            if rec["render"] is not None and faces:
+                rec["render"][key] = dict(zip(BLENDSHAPE_NAMES, (float(v) for v in faces[0]["blendshapes"])))
+            else:
+                rec["render"] = None
+        out.append(rec)
+    return out
+
+
+def summarise_paired(records, name):
+    """The response of :func:`paired_response` records for one :data:`KEY_SHAPES` name.
+
+    Returns
+    -------
+    dict ``render`` and ``true_points`` -> {``neutral_mean``, ``neutral_sd`` (over the faces),
+    ``response_mean``, ``response_sd`` (expressed minus neutral, per face), ``separation``
+    (response mean over the pooled sd of the neutral and expressed scores: the larger, the higher
+    the r a mixture of neutral and expressed faces can reach), ``n``}; ``followed``: the mean
+    response on the renders over that on the true points.
+    """
+    out = {}
+    for src in ("render", "true_points"):
+        rs = [r[src] for r in records if r[src]]
+        if not rs:
+            out[src] = None
+            continue
+        neu = np.array([key_values(x["neutral"], arkit=True)[name] for x in rs])
+        exp = np.array([key_values(x["expressed"], arkit=True)[name] for x in rs])
+        d = exp - neu
+        pooled = np.sqrt(0.5 * (neu.var() + exp.var()))
+        out[src] = {"neutral_mean": float(neu.mean()), "neutral_sd": float(neu.std()),
+                    "response_mean": float(d.mean()), "response_sd": float(d.std()),
+                    "separation": float(d.mean() / pooled) if pooled > 0 else float("nan"), "n": len(rs)}
+    if out.get("render") and out.get("true_points") and out["true_points"]["response_mean"] != 0:
+        out["followed"] = out["render"]["response_mean"] / out["true_points"]["response_mean"]
+    return out
+
+
 def measure_faces(n=20, seed=0, size=512, *, spp=None, yaw=(-40.0, 40.0), dlib=True, mediapipe=True,
                   model=None, renderer=None, start=0, appearance=True, depth_of_field=0.0):
     """Render ``n`` realistic faces and run the detectors on them.
@@ -281,8 +364,23 @@ def main(argv=None):
     ap.add_argument("--dof", type=float, default=0.0, help="chance of a thin-lens depth of field per face")
     ap.add_argument("--bound-only", action="store_true",
                     help="no render: only the reader's bound (MediaPipe's blendshape network on the true points)")
+    ap.add_argument("--paired", default=None, metavar="NAME=W[,NAME=W]",
+                    help="render each face neutral and with only these ICT weights, and print the reader's "
+                         "response (e.g. browInnerUp_L=0.8,browInnerUp_R=0.8)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
+    if a.paired:
+        try:
+            w = {k: float(v) for k, v in (x.split("=") for x in a.paired.split(","))}
+        except ValueError as e:
+            raise FxlabError(f"--paired takes NAME=W[,NAME=W] (ICT names, weights in [0, 1]), got {a.paired!r}") from e
+        rec = paired_response(w, a.n, a.seed, a.size, spp=a.spp)
+        s = {k: summarise_paired(rec, k) for k in KEY_SHAPES}
+        s["wall_s"] = time.perf_counter() - t0
+        if a.records:
+            write_json(a.records, rec)
+        print(json.dumps(s, indent=1))
+        return 0
     if a.bound_only:
         rec = reader_bound(a.n, a.seed, a.size)
     else:

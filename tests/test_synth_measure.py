@@ -154,3 +154,25 @@ def test_brow_heights_are_similarity_invariant():
         assert all(abs(got[k] - v) < 1e-12 for k, v in want.items()), got
     with pytest.raises(FxlabError):
         brow_heights(P[:60])
+
+
+def test_paired_response_reads_a_pure_brow_raise(model):
+    """Each face rendered neutral and with only browInnerUp 0.8 (seed 7, faces 0-1, 256 px, 8 spp;
+    deterministic). The neutral true points are :func:`reader_bound`'s (same identity and camera).
+    Measured: true points 0.20 / 0.25 -> 0.86 / 0.92 (response +0.67), renders 0.25 / 0.35 ->
+    0.56 / 0.65 (+0.30): the renders follow 0.45 of it. Margins are half the measured values."""
+    _mediapipe_or_skip()
+    from data_synth.measure import paired_response, reader_bound, summarise_paired
+    w = {"browInnerUp_L": 0.8, "browInnerUp_R": 0.8}
+    rec = paired_response(w, 2, seed=7, size=256, spp=8, model=model)
+    bound = reader_bound(2, seed=7, size=256, model=model)
+    for r, b in zip(rec, bound):
+        assert r["index"] == b["index"]
+        assert abs(r["true_points"]["neutral"]["browInnerUp"] - b["true_points_neutral"]["browInnerUp"]) < 1e-4
+    s = summarise_paired(rec, "browInnerUp")
+    assert s["true_points"]["n"] == 2 and s["render"]["n"] == 2
+    assert s["true_points"]["response_mean"] > 0.33
+    assert s["render"]["response_mean"] > 0.15
+    assert s["followed"] > 0.22
+    with pytest.raises(FxlabError):
+        paired_response({"browInnerUp": 0.8}, 1, model=model)
