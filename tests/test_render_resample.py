@@ -4,7 +4,9 @@ import cv2
 import numpy as np
 import pytest
 
-from fxlab.render.resample import prefilter_weights, remap_points, remap_prefiltered, upsample_rect
+from fxlab.render.resample import (SMALL_VAR, TAP_TAIL, discrete_gaussian, line_reach, prefilter_weights, remap_points,
+                                   remap_prefiltered, upsample_rect)
+from fxlab.transfer.warp import prefilter_covariance
 from fxlab.render.sampling import sample_bilinear
 
 LEVELS = (0.0, 0.5, 1.0, 2.0)
@@ -60,10 +62,18 @@ def test_prefilter_weights_interpolate_between_levels():
     np.testing.assert_allclose(t, [0, 0.5, 0, 0.5, 0, 0.5, 1, 1])
 
 
-def test_remap_prefiltered_blends_the_blurred_levels():
-    """Each wanted pixel is (1 - t) L_i + t L_{i+1} of the image blurred at the two levels around
-    its sigma, read at its map point; unwanted pixels hold the unblurred sample. The stronger
-    levels are blurred per tile: the same values as a blur of the whole image."""
+def _iso(sig):
+    """The isotropic covariance (h, w, 3) of per-pixel sigmas."""
+    v = np.square(np.maximum(sig, 0)).astype(np.float32)
+    return np.stack([v, np.zeros_like(v), v], -1)
+
+
+def test_remap_prefiltered_isotropic_levels_and_stencil():
+    """An isotropic covariance sigma^2 I: where its trace 2 sigma^2 exceeds SMALL_VAR each wanted
+    pixel is (1 - t) L_i + t L_{i+1} of the image blurred at the two levels around its sigma, read
+    at its map point (the stronger levels blurred per tile: the same values as a blur of the whole
+    image); below, the 3x3 stencil I + sigma^2 / 2 (D_xx + D_yy) read there; unwanted pixels hold
+    the unblurred sample."""
     rng = np.random.default_rng(5)
     img = rng.random((300, 700, 3), dtype=np.float32)  # sharp: the blur levels differ a lot
     h, w = 60, 80
@@ -71,15 +81,97 @@ def test_remap_prefiltered_blends_the_blurred_levels():
     my = rng.uniform(0, 299, (h, w)).astype(np.float32)
     sig = rng.uniform(-0.3, 2.5, (h, w)).astype(np.float32)
     where = rng.random((h, w)) > 0.2
-    out = remap_prefiltered(img, mx, my, sig, where, LEVELS)
+    out = remap_prefiltered(img, mx, my, _iso(sig), where, LEVELS)
     blurred = [img] + [cv2.GaussianBlur(img, (0, 0), s) for s in LEVELS[1:]]
     samples = np.stack([cv2.remap(b, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
                         for b in blurred])
     i, t = prefilter_weights(np.maximum(sig, 0), LEVELS)
     yy, xx = np.mgrid[0:h, 0:w]
     ref = (1 - t[..., None]) * samples[i, yy, xx] + t[..., None] * samples[i + 1, yy, xx]
+    lap = cv2.filter2D(img, -1, np.array([[0, 1, 0], [1, -4, 1], [0, 1, 0]], np.float32))
+    stencil = samples[0] + 0.5 * np.square(sig)[..., None] * cv2.remap(lap, mx, my, cv2.INTER_LINEAR,
+                                                                       borderMode=cv2.BORDER_REPLICATE)
+    v = 2 * np.square(np.maximum(sig, 0))
+    ref = np.where((v <= SMALL_VAR)[..., None], stencil, ref)
     ref = np.where((where & (sig > 0))[..., None], ref, samples[0])
+    assert (where & (v > SMALL_VAR)).sum() > 1000 and (where & (sig > 0) & (v <= SMALL_VAR)).sum() > 100
     assert np.abs(out - ref).max() < 1e-5
+
+
+def test_discrete_gaussian_has_the_variance_and_response():
+    """exp(-t) I_n(t): weights summing to 1, variance t, response exp(-t (1 - cos 2 pi f)); the
+    taps of line_reach leave out at most TAP_TAIL."""
+    t = np.array([0.01, 0.3, 1.0, 4.0])
+    w = discrete_gaussian(t, 30)
+    n = np.arange(31)[:, None]
+    np.testing.assert_allclose(w[0] + 2 * w[1:].sum(0), 1.0, atol=1e-8)
+    np.testing.assert_allclose(2 * (w * n * n).sum(0), t, rtol=1e-8)
+    for f in (0.1, 0.3, 0.5):
+        resp = w[0] + 2 * (w[1:] * np.cos(2 * np.pi * f * n[1:])).sum(0)
+        np.testing.assert_allclose(resp, np.exp(-t * (1 - np.cos(2 * np.pi * f))), rtol=1e-8)
+    for tv in t:
+        k = line_reach(tv)
+        wk = discrete_gaussian(np.array([tv]), k)[:, 0]
+        assert wk[0] + 2 * wk[1:].sum() >= 1 - TAP_TAIL
+        assert k == 1 or wk[0] + 2 * wk[1:-1].sum() < 1 - TAP_TAIL  # the fewest taps that do
+    # the stencil's range: the variances that one tap each side holds
+    assert line_reach(SMALL_VAR) == 1 and line_reach(SMALL_VAR + 1e-4) == 2
+
+
+def test_prefilter_covariance_is_the_minification_only():
+    """(J J^T - I) / 4 with the negative part dropped: a compression by k along a direction u
+    gives (k^2 - 1) / 4 u u^T, a magnification or a rotation nothing."""
+    yy, xx = np.mgrid[0:20, 0:20].astype(np.float64)
+    x = np.stack([xx, yy], -1)
+    for k, ang, m in ((3.0, 0.0, 1.0), (3.0, 0.6, 1.0), (2.0, 1.1, 0.5), (0.5, 0.3, 0.8), (1.0, 0.0, 1.0)):
+        R = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+        A = R @ np.diag([k, m]) @ R.T
+        cov = prefilter_covariance((x @ A.T).astype(np.float32))[10, 10]
+        u = R[:, 0]
+        ref = max(k * k - 1, 0) / 4 * np.outer(u, u) + max(m * m - 1, 0) / 4 * np.outer(R[:, 1], R[:, 1])
+        np.testing.assert_allclose(cov, [ref[0, 0], ref[0, 1], ref[1, 1]], atol=1e-5)
+        # a pure rotation: nothing
+    Rz = np.array([[np.cos(0.7), -np.sin(0.7)], [np.sin(0.7), np.cos(0.7)]])
+    assert np.abs(prefilter_covariance((x @ Rz.T).astype(np.float32))[10, 10]).max() < 1e-5
+
+
+def _amplitude(img, fvec):
+    """Least-squares amplitude of the sinusoid of frequency ``fvec`` (cycles/px, (x, y)) in img."""
+    h, w = img.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    ph = 2 * np.pi * (fvec[0] * xx + fvec[1] * yy)
+    A = np.stack([np.cos(ph).ravel(), np.sin(ph).ravel(), np.ones(h * w)], 1)
+    c = np.linalg.lstsq(A, img.ravel().astype(np.float64), rcond=None)[0]
+    return float(np.hypot(c[0], c[1]))
+
+
+@pytest.mark.parametrize("k, ang", [(3.0, 0.0), (3.0, 0.6), (2.0, 1.2), (0.5, 0.4)])
+def test_prefiltered_warp_attenuates_only_the_minified_direction(k, ang):
+    """A warp q = A x compressing by k along u (A = R diag(k, 1) R^T): a sinusoid of f cycles per
+    source px along u comes out with the prefilter's response exp(-t (1 - cos 2 pi f)) (the
+    discrete Gaussian of variance t = (k^2 - 1) / 4 along u); one across u (a direction the warp
+    keeps) and any sinusoid under a magnifying warp (k < 1) keep their amplitude. Tolerance: the
+    bilinear reads at fractional offsets attenuate f = 0.1 by at most 1 - cos(pi f) = 4.9 %, the
+    taps' cut tails are below 0.2 %. An isotropic prefilter of the largest compression (sigma
+    along both axes) would attenuate the across sinusoid as much as the along one, and fail."""
+    f = 0.1
+    R = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+    A = R @ np.diag([k, 1.0]) @ R.T
+    h = w = 80
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    q = (np.stack([xx, yy], -1) @ A.T + 60).astype(np.float32)
+    cov = prefilter_covariance(q)
+    N = 500
+    Y, X = np.mgrid[0:N, 0:N].astype(np.float32)
+    sig2 = max(k * k - 1, 0) / 4
+    for d, expect in ((R[:, 0], np.exp(-sig2 * (1 - np.cos(2 * np.pi * f)))), (R[:, 1], 1.0)):
+        img = (0.5 + 0.4 * np.cos(2 * np.pi * f * (d[0] * X + d[1] * Y)))[..., None].repeat(3, -1)
+        out = remap_prefiltered(img.astype(np.float32), q[..., 0], q[..., 1], cov, np.ones((h, w), bool),
+                                LEVELS)
+        amp = _amplitude(out[..., 1], A.T @ (f * d)) / 0.4
+        assert expect * (1 - 0.049 - 0.01) <= amp <= expect * 1.01, (d, amp, expect)
+    if k > 1:
+        assert np.exp(-sig2 * (1 - np.cos(2 * np.pi * f))) < 0.9  # the effect: more than twice the tolerance
 
 
 def test_side_by_side_source_equals_separate_reads():

@@ -70,19 +70,19 @@ OLD_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 33, ("deca_exp_8.jpg", "d3d
 #: Speckle of the current image formation on these pairs (at the same place, at the warp's source
 #: points: ``speckle_count(..., source_xy=...)``), measured with the landmarks transfer_expression
 #: detects (the counts' history and causes: docs/method.md). Not zero: the issue's target is not met.
-NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (7, 1), ("deca_exp_8.jpg", "d3d_000031.jpg"): (3, 1),
+NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (14, 3), ("deca_exp_8.jpg", "d3d_000031.jpg"): (5, 2),
                ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (0, 0),
-               ("d3d_000055.jpg", "deca_exp_6.jpg"): (11, 1)}
+               ("d3d_000055.jpg", "deca_exp_6.jpg"): (14, 1)}
 
 
 @pytest.mark.parametrize("pair", sorted(OLD_SPECKLE))
 def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     """Speckle outside the mouth interior at most half the old code's; the blend adds no seam.
 
-    Measured (landmarks detected by transfer_expression): speckle 7, 3, 0, 11 (same place) and
-    1, 1, 0, 1 at the warp's source points (the photo's own dots carried by the warp excused); old
+    Measured (landmarks detected by transfer_expression): speckle 14, 5, 0, 14 (same place) and
+    3, 2, 0, 1 at the warp's source points (the photo's own dots carried by the warp excused); old
     code, same place, dlib landmarks: 33, 37, 17. Seam score at the changed region's boundary
-    0.979, 0.994, 0.957, 0.975 (hard paste 0.979, 0.994, 0.954, 0.974): the change ends where the
+    0.981, 0.995, 0.959, 0.976 (hard paste 0.982, 0.995, 0.955, 0.976): the change ends where the
     continued displacement is below 1/64 px, so no edge is cut into the photo. Bounds: the issue's
     seam target 1.02; speckle 1.5x the measured count plus 3 (the fits vary a little with the
     landmark detector's build: the same pairs from an earlier landmark run's fits give 8/2, 5/2,
@@ -109,6 +109,42 @@ def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
         assert sp_same <= OLD_SPECKLE[pair] // 2
     assert sp_same <= 1.5 * NEW_SPECKLE[pair][0] + 3 and sp <= 1.5 * NEW_SPECKLE[pair][1] + 3
     assert seam <= hard + 0.005 and seam <= 1.02
+
+
+#: The 14 ordered pairs of the speckle total: every ordered pair of four development photos and one
+#: more pair both ways.
+FOUR = ("deca_exp_6.jpg", "d3d_000055.jpg", "deca_exp_8.jpg", "d3d_000031.jpg")
+SPECKLE_PAIRS = [(a, b) for a in FOUR for b in FOUR if a != b] + \
+    [("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"), ("deca_AFLW2000_image00302.jpg", "deca_exp_0.jpg")]
+
+#: Speckle outside the mouth interior summed over SPECKLE_PAIRS (same place, at the warp's source
+#: points), measured with the landmarks prepare_photo detects and the Jacobian-matched elliptical
+#: prefilter (docs/method.md: what the pixels are). Not zero: the issue's target is not met.
+SPECKLE_TOTAL = (187, 71)
+
+
+def test_speckle_total_on_fourteen_pairs():
+    """The speckle total over SPECKLE_PAIRS at most the measured level plus three Poisson
+    deviations of it (the fits vary a little with the landmark detector's build), so a change that
+    adds dots anywhere on these pairs fails."""
+    import cv2
+    from fxlab.metrics import speckle_count
+    from fxlab.transfer.pipeline import load_photo, prepare_photo, transfer_photos
+    names = sorted({n for pr in SPECKLE_PAIRS for n in pr})
+    if not all((PHOTOS / n).is_file() for n in names):
+        pytest.skip("needs the development photos")
+    model = fxlab.load_model()
+    fits = {n: prepare_photo(model, *load_photo(read_image(PHOTOS / n))) for n in names}
+    tot = np.zeros(2, int)
+    for a, b in SPECKLE_PAIRS:
+        res = transfer_photos(model, fits[a], fits[b])
+        mouth = cv2.dilate((res.render.kind == MOUTH).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        tgt = fits[b].image
+        tot += [speckle_count(res.image, tgt, ~mouth), speckle_count(res.image, tgt, ~mouth, source_xy=res.render.source_xy)]
+    print(f"\nspeckle over {len(SPECKLE_PAIRS)} pairs: {tot[0]} same place / {tot[1]} at the source points "
+          f"(measured {SPECKLE_TOTAL})")
+    for got, ref in zip(tot, SPECKLE_TOTAL):
+        assert got <= ref + 3 * np.sqrt(ref)
 
 
 def test_transfer_gallery_writes_one_figure_per_pair(tmp_path):

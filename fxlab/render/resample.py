@@ -8,6 +8,7 @@ pixel ``x`` at its point ``(x + 0.5) s - 0.5``. OpenCV interpolates at 1/32 px
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import cv2
@@ -87,19 +88,98 @@ def prefilter_weights(sigma, levels):
     return i, t
 
 
-def remap_prefiltered(image, mx, my, sigma, where, levels):
-    """Bilinear samples of ``image`` at a map, each blurred by its own Gaussian ``sigma``.
+#: Weight of the line filter's discrete Gaussian that its taps may leave out (the tails beyond
+#: the last tap; the kept weights are renormalised): half an 8-bit level (1/512), below what an
+#: 8-bit image shows.
+TAP_TAIL = 1.0 / 512
 
-    The blur is interpolated between copies of ``image`` blurred at ``levels``
-    (:func:`prefilter_weights`): the anti-aliasing prefilter of a warp that compresses the image.
-    The first level pair is formed densely (most pixels of a warp need a little blur); the
-    stronger levels are blurred only over the window their few samples read.
+
+def discrete_gaussian(t, n_max):
+    """Lindeberg's discrete Gaussian ``T(n, t) = exp(-t) I_n(t)`` (``I_n``: modified Bessel
+    function) at the offsets ``n = 0 .. n_max``: the kernel on a 1-px grid whose variance is
+    exactly ``t`` (px^2) and whose frequency response is ``exp(-t (1 - cos 2 pi f))`` (f: cycles
+    per px), the Gaussian's ``exp(-2 pi^2 t f^2)`` at low frequencies.
+
+    Parameters
+    ----------
+    t : (M,) float, variances (px^2, 0 .. 16); n_max : int.
+
+    Returns
+    -------
+    (n_max + 1, M) float64, the weights of the offsets ``0 .. n_max`` (each also at ``-n``).
+    """
+    t = np.asarray(t, np.float64)
+    h = 0.5 * t
+    h2 = h * h
+    out = np.empty((n_max + 1,) + t.shape)
+    # I_n's power series, summed until a term adds less than 1e-9 of the sum
+    for n in range(n_max + 1):
+        term = h ** n / math.factorial(n)
+        acc = term.copy()
+        for m in range(1, 100):
+            term *= h2
+            term /= m * (m + n)
+            acc += term
+            if not (term > 1e-9 * acc).any():
+                break
+        out[n] = acc
+    out *= np.exp(-t)
+    return out
+
+
+def line_reach(t_max):
+    """Taps (px each side) that hold all of the discrete Gaussian of variance ``t_max`` (px^2) but
+    :data:`TAP_TAIL` (a smaller variance needs no more)."""
+    n_max = int(math.ceil(4 * math.sqrt(max(float(t_max), 0.0)))) + 2
+    w = discrete_gaussian(np.array([float(t_max)]), n_max)[:, 0]
+    kept = w[0] + 2 * np.cumsum(w[1:])  # the weight within +-k, k = 1 .. n_max
+    return 1 + int(np.argmax(kept >= 1.0 - TAP_TAIL))
+
+
+@functools.lru_cache(maxsize=8)
+def prefilter_reach(levels):
+    """Farthest (px, rounded up, with 2 px for the bilinear neighbour) that a sample of
+    :func:`remap_prefiltered` reads from its map point: the line taps' reach (:func:`line_reach`)
+    plus OpenCV's Gaussian kernel radius (4 standard deviations) of the isotropic part, the
+    largest over the splits of the whole variance ``levels[-1]^2`` between the two (in steps of
+    1/64 of it).
+
+    Parameters
+    ----------
+    levels : tuple of ascending sigmas (px).
+
+    Returns
+    -------
+    int, px.
+    """
+    v = float(levels[-1]) ** 2
+    return max(line_reach(v * (1 - f)) + int(math.ceil(4 * math.sqrt(v * f))) for f in np.linspace(0, 1, 65)) + 2
+
+
+def remap_prefiltered(image, mx, my, cov, where, levels):
+    """Bilinear samples of ``image`` at a map, each filtered by its own Gaussian of covariance
+    ``cov`` (an elliptical weighted average: the anti-aliasing prefilter of a warp that compresses
+    the image along some direction, and only along it).
+
+    A covariance whose trace is at most :data:`SMALL_VAR` (a compression below about 1.18x, most
+    pixels of a warp) is applied as the variance-matched 3x3 stencil
+    ``I + (s_xx D_xx + 2 s_xy D_xy + s_yy D_yy) / 2`` (``D``: the image's central second
+    differences, read at the map point): along a direction ``u`` the kernel
+    ``[t/2, 1 - t, t/2]`` of variance ``t``, within ``2 t^2`` of the discrete Gaussian's response.
+    A larger one, ``lambda_2 I + (lambda_1 - lambda_2) u u^T`` (eigenvalues ``lambda_1 >=
+    lambda_2``, major axis ``u``), is applied per pixel as its two parts: the isotropic ``sigma =
+    sqrt(lambda_2)`` interpolated between copies of ``image`` blurred at ``levels``
+    (:func:`prefilter_weights`), and along ``u`` the discrete Gaussian of variance ``lambda_1 -
+    lambda_2`` (:func:`discrete_gaussian`) as taps 1 px apart, each tap an isotropic sample.
+    Where the map keeps or magnifies the image (``cov = 0``) the sample is plain bilinear, at full
+    sharpness.
 
     Parameters
     ----------
     image : (H, W, C) float32, the image read; mx, my : (h, w) float32 map (image px).
-    sigma : (h, w) float, blur per output pixel (px of ``image``; clipped to ``levels[-1]``).
-    where : (h, w) bool, the output pixels wanted (others hold the unblurred sample).
+    cov : (h, w, 3) float32 ``(s_xx, s_xy, s_yy)``, positive semi-definite covariance per output
+        pixel (px^2 of ``image``; its largest eigenvalue clipped to ``levels[-1]^2``).
+    where : (h, w) bool, the output pixels wanted (others hold the unfiltered sample).
     levels : ascending sigmas (px), ``levels[0] = 0``.
 
     Returns
@@ -107,23 +187,152 @@ def remap_prefiltered(image, mx, my, sigma, where, levels):
     (h, w, C) float32.
     """
     out = _remap(image, mx, my)
-    pos = where & (sigma > 0)
-    if not pos.any():
-        return out
     lv = [float(v) for v in levels]
-    first = pos & (sigma <= lv[1])
-    if first.any():
-        b = _remap(cv2.GaussianBlur(image, (0, 0), lv[1]), mx, my)
-        t = np.minimum(sigma, np.float32(lv[1]))
-        t *= np.float32(1.0 / lv[1])
-        t[~first] = 0.0
-        b -= out
-        b *= t[..., None]
-        out += b
-    rest = pos & (sigma > lv[1])
-    if rest.any():
-        _sample_rest(image, mx, my, sigma, rest, lv, out)
+    sxx, sxy, syy = cov[..., 0], cov[..., 1], cov[..., 2]
+    tr = sxx + syy
+    small = where & (tr > 0) & (tr <= SMALL_VAR)
+    if small.any():
+        rows, cols = np.flatnonzero(small.any(1)), np.flatnonzero(small.any(0))
+        box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        bx, by = mx[box], my[box]
+        dxx, dyy, dxy = (_remap(d, bx, by) for d in _second_differences(image))
+        sb = small[box]
+        # 1/2 (s_xx D_xx + 2 s_xy D_xy + s_yy D_yy), zero where the pixel is not small
+        wx = np.where(sb, sxx[box], np.float32(0.0))
+        wx *= 0.5
+        wy = np.where(sb, syy[box], np.float32(0.0))
+        wy *= 0.5
+        wxy = np.where(sb, sxy[box], np.float32(0.0))
+        o = out[box]
+        o += dxx * wx[..., None]
+        o += dyy * wy[..., None]
+        o += dxy * wxy[..., None]
+    large = where & (tr > SMALL_VAR)
+    if large.any():
+        yy, xx = np.nonzero(large)
+        out[yy, xx] = _sample_cov(image, mx[yy, xx], my[yy, xx], sxx[yy, xx], sxy[yy, xx], syy[yy, xx], lv,
+                                  out[yy, xx])
     return out
+
+
+#: Largest trace (px^2) of a covariance :func:`remap_prefiltered` applies as the 3x3 stencil: the
+#: largest variance whose discrete Gaussian lies within one tap each side but for
+#: :data:`TAP_TAIL` (0.0918 px^2, :func:`line_reach`); the stencil's centre weight ``1 - trace``
+#: stays above 0.9.
+SMALL_VAR = 0.0918
+
+#: Smallest line variance (px^2) filtered per pixel: its response differs from 1 by less than
+#: ``1 - exp(-2 var) < 2e-4`` at any frequency.
+LINE_VAR_MIN = 1e-4
+
+
+def _second_differences(image):
+    """``D_xx, D_yy, D_xy`` of ``image`` (each like it, float32): central differences at unit
+    spacing, ``D_xy`` the four diagonal neighbours over 4; edges reflected."""
+    kx = np.array([[1.0, -2.0, 1.0]], np.float32)
+    kxy = np.array([[1.0, 0.0, -1.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 1.0]], np.float32) * np.float32(0.25)
+    return cv2.filter2D(image, -1, kx), cv2.filter2D(image, -1, kx.T), cv2.filter2D(image, -1, kxy)
+
+
+def _sample_cov(image, px, py, a, b, c, lv, centre):
+    """Samples (M, C) at points ``px, py`` (M,) each filtered by its covariance ``[[a, b], [b, c]]``
+    (px^2) as in :func:`remap_prefiltered`: the isotropic part's levels, then the line's taps;
+    ``centre`` (M, C) holds the unfiltered bilinear samples."""
+    half = 0.5 * (a + c)
+    rad = np.sqrt(0.25 * (a - c) ** 2 + b * b)
+    l1 = np.minimum(half + rad, np.float32(lv[-1] ** 2))
+    l2 = np.clip(half - rad, 0.0, l1)
+    sigma = np.sqrt(l2)  # the isotropic part
+    var = l1 - l2  # the line part's variance
+    blur1 = None
+    if ((sigma > 0) & (sigma <= lv[1])).any():
+        blur1 = cv2.GaussianBlur(image, (0, 0), lv[1])
+    vals = _sample_points(image, blur1, px, py, sigma, lv, centre)
+    on = var > LINE_VAR_MIN
+    if not on.any():
+        return vals
+    # the eigenvector of l1: (b, l1 - a) or (l1 - c, b), the better conditioned of the two
+    u1y, u2x = l1 - a, l1 - c
+    n1, n2 = b * b + u1y * u1y, u2x * u2x + b * b
+    one = n1 >= n2
+    ux, uy = np.where(one, b, u2x), np.where(one, u1y, b)
+    nrm = np.sqrt(np.maximum(np.where(one, n1, n2), np.float32(1e-30)))
+    ux /= nrm
+    uy /= nrm
+    idx = np.flatnonzero(on)
+    reach = np.ones(len(idx), np.int64)
+    for k in range(2, line_reach(float(var[idx].max())) + 1):
+        reach[var[idx] > _reach_limit(k - 1)] = k
+    for K in np.unique(reach):
+        sel = idx[reach == K]
+        K, m = int(K), len(sel)
+        w = _weights(var[sel], K)  # (K + 1, m)
+        w /= w[0] + 2 * w[1:].sum(0)
+        # all the off-centre taps at once: offsets -K .. -1, 1 .. K
+        k = np.concatenate([np.arange(-K, 0), np.arange(1, K + 1)]).astype(np.float32)[:, None]
+        qx = (px[sel][None, :] + k * ux[sel][None, :]).ravel()
+        qy = (py[sel][None, :] + k * uy[sel][None, :]).ravel()
+        sg = np.broadcast_to(sigma[sel][None, :], (2 * K, m)).ravel()
+        v = _sample_points(image, blur1, qx, qy, sg, lv).reshape(2 * K, m, -1)
+        wk = np.concatenate([w[K:0:-1], w[1:]])  # the weights of the offsets -K .. -1, 1 .. K
+        acc = vals[sel] * w[0][:, None]
+        acc += np.einsum("km,kmc->mc", wk, v)
+        vals[sel] = acc
+    return vals
+
+
+def _sample_points(image, blur1, px, py, sigma, lv, base=None):
+    """Samples (M, C) of ``image`` at points (M,), each blurred isotropically by ``sigma`` (px)
+    interpolated between ``lv`` (:func:`prefilter_weights`; ``blur1``: ``image`` blurred at
+    ``lv[1]``, needed where some ``sigma`` lies in (0, lv[1]]); ``base``: the unblurred samples
+    if known."""
+    vals = remap_points(image, px, py) if base is None else base.copy()
+    first = (sigma > 0) & (sigma <= lv[1])
+    if first.any():
+        t = (sigma[first] / np.float32(lv[1]))[:, None]
+        vals[first] += t * (remap_points(blur1, px[first], py[first]) - vals[first])
+    rest = sigma > lv[1]
+    if rest.any():
+        vals[rest] = _sample_levels(image, px[rest], py[rest], sigma[rest], lv, vals[rest])
+    return vals
+
+
+#: Steps per px^2 of the variance grid on which :func:`_weights` tabulates the discrete Gaussian:
+#: linear interpolation between steps of 1/256 px^2 errs by at most ``step^2 / 8 max |T''|`` (about
+#: 3e-6, ``|T''| <= 3/2``), far below an 8-bit level.
+WEIGHT_STEPS = 256
+
+_TABLES = {}
+_REACH_LIMITS = {}
+
+
+def _weights(var, k_max):
+    """:func:`discrete_gaussian` weights ``(k_max + 1,) + var.shape`` float32 of the variances
+    ``var`` (px^2, 0 .. 16), interpolated linearly in a table computed once per ``k_max``."""
+    if k_max not in _TABLES:
+        n = 16 * WEIGHT_STEPS + 2
+        _TABLES[k_max] = discrete_gaussian(np.arange(n) / WEIGHT_STEPS, k_max).astype(np.float32)
+    tab = _TABLES[k_max]
+    pos = np.asarray(var, np.float32) * np.float32(WEIGHT_STEPS)
+    i0 = np.minimum(pos.astype(np.int32), tab.shape[1] - 2)
+    fr = pos - i0
+    lo, hi = tab[:, i0], tab[:, i0 + 1]
+    hi -= lo
+    hi *= fr
+    lo += hi
+    return lo
+
+
+def _reach_limit(k):
+    """The largest variance (px^2) whose discrete Gaussian :func:`line_reach` holds within ``k``
+    taps (bisection, cached)."""
+    if k not in _REACH_LIMITS:
+        lo, hi = 0.0, 64.0
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if line_reach(mid) <= k else (lo, mid)
+        _REACH_LIMITS[k] = lo
+    return _REACH_LIMITS[k]
 
 
 #: Side (px of the read image) of the tiles :func:`remap_prefiltered` blurs its strongly
@@ -131,13 +340,11 @@ def remap_prefiltered(image, mx, my, sigma, where, levels):
 REST_TILE = 256
 
 
-def _sample_rest(image, mx, my, sigma, rest, lv, out):
-    """The samples ``rest`` of :func:`remap_prefiltered` whose blur lies above ``lv[1]``: each tile
-    of the image their points fall in is blurred (with room for the kernel) at the levels its
-    samples need."""
-    yy, xx = np.nonzero(rest)
-    px, py = mx[yy, xx], my[yy, xx]
-    i, t = prefilter_weights(sigma[yy, xx], lv)
+def _sample_levels(image, px, py, sigma, lv, base):
+    """Samples (M, C) at points ``px, py`` (M,) blurred by ``sigma`` (M,) > 0 between the levels
+    ``lv``; ``base`` (M, C) holds the unblurred samples (level 0). Each tile of the image the
+    points fall in is blurred (with room for the kernel) at the levels its samples need."""
+    i, t = prefilter_weights(sigma, lv)
     t = t[:, None]
     H, W = image.shape[:2]
     pad = int(math.ceil(4 * lv[-1])) + 2  # beyond the widest kernel
@@ -146,7 +353,7 @@ def _sample_rest(image, mx, my, sigma, rest, lv, out):
     tile = ty * (W // REST_TILE + 1) + tx
     order = np.argsort(tile, kind="stable")
     bounds = np.flatnonzero(np.diff(tile[order])) + 1
-    vals = np.empty((len(yy),) + image.shape[2:], np.float32)
+    vals = np.empty((len(px),) + image.shape[2:], np.float32)
     for grp in np.split(order, bounds):
         # the window: the box of the group's points with room for the kernel and the bilinear
         # neighbour (the samples are those of the whole image blurred: the kernel never reaches
@@ -167,7 +374,7 @@ def _sample_rest(image, mx, my, sigma, rest, lv, out):
         for k in np.unique(gi):
             sel = gi == k
             idx = grp[sel]
-            lo = sample(k, sel) if k > 0 else out[yy[idx], xx[idx]]
+            lo = sample(k, sel) if k > 0 else base[idx]
             hi = sample(k + 1, sel)
             vals[idx] = lo + t[idx] * (hi - lo)
-    out[yy, xx] = vals
+    return vals

@@ -49,14 +49,14 @@ from ..core.errors import InvalidInputError
 from ..core.images import as_rgb_float, linear_to_srgb, srgb_to_linear
 from ..model.morphable import vertex_normals
 from ..render import rasterize
-from ..render.resample import REMAP_MAX_SIDE, remap_prefiltered, upsample_rect
+from ..render.resample import REMAP_MAX_SIDE, prefilter_reach, remap_prefiltered, upsample_rect
 from ..render.sh import shade
 from . import interior as itr
 from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
 from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, light_ratio, shading_ratio
 from .warp import (antialias_discontinuities, backward_warp, discontinuities, face_outline, face_region, fill_invalid,
-                   fill_polygon, inner_lip, minification, resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
+                   fill_polygon, inner_lip, prefilter_covariance, resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
 #: (:data:`fxlab.transfer.pipeline.FIT_MAX_SIDE`); the face is not known more finely than that.
@@ -511,25 +511,28 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
     Tb = img[y0:y1, x0:x1]
     # the fields on the changed cells' box with a margin (the slabs below read cells at most 3
     # beyond it: the span's cell, the bilinear neighbour; the margin keeps the one-sided
-    # differences of the minification exact there); zero beyond, never read
+    # differences of the warp's Jacobian exact there); zero beyond, never read
     on_r, on_c = np.flatnonzero(changed.any(1)), np.flatnonzero(changed.any(0))
     g = 7
     fr0, fr1 = max(0, int(on_r[0]) - g), min(h, int(on_r[-1]) + 1 + g)
     fc0, fc1 = max(0, int(on_c[0]) - g), min(w, int(on_c[-1]) + 1 + g)
-    fields = np.zeros((h, w, 4), np.float32)
+    fields = np.zeros((h, w, 3), np.float32)
+    covs = np.zeros((h, w, 3), np.float32)
     fv, qv = fields[fr0:fr1, fc0:fc1], qimg[fr0:fr1, fc0:fc1]
     # displacement (box px) of the source point; 0 (the pixel itself) where there is none
     for c, n, o, (i0, i1) in ((0, w, x0, (fc0, fc1)), (1, h, y0, (fr0, fr1))):
         at = (o + (np.arange(n, dtype=np.float32) + 0.5) / s - 0.5)[i0:i1]
         d = qv[..., c] - (at[None, :] if c == 0 else at[:, None])
         fv[..., c] = np.where(np.isnan(d), np.float32(0.0), d)
-    fv[..., 2] = minification(qv, 1.0 / s)  # compression of the warp, full-resolution px per px
-    fv[..., 3] = cw[fr0:fr1, fc0:fc1]
+    # the prefilter's covariance (full-resolution px^2; bilinear interpolation keeps it positive
+    # semi-definite: a convex combination)
+    prefilter_covariance(qv, 1.0 / s, out=covs[fr0:fr1, fc0:fc1])
+    fv[..., 2] = cw[fr0:fr1, fc0:fc1]
     ratio = np.ascontiguousarray(rimg, np.float32)
     a_f, I_f = np.ascontiguousarray(a_img, np.float32), np.ascontiguousarray(Iimg, np.float32)
     raw_u8, valid_u8 = rawimg.astype(np.uint8), valid.astype(np.uint8)
     levels = PREFILTER_SIGMAS
-    gap = int(math.ceil(4 * levels[-1])) + 2  # beyond the widest prefilter kernel
+    gap = prefilter_reach(levels)  # beyond the widest prefilter footprint
     srcbuf = _SourceBuffer(gap)
 
     def span(on, n):
@@ -547,23 +550,18 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
         for b0 in range(c_lo, c_hi, REMAP_MAX_SIDE):
             b1 = min(c_hi, b0 + REMAP_MAX_SIDE)
             Fs = upsample_rect(fields, s, (a0, a1), (b0, b1))
-            cws = np.clip(Fs[..., 3], 0.0, 1.0)
+            cws = np.clip(Fs[..., 2], 0.0, 1.0)
             ch = cws > 0
             if not ch.any():
                 continue
             mx = Fs[..., 0] + np.arange(b0, b1, dtype=np.float32)[None, :]
             my = Fs[..., 1] + np.arange(a0, a1, dtype=np.float32)[:, None]
-            sig = np.square(Fs[..., 2])  # the prefilter's blur 0.5 sqrt(k^2 - 1), in place
-            sig -= 1.0
-            np.maximum(sig, 0.0, out=sig)
-            np.sqrt(sig, out=sig)
-            sig *= 0.5
             # the window of the photo these samples read (room for the bilinear and blur footprints)
             qy, qx = my[ch], mx[ch]
-            lo = int(min(bh - 1, max(0, math.floor(float(qy.min())) - 8)))
-            hi = int(max(lo + 1, min(bh, math.ceil(float(qy.max())) + 9)))
-            le = int(min(bw - 1, max(0, math.floor(float(qx.min())) - 8)))
-            ri = int(max(le + 1, min(bw, math.ceil(float(qx.max())) + 9)))
+            lo = int(min(bh - 1, max(0, math.floor(float(qy.min())) - gap)))
+            hi = int(max(lo + 1, min(bh, math.ceil(float(qy.max())) + gap + 1)))
+            le = int(min(bw - 1, max(0, math.floor(float(qx.min())) - gap)))
+            ri = int(max(le + 1, min(bw, math.ceil(float(qx.max())) + gap + 1)))
             mx -= le
             my -= lo
             Ts = Tb[lo:hi, le:ri]
@@ -582,7 +580,7 @@ def _assemble(img, box, s, qimg, cw, a_img, rimg, Iimg, rawimg, valid, Tfill, gr
                     np.add(mx, np.float32(m + 2 * gap), out=mx, where=raw)
             else:
                 src = Ts
-            samp = remap_prefiltered(src, mx, my, sig, ch, levels)
+            samp = remap_prefiltered(src, mx, my, upsample_rect(covs, s, (a0, a1), (b0, b1)), ch, levels)
             lin = srgb_to_linear(samp, out=samp)
             lin *= upsample_rect(ratio, s, (a0, a1), (b0, b1))[..., None]
             if ir is not None:

@@ -303,14 +303,15 @@ def sample_image(img, q):
 
 
 #: Prefilter levels (Gaussian sigma, px) for minifying warps, and the largest: a warp that
-#: compresses the photo by a factor ``k`` samples it blurred by ``0.5 sqrt(k^2 - 1)`` px (the
-#: usual anti-aliasing prefilter), so thin edges (lid lines, spectacle frames) do not break up
-#: into dots; beyond 2 px (k ~ 4) the footprint is an occlusion boundary, not a compression.
+#: compresses the photo by a factor ``k`` along a direction samples it blurred along that direction
+#: by ``0.5 sqrt(k^2 - 1)`` px (:func:`prefilter_covariance`), so thin edges (lid lines, spectacle
+#: frames) do not break up into dots; beyond 2 px (k ~ 4) the footprint is an occlusion boundary,
+#: not a compression.
 PREFILTER_SIGMAS = (0.0, 0.5, 1.0, 2.0)
 
 
-def minification(q_grid, step=1.0):
-    """Local compression factor of a warp field: the largest singular value of ``dq/dx``.
+def warp_jacobian(q_grid, step=1.0):
+    """Local Jacobian ``dq/dx`` of a warp field.
 
     Parameters
     ----------
@@ -319,8 +320,9 @@ def minification(q_grid, step=1.0):
 
     Returns
     -------
-    (h, w) float32 >= 0 (1: no compression; 0 where undefined). One-sided differences, the
-    smaller of the two, so that a jump across an occlusion boundary does not count.
+    gx, gy : (h, w, 2) float32, ``d(qx, qy)/dx`` and ``d(qx, qy)/dy`` (px of the sampled image per
+    output px; NaN where undefined). One-sided differences, the smaller of the two, so that a
+    jump across an occlusion boundary does not count.
     """
     q = np.asarray(q_grid, np.float32)
 
@@ -341,16 +343,65 @@ def minification(q_grid, step=1.0):
         np.copyto(mid, np.where(pick_b, fb, fa))  # (np.where, then one plain copy: faster than copyto's where)
         return out
 
-    gx, gy = d(1), d(0)  # (h, w, 2): d(qx, qy)/dx and /dy
+    gx, gy = d(1), d(0)
     if step != 1:  # (x / 1 is x)
         gx /= np.float32(step)
         gy /= np.float32(step)
+    return gx, gy
+
+
+def prefilter_covariance(q_grid, step=1.0, out=None):
+    """Covariance of the anti-aliasing prefilter of a warp (elliptical weighted average).
+
+    An output pixel's footprint, a Gaussian of 1/2 px standard deviation (the pixel's own
+    sampling kernel), covers ``J J^T / 4`` px^2 of the sampled image (``J = dq/dx``,
+    :func:`warp_jacobian`); the sampled image already carries its own 1/2-px footprint, so the
+    prefilter adds the difference ``(J J^T - I) / 4`` where it is positive: along a direction the
+    warp compresses by ``k`` a Gaussian of ``0.5 sqrt(k^2 - 1)`` px, none along a direction it
+    keeps or magnifies (the negative eigenvalues are set to 0).
+
+    Parameters
+    ----------
+    q_grid, step : see :func:`warp_jacobian`.
+    out : (h, w, 3) float32 array (a view works) to write into, or None.
+
+    Returns
+    -------
+    (h, w, 3) float32: ``(s_xx, s_xy, s_yy)`` px^2 of the sampled image, positive semi-definite
+    (0 where the warp is undefined).
+    """
+    gx, gy = warp_jacobian(q_grid, step)
     a, b, c, e = gx[..., 0], gy[..., 0], gx[..., 1], gy[..., 1]
-    # largest singular value of [[a, b], [c, e]]
-    s1 = a * a + b * b + c * c + e * e
-    s2 = np.sqrt(np.maximum(s1 * s1 - 4 * (a * e - b * c) ** 2, 0.0))
-    k = np.sqrt(np.maximum(0.5 * (s1 + s2), 0.0))
-    return np.nan_to_num(k, nan=0.0).astype(np.float32)
+    # M = J J^T - I, symmetric: [[m00, m01], [m01, m11]], eigenvalues l1 >= l2
+    m00 = a * a
+    m00 += b * b
+    m00 -= 1.0
+    m11 = c * c
+    m11 += e * e
+    m11 -= 1.0
+    m01 = a * c
+    m01 += b * e
+    half = m00 + m11
+    half *= 0.5
+    rad = m00 - m11
+    rad *= 0.5
+    rad *= rad
+    rad += m01 * m01
+    np.sqrt(rad, out=rad)
+    # M_+ = f (M - min(l2, 0) I) with f = clip(l1 / (l1 - l2), 0, 1): M itself where l2 >= 0,
+    # 0 where l1 <= 0, else l1 u1 u1^T = l1 (M - l2 I) / (l1 - l2)
+    sh = np.minimum(half - rad, 0.0)
+    f = half + rad
+    f /= np.maximum(2.0 * rad, np.float32(1e-12))
+    np.clip(f, 0.0, 1.0, out=f)
+    f *= 0.25  # the footprints' variance, (1/2 px)^2
+    if out is None:
+        out = np.empty(gx.shape[:2] + (3,), np.float32)
+    np.multiply(f, m00 - sh, out=out[..., 0])
+    np.multiply(f, m01, out=out[..., 1])
+    np.multiply(f, m11 - sh, out=out[..., 2])
+    np.nan_to_num(out, copy=False, nan=0.0)
+    return out
 
 
 def backward_warp(raster_new, raster_old, V_old, triangles, cam, to_work):
