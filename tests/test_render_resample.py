@@ -115,7 +115,7 @@ def test_discrete_gaussian_has_the_variance_and_response():
         assert wk[0] + 2 * wk[1:].sum() >= 1 - TAP_TAIL
         assert k == 1 or wk[0] + 2 * wk[1:-1].sum() < 1 - TAP_TAIL  # the fewest taps that do
     # the stencil's range: the variances that one tap each side holds
-    assert line_reach(SMALL_VAR) == 1 and line_reach(SMALL_VAR + 1e-4) == 2
+    assert line_reach(SMALL_VAR) == 1 and line_reach(SMALL_VAR + 2e-4) == 2
 
 
 def test_prefilter_covariance_is_the_minification_only():

@@ -215,11 +215,11 @@ def remap_prefiltered(image, mx, my, cov, where, levels):
     return out
 
 
-#: Largest trace (px^2) of a covariance :func:`remap_prefiltered` applies as the 3x3 stencil: the
-#: largest variance whose discrete Gaussian lies within one tap each side but for
-#: :data:`TAP_TAIL` (0.0918 px^2, :func:`line_reach`); the stencil's centre weight ``1 - trace``
-#: stays above 0.9.
-SMALL_VAR = 0.0918
+#: Largest trace (px^2) of a covariance :func:`remap_prefiltered` applies as the 3x3 stencil:
+#: the largest variance whose discrete Gaussian lies within one tap each side but for
+#: :data:`TAP_TAIL` (0.0918 px^2, :func:`line_reach`; rounded down); the stencil's centre weight
+#: ``1 - trace`` stays above 0.9.
+SMALL_VAR = 0.0917
 
 #: Smallest line variance (px^2) filtered per pixel: its response differs from 1 by less than
 #: ``1 - exp(-2 var) < 2e-4`` at any frequency.
