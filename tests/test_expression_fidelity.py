@@ -323,14 +323,19 @@ def test_fidelity_benchmark(model, tmp_path):
     pytest.importorskip("mitsuba")
     _mediapipe_or_skip()
     from fxlab.data import load_dataset
-    rows = []
+    rows, oracles = [], []
     for seed in (1203, 1204, 1205):
         d = tmp_path / str(seed)
         subprocess.run([sys.executable, "-m", "data_synth", "generate", "--n", "6", "--seed", str(seed), "--size",
                         "512", "--spp", "8", "--out", str(d), "--no-progress"], check=True, capture_output=True)
-        rows += F.evaluate_synthetic(model, load_dataset(d))
+        ds = load_dataset(d)
+        dets = {s.id: F.detect(s.image) for s in ds}
+        rows += F.evaluate_synthetic(model, ds, detections=dets)
+        oracles += F.evaluate_oracles(model, ds, detections=dets)
     print("\nheld-out renders (data_synth seeds 1203-1205, 18 faces, 512 px, 8 spp)")
     print(F.synthetic_table(F.summarize(rows)))
+    print(f"\nthe default fit with parts of it true ({F.DEFAULT_METHOD}, the same renders)")
+    print(F.synthetic_table(F.summarize(oracles)))
     photos = F.prepare_photos(model, _shared_photos_or_skip())
     prow = F.evaluate_photos(model, photos)
     print(f"\nshared photos: {len(photos)} faces, {len(prow)} ordered pairs of distinct people with clearly "
