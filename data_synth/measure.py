@@ -302,6 +302,8 @@ def summarise(records):
     (:data:`KEY_SHAPES` name -> Pearson r), ``r_key_true_points`` (the same for the network on the
     true points, the reader's bound; where the records have ``true_points``), ``true_points_neutral``
     (``mean`` and ``sd`` of that bound's scores at a zero expression; :func:`reader_bound` records),
+    ``r_key_true_points_net`` (the bound's r after subtracting each face's own neutral score: what
+    the network's reading of the expression alone gives, without the identity's offset),
     ``r_all`` (ICT name -> r, where the true weight varies), ``render_s_median`` and
     ``render_cpu_s_median`` (rendered records).
     """
@@ -347,6 +349,8 @@ def summarise(records):
             neu = [key_values(r["true_points_neutral"], arkit=True) for r in tp]
             out["true_points_neutral"] = {k: {"mean": float(np.mean([x[k] for x in neu])),
                                               "sd": float(np.std([x[k] for x in neu]))} for k in KEY_SHAPES}
+            out["r_key_true_points_net"] = {k: pearson([t[k] for t in truth], [s[k] - z[k] for s, z in zip(read, neu)])
+                                            for k in KEY_SHAPES}
     if all("render_s" in r for r in records):
         out["render_s_median"] = float(np.median([r["render_s"] for r in records]))
         out["render_cpu_s_median"] = float(np.median([r["render_cpu_s"] for r in records]))

@@ -136,6 +136,10 @@ def test_reader_bound_on_true_points(model):
     neutral = s["true_points_neutral"]
     assert neutral["jawOpen"]["mean"] < 0.03
     assert 0.12 < neutral["browInnerUp"]["mean"] < 0.4
+    # net of each face's own neutral reading, browInnerUp's r rises from 0.50-0.74 to 0.84-0.90
+    # (seeds 0-3, 40 faces; seed 0: 0.735 -> 0.896): the identity's offset is what holds the bound down
+    net = s["r_key_true_points_net"]
+    assert net["browInnerUp"] > 0.8 and net["browInnerUp"] - s["r_key_true_points"]["browInnerUp"] > 0.08
 
 
 def test_brow_heights_are_similarity_invariant():
