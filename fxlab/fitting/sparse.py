@@ -44,8 +44,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..camera import Camera, focal_from_fov, fov_from_focal
+from ..camera import FLIP, Camera, focal_from_fov, fov_from_focal
 from ..camera import kernels as _ck
+from ..camera.rotation import rodrigues
 from ..core.errors import InvalidInputError, LandmarkFileError
 from ..core.numba_cache import compile_kernels
 from ..core.settings import make_settings
@@ -421,8 +422,10 @@ class _CamParams:
 
     @property
     def R(self):
-        """(3, 3) model-to-camera rotation (that of :attr:`Camera.R`, compiled)."""
-        return _ck.camera_rotation(self.rvec)[0]
+        """(3, 3) model-to-camera rotation, :attr:`Camera.R`'s formula (the compiled
+        ``camera_rotation`` is a helper of the kernels: from Python, with the AOT library loaded, it
+        runs as plain Python, 25 us a call, against 3 us here)."""
+        return FLIP @ rodrigues(self.rvec)
 
     def camera(self):
         """The validated :class:`Camera` (:func:`_camera_from`)."""
