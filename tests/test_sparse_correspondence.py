@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import fxlab
+from fxlab.bench.peer_eos import make_faces
 from fxlab.core.errors import InvalidInputError, LandmarkFileError
 from fxlab.fitting import SparseFit, fit_landmarks, silhouette_landmarks, synthetic_face
 from fxlab.metrics import pose_error_deg
@@ -254,3 +255,28 @@ def test_contour_choice_kernel_matches_the_array_reference(model, scheme):
         assert np.array_equal(got, _choose_reference(cache, face.camera, shape)), seed
         moved += bool(np.any(got != cache.landmark_index))
     assert moved >= 10  # turned heads: the rows are exercised
+
+
+#: The 478-point default (contour) fit of the code before the float32 bases, the kernels' row
+#: indexing and the predicted stop without history (run there, commit e3b3a2b), converged tightly
+#: (``TIGHT``): per face of ``bench.peer_eos.make_faces(seed=0)``, sum(alpha), sum(beta),
+#: sum(rvec), t_z (mm), focal_px and the final energy.
+OLD_FITS_478 = {0: (15.365609839907044, 6.736448565786148, 0.4203773450108159, 408.59710840785175,
+                    751.7890345773554, 574.0845002160946),
+                1: (-0.20620714227207027, 4.867430707399555, -0.16713354936391692, 488.4419270535521,
+                    751.6061135252852, 517.6086980105393)}
+
+
+def test_478_point_fit_matches_the_code_before_float32_bases(model):
+    """The same minimum on 478 barycentric points as before the bases were read in float32 (the
+    model's own precision; the interpolated rows are rounded to it): measured agreement 2e-8
+    relative on the camera and the energy, 4e-7 absolute on sum(alpha) (a sum of terms of both
+    signs); rounding the bases moves the minimum by about float32's 6e-8, and 1e-6 (relative, or
+    absolute on the sums) still catches a change of the maths."""
+    corr = load_correspondence("mediapipe478", model)
+    lc = corr.landmark_correspondence()
+    for i, f in enumerate(make_faces(model, 2, seed=0, corr=corr)):
+        r = fit_landmarks(model, f["noisy"], SIZE, correspondence=lc, **TIGHT)
+        got = (np.sum(r.alpha), np.sum(r.beta), np.sum(r.camera.rvec), r.camera.t[2], r.camera.focal_px,
+               r.energy["joint"][-1])
+        np.testing.assert_allclose(got, OLD_FITS_478[i], rtol=1e-6, atol=1e-6)
