@@ -135,6 +135,25 @@ def test_prefilter_covariance_is_the_minification_only():
     assert np.abs(prefilter_covariance((x @ Rz.T).astype(np.float32))[10, 10]).max() < 1e-5
 
 
+def test_small_covariance_stencil_filters_along_its_axis_only():
+    """A covariance t u u^T below SMALL_VAR along the diagonal u = (1, 1) / sqrt 2, read at the
+    pixel centres (so no bilinear loss): a diagonal sinusoid's amplitude is the stencil's
+    response 1 + t (cos a - 1) - t/2 sin^2 a (a = 2 pi f / sqrt 2; the Gaussian's 1 - 2 pi^2 t f^2
+    to second order), one across u 1 + t (cos a - 1) + t/2 sin^2 a (1 to second order): the
+    mixed difference's sign decides which."""
+    t, f, N = 0.08, 0.25, 96
+    yy, xx = np.mgrid[0:N, 0:N].astype(np.float32)
+    cov = np.broadcast_to(np.array([t / 2, t / 2, t / 2], np.float32), (N, N, 3)).copy()
+    a = 2 * np.pi * f / np.sqrt(2)
+    for sign, expect in ((1, 1 + t * (np.cos(a) - 1) - t / 2 * np.sin(a) ** 2),
+                         (-1, 1 + t * (np.cos(a) - 1) + t / 2 * np.sin(a) ** 2)):
+        fv = np.array([f / np.sqrt(2), sign * f / np.sqrt(2)])
+        img = (0.5 + 0.4 * np.cos(2 * np.pi * (fv[0] * xx + fv[1] * yy)))[..., None].repeat(3, -1)
+        out = remap_prefiltered(img.astype(np.float32), xx, yy, cov, np.ones((N, N), bool), LEVELS)
+        amp = _amplitude(out[4:-4, 4:-4, 0], fv) / 0.4
+        assert abs(amp - expect) < 1e-4, (sign, amp, expect)
+
+
 def _amplitude(img, fvec):
     """Least-squares amplitude of the sinusoid of frequency ``fvec`` (cycles/px, (x, y)) in img."""
     h, w = img.shape

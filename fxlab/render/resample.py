@@ -228,10 +228,13 @@ LINE_VAR_MIN = 1e-4
 
 def _second_differences(image):
     """``D_xx, D_yy, D_xy`` of ``image`` (each like it, float32): central differences at unit
-    spacing, ``D_xy`` the four diagonal neighbours over 4; edges reflected."""
-    kx = np.array([[1.0, -2.0, 1.0]], np.float32)
-    kxy = np.array([[1.0, 0.0, -1.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 1.0]], np.float32) * np.float32(0.25)
-    return cv2.filter2D(image, -1, kx), cv2.filter2D(image, -1, kx.T), cv2.filter2D(image, -1, kxy)
+    spacing (``D_xy`` the product of the two first central differences: the four diagonal
+    neighbours over 4); edges reflected. Separable passes."""
+    d2 = np.array([1.0, -2.0, 1.0], np.float32)
+    d1 = np.array([-0.5, 0.0, 0.5], np.float32)
+    one = np.array([1.0], np.float32)
+    return (cv2.sepFilter2D(image, -1, d2, one), cv2.sepFilter2D(image, -1, one, d2),
+            cv2.sepFilter2D(image, -1, d1, d1))
 
 
 def _sample_cov(image, px, py, a, b, c, lv, centre):
