@@ -180,3 +180,22 @@ def test_bad_camera_input():
         Camera(t=(0, np.nan, 1))
     with pytest.raises(InvalidInputError):
         Camera().project(np.zeros((4, 2)))
+
+
+@pytest.mark.parametrize("fov", [8.0, 2.0])
+def test_pnp_camera_small_face_long_focal(fov):
+    """A face spanning about 150 of 4000 px seen at a narrow field of view: SQPnP refuses points whose
+    normalised coordinates vary by less than its threshold; the start must still recover the pose."""
+    from fxlab.fitting.camera_init import pnp_camera, reprojection_rmse
+
+    W = H = 4000
+    f = focal_from_fov(fov, W)
+    true = Camera(rvec=(0.1, -0.3, 0.05), t=(30.0, -20.0, 160.0 * f / 150.0), focal_px=f,
+                  cx=(W - 1) / 2, cy=(H - 1) / 2, width=W, height=H)
+    rng = np.random.default_rng(5)
+    q = true.project(POINTS) + rng.normal(scale=0.5, size=(len(POINTS), 2))
+    assert np.ptp(q[:, 0]) < 300  # a small face
+    cam = pnp_camera(POINTS, q, (W, H), fov_candidates=(fov,))
+    # 0.5 px noise per coordinate: the RMS of the residual of a 6-parameter pose is about 0.7 px
+    assert reprojection_rmse(cam, POINTS, q) < 1.0
+    assert rotation_angle_between(cam.R, true.R) < 1.0  # degrees

@@ -91,3 +91,18 @@ def test_cli_reads_pts(tmp_path, landmarks):
                  "--out", str(out), "--jaw", "fixed", "--landmark-sigma", "1"]) == 0
     d = json.loads(out.read_text())
     np.testing.assert_allclose(d["landmarks"], landmarks.noisy, atol=1e-5)  # 1-based in the file, 0-based here
+
+
+def test_cli_small_face_in_large_image(tmp_path, landmarks, capsys):
+    """A ~200 px face in a 4000 px image: the PnP start must not fail (SQPnP's variance bound)."""
+    p = np.asarray(landmarks.noisy, np.float64)
+    s = 200.0 / np.ptp(p[:, 0])
+    q = (p - p.mean(0)) * s + 2000.0
+    L = _write(tmp_path / "L.json", {"landmarks": q.tolist()})
+    out = tmp_path / "FIT.json"
+    rc = main(["fit-landmarks", "--landmarks", L, "--image-size", "4000", "4000", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    d = json.loads(out.read_text())
+    # the points' noise (1 px, scaled by s ~ 0.7) and the model's misfit stay below 2 px
+    assert d["rmse_px"] < 2.0

@@ -77,12 +77,30 @@ def _reprojection_rmse_batch(sols, cx, cy, P, Q):
     return [float(ei) if gi else None for ei, gi in zip(e, good)]
 
 
+def _solve_pnp(obj, img, K):
+    """``(ok, rvec, tvec)`` of SQPnP, or of EPnP where SQPnP refuses the points.
+
+    SQPnP asserts that the image points, in normalised coordinates (pixels / focal length),
+    vary by more than a fixed threshold (about 1e-5): a small face seen through a long focal
+    length (a 200 px face in a 4000 px photo at an 8 deg field of view) falls below it. The
+    pose is still defined there (nearly affine projection), and EPnP, which has no such
+    bound, finds it; a pose neither can give is skipped (``ok`` False).
+    """
+    for flags in (cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP):
+        try:
+            return cv2.solvePnP(obj, img, K, None, flags=flags)
+        except cv2.error:
+            continue
+    return False, None, None
+
+
 def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CANDIDATES,
                return_all=False):
     """Closed-form camera from 3D-2D correspondences with a search over the field of view.
 
-    For every candidate field of view, ``cv2.solvePnP`` (SQPnP, a globally optimal closed form)
-    gives rotation and translation; the candidate with the
+    For every candidate field of view, ``cv2.solvePnP`` (SQPnP, a globally optimal closed form;
+    EPnP where SQPnP refuses points that subtend too small an angle) gives rotation and
+    translation; the candidate with the
     smallest reprojection error wins and is polished by OpenCV's Levenberg-Marquardt.
 
     Parameters
@@ -107,7 +125,7 @@ def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CAN
     for fov in fov_candidates:
         f = focal_from_fov(fov, w)
         K = np.array([[f, 0, cx], [0, f, cy], [0, 0, 1.0]])
-        ok, rv, tv = cv2.solvePnP(obj, img, K, None, flags=cv2.SOLVEPNP_SQPNP)
+        ok, rv, tv = _solve_pnp(obj, img, K)
         if ok:
             sols.append((fov, f, K, rv, tv))
     errs = _reprojection_rmse_batch(sols, cx, cy, P, Q)
@@ -123,8 +141,11 @@ def pnp_camera(points3d, points2d, image_size, *, fov_candidates=DEFAULT_FOV_CAN
     if best is not None:  # polish the winner with OpenCV's Levenberg-Marquardt (pose only)
         fov, e, _, K, rv, tv = best
         best = (fov, e, _camera(rv, tv, K[0, 0], cx, cy, w, h))
-        rv2, tv2 = cv2.solvePnPRefineLM(obj, img, K, None, rv.copy(), tv.copy())
-        e2 = _reprojection_rmse_cv(rv2, tv2, K[0, 0], cx, cy, P, Q)
+        try:
+            rv2, tv2 = cv2.solvePnPRefineLM(obj, img, K, None, rv.copy(), tv.copy())
+            e2 = _reprojection_rmse_cv(rv2, tv2, K[0, 0], cx, cy, P, Q)
+        except cv2.error:
+            e2 = None
         if e2 is not None and e2 < e:
             cam2 = _camera(rv2, tv2, K[0, 0], cx, cy, w, h)
             if cam2 is not None:
