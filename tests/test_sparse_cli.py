@@ -106,3 +106,24 @@ def test_cli_small_face_in_large_image(tmp_path, landmarks, capsys):
     d = json.loads(out.read_text())
     # the points' noise (1 px, scaled by s ~ 0.7) and the model's misfit stay below 2 px
     assert d["rmse_px"] < 2.0
+
+
+def test_cli_image_size_from_file(tmp_path, landmarks, capsys):
+    """--image-size defaults to the file's stored image_size; an explicit other size is refused."""
+    L = _write(tmp_path / "L.json", {"landmarks": landmarks.noisy.tolist(), "image_size": [640, 560]})
+    out = tmp_path / "FIT.json"
+    assert main(["fit-landmarks", "--landmarks", L, "--out", str(out)]) == 0
+    cam = json.loads(out.read_text())["camera"]
+    assert cam["principal_point"] == pytest.approx([319.5, 279.5])
+    out.unlink()
+    rc = main(["fit-landmarks", "--landmarks", L, "--image-size", "512", "512", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "640x560" in err and not out.exists()
+
+
+def test_cli_image_size_needed_without_stored_size(tmp_path, landmarks, capsys):
+    L = _write(tmp_path / "L.json", {"landmarks": landmarks.noisy.tolist()})
+    out = tmp_path / "FIT.json"
+    rc = main(["fit-landmarks", "--landmarks", L, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--image-size" in err and not out.exists()

@@ -26,7 +26,7 @@ from ..core.errors import FxlabError
 COMMANDS = {
     "convert-ict": ("convert_ict", "build fxlab's HDF5 model file from an ICT-FaceKit checkout"),
     "landmarks": ("landmarks", "detect a face and its 68 landmarks in a photo"),
-    "fit-landmarks": ("fit_landmarks", "fit camera, identity and expression to 68 landmarks"),
+    "fit-landmarks": ("fit_landmarks", "fit camera, identity and expression to a photo's landmarks"),
     "reconstruct": ("reconstruct", "dense 3D reconstruction of a face photo"),
     "transfer": ("transfer", "put the expression of one photo onto the face in another"),
     "transfer-gallery": ("transfer_gallery", "transfer every ordered pair of photos into a gallery figure"),
