@@ -493,7 +493,7 @@ def levenberg_marquardt(fun, x0, *, prior_weight=None, prior_mean=None, linear=N
             rest = dec * ratio / (1.0 - ratio)
             small_decrease = rest <= 0.1 * ftol * max(En, 1e-300)
             near = rest <= ftol * max(En, 1e-300)
-        elif dec_prev is None:
+        elif extrapolate and dec_prev is None:
             # no decrease before this one to extrapolate from (the first step, or the first after
             # ``update`` changed the objective): the step's model error |pred - dec| estimates the
             # decrease still to come (the Gauss-Newton model's error is what the step left over)
