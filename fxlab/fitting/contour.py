@@ -48,8 +48,9 @@ class CandidateCache:
         point sits on a vertex, -1 elsewhere), then the C candidate vertices.
     mean : (N + C, 3) mm; E_shape (N + C, 3, K + M) float32, identity and expression bases side by
         side, in the model's own precision (its bases are stored in float32; the landmarks' rows,
-        interpolated on their triangles, are rounded to it). The kernels read them in float32 (half
-        the memory traffic of the fit's largest array) and compute in float64.
+        interpolated on their triangles, are rounded to it). The sparse fit's data and points kernels
+        read them in float32 (half the memory traffic of the fit's largest array) and compute in
+        float64; the contour choice reads a float64 copy of its candidates' rows (:func:`_side_rows`).
     normals : (N + C, 3) unit normals of the mean face (interpolated at the landmark points).
     outward : (N, 3) model-frame outward directions of the contour points (in the frontal plane,
         away from the outline's centre; zero for the other points).

@@ -300,8 +300,8 @@ class _Problem:
         bases through ``idx`` from the cache itself (:attr:`E_rows`), so a change copies nothing
         but the means (a full gather of the bases took a tenth of a 478-point fit)."""
         c = self.cache
-        self.corr = np.ascontiguousarray(idx, dtype=np.int64).copy()
-        self.mu = np.ascontiguousarray(c.mean[self.corr])
+        self.corr = np.array(idx, np.int64)
+        self.mu = c.mean[self.corr]
 
     @property
     def E_rows(self):
@@ -312,14 +312,6 @@ class _Problem:
     def Es(self):
         """(N, 3, K + M) the landmarks' bases (a gathered copy; the kernels index :attr:`E_rows`)."""
         return self.cache.E_shape[self.corr]
-
-    @property
-    def Ei(self):
-        return self.Es[:, :, :self.K]
-
-    @property
-    def Ee(self):
-        return self.Es[:, :, self.K:]
 
     def points(self, alpha, beta):
         """(N, 3) mm, the landmarks' model points of the shape ``(alpha, beta)``."""
@@ -422,9 +414,8 @@ class _CamParams:
 
     @property
     def R(self):
-        """(3, 3) model-to-camera rotation, :attr:`Camera.R`'s formula (the compiled
-        ``camera_rotation`` is a helper of the kernels: from Python, with the AOT library loaded, it
-        runs as plain Python, 25 us a call, against 3 us here)."""
+        """(3, 3) model-to-camera rotation, :attr:`Camera.R`'s formula in NumPy (the compiled
+        ``camera_rotation`` is a kernel helper, slow to call from Python)."""
         return FLIP @ rodrigues(self.rvec)
 
     def camera(self):
@@ -592,8 +583,8 @@ def _normal_matrix(J, nc, prior_min):
     shape priors, smallest weight ``prior_min``) is at most ``trace / prior_min``, and float32's
     rounding moves a step by about ``eps * trace / prior_min`` of its length (an estimate, see
     :data:`F32_STEP_ERROR`); above :data:`F32_STEP_ERROR` (a small ``landmark_sigma`` makes the
-    data term dominate the priors) the block is formed again in float64. The trace is read from the
-    float32 block's diagonal, so where float32 is safe the block is formed once. The solver forms
+    data term dominate the priors) the block is formed in float64. The trace is computed first, so
+    only the block it selects is formed. The solver forms
     the gradient in float64, so the minimum does not depend on it.
 
     Parameters
@@ -613,11 +604,10 @@ def _normal_matrix(J, nc, prior_min):
     H[nc:, :nc] = H[:nc, nc:].T
     Js = J[:, nc:]
     Js32 = Js.astype(np.float32)
-    Hs = Js32.T @ Js32
-    # the trace from the float32 block's diagonal: sums of squares, relative error below m * eps32,
-    # far inside the test's margin
-    trace = float(np.trace(Hs, dtype=np.float64))
-    H[nc:, nc:] = Hs if np.finfo(np.float32).eps * trace <= F32_STEP_ERROR * prior_min else Js.T @ Js
+    # the trace, the sum of squares of the shape columns, in float32: its rounding (relative, about
+    # eps32 * log2(m n)) is far inside the test's margin, an order-of-magnitude bound
+    trace = float(np.einsum("ij,ij->", Js32, Js32))
+    H[nc:, nc:] = Js32.T @ Js32 if np.finfo(np.float32).eps * trace <= F32_STEP_ERROR * prior_min else Js.T @ Js
     return H
 
 
