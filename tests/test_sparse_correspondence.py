@@ -47,28 +47,51 @@ def test_vertex_correspondence_reproduces_the_default_fit(model):
     assert moved
 
 
-#: The fit of the code before the surface correspondences (commit 8248057, run there) converged
-#: tightly (``TIGHT``): per seed, sum(alpha), sum(beta), sum(rvec), t_z (mm), focal_px on
-#: synthetic_face(seed, noise_px=1). At the default ftol the last iterate depends on the solver's
-#: path (the normal matrix's shape block in float32, the jaw contour re-chosen inside the solver,
-#: the predicted stop); the minimum itself does not.
-OLD_FITS = {(0, ()): (2.5710040584870337, 3.495209908751714, 0.4350330163783066, 462.7792055203022,
-                      869.060765513818),
-            (5, (("robust", "huber"),)): (-6.264228815291961, 2.6131320846547204, -0.25491112340231487,
-                                          556.5576137437083, 1056.1923367488116)}
+#: Tight fits (``TIGHT``) of code before this one, run there: per case, sum(alpha), sum(beta),
+#: sum(rvec), t_z (mm), focal_px and (478 points) the final energy.
+#: - ``("ibug68", seed, kw)``: synthetic_face(seed, noise_px=1), the code before the surface
+#:   correspondences (commit 8248057), which ran the camera-fixed shape stage (``shape_stage``);
+#: - ``("mediapipe478", i, ())``: face i of ``bench.peer_eos.make_faces(seed=0)`` on 478 barycentric
+#:   points, the code before the float32 bases, the kernels' row indexing and the predicted stop
+#:   without history (commit e3b3a2b).
+#: At the default ftol the last iterate depends on the solver's path (the normal matrix's shape
+#: block in float32, the jaw contour re-chosen inside the solver, the predicted stop); the minimum
+#: itself does not.
+OLD_FITS = {("ibug68", 0, ()): (2.5710040584870337, 3.495209908751714, 0.4350330163783066, 462.7792055203022,
+                                869.060765513818),
+            ("ibug68", 5, (("robust", "huber"),)): (-6.264228815291961, 2.6131320846547204, -0.25491112340231487,
+                                                    556.5576137437083, 1056.1923367488116),
+            ("mediapipe478", 0, ()): (15.365609839907044, 6.736448565786148, 0.4203773450108159,
+                                      408.59710840785175, 751.7890345773554, 574.0845002160946),
+            ("mediapipe478", 1, ()): (-0.20620714227207027, 4.867430707399555, -0.16713354936391692,
+                                      488.4419270535521, 751.6061135252852, 517.6086980105393)}
 TIGHT = dict(ftol=1e-12, max_iter_camera=200, max_iter_shape=200, max_iter_joint=200)
+#: Agreement the stop rule allows: each run stops where the energy still to gain is below about
+#: ftol * E (the last relative decrease, or its extrapolated rest); at a least-squares minimum that
+#: gap is quadratic in the parameters' error, so each run's parameters (well scaled: coefficients
+#: in prior standard deviations, a camera of one face) lie within about sqrt(ftol) of the minimum,
+#: relative, and the two runs within 2 sqrt(ftol) = 2e-6 of each other. Rounding the bases to
+#: float32 (relative 6e-8) moves the minimum and its energy by less (measured: 4e-7 on sum(alpha),
+#: 2e-8 relative on the camera and the energy). Used as rtol, and as atol
+#: for the sums (of terms of both signs, which can be near 0).
+OLD_FIT_TOL = 2.0 * np.sqrt(TIGHT["ftol"])
 
 
-@pytest.mark.parametrize("seed, kw", list(OLD_FITS))
-def test_default_fit_matches_the_code_before_correspondences(model, seed, kw):
-    """An anchor outside the new code path: the same minimum as the old code, default (contour)
-    jaw. Measured agreement 2e-7 (seed 0, sum(alpha), a sum of terms of both signs) to 1e-10
-    relative; 1e-6 still catches any change of the maths. The old code ran the camera-fixed shape
-    stage, which the default now leaves out (``shape_stage``)."""
-    f = synthetic_face(model, seed, noise_px=1.0)
-    r = fit_landmarks(model, f.noisy, SIZE, shape_stage=True, **TIGHT, **dict(kw))
-    got = (np.sum(r.alpha), np.sum(r.beta), np.sum(r.camera.rvec), r.camera.t[2], r.camera.focal_px)
-    np.testing.assert_allclose(got, OLD_FITS[(seed, kw)], rtol=1e-6, atol=1e-9)
+@pytest.mark.parametrize("scheme, case, kw", list(OLD_FITS))
+def test_default_fit_matches_the_code_before(model, scheme, case, kw):
+    """An anchor outside the new code paths: the same minimum as the old code, default (contour)
+    jaw, on the model's 68 vertex landmarks and on 478 barycentric points (:data:`OLD_FIT_TOL`)."""
+    if scheme == "ibug68":
+        f = synthetic_face(model, case, noise_px=1.0)
+        r = fit_landmarks(model, f.noisy, SIZE, shape_stage=True, **TIGHT, **dict(kw))
+    else:
+        corr = load_correspondence(scheme, model)
+        f = make_faces(model, 2, seed=0, corr=corr)[case]
+        r = fit_landmarks(model, f["noisy"], SIZE, correspondence=corr.landmark_correspondence(), **TIGHT, **dict(kw))
+    want = OLD_FITS[(scheme, case, kw)]
+    got = (np.sum(r.alpha), np.sum(r.beta), np.sum(r.camera.rvec), r.camera.t[2], r.camera.focal_px,
+           r.energy["joint"][-1])[:len(want)]
+    np.testing.assert_allclose(got, want, rtol=OLD_FIT_TOL, atol=OLD_FIT_TOL)
 
 
 def test_correspondence_basis_interpolates(model):
@@ -255,28 +278,3 @@ def test_contour_choice_kernel_matches_the_array_reference(model, scheme):
         assert np.array_equal(got, _choose_reference(cache, face.camera, shape)), seed
         moved += bool(np.any(got != cache.landmark_index))
     assert moved >= 10  # turned heads: the rows are exercised
-
-
-#: The 478-point default (contour) fit of the code before the float32 bases, the kernels' row
-#: indexing and the predicted stop without history (run there, commit e3b3a2b), converged tightly
-#: (``TIGHT``): per face of ``bench.peer_eos.make_faces(seed=0)``, sum(alpha), sum(beta),
-#: sum(rvec), t_z (mm), focal_px and the final energy.
-OLD_FITS_478 = {0: (15.365609839907044, 6.736448565786148, 0.4203773450108159, 408.59710840785175,
-                    751.7890345773554, 574.0845002160946),
-                1: (-0.20620714227207027, 4.867430707399555, -0.16713354936391692, 488.4419270535521,
-                    751.6061135252852, 517.6086980105393)}
-
-
-def test_478_point_fit_matches_the_code_before_float32_bases(model):
-    """The same minimum on 478 barycentric points as before the bases were read in float32 (the
-    model's own precision; the interpolated rows are rounded to it): measured agreement 2e-8
-    relative on the camera and the energy, 4e-7 absolute on sum(alpha) (a sum of terms of both
-    signs); rounding the bases moves the minimum by about float32's 6e-8, and 1e-6 (relative, or
-    absolute on the sums) still catches a change of the maths."""
-    corr = load_correspondence("mediapipe478", model)
-    lc = corr.landmark_correspondence()
-    for i, f in enumerate(make_faces(model, 2, seed=0, corr=corr)):
-        r = fit_landmarks(model, f["noisy"], SIZE, correspondence=lc, **TIGHT)
-        got = (np.sum(r.alpha), np.sum(r.beta), np.sum(r.camera.rvec), r.camera.t[2], r.camera.focal_px,
-               r.energy["joint"][-1])
-        np.testing.assert_allclose(got, OLD_FITS_478[i], rtol=1e-6, atol=1e-6)
