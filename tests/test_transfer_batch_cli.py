@@ -65,9 +65,10 @@ def test_pairs_file_reports_failures_and_goes_on(photos, tmp_path, capsys):
     assert rc == 2  # two pairs failed
     assert "pair 2" in cap.err and "blank.png" in cap.err and "pair 3" in cap.err and "missing.png" in cap.err
     assert "2 of 4 pairs written" in cap.out
-    # CSV outputs are relative to the CSV file's folder; the others go into OUTDIR
-    assert (tmp_path / "a.png").is_file()
-    assert sorted(p.name for p in out.iterdir()) == ["p0_from_p1.png"]
+    # relative CSV outputs go into OUTDIR (-o), as do the unnamed ones; the summary says where
+    assert not (tmp_path / "a.png").exists()
+    assert sorted(p.name for p in out.iterdir()) == ["a.png", "p0_from_p1.png"]
+    assert f"2 of 4 pairs written to {out}," in cap.out
 
 
 def test_jobs_give_the_same_images(photos, tmp_path):
@@ -83,6 +84,11 @@ def test_read_pairs_and_exit_cap(tmp_path):
     f.write_text("a.jpg, b.jpg\n\nc.jpg,d.jpg,o/x.png\n")
     assert read_pairs(f) == [(tmp_path / "a.jpg", tmp_path / "b.jpg", None),
                              (tmp_path / "c.jpg", tmp_path / "d.jpg", tmp_path / "o" / "x.png")]
+    # relative outputs resolve under output_dir (-o DIR) when it is given
+    assert read_pairs(f, output_dir=tmp_path / "out")[1][2] == tmp_path / "out" / "o" / "x.png"
+    f.write_text("# pairs\na.jpg,b.jpg,x.png\nc.jpg,d.jpg,y.png\nc.jpg,b.jpg,./x.png\n")
+    with pytest.raises(InvalidInputError, match="lines 2 and 4"):
+        read_pairs(f)
     f.write_text("source,target\n")
     with pytest.raises(InvalidInputError, match="no pairs"):
         read_pairs(f)

@@ -3,7 +3,9 @@
 Each sub-command lives in its own module ``fxlab/cli/<name>.py`` that defines
 ``add_arguments(parser)`` and ``run(args) -> int``; :data:`COMMANDS` maps command names to modules
 and one-line help. Errors derived from :class:`fxlab.core.FxlabError` (and OpenCV's ``cv2.error``) are printed as
-``fxlab COMMAND: error: ...`` with exit status 2, never as a traceback.
+``fxlab COMMAND: error: ...`` with exit status 2, never as a traceback. A module's
+``NO_FACE_ADVICE`` replaces the Python API's advice in a "no face found" error, so that each
+command advises only options it has.
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ BLAS_THREADS_VAR = "OPENBLAS_NUM_THREADS"
 # so a command runs them on one thread; its --jobs workers inherit the setting.
 os.environ.setdefault(BLAS_THREADS_VAR, "1")
 
-from ..core.errors import FxlabError
+from ..core.errors import FxlabError, NoFaceError
 
 #: command name -> (module under fxlab.cli, one-line help)
 COMMANDS = {
@@ -35,6 +37,35 @@ COMMANDS = {
 }
 
 
+def package_version():
+    """fxlab's installed version (``importlib.metadata``), else the source tree's ``fxlab.__version__``."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("fxlab")
+    except PackageNotFoundError:
+        from .. import __version__
+        return __version__
+
+
+class _Version(argparse.Action):
+    """``--version``: the version is looked up only when asked for (no metadata read on a plain call)."""
+
+    def __init__(self, option_strings, dest, **kw):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.exit(message=f"fxlab {package_version()}\n")
+
+
+def plain(text):
+    """Docstring text as plain help text: reStructuredText's inline markup (````x````, :func:`x`) removed."""
+    import re
+
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
+    return text.replace("``", "")
+
+
 def build_parser(only=None):
     """The ``fxlab`` argument parser.
 
@@ -46,6 +77,7 @@ def build_parser(only=None):
         None imports every command's module.
     """
     parser = argparse.ArgumentParser(prog="fxlab", description="fxlab: facial expression transfer with a 3D morphable model")
+    parser.add_argument("--version", action=_Version, help="print fxlab's version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (modname, helptext) in COMMANDS.items():
         if only is not None and name != only:
@@ -57,9 +89,10 @@ def build_parser(only=None):
             if e.name != f"{__name__}.{modname}":
                 raise
             continue  # command not built yet
-        p = sub.add_parser(name, help=helptext, description=(mod.__doc__ or helptext).strip().splitlines()[0])
+        p = sub.add_parser(name, help=helptext, description=plain((mod.__doc__ or helptext).strip().splitlines()[0]))
         mod.add_arguments(p)
-        p.set_defaults(_run=mod.run)
+        # what a "no face found" error advises: this command's own options
+        p.set_defaults(_run=mod.run, _no_face_advice=getattr(mod, "NO_FACE_ADVICE", None))
     return parser
 
 
@@ -81,6 +114,8 @@ def main(argv=None):
     try:
         return int(args._run(args) or 0)
     except FxlabError as e:
+        if isinstance(e, NoFaceError):
+            e = e.with_advice(getattr(args, "_no_face_advice", None))
         print(f"fxlab {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

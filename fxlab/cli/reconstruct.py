@@ -32,6 +32,11 @@ OUTPUT_FILES = ("landmarks.png", "blend.png", "geometry.png", "colour.png", "fig
                 "face.obj", "face.mtl", "face_texture.png", "face.ply", "fit.json")
 
 
+#: what a "no face found" error advises (fxlab.cli)
+NO_FACE_ADVICE = ("give the landmarks with --landmarks L.json (fxlab landmarks PHOTO --box X0 Y0 X1 Y1 "
+                  "-o L.json makes them)")
+
+
 def add_arguments(p):
     p.add_argument("image", metavar="IMAGE", help="the photo (PNG, JPEG, ...)")
     p.add_argument("--landmarks", metavar="L.json", default=None,
@@ -51,13 +56,13 @@ def add_arguments(p):
 
 
 def _landmarks(args, image):
-    from ..landmarks import detect_landmarks, read_landmarks
+    from ..landmarks import find_face, read_landmarks
 
     H, W = image.shape[:2]
     if args.landmarks is not None:
         res = read_landmarks(args.landmarks, image_size=(W, H), image_name=str(args.image), scheme="ibug68")
     else:
-        res = detect_landmarks(image, face_index=args.face_index)
+        res = find_face(image, face_index=args.face_index)
         if res.n_faces > 1:
             print(f"{args.image}: {res.n_faces} faces found; using face {res.face_index}; "
                   "choose another with --face-index")

@@ -10,8 +10,10 @@ One pair: stages and their times are printed as they finish. Several pairs (batc
 is loaded once, each photo is fitted once, a progress bar runs, and a pair that fails is reported
 and skipped; the exit status is the number of failed pairs (at most 100), 0 when all succeeded.
 ``pairs.csv`` has the columns ``source,target`` and optionally ``output`` (a header line naming
-them is optional; relative paths are relative to the CSV file's folder). Batch outputs are named
-``<target>_from_<source>.png`` in OUTDIR unless the CSV names them. With ``--jobs N`` each worker
+them is optional). Relative photo paths are relative to the CSV file's folder, relative output
+names to OUTDIR (``-o``); outputs the CSV does not name are ``<target>_from_<source>.png`` in
+OUTDIR. Two rows with the same output are refused before any work, and so is an output that is
+one of the pair's photos. With ``--jobs N`` each worker
 process limits OpenBLAS and OpenCV to ``cores // N`` threads (one on two cores:
 :mod:`fxlab.core.threads`; ``$FXLAB_WORKER_THREADS`` overrides, ``0`` keeps the libraries'
 defaults). The summary gives the overall rate, the warm rate (pairs per second from the moment
@@ -33,6 +35,11 @@ from ..core.threads import keep_freed_memory, limit_threads, threads_per_worker
 
 #: Largest exit status of a batch (the number of failed pairs, capped).
 MAX_EXIT = 100
+_MAKE_LANDMARKS = "fxlab landmarks PHOTO --box X0 Y0 X1 Y1 -o L.json makes them"
+#: what a "no face found" error advises: one pair (fxlab.cli), and a pair of a batch
+NO_FACE_ADVICE = f"give that photo's landmarks with --landmarks-source / --landmarks-target L.json ({_MAKE_LANDMARKS})"
+BATCH_NO_FACE_ADVICE = (f"transfer that pair alone (SOURCE TARGET -o OUT.png) with --landmarks-source / "
+                        f"--landmarks-target L.json ({_MAKE_LANDMARKS})")
 
 
 def add_arguments(p):
@@ -42,12 +49,15 @@ def add_arguments(p):
     p.add_argument("-o", "--output", required=True,
                    help="output image (one pair), or output folder (several targets, --pairs, or a name "
                         "without a suffix)")
-    p.add_argument("--pairs", metavar="PAIRS.csv", help="transfer every pair listed in this CSV file (source,target[,output])")
+    p.add_argument("--pairs", metavar="PAIRS.csv",
+                   help="transfer every pair listed in this CSV file (source,target[,output]): photos relative "
+                        "to the CSV's folder, outputs relative to -o OUTDIR")
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="batch mode: run N processes, each with cores/N threads (default 1)")
     p.add_argument("--intensity", type=float, default=1.0, help="amount of the source expression (default 1)")
-    p.add_argument("--regions", nargs="+", choices=["brows", "eyes", "mouth", "jaw"], default=None,
-                   help="transfer only these expression groups (default: all)")
+    from ..transfer.params import REGION_CHOICES, REGION_HELP
+
+    p.add_argument("--regions", nargs="+", choices=REGION_CHOICES, default=None, help=REGION_HELP)
     p.add_argument("--mode", choices=["replace", "relative"], default="replace",
                    help="replace the target's expression (default) or add the source's change")
     p.add_argument("--refine", action="store_true", help="photometric refinement of both fits")
@@ -113,10 +123,13 @@ def _run_single(args):
     if args.jobs != 1:
         raise InvalidInputError("--jobs is for batches (several targets or --pairs)")
     out = check_output_file(args.output, "image", option="-o")
+    inputs = (("source", args.photos[0]), ("target", args.photos[1]))
+    check_not_an_input(out, inputs)
     if args.figure:
         fig_path = check_output_file(args.figure, "image", option="--figure")
         if fig_path.resolve() == out.resolve():
             raise InvalidInputError("--figure and -o name the same file")
+        check_not_an_input(fig_path, inputs, option="--figure")
     from ..core.images import read_image, write_image
     from ..landmarks import read_landmarks
 
@@ -167,8 +180,13 @@ def _run_single(args):
 
 
 # -- batches ----------------------------------------------------------------------------------
-def read_pairs(path):
-    """``[(source, target, output or None), ...]`` from a pairs CSV file (see the module docstring)."""
+def read_pairs(path, output_dir=None):
+    """``[(source, target, output or None), ...]`` from a pairs CSV file (see the module docstring).
+
+    Photos are relative to the CSV file's folder; a relative output name is relative to
+    ``output_dir`` when given (``-o DIR``), else to the CSV file's folder. Two rows naming the
+    same output are refused (the message gives their line numbers).
+    """
     path = Path(path)
     try:
         text = path.read_text()
@@ -176,38 +194,55 @@ def read_pairs(path):
         raise InvalidInputError(f"--pairs: file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as e:
         raise InvalidInputError(f"--pairs: cannot read {path}: {e}") from None
-    rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)
-            and not r[0].lstrip().startswith("#")]
-    if rows and [c.strip().lower() for c in rows[0][:2]] == ["source", "target"]:
+    rows = [(n, r) for n, line in enumerate(text.splitlines(), 1) for r in csv.reader([line])
+            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    if rows and [c.strip().lower() for c in rows[0][1][:2]] == ["source", "target"]:
         rows = rows[1:]
     if not rows:
         raise InvalidInputError(f"--pairs: {path} lists no pairs (expected lines 'source,target[,output]')")
     base = path.parent
-    pairs = []
-    for k, r in enumerate(rows, 1):
+    out_base = base if output_dir is None else Path(output_dir)
+    pairs, first_line = [], {}
+    for n, r in rows:
         r = [c.strip() for c in r]
         if len(r) < 2 or len(r) > 3 or not r[0] or not r[1]:
-            raise InvalidInputError(f"--pairs: {path} line {k}: expected 'source,target[,output]', got {','.join(r)!r}")
+            raise InvalidInputError(f"--pairs: {path} line {n}: expected 'source,target[,output]', got {','.join(r)!r}")
         src, tgt = (base / r[0], base / r[1])
-        outp = (base / r[2]) if len(r) == 3 and r[2] else None
+        outp = (out_base / r[2]) if len(r) == 3 and r[2] else None
+        if outp is not None:
+            key = outp.resolve()
+            if key in first_line:
+                raise InvalidInputError(f"--pairs: {path} lines {first_line[key]} and {n} both write {outp}; "
+                                        "give each pair its own output")
+            first_line[key] = n
         pairs.append((src, tgt, outp))
     return pairs
 
 
 def _batch_outputs(pairs, outdir):
     """Output path of each pair (unique; ``<target>_from_<source>.png`` unless given)."""
-    used, outs = set(), []
+    used = {Path(o).resolve() for _, _, o in pairs if o is not None}
+    outs = []
     for src, tgt, o in pairs:
         if o is None:
             stem = f"{Path(tgt).stem}_from_{Path(src).stem}"
             o = outdir / f"{stem}.png"
             k = 2
-            while o in used:
+            while o.resolve() in used:
                 o = outdir / f"{stem}_{k}.png"
                 k += 1
-        used.add(o)
+            used.add(o.resolve())
         outs.append(o)
     return outs
+
+
+def check_not_an_input(out, inputs, option="-o"):
+    """Refuse an output path that is one of the input photos (it would be overwritten)."""
+    r = Path(out).resolve()
+    for who, p in inputs:
+        if Path(p).resolve() == r:
+            raise InvalidInputError(f"{option} {out} is the {who} photo; the output would overwrite it, "
+                                    "choose another file name")
 
 
 class _Worker:
@@ -226,7 +261,7 @@ def _init_worker(model_path, opts, faces, threads):
     _Worker.threads.__enter__()
     keep_freed_memory()  # a worker's pairs reuse the same working memory (fxlab.core.threads)
     from ..transfer.pipeline import BatchWorker
-    _Worker.state = BatchWorker(model_path, opts, faces)
+    _Worker.state = BatchWorker(model_path, opts, faces, no_face_advice=BATCH_NO_FACE_ADVICE)
 
 
 def _do(job):
@@ -258,17 +293,18 @@ def chunks(jobs, workers, largest=4):
 
 
 def _run_batch(args):
-    if args.pairs is not None:
-        pairs = read_pairs(args.pairs)
-    else:
-        src = Path(args.photos[0])
-        pairs = [(src, Path(t), None) for t in args.photos[1:]]
     if Path(args.output).suffix.lower() in IMAGE_SUFFIXES and not Path(args.output).is_dir():
         raise InvalidInputError(f"-o {args.output}: several pairs need an output folder, not an image file")
     outdir = check_output_dir(args.output, option="-o")
+    if args.pairs is not None:
+        pairs = read_pairs(args.pairs, output_dir=outdir)
+    else:
+        src = Path(args.photos[0])
+        pairs = [(src, Path(t), None) for t in args.photos[1:]]
     outs = _batch_outputs(pairs, outdir)
-    for o in outs:
-        check_output_file(o, "image", option="output")
+    for k, ((s, t, _), o) in enumerate(zip(pairs, outs), 1):
+        check_output_file(o, "image", option=f"pair {k}'s output")
+        check_not_an_input(o, (("source", s), ("target", t)), option=f"pair {k}'s output")
     jobs = [(k, s, t, o) for k, ((s, t, _), o) in enumerate(zip(pairs, outs))]
     opts = options(args)
     faces = {"source": args.source_face_index, "target": args.face_index}
@@ -307,7 +343,7 @@ def _run_batch(args):
     try:
         if n_jobs == 1:
             keep_freed_memory()
-            _Worker.state = BatchWorker(model, opts, faces)
+            _Worker.state = BatchWorker(model, opts, faces, no_face_advice=BATCH_NO_FACE_ADVICE)
             for j in jobs:
                 done(_do(j))
         else:
@@ -332,7 +368,10 @@ def _run_batch(args):
         if t_ready is not None and n_after > 0 and t_end > t_ready:
             steady = (f"; {n_after / (t_end - t_ready):.2f} pairs/s warm, once every process had done "
                       f"its first pair (after {t_ready - t0:.1f} s), {cpu_after / n_after * 1e3:.0f} ms CPU per pair")
-        print(f"{n_ok} of {len(jobs)} pairs written to {outdir}, {len(failed)} failed "
+        bad = set(failed)
+        dirs = sorted({str(Path(j[3]).parent) for j in jobs if j[0] not in bad})
+        where = dirs[0] if len(dirs) == 1 else f"{len(dirs)} folders ({', '.join(dirs[:3])}{', ...' if len(dirs) > 3 else ''})"
+        print(f"{n_ok} of {len(jobs)} pairs written to {where if dirs else outdir}, {len(failed)} failed "
               f"({dt:.1f} s, {len(jobs) / max(dt, 1e-9):.2f} pairs/s, {n_jobs} process{'es' if n_jobs > 1 else ''}"
               f"{steady})")
     return min(len(failed), MAX_EXIT)

@@ -1,7 +1,9 @@
 """Transfer every ordered pair of photos and write a gallery: source | target | output | 2x mouth.
 
 One PNG per pair (``pair_SRC__TGT.png``) and an ``index.md`` that shows them all, in OUT_DIR.
-Every photo is read (and checked) before the first transfer; the model loads once.
+Every photo is read (and checked) before the first transfer; the model loads once. A photo in
+which no face is found is reported and its pairs are skipped; the exit status is the number of
+pairs skipped (at most 100), 0 when all were written. OUT_DIR is created with the first figure.
 
 Examples:
   fxlab transfer-gallery a.jpg b.jpg c.jpg -o gallery/
@@ -11,16 +13,23 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import sys
+
 from ..core.errors import InvalidInputError
 from ..core.outputs import check_output_dir
 
-REGION_CHOICES = ("brows", "eyes", "mouth")
+#: Largest exit status (the number of pairs skipped, capped), as in ``fxlab transfer``'s batches.
+MAX_EXIT = 100
+#: what a "no face found" error advises (this command has no landmark options)
+NO_FACE_ADVICE = "crop the photo so that the face fills more of it, or leave the photo out"
 
 
 def add_arguments(p):
+    from ..transfer.params import REGION_CHOICES, REGION_HELP
+
     p.add_argument("photos", nargs="+", help="two or more face photos; every ordered pair of distinct photos is shown")
     p.add_argument("-o", "--output", required=True, metavar="OUT_DIR", help="folder for the pair PNGs and index.md")
-    p.add_argument("--regions", nargs="+", choices=REGION_CHOICES, help="transfer only these regions (default: all)")
+    p.add_argument("--regions", nargs="+", choices=REGION_CHOICES, help=REGION_HELP)
     p.add_argument("--height", type=int, default=256, help="height of each panel in pixels (default 256)")
     p.add_argument("--model", metavar="PATH", help="face model file (default: $FXLAB_MODEL, then ../shared)")
 
@@ -36,7 +45,20 @@ def run(args):
         raise InvalidInputError("two photos have the same file name; the gallery names pairs by file name")
     from ..viz.gallery import transfer_gallery
     options = {"regions": list(args.regions)} if args.regions else {}
+    skipped = []
+
+    def no_face(name, err, n_pairs):
+        skipped.append(n_pairs)
+        print(f"fxlab transfer-gallery: {name}: error: {err.with_advice(NO_FACE_ADVICE)}; skipping its "
+              f"{n_pairs} pair{'s' if n_pairs != 1 else ''}", file=sys.stderr)
+
     # the photos are read (and refused) before the model loads and before any fit
-    written = transfer_gallery(list(args.photos), args.output, model=args.model, height=args.height, **options)
-    print(f"wrote {len(written) - 1} pair figures and {written[-1]}")
-    return 0
+    written = transfer_gallery(list(args.photos), args.output, model=args.model, height=args.height,
+                               on_no_face=no_face, **options)
+    n_skipped = sum(skipped)
+    if written:
+        print(f"wrote {len(written) - 1} pair figures and {written[-1]}"
+              + (f"; {n_skipped} pairs skipped" if n_skipped else ""))
+    else:
+        print(f"no pair figure written ({n_skipped} pairs skipped)")
+    return min(n_skipped, MAX_EXIT)

@@ -19,7 +19,28 @@ class ImageReadError(FxlabError):
 
 
 class NoFaceError(FxlabError):
-    """No face (or not the requested face) was found in an image."""
+    """No face (or not the requested face) was found in an image.
+
+    Parameters
+    ----------
+    finding : str, what was searched and not found (the image, the detectors).
+    advice : str, optional, what to do, in the words of the Python API (``box=...``). A command
+        puts its own options in its place (:meth:`with_advice`), so that a message never
+        advises an option the command does not have.
+    """
+
+    def __init__(self, finding, advice=None):
+        self.finding, self.advice = str(finding), advice
+        super().__init__(self.finding if not advice else f"{self.finding}; {advice}")
+
+    def with_advice(self, advice):
+        """The same finding with other advice (kept as it is when this error has none to replace)."""
+        if self.advice is None or advice is None:
+            return self
+        return NoFaceError(self.finding, advice)
+
+    def __reduce__(self):  # picklable across worker processes with both parts
+        return (type(self), (self.finding, self.advice))
 
 
 class LandmarkFileError(FxlabError):

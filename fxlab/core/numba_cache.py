@@ -258,7 +258,7 @@ def compile_kernels(module, specs):
         if all(v is not None for v in out.values()):
             return types.SimpleNamespace(**out)
         out = {}
-    configure_numba_cache()
+    notice_compiling(module, configure_numba_cache())
     from numba import njit
 
     jitted = {}  # one dispatcher per function: names that export one function for several signatures share it
@@ -268,6 +268,25 @@ def compile_kernels(module, specs):
             jitted[key] = njit(cache=True, nogil=True, **opts)(func)
         out[name] = jitted[key]
     return types.SimpleNamespace(**out)
+
+
+#: Set in the environment once :func:`notice_compiling` has spoken (worker processes inherit it).
+NOTICE_ENV = "FXLAB_KERNEL_NOTICE_SHOWN"
+NOTICE = ("fxlab: compiling fxlab's kernels for this CPU (first run, about 20-40 s); later runs load them "
+          "(build them ahead with: python3 -m fxlab.core.numba_cache build)")
+
+
+def notice_compiling(module, jit_cache):
+    """Say on stderr (one line, once) that the kernels are about to be compiled: no AOT library,
+    and numba's cache folder ``jit_cache`` holds no compiled kernel of ``module`` (its ``.nbi``
+    index files), so the first calls wait for the JIT."""
+    if os.environ.get(NOTICE_ENV):
+        return
+    stem = module.rsplit(".", 1)[-1]
+    if jit_cache and any(Path(jit_cache).rglob(f"{stem}.*.nbi")):
+        return
+    os.environ[NOTICE_ENV] = "1"
+    print(NOTICE, file=sys.stderr, flush=True)
 
 
 def build_aot(*, quiet=False):

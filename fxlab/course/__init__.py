@@ -18,6 +18,7 @@ Recorded numbers
 
 Examples
 --------
+>>> import numpy as np
 >>> from fxlab.course import check_focal_from_fov, solutions
 >>> check_focal_from_fov(solutions.focal_from_fov).ok
 [check] focal_from_fov: PASSED -- 4 random cases agree with fxlab

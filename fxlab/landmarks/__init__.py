@@ -28,13 +28,13 @@ from .result import LandmarkResult, read_landmarks, write_landmarks, read_pts, w
 from .dlib_backend import LandmarkModelError, detect_faces, map_to_full
 from .onnx_backend import OnnxLandmarkModel
 from .mediapipe_backend import MediaPipeFilesError, resolve_mediapipe_dir
-from .detect import detect_landmarks, BACKENDS, auto_backend
+from .detect import detect_landmarks, find_face, BACKENDS, auto_backend
 from .quality import OUTER_EYE_CORNERS, nme, point_errors, interocular_distance, match_face
 
 __all__ = ["GROUPS", "CLOSED_GROUPS", "CONTOUR", "INNER", "MIRROR", "N_POINTS", "OUTER_EYE_CORNERS",
            "default_point_weights", "group_of", "LandmarkResult", "read_landmarks", "write_landmarks",
            "read_pts", "write_pts", "LandmarkModelError", "detect_faces", "map_to_full",
-           "OnnxLandmarkModel", "detect_landmarks", "BACKENDS", "auto_backend", "SCHEMES", "IBUG68",
+           "OnnxLandmarkModel", "detect_landmarks", "find_face", "BACKENDS", "auto_backend", "SCHEMES", "IBUG68",
            "MEDIAPIPE478", "MEDIAPIPE_TO_IBUG68", "mediapipe_to_ibug68", "default_weights_for",
            "MediaPipeFilesError", "resolve_mediapipe_dir", "nme", "point_errors",
            "interocular_distance", "match_face"]

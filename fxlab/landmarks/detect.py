@@ -17,6 +17,63 @@ BACKENDS = ("auto", "mediapipe", "dlib", "onnx", "file")
 SCHEME_CHOICES = (IBUG68, MEDIAPIPE478, "native")
 
 
+#: What to do when no face is found, in the Python API's words (a command gives its own options:
+#: :meth:`fxlab.core.errors.NoFaceError.with_advice`).
+NO_FACE_ADVICE = ("use a photo with a frontal face larger than about 40 pixels, or give the face box "
+                  "(box=...) or the landmarks (backend='file')")
+#: Longest side (px) of the copy :func:`find_face` searches when the detectors find no face at full size.
+SEARCH_MAX_SIDE = 512
+
+
+def falls_back_to_dlib(requested, scheme):
+    """Whether a search with ``backend=requested`` that MediaPipe finds no face in goes on with dlib.
+
+    Only ``auto`` falls back, and only when the points asked for can come from dlib (68 iBUG
+    points: ``ibug68``, or ``native``, whose dlib result is ibug68); ``mediapipe478`` needs
+    MediaPipe's own points.
+    """
+    return requested == "auto" and scheme in (IBUG68, "native")
+
+
+def find_face(image, *, face_index=None, scheme=IBUG68):
+    """:func:`detect_landmarks` (backend ``auto``) as the commands use it, also finding faces too
+    large for the detectors.
+
+    dlib's HOG detector misses faces much larger than it was trained on: when neither detector
+    finds a face at full size, the face box is searched on a copy whose longer side is
+    :data:`SEARCH_MAX_SIDE` pixels, and the points are placed at full resolution in that box.
+
+    Parameters
+    ----------
+    image : (H, W, 3) float32 sRGB photo (or anything :func:`detect_landmarks` takes).
+    face_index : int or None, which face (None: the largest).
+    scheme : ``"ibug68"`` (default) or ``"native"`` (MediaPipe's 478 where it found the face).
+
+    Returns
+    -------
+    LandmarkResult in image pixels; ``n_faces`` and ``face_index`` are those of the search.
+
+    Raises
+    ------
+    NoFaceError
+    """
+    import cv2
+
+    try:
+        return detect_landmarks(image, face_index=face_index, scheme=scheme)
+    except NoFaceError:
+        img, _ = load_image(image)
+        H, W = img.shape[:2]
+        s = min(1.0, SEARCH_MAX_SIDE / max(H, W))
+        if s == 1.0:
+            raise
+        small = cv2.resize(img, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
+        found = detect_landmarks(small, face_index=face_index, scheme=scheme)
+        res = detect_landmarks(img, box=tuple(np.asarray(found.box) / s), scheme=scheme)
+        res.n_faces, res.face_index = found.n_faces, found.face_index
+        return res
+
+
 def auto_backend(mediapipe_dir=None):
     """The backend ``"auto"`` stands for: ``"mediapipe"`` where its ONNX files are found
     (:func:`fxlab.landmarks.mediapipe_backend.resolve_mediapipe_dir`), else ``"dlib"``."""
@@ -201,7 +258,7 @@ def detect_landmarks(image_or_path, *, backend="auto", face_index=None, model_pa
             res = _mediapipe(landmarker, img_u8, given, face_index, name, jaw_weight, refine, (W, H))
             return _as_scheme(res, scheme, jaw_weight, "mediapipe")
         except NoFaceError:
-            if not (requested == "auto" and scheme == IBUG68):
+            if not falls_back_to_dlib(requested, scheme):
                 raise
             backend = "dlib"  # MediaPipe's short-range detector misses small faces: try dlib's
 
@@ -213,8 +270,7 @@ def detect_landmarks(image_or_path, *, backend="auto", face_index=None, model_pa
         if len(faces) == 0:
             found_by = "MediaPipe's and dlib's detectors" if requested == "auto" else "dlib's HOG detector"
             raise NoFaceError(f"no face found in {name} ({found_by}, image searched at up to "
-                              f"{2 ** (int(upsample) + 1)}x its size); use a photo with a frontal face larger than about 40 pixels, or give "
-                              "the face box (box=..., --box) or a landmark file (--backend file)")
+                              f"{2 ** (int(upsample) + 1)}x its size)", NO_FACE_ADVICE)
     k = _pick(face_index, len(faces), name)
     if backend == "dlib":
         pts = dlib_backend.predict_points(img_u8, faces[k], model_path=model_path)
@@ -253,15 +309,14 @@ def _mediapipe(landmarker, img_u8, box, face_index, name, jaw_weight, refine, si
         pts, pres = landmarker.landmarks(img_u8, mpb.landmark_region(pts[0])[None])
         if pres[0] < mpb.MIN_PRESENCE:
             raise NoFaceError(f"no face found in the given box of {name} (MediaPipe's presence score "
-                              f"{pres[0]:.2f} < {mpb.MIN_PRESENCE})")
+                              f"{pres[0]:.2f} < {mpb.MIN_PRESENCE})", NO_FACE_ADVICE)
         faces = [dict(points=pts[0], presence=float(pres[0]), score=1.0, box=np.asarray(box, np.float64),
                       blendshapes=landmarker.blendshapes(pts[0]))]
     else:
         faces = landmarker(img_u8, refine=refine)
     if not faces:
         raise NoFaceError(f"no face found in {name} (MediaPipe's face detector finds faces that fill at least "
-                          "about a tenth of the photo's long side); crop the photo, give the face box (box=..., --box), "
-                          "or use the dlib backend")
+                          "about a tenth of the photo's long side)", NO_FACE_ADVICE)
     boxes = np.array([f["box"] for f in faces]).reshape(-1, 4)
     scores = np.array([f["score"] for f in faces])
     order = largest_first(boxes, scores)

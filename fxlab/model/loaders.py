@@ -33,6 +33,8 @@ HOW_TO_GET = (
     "      model2017-1_face12_nomouth.h5 (give 68 landmark vertex ids with landmarks=...)\n"
     f"then pass the file as load_model(path) / --model PATH, or set {ENV_VAR}=/path/to/file.")
 
+#: The datasets an ICT-layout (fxlab) model file holds, in the order a wrong file is told about.
+ICT_DATASETS = ("mesh/vertices", "identity/deltas", "expression/deltas")
 _UNIT_SCALE = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "um": 1e-3, "micrometre": 1e-3}
 _CACHE = {}
 
@@ -45,12 +47,16 @@ def resolve_model_path(path=None):
     """The model file to use: ``path``, else ``$FXLAB_MODEL``, else :data:`DEFAULT_MODEL` if it exists."""
     if path is not None:
         p = Path(path).expanduser()
+        if p.is_dir():
+            raise ModelFileError(f"model {p} is a folder, give the .h5 file (e.g. {p / DEFAULT_MODEL.name})")
         if not p.is_file():
             raise ModelFileError(f"model file not found: {p}\n{HOW_TO_GET}")
         return p
     env = os.environ.get(ENV_VAR)
     if env:
         p = Path(env).expanduser()
+        if p.is_dir():
+            raise ModelFileError(f"{ENV_VAR}={env} is a folder, give the .h5 file (e.g. {p / DEFAULT_MODEL.name})")
         if not p.is_file():
             raise ModelFileError(f"{ENV_VAR}={env} does not name a file.\n{HOW_TO_GET}")
         return p
@@ -256,7 +262,8 @@ def _load_any(p, landmarks):
     except OSError as e:
         if suffix == ".mat" or _is_matlab5(p):
             return load_bfm2009(p, landmarks=landmarks)
-        raise ModelFileError(f"{p} is not an HDF5 model file ({e}).\n{HOW_TO_GET}") from None
+        raise ModelFileError(f"{p} is not an HDF5 file ({' '.join(str(e).split())}), so not an fxlab model "
+                             "file; give the .h5 that fxlab convert-ict writes") from None
     with f:
         if "mesh/vertices" in f and "identity/deltas" in f:
             return _read_ict(f, p)
@@ -264,10 +271,10 @@ def _load_any(p, landmarks):
             return _read_bfm2017(f, p, landmarks)
         if "shapeMU" in f:  # MATLAB v7.3 (HDF5-based) BFM 2009 file
             return load_bfm2009(p, landmarks=landmarks)
-        keys = ", ".join(sorted(f.keys())) or "nothing"
-        raise ModelFileError(f"{p} is an HDF5 file but not a face model fxlab knows: it holds {keys}; "
-                             "expected ICT layout (mesh/vertices, identity/deltas, expression/deltas) "
-                             "or BFM 2017 (shape/model/mean, ...).\n" + HOW_TO_GET)
+        missing = next(n for n in ICT_DATASETS if n not in f)
+        keys = ", ".join(sorted(f.keys())[:6]) or "nothing"
+        raise ModelFileError(f"{p} is not an fxlab/ICT model file: it has no {missing} dataset (it holds {keys}); "
+                             "give the .h5 that fxlab convert-ict writes (or a BFM 2017 file)")
 
 
 def _is_matlab5(p):

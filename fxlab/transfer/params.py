@@ -43,6 +43,10 @@ REGION_PREFIXES = {
 }
 #: Other accepted spellings of the groups.
 REGION_ALIASES = {"brow": "brows", "eye": "eyes", "jaw": "mouth", "mouth_jaw": "mouth", "mouth/jaw": "mouth"}
+#: The ``--regions`` choices of every command (``fxlab transfer``, ``transfer-gallery``) and their help.
+REGION_CHOICES = (*REGION_PREFIXES, "jaw")
+REGION_HELP = ("transfer only these expression groups: brows, eyes, mouth (the jaw, mouth, cheek and nose "
+               "blendshapes), jaw (same as mouth); default: all")
 MODES = ("replace", "relative")
 
 

@@ -22,7 +22,8 @@ from ..core.images import as_rgb_float, read_image, write_image
 from ..fitting import fit_landmarks
 from ..fitting.dense import fit_dense
 from ..fitting.expression_prior import landmark_fit_kwargs
-from ..landmarks import LandmarkResult, detect_landmarks, read_landmarks
+from ..landmarks import LandmarkResult, find_face, read_landmarks
+from ..landmarks.detect import SEARCH_MAX_SIDE
 from ..model import MorphableModel, load_model
 from .composite import composite
 from .params import FaceParams, check_options, transfer_parameters
@@ -45,7 +46,7 @@ SEED_SECONDS = {"landmarks": 17.2, "camera": 57.0, "shape_expression": 1.3, "col
 #: rendered and composited at full resolution.
 FIT_MAX_SIDE = 1024
 #: Longest side (px) of the copy searched for a face when the detector finds none at full size.
-DETECT_MAX_SIDE = 512
+DETECT_MAX_SIDE = SEARCH_MAX_SIDE
 
 
 @dataclass
@@ -177,7 +178,8 @@ def check_landmarks(given, what, image_size):
 
 
 def detect_photo(image, what, face_index):
-    """The transfer's face detection and selection on one photo.
+    """The transfer's face detection and selection on one photo (:func:`fxlab.landmarks.find_face`:
+    MediaPipe, dlib where MediaPipe finds no face, and a downscaled search for very large faces).
 
     Parameters
     ----------
@@ -190,23 +192,10 @@ def detect_photo(image, what, face_index):
     ``(points (68, 2) px, weights (68,) or None, LandmarkResult)``: with MediaPipe's files the
     result is the 478-point one (its ``to_ibug68()`` gives the 68 points returned).
     """
-    # the HOG detector misses faces much larger than it was trained on: on a large photo,
-    # find the face box on a copy with a DETECT_MAX_SIDE longest side, then place the 68
-    # points at full resolution inside that box
-    H, W = image.shape[:2]
-    s = min(1.0, DETECT_MAX_SIDE / max(H, W))
     try:
-        try:
-            res = detect_landmarks(image, face_index=face_index, scheme="native")
-        except NoFaceError:
-            if s == 1.0:
-                raise
-            small = cv2.resize(image, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
-            found = detect_landmarks(small, face_index=face_index, scheme="native")
-            res = detect_landmarks(image, box=tuple(np.asarray(found.box) / s), scheme="native")
-            res.n_faces, res.face_index = found.n_faces, found.face_index
+        res = find_face(image, face_index=face_index, scheme="native")
     except NoFaceError as e:
-        raise NoFaceError(f"{what} photo: {e}") from None
+        raise NoFaceError(f"{what} photo: {e.finding}", e.advice) from None
     r68 = res.to_ibug68()
     return r68.points, r68.weights, res
 
@@ -568,9 +557,12 @@ class BatchWorker:
         :func:`default_options`).
     faces : dict ``{"source": int or None, "target": int or None}``, which face of each photo.
     keep : int, fits kept.
+    no_face_advice : str, optional, what a "no face found" error advises instead of the Python
+        API's words (:meth:`fxlab.core.errors.NoFaceError.with_advice`; a command's options).
     """
 
-    def __init__(self, model, options, faces=None, keep=16):
+    def __init__(self, model, options, faces=None, keep=16, no_face_advice=None):
+        self.no_face_advice = no_face_advice
         self.model = check_model(model)
         self.opts = dict(options)
         self.faces = dict(faces or {"source": None, "target": None})
@@ -611,6 +603,8 @@ class BatchWorker:
             if t.n_faces > 1:
                 note = f"target holds {t.n_faces} faces, used face {t.detection.face_index}"
             err = None
+        except NoFaceError as e:
+            err = str(e.with_advice(self.no_face_advice))
         except FxlabError as e:
             err = str(e)
         except Exception as e:  # noqa: BLE001 -- a bug must not stop the batch either: reported with its type

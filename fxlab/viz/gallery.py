@@ -6,7 +6,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..core.errors import InvalidInputError
+from ..core.errors import InvalidInputError, NoFaceError
 from ..core.images import as_rgb_float, write_image
 from ..core.io import atomic_write
 
@@ -54,7 +54,7 @@ def gallery_row(source, target, output, landmarks_target, *, height=256):
     return np.concatenate(row[:-1], axis=1)
 
 
-def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, **options):
+def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, on_no_face=None, **options):
     """Transfer every ordered pair of photos and write a gallery figure per pair, plus an index.
 
     Every photo is read, then detected and fitted once (not once per pair); the pairs then only
@@ -63,18 +63,24 @@ def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, **o
     Parameters
     ----------
     photos : list of paths (or (H, W, 3) images) of faces with expressions.
-    out_dir : folder for ``pair_SRC__TGT.png`` files and ``index.md`` (created).
+    out_dir : folder for ``pair_SRC__TGT.png`` files and ``index.md``; created when the first
+        file is written (a run that writes nothing leaves no folder).
     pairs : list of (source index, target index) into ``photos``; default every ordered pair.
     model : MorphableModel or a model file's path (default :func:`fxlab.load_model`); loaded after
         every photo has been read, so that an unreadable photo fails first.
     height : px of each panel.
+    on_no_face : callable ``on_no_face(name, error, n_pairs)``, optional
+        Where no face is found in a photo: None raises the :class:`~fxlab.core.errors.NoFaceError`;
+        a callable is told (the photo's name, the error, how many pairs are skipped) and the
+        photo's pairs are left out.
     **options : the fit options ``dense``, ``refine``, ``fit_max_side`` of
         :func:`fxlab.transfer.pipeline.prepare_photo`; the rest go to
         :func:`fxlab.transfer.pipeline.transfer_photos` (e.g. ``regions``).
 
     Returns
     -------
-    list of Path, the PNG files written (one per pair, in order), then the index.
+    list of Path, the PNG files written (one per pair done, in order), then the index (nothing
+    when no pair was done).
 
     Examples
     --------
@@ -92,19 +98,30 @@ def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, **o
     names = [Path(p).stem if isinstance(p, (str, Path)) else f"photo{k}" for k, p in enumerate(photos)]
     loaded = [load_photo(p, what=names[k]) for k, p in enumerate(photos)]
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     model = check_model(model)
     fit_kw = {k: options.pop(k) for k in ("dense", "refine", "fit_max_side") if k in options}
     used = sorted({k for pair in pairs for k in pair})
-    fits = {k: prepare_photo(model, *loaded[k], what=names[k], **fit_kw) for k in used}
+    fits = {}
+    for k in used:
+        try:
+            fits[k] = prepare_photo(model, *loaded[k], what=names[k], **fit_kw)
+        except NoFaceError as e:
+            if on_no_face is None:
+                raise
+            on_no_face(names[k], e, sum(k in pair for pair in pairs))
     written, lines = [], ["# Transfer gallery", "", "source | target | output | output's mouth (2x)", ""]
     for i, j in pairs:
+        if i not in fits or j not in fits:
+            continue
         res = transfer_photos(model, fits[i], fits[j], **options)
         row = gallery_row(fits[i].image, fits[j].image, res.image, res.landmarks_target, height=height)
         path = out / f"pair_{names[i]}__{names[j]}.png"
+        out.mkdir(parents=True, exist_ok=True)
         write_image(path, row)
         written.append(path)
         lines += [f"## {names[i]} -> {names[j]}", "", f"![{names[i]} -> {names[j]}]({path.name})", ""]
+    if not written:
+        return []
     index = out / "index.md"
     with atomic_write(index, "w") as f:
         f.write("\n".join(lines))
