@@ -180,3 +180,20 @@ def test_paired_response_reads_a_pure_brow_raise(model):
     assert s["followed"] > 0.22
     with pytest.raises(FxlabError):
         paired_response({"browInnerUp": 0.8}, 1, model=model)
+
+
+def test_summarise_paired_arithmetic():
+    """Response = expressed - neutral per face; separation = its mean over the pooled sd of the
+    neutral and expressed scores; followed = render response / true-point response."""
+    from data_synth.measure import summarise_paired
+
+    def pair(n, e):
+        return {"neutral": {"browInnerUp": n}, "expressed": {"browInnerUp": e}}
+    rec = [{"index": 0, "render": pair(0.1, 0.3), "true_points": pair(0.0, 0.6)},
+           {"index": 1, "render": pair(0.3, 0.7), "true_points": pair(0.2, 0.6)},
+           {"index": 2, "render": None, "true_points": pair(0.1, 0.9)}]
+    s = summarise_paired(rec, "browInnerUp")
+    assert s["render"]["n"] == 2 and s["true_points"]["n"] == 3
+    assert abs(s["render"]["response_mean"] - 0.3) < 1e-12 and abs(s["render"]["response_sd"] - 0.1) < 1e-12
+    assert abs(s["render"]["separation"] - 0.3 / np.sqrt(0.5 * (0.01 + 0.04))) < 1e-12
+    assert abs(s["followed"] - 0.3 / 0.6) < 1e-12
