@@ -55,7 +55,8 @@ class _Version(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kw)
 
     def __call__(self, parser, namespace, values, option_string=None):
-        parser.exit(message=f"fxlab {package_version()}\n")
+        print(f"fxlab {package_version()}")
+        parser.exit()
 
 
 def plain(text):

@@ -49,7 +49,7 @@ def run(args):
 
     def no_face(name, err, n_pairs):
         skipped.append(n_pairs)
-        print(f"fxlab transfer-gallery: {name}: error: {err.with_advice(NO_FACE_ADVICE)}; skipping its "
+        print(f"fxlab transfer-gallery: error: {err.with_advice(NO_FACE_ADVICE)}; skipping its "
               f"{n_pairs} pair{'s' if n_pairs != 1 else ''}", file=sys.stderr)
 
     # the photos are read (and refused) before the model loads and before any fit
