@@ -329,9 +329,9 @@ def test_fidelity_benchmark(model, tmp_path):
         subprocess.run([sys.executable, "-m", "data_synth", "generate", "--n", "6", "--seed", str(seed), "--size",
                         "512", "--spp", "8", "--out", str(d), "--no-progress"], check=True, capture_output=True)
         ds = load_dataset(d)
-        dets = {s.id: F.detect(s.image) for s in ds}
-        rows += F.evaluate_synthetic(model, ds, detections=dets)
-        oracles += F.evaluate_oracles(model, ds, detections=dets)
+        dets, fits = {s.id: F.detect(s.image) for s in ds}, {}
+        rows += F.evaluate_synthetic(model, ds, detections=dets, fits=fits)
+        oracles += F.evaluate_oracles(model, ds, detections=dets, fits=fits[F.DEFAULT_METHOD])
     print("\nheld-out renders (data_synth seeds 1203-1205, 18 faces, 512 px, 8 spp)")
     print(F.synthetic_table(F.summarize(rows)))
     print(f"\nthe default fit with parts of it true ({F.DEFAULT_METHOD}, the same renders)")
@@ -419,8 +419,9 @@ def test_fit_detector_slopes_read_the_fit_against_each_detector(model):
 
 
 def test_with_identity_holds_the_identity(model):
-    """The model with an identity built in has that identity's geometry for every expression, and
-    a fit with it keeps the identity whatever its coefficients."""
+    """The model with an identity built in has that identity's geometry for every expression
+    whatever identity coefficients it is given (so a fit with it cannot move the identity), and
+    leaves the original model as it was."""
     rng = np.random.default_rng(3)
     alpha = rng.normal(0, 1, model.n_identity)
     beta = np.zeros(model.n_expression)
@@ -431,10 +432,11 @@ def test_with_identity_holds_the_identity(model):
     assert not mi.identity_basis.any() and model.identity_basis.any()  # the original is untouched
 
 
-def test_oracles_on_exact_points(model):
+def test_oracles_on_exact_points(model, monkeypatch):
     """Renders whose detections are the model's own 478 points, trusted (0.05 px noise): with the
     camera and identity fitted, the expression takes part of the face's shape (their ambiguity);
-    with the true identity and camera held, most of that error goes. Measured (4 faces, mouth and
+    with the true identity and camera held, most of that error goes. Given the faces' fits, the
+    oracles fit again only with the true identity held (one fit per face). Measured (4 faces, mouth and
     jaw shapes): pooled error 0.41 fitted, 0.16 with both held; face vertex error 3.2 and 0.45 mm;
     the eyes, which the truth leaves at rest, made true change the error by 0.002."""
     from types import SimpleNamespace
@@ -454,7 +456,17 @@ def test_oracles_on_exact_points(model):
         faces.append(SimpleNamespace(id=f"f{k}", image=np.zeros((512, 512, 3), np.float32), camera=cam, alpha_id=alpha,
                                      beta=beta, geometry=lambda m, a=alpha, b=beta: m.geometry(a, b),
                                      det=F.Detection(mp478=np.c_[mp, np.zeros(478)])))
-    rows = F.evaluate_oracles(model, faces, "mp478", detections={f.id: f.det for f in faces}, landmark_sigma=0.05)
+    fits = {f.id: F.fit_method(model, "mp478", f.det, (512, 512), landmark_sigma=0.05) for f in faces}
+    fitted = []
+    fit_method = F.fit_method
+    monkeypatch.setattr(F, "fit_method", lambda m, *a, **kw: fitted.append(m) or fit_method(m, *a, **kw))
+    rows = F.evaluate_oracles(model, faces, "mp478", detections={f.id: f.det for f in faces}, fits=fits,
+                              landmark_sigma=0.05)
+    assert len(fitted) == 4 and all(m is not model and not m.identity_basis.any() for m in fitted)
+    for r in rows:
+        if r["method"] == "fit":  # the given fits' rows
+            assert r["expression_relative"] == F.expression_displacement_error(model, fits[r["id"]].beta,
+                                                                               faces[int(r["id"][1:])].beta)["relative"]
     s = F.summarize(rows)
     print("\n" + F.synthetic_table(s))
     fit, held = s["fit"], s["true identity and camera"]
@@ -463,3 +475,17 @@ def test_oracles_on_exact_points(model):
     assert held["vertex_mm_mean"] < 0.3 * fit["vertex_mm_mean"]
     assert s["true mouth"]["expression_relative_pooled"] < fit["expression_relative_pooled"]
     assert abs(s["true eyes"]["expression_relative_pooled"] - fit["expression_relative_pooled"]) < 0.05
+
+
+def test_oracle_groups_split_the_transfer_regions(model):
+    """The oracle groups are the transfer's expression regions (``REGION_PREFIXES``, matched
+    case-insensitively), the mouth region split into jaw, mouth, cheeks and nose."""
+    from fxlab.transfer.params import region_of_blendshape
+    top = {"brows": "brows", "eyes": "eyes", "jaw": "mouth", "mouth": "mouth", "cheeks and nose": "mouth"}
+    assert set(F.ORACLE_GROUPS) == set(top)
+    for n in model.expression_names:
+        g = F.oracle_group(n)
+        assert (g is None and region_of_blendshape(n) is None) or top[g] == region_of_blendshape(n), n
+    assert F.oracle_group("PupilDilate_L") == "eyes" and F.oracle_group("JAWOPEN") == "jaw"
+    assert F.oracle_group("cheekPuff") == F.oracle_group("noseSneer_L") == "cheeks and nose"
+    assert {F.oracle_group(n) for n in model.expression_names} == set(top)

@@ -66,12 +66,14 @@ import numpy as np
 from ..core.errors import NoFaceError
 from ..fitting import expression_prior as EP
 from ..fitting import fit_landmarks
+from ..fitting.sparse import fit_shape
 from ..metrics.geometry import expression_displacement_error, geometry_error
 from ..metrics.image import psnr
 from ..core.images import read_image, to_uint8
 from ..landmarks import detect_landmarks
 from ..landmarks.mediapipe_backend import get_landmarker
 from ..model.correspondence import load_correspondence
+from ..transfer.params import REGION_PREFIXES, region_of_blendshape
 from ..transfer.quality import embedding_distance, face_embedding
 from ..landmarks.scheme import default_point_weights, mediapipe_to_ibug68
 from .batch import shared_photos
@@ -216,7 +218,7 @@ def fit_method(model, method, det, image_size, **overrides):
     return fit_landmarks(model, pts, image_size, **kw)
 
 
-def evaluate_synthetic(model, dataset, methods=METHODS, *, detections=None, refine=False):
+def evaluate_synthetic(model, dataset, methods=METHODS, *, detections=None, refine=False, fits=None):
     """Fit every render with every method and compare with the truth.
 
     Parameters
@@ -227,6 +229,8 @@ def evaluate_synthetic(model, dataset, methods=METHODS, *, detections=None, refi
     detections : dict id -> Detection (default: run :func:`detect` on each render).
     refine : also run the dense fit with photometric refinement after each sparse fit (rows with
         method ``"<method>+refine"``).
+    fits : dict or None; where given, filled with ``method -> {id: SparseFit}``, the sparse fits
+        (e.g. for :func:`evaluate_oracles`, which then fits nothing again).
 
     Returns
     -------
@@ -244,13 +248,15 @@ def evaluate_synthetic(model, dataset, methods=METHODS, *, detections=None, refi
             fit = fit_method(model, m, det, size)
             if fit is None:
                 continue
-            fits = [(m, fit, (time.perf_counter() - t0) * 1e3)]
+            if fits is not None:
+                fits.setdefault(m, {})[s.id] = fit
+            done = [(m, fit, (time.perf_counter() - t0) * 1e3)]
             if refine:
                 from ..fitting.dense import fit_dense
                 t1 = time.perf_counter()
                 d = fit_dense(model, s.image, fit, refine=True, residual=False)
-                fits.append((m + "+refine", d, fits[0][2] + (time.perf_counter() - t1) * 1e3))
-            rows += [_synthetic_row(model, s, name, f.alpha, f.beta, V_true, ms) for name, f, ms in fits]
+                done.append((m + "+refine", d, done[0][2] + (time.perf_counter() - t1) * 1e3))
+            rows += [_synthetic_row(model, s, name, f.alpha, f.beta, V_true, ms) for name, f, ms in done]
     return rows
 
 
@@ -264,9 +270,27 @@ def _synthetic_row(model, sample, name, alpha, beta, V_true, ms):
             "fit_ms": ms}
 
 
-#: Expression groups of :func:`evaluate_oracles`: ICT-FaceKit's expression names by their prefix.
-ORACLE_GROUPS = {"brows": ("brow",), "eyes": ("eye",), "jaw": ("jaw",), "mouth": ("mouth",),
-                 "cheeks and nose": ("cheek", "nose")}
+#: :func:`evaluate_oracles` splits the transfer's ``"mouth"`` group (:data:`REGION_PREFIXES`) by
+#: prefix, so that the jaw, the lips and the cheeks' and nose's share show apart; the prefixes
+#: named here share one group.
+_MOUTH_PARTS = {"cheek": "cheeks and nose", "nose": "cheeks and nose"}
+#: Each name prefix of :data:`REGION_PREFIXES` -> its :func:`evaluate_oracles` group.
+_PREFIX_GROUP = {p: _MOUTH_PARTS.get(p, p) if region == "mouth" else region
+                 for region, prefixes in REGION_PREFIXES.items() for p in prefixes}
+#: Expression groups of :func:`evaluate_oracles`: group -> lower-case name prefixes, those of
+#: :data:`fxlab.transfer.params.REGION_PREFIXES` with its mouth group split (``jaw``, ``mouth``,
+#: ``cheeks and nose``).
+ORACLE_GROUPS = {g: tuple(p for p, h in _PREFIX_GROUP.items() if h == g) for g in dict.fromkeys(_PREFIX_GROUP.values())}
+
+
+def oracle_group(name):
+    """The :data:`ORACLE_GROUPS` entry of an expression name (matched as the transfer's
+    :func:`~fxlab.transfer.params.region_of_blendshape` does, case-insensitively), or None."""
+    region = region_of_blendshape(name)
+    if region is None:
+        return None
+    low = name.lower()
+    return next(_PREFIX_GROUP[p] for p in REGION_PREFIXES[region] if low.startswith(p))
 
 
 def with_identity(model, alpha):
@@ -281,12 +305,11 @@ def with_identity(model, alpha):
     -------
     MorphableModel (a copy; the expression basis, landmarks and regions are shared).
     """
-    a = np.asarray(alpha, np.float32)
-    mean = (model.mean.astype(np.float64) + (model.identity_basis @ a).reshape(-1, 3)).astype(model.mean.dtype)
+    mean = model.identity_geometry(alpha).astype(model.mean.dtype)
     return model.copy_with(mean=mean, identity_basis=np.zeros_like(model.identity_basis))
 
 
-def evaluate_oracles(model, dataset, method=DEFAULT_METHOD, *, detections=None, **overrides):
+def evaluate_oracles(model, dataset, method=DEFAULT_METHOD, *, detections=None, fits=None, **overrides):
     """Where the fit's expression error comes from: the same fit with parts of it given their true
     values, per render.
 
@@ -303,21 +326,22 @@ def evaluate_oracles(model, dataset, method=DEFAULT_METHOD, *, detections=None, 
     model : MorphableModel (the renders' model); dataset : a ``data_synth`` dataset.
     method : a :data:`METHODS` name.
     detections : dict id -> Detection (default: :func:`detect` on each render).
+    fits : dict id -> SparseFit or None, the method's fits of the renders made with the same
+        ``overrides`` (e.g. ``fits[method]`` of :func:`evaluate_synthetic`): used instead of
+        fitting again; a render without one is left out. Default: fit each render here.
     **overrides : sparse-fit settings that replace the method's (e.g. ``landmark_sigma``).
 
     Returns
     -------
     list of dict rows as :func:`evaluate_synthetic`'s (``fit_ms`` 0), for :func:`summarize`.
     """
-    from ..fitting.sparse import fit_shape
-    names = list(model.expression_names)
-    groups = {g: np.array([k for k, n in enumerate(names) if n.startswith(pre)], np.int64)
-              for g, pre in ORACLE_GROUPS.items()}
+    of = [oracle_group(n) for n in model.expression_names]
+    groups = {g: np.array([k for k, h in enumerate(of) if h == g], np.int64) for g in ORACLE_GROUPS}
     rows = []
     for s in dataset:
         det = detections[s.id] if detections is not None else detect(s.image)
         size = (s.image.shape[1], s.image.shape[0])
-        fit = fit_method(model, method, det, size, **overrides)
+        fit = fit_method(model, method, det, size, **overrides) if fits is None else fits.get(s.id)
         if fit is None:
             continue
         V_true = s.geometry(model)
