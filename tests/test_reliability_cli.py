@@ -36,6 +36,9 @@ def work(tmp_path, pair_files):
     for name, size in (("other_size", [300, 256]), ("size_abc", "abc"), ("size_short", [10]), ("size_int", 5)):
         (tmp_path / f"{name}.json").write_text(json.dumps(dict(lm, image_size=size)))
     (tmp_path / "pairs_bad.csv").write_text("source,target\nsource.png\n")
+    from fxlab.landmarks import write_pts
+    write_pts(tmp_path / "target.pts", lm["landmarks"])  # a .pts file stores no image size
+    (tmp_path / "pairs_dup.csv").write_text("source.png,target.png,x.png\ntarget.png,source.png,x.png\n")
     return tmp_path
 
 
@@ -63,6 +66,9 @@ CASES = [
     ("transfer-pairs-missing", ["transfer", "--pairs", "nope.csv", "-o", "outdir"], "nope.csv"),
     ("transfer-pairs-bad-line", ["transfer", "--pairs", "pairs_bad.csv", "-o", "outdir"], "line 1"),
     ("transfer-batch-into-image", T + ["target.png", "-o", "x.png"], "output folder"),
+    ("transfer-pairs-same-output", ["transfer", "--pairs", "pairs_dup.csv", "-o", "outdir"], "lines 1 and 2"),
+    ("transfer-out-is-target", T + ["-o", "target.png"] + LM, "is the target photo"),
+    ("fit-pts-without-size", ["fit-landmarks", "--landmarks", "target.pts", "--out", "fit.json"], "--image-size"),
     ("fit-out-folder", F + ["--out", "full"], "is a folder"),
     ("fit-out-suffix", F + ["--out", "fit.png"], ".json"),
     ("fit-out-under-a-file", F + ["--out", "afile/fit.json"], "is a file"),
