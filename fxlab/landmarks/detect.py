@@ -309,7 +309,7 @@ def _mediapipe(landmarker, img_u8, box, face_index, name, jaw_weight, refine, si
         pts, pres = landmarker.landmarks(img_u8, mpb.landmark_region(pts[0])[None])
         if pres[0] < mpb.MIN_PRESENCE:
             raise NoFaceError(f"no face found in the given box of {name} (MediaPipe's presence score "
-                              f"{pres[0]:.2f} < {mpb.MIN_PRESENCE})", NO_FACE_ADVICE)
+                              f"{pres[0]:.2f} < {mpb.MIN_PRESENCE}); check that the box holds the face")
         faces = [dict(points=pts[0], presence=float(pres[0]), score=1.0, box=np.asarray(box, np.float64),
                       blendshapes=landmarker.blendshapes(pts[0]))]
     else:
