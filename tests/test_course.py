@@ -159,3 +159,11 @@ def test_notebook_stubs_match_the_solutions_and_fail_politely(capsys):
             assert f"[check] {name}: FAILED" in out and "not written yet" in out, out
             seen.add(name)
     assert seen == set(EXERCISES)
+
+
+def test_package_docstring_examples_run_on_their_own():
+    """The examples of ``fxlab.course``'s docstring run in a fresh namespace (they import NumPy)."""
+    import doctest
+
+    r = doctest.testmod(course, globs={}, optionflags=doctest.ELLIPSIS)
+    assert r.attempted >= 4 and r.failed == 0
