@@ -64,7 +64,7 @@ CASES = [
     ("transfer-jobs", T + ["target.png", "-o", "outdir", "--jobs", "0"], "--jobs"),
     ("transfer-model-missing", T + ["-o", "o.png", "--model", "none.h5"] + LM, "none.h5"),
     ("transfer-pairs-missing", ["transfer", "--pairs", "nope.csv", "-o", "outdir"], "nope.csv"),
-    ("transfer-pairs-bad-line", ["transfer", "--pairs", "pairs_bad.csv", "-o", "outdir"], "line 1"),
+    ("transfer-pairs-bad-line", ["transfer", "--pairs", "pairs_bad.csv", "-o", "outdir"], "line 2"),  # the file's line
     ("transfer-batch-into-image", T + ["target.png", "-o", "x.png"], "output folder"),
     ("transfer-pairs-same-output", ["transfer", "--pairs", "pairs_dup.csv", "-o", "outdir"], "lines 1 and 2"),
     ("transfer-out-is-target", T + ["-o", "target.png"] + LM, "is the target photo"),
