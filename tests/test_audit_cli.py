@@ -140,3 +140,13 @@ def test_version_and_plain_help(capsys):
     with pytest.raises(SystemExit):
         main(["build-correspondence", "--help"])
     assert "``" not in capsys.readouterr().out
+
+
+def test_batch_that_writes_nothing_leaves_no_folder(noise, pair_files, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = main(["transfer", str(noise), str(pair_files / "target.png"), str(pair_files / "source.png"),
+               "-o", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("no face found") == 2
+    assert "--landmarks-source" in err and "box=" not in err  # the batch's own advice
+    assert not out.exists()

@@ -314,6 +314,7 @@ def _run_batch(args):
 
     model = check_model(args.model)  # a bad model fails the whole batch at once
     n_jobs = min(args.jobs, len(jobs))
+    created = not outdir.exists()  # removed again when this run writes nothing into it
     outdir.mkdir(parents=True, exist_ok=True)
     from tqdm import tqdm
 
@@ -360,6 +361,8 @@ def _run_batch(args):
                         done(r)
     finally:
         bar.close()
+        if created and outdir.is_dir() and not any(outdir.iterdir()):
+            outdir.rmdir()
     t_end = time.perf_counter()
     dt = t_end - t0
     n_ok = len(jobs) - len(failed)
@@ -371,7 +374,7 @@ def _run_batch(args):
         bad = set(failed)
         dirs = sorted({str(Path(j[3]).parent) for j in jobs if j[0] not in bad})
         where = dirs[0] if len(dirs) == 1 else f"{len(dirs)} folders ({', '.join(dirs[:3])}{', ...' if len(dirs) > 3 else ''})"
-        print(f"{n_ok} of {len(jobs)} pairs written to {where if dirs else outdir}, {len(failed)} failed "
+        print(f"{n_ok} of {len(jobs)} pairs written{f' to {where}' if dirs else ''}, {len(failed)} failed "
               f"({dt:.1f} s, {len(jobs) / max(dt, 1e-9):.2f} pairs/s, {n_jobs} process{'es' if n_jobs > 1 else ''}"
               f"{steady})")
     return min(len(failed), MAX_EXIT)
