@@ -76,10 +76,10 @@ def run(args):
     out = check_output_file(args.output, option="-o", suffixes=OUTPUT_SUFFIXES) if args.output else None
     draw = check_output_file(args.draw, "image", option="--draw") if args.draw else None
 
-    from ..landmarks import detect_landmarks
+    from ..landmarks import find_face
 
     model = args.onnx_model if args.backend == "onnx" else args.dlib_model
-    res = detect_landmarks(args.image, backend=args.backend, face_index=args.face_index, model_path=model,
+    res = find_face(args.image, backend=args.backend, face_index=args.face_index, model_path=model,
                            upsample=args.upsample, max_side=args.max_side, box=args.box,
                            merge_levels=args.merge_levels, landmarks_file=args.landmarks_file,
                            jaw_weight=args.jaw_weight, scheme=args.scheme, mediapipe_dir=args.mediapipe_dir)

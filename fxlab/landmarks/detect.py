@@ -35,19 +35,22 @@ def falls_back_to_dlib(requested, scheme):
     return requested == "auto" and scheme in (IBUG68, "native")
 
 
-def find_face(image, *, face_index=None, scheme=IBUG68):
-    """:func:`detect_landmarks` (backend ``auto``) as the commands use it, also finding faces too
-    large for the detectors.
+def find_face(image, *, face_index=None, scheme=IBUG68, **options):
+    """:func:`detect_landmarks` as every command uses it, also finding faces too large for the
+    detectors.
 
-    dlib's HOG detector misses faces much larger than it was trained on: when neither detector
-    finds a face at full size, the face box is searched on a copy whose longer side is
+    dlib's HOG detector misses faces much larger than it was trained on: when no face is found
+    at full size, the face box is searched on a copy whose longer side is
     :data:`SEARCH_MAX_SIDE` pixels, and the points are placed at full resolution in that box.
+    (A given ``box`` or the ``file`` backend is used as it is.)
 
     Parameters
     ----------
-    image : (H, W, 3) float32 sRGB photo (or anything :func:`detect_landmarks` takes).
+    image : str, Path or ndarray, a photo (anything :func:`detect_landmarks` takes).
     face_index : int or None, which face (None: the largest).
-    scheme : ``"ibug68"`` (default) or ``"native"`` (MediaPipe's 478 where it found the face).
+    scheme : ``"ibug68"`` (default), ``"mediapipe478"`` or ``"native"``.
+    **options : the other keyword arguments of :func:`detect_landmarks` (default backend ``auto``:
+        MediaPipe, then dlib where MediaPipe finds no face, :func:`falls_back_to_dlib`).
 
     Returns
     -------
@@ -55,21 +58,24 @@ def find_face(image, *, face_index=None, scheme=IBUG68):
 
     Raises
     ------
-    NoFaceError
+    NoFaceError, and :func:`detect_landmarks`' other errors.
     """
     import cv2
 
     try:
-        return detect_landmarks(image, face_index=face_index, scheme=scheme)
+        return detect_landmarks(image, face_index=face_index, scheme=scheme, **options)
     except NoFaceError:
+        if options.get("box") is not None or options.get("backend") == "file":
+            raise
         img, _ = load_image(image)
         H, W = img.shape[:2]
         s = min(1.0, SEARCH_MAX_SIDE / max(H, W))
         if s == 1.0:
             raise
         small = cv2.resize(img, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
-        found = detect_landmarks(small, face_index=face_index, scheme=scheme)
-        res = detect_landmarks(img, box=tuple(np.asarray(found.box) / s), scheme=scheme)
+        found = detect_landmarks(small, face_index=face_index, scheme=scheme, **options)
+        rest = {k: v for k, v in options.items() if k != "box"}
+        res = detect_landmarks(img, box=tuple(np.asarray(found.box) / s), scheme=scheme, **rest)
         res.n_faces, res.face_index = found.n_faces, found.face_index
         return res
 
