@@ -48,7 +48,7 @@ def add_arguments(p):
                         "photo(s) whose face receives it")
     p.add_argument("-o", "--output", required=True,
                    help="output image (one pair), or output folder (several targets, --pairs, or a name "
-                        "without a suffix)")
+                        "without a suffix; the relative output names of --pairs go into it)")
     p.add_argument("--pairs", metavar="PAIRS.csv",
                    help="transfer every pair listed in this CSV file (source,target[,output]): photos relative "
                         "to the CSV's folder, outputs relative to -o OUTDIR")
