@@ -43,9 +43,8 @@ def package_version():
 
     try:
         return version("fxlab")
-    except PackageNotFoundError:
-        from .. import __version__
-        return __version__
+    except PackageNotFoundError:  # a source tree on sys.path, not installed: the package's own number
+        return sys.modules[__name__.partition(".")[0]].__version__
 
 
 class _Version(argparse.Action):
