@@ -196,9 +196,14 @@ def paired_response(weights, n=10, seed=0, size=512, *, spp=None, yaw=(-40.0, 40
             p = p0.with_expression(beta, key)
             res = r.render(p)
             rec["true_points"][key] = true_point_scores(p.camera, res.vertices_cam, corr, lmk)
-            faces = lmk(np.round(res.image * 255).astype(np.uint8))
-            if rec["render"] is not None and faces:
-                rec["render"][key] = dict(zip(BLENDSHAPE_NAMES, (float(v) for v in faces[0]["blendshapes"])))
+            if rec["render"] is None:
+                continue
+            try:  # the same reading as measure_faces (the largest face)
+                det = detect_landmarks(np.round(res.image * 255).astype(np.uint8), backend="mediapipe")
+            except FxlabError:
+                det = None
+            if det is not None and det.blendshapes:
+                rec["render"][key] = {k: float(v) for k, v in det.blendshapes.items()}
             else:
                 rec["render"] = None
         out.append(rec)
