@@ -54,9 +54,9 @@ from ..render.sh import shade
 from . import interior as itr
 from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
-from .shading import LUMA, RATIO_RANGE, aperture_light, frontal_lighting, light_ratio, shading_ratio
+from .shading import LIGHT_RATIO_RANGE, LUMA, RATIO_RANGE, aperture_light, frontal_lighting, light_ratio, shading_ratio
 from .warp import (antialias_discontinuities, backward_warp, discontinuities, face_outline, face_region, fill_invalid,
-                   fill_polygon, inner_lip, prefilter_covariance, resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
+                   fill_polygon, inner_lip, lip_colour, prefilter_covariance, resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
 #: (:data:`fxlab.transfer.pipeline.FIT_MAX_SIDE`); the face is not known more finely than that.
@@ -666,6 +666,21 @@ def _extended_flow(rows, cols, q_work, ratio, shape):
     return out[..., :2], np.exp(out[..., 2]), known
 
 
+def _enclosed(mask, border, flat, shape):
+    """(M,) bool: the pixels of ``mask`` (M,) whose 8-connected region on the grid touches no pixel
+    of ``border`` (M,) (within one pixel); ``flat`` (M,) their grid indices, ``shape`` (h, w)."""
+    g = np.zeros(shape, np.uint8)
+    g.reshape(-1)[flat] = mask
+    n, lab = cv2.connectedComponents(g, connectivity=8)
+    b = np.zeros(shape, np.uint8)
+    b.reshape(-1)[flat] = border
+    near = cv2.dilate(b, np.ones((3, 3), np.uint8)) > 0
+    keep = np.zeros(n, bool)
+    keep[np.unique(lab[near & (g > 0)])] = True
+    keep[0] = True
+    return ~np.take(keep[lab].reshape(-1), flat)
+
+
 def _median3(mask):
     return cv2.medianBlur(mask.astype(np.uint8), 3) > 0
 
@@ -838,10 +853,32 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             eye_px = eye_px | behind
     else:
         behind = None
+    # does the source photo give the mouth interior? (its mouth is open)
+    src_lmk = None
+    if mouth_fill == "source" and source_image is not None and source_fit is not None:
+        sp = FaceParams.from_fit(source_fit, model)
+        src_lmk = np.asarray(source_landmarks, np.float64) if source_landmarks is not None else \
+            sp.camera.project(model.landmark_geometry(sp.alpha, sp.beta))
+    carry_source = src_lmk is not None and itr.mouth_is_open(src_lmk)
     # interior: a mouth point the photo does not show in its own mouth opening, an eyeball point
     # the photo does not show (in its eye opening or where its fit shows the eye); everything
     # else reads the photo
     interior = np.where(kind_px == MOUTH, ~(wp["seen"] & in_old_mouth), eye_px & ~np.take(old_eye_w, qflat))
+    shown, shadow = None, None  # the photo's own mouth interior, read in the new opening; its shadow
+    if Vn is not Vo and (interior & (kind_px == MOUTH)).any():
+        shown = (kind_px == MOUTH) & ~interior
+        # a piece of the photo's opening read inside the new interior, touching none of the lips
+        # around it, is the old gap's sliver carried by the fit's interior (a dark squiggle in the
+        # new cavity): the photo does not show that point; the new interior does
+        island = shown & _enclosed(shown, kind_px != MOUTH, flat, (h, w))
+        interior = interior | island
+        shown = shown & ~island
+        # the cavity's shadow -- the photo's interior darker than its lips' mean (Rec. 709 luma) --
+        # is lit through the lip gap; the teeth in front are lit directly
+        lipfit = lip_colour(T_work[fill_polygon(Lw[48:60], (h, w)) & ~fill_polygon(inner_lip(Lw), (h, w))])
+        if lipfit is not None and shown.any():
+            y = np.take(T_work.reshape(-1, 3), qflat, axis=0) @ LUMA.astype(np.float32)
+            shadow = shown & (y <= float(lipfit[0] @ LUMA))
     raw = ((kind_px == MOUTH) | eye_px) & ~interior  # the photo's own interior, read unfilled
     a_bin = np.zeros((h, w), np.uint8)
     a_bin.reshape(-1)[flat] = interior
@@ -871,6 +908,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         # the photo's own interior, read where it still shows, gets the light of the new opening
         r_px[raw & (kind_px == MOUTH)] = min(1.0, aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3)) \
             if gap_old > 0 else 1.0
+        if shadow is not None and gap_old > 0:
+            # the cavity's shadow takes the new opening's light, brighter too (aperture_light)
+            r_px[shadow & raw] = min(LIGHT_RATIO_RANGE[1], aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3))
     timings["warp_shade"] = (time.perf_counter() - t1) * 1e3
 
     # --- interior: what the photo never showed --------------------------------------------
@@ -908,12 +948,17 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             I_px[mouth_need] = model_px[mouth_need] * g.astype(np.float32)
             info["model_interior_gain"] = g
         interior_source = "model" if mouth_need.any() else None
-        if mouth_need.any() and mouth_fill == "source" and source_image is not None and source_fit is not None:
+        if mouth_need.any() and carry_source:
+            # the interior's feathered edge over the lips around it (within the feather's reach of
+            # the mouth's interior) shows the carried interior too, not the model's lips
+            mi = mouth_need.nonzero()[0]
+            reach = int(math.ceil(3 * sig)) + 1
+            mouth_need = need & ~eye_px & (rows >= rows[mi].min() - reach) & (rows <= rows[mi].max() + reach) & \
+                (cols >= cols[mi].min() - reach) & (cols <= cols[mi].max() + reach)
+        if mouth_need.any() and src_lmk is not None:
             src = source_image if _is_rgb32(source_image) else as_rgb_float(source_image)
-            sp = FaceParams.from_fit(source_fit, model)
-            Ls = np.asarray(source_landmarks, np.float64) if source_landmarks is not None else \
-                sp.camera.project(model.landmark_geometry(sp.alpha, sp.beta))
-            if itr.mouth_is_open(Ls):
+            Ls = src_lmk
+            if carry_source:
                 Ln = cam.project(model.landmark_geometry(new.alpha, new.beta))
                 pts = to_full(np.column_stack([cols[mouth_need], rows[mouth_need]]).astype(np.float64))
                 if "detail_ratio" not in tf:  # the target's alone: kept with its fields
@@ -932,7 +977,20 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                                                 target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
                                                 target_detail_ratio=ratio_t, scale=s, light_ratio=lr)
                 gap_src = mouth_opening_mm(model, Vs_model)
-                vals = vals * np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
+                opening_src = inf.pop("opening_linear")  # the source's own interior, in the target's light
+                ap_src = np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
+                vals = vals * ap_src
+                if shown is not None:
+                    # the target's own interior, where it still shows (teeth lit directly: the capped
+                    # aperture ratio), calibrates the carried one: its teeth to the target's teeth,
+                    # in the target's exposure and white balance (a gain per channel, as for the model's)
+                    r_raw = min(1.0, aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3)) \
+                        if (shading and gap_old > 0) else 1.0
+                    photo_shown = srgb_to_linear(np.take(T_work.reshape(-1, 3), qflat[shown], axis=0)) * np.float32(r_raw)
+                    g = itr.shown_interior_gain(opening_src * ap_src, photo_shown)
+                    if g is not None:
+                        vals = vals * g.astype(np.float32)
+                        inf = dict(inf, shown_gain=g)
                 I_px[mouth_need] = vals
                 mouth_from_source = mouth_need
                 info.update(source=inf)

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from .shading import LUMA
-from .warp import sample_image
+from .warp import fill_invalid, fill_polygon, inner_lip, photo_mouth_opening, sample_image
 from ..core.images import srgb_to_linear
 
 #: Fraction of the unoccluded SH shading the model's mouth interior gets (light the local SH model
@@ -216,6 +216,48 @@ def model_colour_gain(model_lin, photo_lin, *, min_pixels=50):
     return np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), 0.2, 5.0)
 
 
+#: The brightest fraction (by luminance) of a mouth interior that stands for its teeth when two
+#: interiors are compared: teeth are the interior's brightest material, and a mouth that shows any
+#: shows more than a tenth of its opening as teeth (the rest -- cavity, tongue, the gap's shadow --
+#: differs between two mouths in amount, not only in colour, so means over all of it compare
+#: unlike things).
+TEETH_FRACTION = 0.1
+
+
+def _brightest_mean(lin, fraction):
+    """Mean colour (3,) of the brightest ``fraction`` of (M, 3) linear RGB colours (by luminance)."""
+    y = lin @ LUMA
+    k = max(1, int(math.ceil(fraction * len(y))))
+    return lin[np.argpartition(-y, k - 1)[:k]].mean(0)
+
+
+def shown_interior_gain(carried_lin, photo_lin, *, min_pixels=CALIBRATION_PIXELS, fraction=TEETH_FRACTION):
+    """Per-channel gain (3,) taking a carried mouth interior to the target's own interior.
+
+    Where the target photo showed its own interior (teeth, the gap's shadow) and the source's
+    interior now replaces it, the target's pixels say how its teeth look in its light: the ratio
+    of the mean colours of the brightest ``fraction`` of each (:data:`TEETH_FRACTION`: the teeth)
+    calibrates the carried interior's brightness and colour -- the target's exposure, white
+    balance and teeth -- as the photo's visible interior calibrates the model's
+    (:func:`model_colour_gain`). Statistics of each, not pairs of pixels: the two interiors are
+    registered differently (lip contours vs the mesh). Clamped to [0.2, 5] (:func:`model_colour_gain`).
+
+    Parameters
+    ----------
+    carried_lin : (M, 3) linear RGB, the carried interior (all of it).
+    photo_lin : (K, 3) linear RGB, the target photo's own interior.
+    min_pixels : fewest pixels of the target's (:data:`CALIBRATION_PIXELS`) after taking its fraction.
+
+    Returns
+    -------
+    (3,) float64 gain, or None where the target shows fewer than ``min_pixels / fraction`` pixels.
+    """
+    c, p = np.asarray(carried_lin, np.float64).reshape(-1, 3), np.asarray(photo_lin, np.float64).reshape(-1, 3)
+    if fraction * len(p) < min_pixels or len(c) == 0:
+        return None
+    return np.clip(_brightest_mean(p, fraction) / np.maximum(_brightest_mean(c, fraction), 1e-6), 0.2, 5.0)
+
+
 def interior_gain(target_skin_lin, source_skin_lin, target_light=None, source_light=None):
     """Per-channel gain (3,) taking the source's interior to the target's light.
 
@@ -260,7 +302,8 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
 
     Returns
     -------
-    colours (M, 3) float32 linear RGB; info dict (``gain``, ``blur_px``, ``noise``).
+    colours (M, 3) float32 linear RGB; info dict (``gain``, ``blur_px``, ``noise``, and
+    ``opening_linear``: (K, 3) linear RGB, the source's own mouth opening with that gain).
     """
     Ls = np.asarray(source_landmarks, np.float64)
     Lt = np.asarray(target_landmarks_new, np.float64)
@@ -286,6 +329,14 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
     if blur > 0:
         small = cv2.GaussianBlur(small, (0, 0), blur)
     noise = noise_sigma(small @ LUMA.astype(np.float32), ring > 0)
+    # the carried layer is the source's interior alone: beyond its mouth opening (the inner-lip
+    # polygon grown over the teeth, :func:`~fxlab.transfer.warp.photo_mouth_opening`) are its lips,
+    # which the target's own lips replace; there the interior is continued (pull-push), so neither
+    # a point mapped just past the inner lip nor the interior's feathered edge shows the source's lips
+    opening = photo_mouth_opening(small, Lp, fill_polygon(inner_lip(Lp), (ph, pw)))
+    shown_src = small[opening]
+    if opening.any():
+        small = fill_invalid(small, opening)
     # map the target points to the source patch
     tps = lip_map(Lt, Lp)
     pts = np.asarray(target_points, np.float64)
@@ -298,4 +349,5 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
     else:
         gain = interior_gain(target_skin_lin, skin_colour(source_image, Ls), target_light, source_light)
         lin = srgb_to_linear(vals) * gain
-    return lin.astype(np.float32), {"gain": gain, "blur_px": blur, "noise": noise}
+    return lin.astype(np.float32), {"gain": gain, "blur_px": blur, "noise": noise,
+                                    "opening_linear": srgb_to_linear(shown_src) * np.asarray(gain, np.float32)}
