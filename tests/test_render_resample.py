@@ -4,8 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from fxlab.render.resample import (SMALL_VAR, TAP_TAIL, discrete_gaussian, line_reach, prefilter_weights, remap_points,
-                                   remap_prefiltered, upsample_rect)
+from fxlab.render.resample import (REACH_LIMITS, SMALL_VAR, TAP_TAIL, discrete_gaussian, line_reach, line_taps,
+                                   prefilter_reach, prefilter_weights, remap_points, remap_prefiltered, upsample_rect)
 from fxlab.transfer.warp import prefilter_covariance
 from fxlab.render.sampling import sample_bilinear
 
@@ -56,10 +56,16 @@ def test_remap_points_is_bilinear_sampling():
     np.testing.assert_allclose(v, ref, atol=2e-6)
 
 
-def test_prefilter_weights_interpolate_between_levels():
-    i, t = prefilter_weights(np.array([0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0]), LEVELS)
+def test_prefilter_weights_match_the_variance():
+    """The mixture (1 - t) G(levels[i]) + t G(levels[i + 1]) has the variance sigma^2: t =
+    (sigma^2 - l_i^2) / (l_{i+1}^2 - l_i^2) (linear in sigma it would be 0.5 at 0.25, a variance
+    0.125 for 0.0625); sigma beyond the last level is clipped to it."""
+    sg = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0])
+    i, t = prefilter_weights(sg, LEVELS)
     assert i.tolist() == [0, 0, 1, 1, 2, 2, 2, 2]
-    np.testing.assert_allclose(t, [0, 0.5, 0, 0.5, 0, 0.5, 1, 1])
+    np.testing.assert_allclose(t, [0, 0.25, 0, 5 / 12, 0, 5 / 12, 1, 1], rtol=1e-6)
+    lv = np.square(LEVELS)
+    np.testing.assert_allclose((1 - t) * lv[i] + t * lv[i + 1], np.minimum(sg, 2.0) ** 2, rtol=1e-6)
 
 
 def _iso(sig):
@@ -114,8 +120,26 @@ def test_discrete_gaussian_has_the_variance_and_response():
         wk = discrete_gaussian(np.array([tv]), k)[:, 0]
         assert wk[0] + 2 * wk[1:].sum() >= 1 - TAP_TAIL
         assert k == 1 or wk[0] + 2 * wk[1:-1].sum() < 1 - TAP_TAIL  # the fewest taps that do
-    # the stencil's range: the variances that one tap each side holds
-    assert line_reach(SMALL_VAR) == 1 and line_reach(SMALL_VAR + 2e-4) == 2
+    # the stencil's range: its error at the Nyquist frequency exp(-2 t) - (1 - 2 t) within TAP_TAIL
+    err = lambda v: np.exp(-2 * v) - (1 - 2 * v)  # noqa: E731
+    assert err(SMALL_VAR) <= TAP_TAIL < err(SMALL_VAR + 1e-4) and line_reach(SMALL_VAR) == 1
+
+
+def test_reach_limits_are_the_bisected_line_reach():
+    """REACH_LIMITS[k - 1] is the largest variance line_reach holds within k taps, solved again
+    by bisection (rounded down by at most 1e-5); line_taps equals line_reach on a grid, and the
+    prefilter's footprint is the one line_reach gives."""
+    for k, lim in enumerate(REACH_LIMITS, 1):
+        lo, hi = 0.0, 20.0
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if line_reach(mid) <= k else (lo, mid)
+        assert lo - 1e-5 <= lim <= lo, (k, lim, lo)
+    v = np.concatenate([np.linspace(0, 17, 400), np.array(REACH_LIMITS), np.array(REACH_LIMITS) + 2e-5])
+    assert line_taps(v).tolist() == [line_reach(x) for x in v]
+    lv = float(LEVELS[-1]) ** 2
+    assert prefilter_reach(LEVELS) == max(line_reach(lv * (1 - f)) + int(np.ceil(4 * np.sqrt(lv * f)))
+                                          for f in np.linspace(0, 1, 65)) + 2
 
 
 def test_prefilter_covariance_is_the_minification_only():
@@ -135,23 +159,69 @@ def test_prefilter_covariance_is_the_minification_only():
     assert np.abs(prefilter_covariance((x @ Rz.T).astype(np.float32))[10, 10]).max() < 1e-5
 
 
-def test_small_covariance_stencil_filters_along_its_axis_only():
+def test_small_covariance_stencil_on_a_diagonal():
     """A covariance t u u^T below SMALL_VAR along the diagonal u = (1, 1) / sqrt 2, read at the
-    pixel centres (so no bilinear loss): a diagonal sinusoid's amplitude is the stencil's
-    response 1 + t (cos a - 1) - t/2 sin^2 a (a = 2 pi f / sqrt 2; the Gaussian's 1 - 2 pi^2 t f^2
-    to second order), one across u 1 + t (cos a - 1) + t/2 sin^2 a (1 to second order): the
-    mixed difference's sign decides which."""
-    t, f, N = 0.08, 0.25, 96
+    pixel centres (so no bilinear loss): the stencil is [t/4, 1 - t/2, t/4] along the diagonal
+    (variance t), so a sinusoid along u comes out with 1 - t/2 (1 - cos 2 pi f sqrt 2), within
+    TAP_TAIL of the discrete Gaussian's exp(-t/2 (1 - cos 2 pi f sqrt 2)), and one across u
+    unchanged (the mixed difference's stencil would give 1 - 2 pi^2 f^2 t (1 - ...) there, 0.988).
+    The same with the other diagonal."""
+    t, f, N = 0.03, 0.25, 96
     yy, xx = np.mgrid[0:N, 0:N].astype(np.float32)
-    cov = np.broadcast_to(np.array([t / 2, t / 2, t / 2], np.float32), (N, N, 3)).copy()
-    a = 2 * np.pi * f / np.sqrt(2)
-    for sign, expect in ((1, 1 + t * (np.cos(a) - 1) - t / 2 * np.sin(a) ** 2),
-                         (-1, 1 + t * (np.cos(a) - 1) + t / 2 * np.sin(a) ** 2)):
-        fv = np.array([f / np.sqrt(2), sign * f / np.sqrt(2)])
-        img = (0.5 + 0.4 * np.cos(2 * np.pi * (fv[0] * xx + fv[1] * yy)))[..., None].repeat(3, -1)
+    a = 2 * np.pi * f * np.sqrt(2)
+    for su in (1, -1):
+        cov = np.broadcast_to(np.array([t / 2, su * t / 2, t / 2], np.float32), (N, N, 3)).copy()
+        for sign, expect in ((su, 1 - t / 2 * (1 - np.cos(a))), (-su, 1.0)):
+            fv = np.array([f / np.sqrt(2), sign * f / np.sqrt(2)])
+            img = (0.5 + 0.4 * np.cos(2 * np.pi * (fv[0] * xx + fv[1] * yy)))[..., None].repeat(3, -1)
+            out = remap_prefiltered(img.astype(np.float32), xx, yy, cov, np.ones((N, N), bool), LEVELS)
+            amp = _amplitude(out[4:-4, 4:-4, 0], fv) / 0.4
+            assert abs(amp - expect) < 1e-4, (su, sign, amp, expect)
+    assert abs(np.exp(-t / 2 * (1 - np.cos(a))) - (1 - t / 2 * (1 - np.cos(a)))) < TAP_TAIL
+
+
+def test_small_covariance_stencil_keeps_the_variance():
+    """Any covariance below SMALL_VAR, axis-aligned, diagonal or oblique: the stencil's kernel
+    (its response to a unit impulse) sums to 1, has zero mean and the covariance itself."""
+    from fxlab.render.resample import _second_differences, _stencil_weights
+    imp = np.zeros((7, 7, 1), np.float32)
+    imp[3, 3] = 1
+    d = [x.reshape(7, 7) for x in _second_differences(imp)]
+    yy, xx = np.mgrid[-3:4, -3:4]
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        ang, l1 = rng.uniform(0, np.pi), rng.uniform(0, SMALL_VAR)
+        l2 = rng.uniform(0, SMALL_VAR - l1)
+        u = np.array([np.cos(ang), np.sin(ang)])
+        S = l1 * np.outer(u, u) + l2 * np.outer(u[::-1] * [-1, 1], u[::-1] * [-1, 1])
+        c = _stencil_weights(*(np.float32([v]) for v in (S[0, 0], S[0, 1], S[1, 1])))
+        k = imp.reshape(7, 7) + sum(ci[0] * di for ci, di in zip(c, d))
+        assert abs(k.sum() - 1) < 1e-6 and abs((k * xx).sum()) < 1e-7 and abs((k * yy).sum()) < 1e-7
+        np.testing.assert_allclose([(k * xx * xx).sum(), (k * xx * yy).sum(), (k * yy * yy).sum()],
+                                   [S[0, 0], S[0, 1], S[1, 1]], atol=1e-7)
+        if abs(S[0, 1]) <= min(S[0, 0], S[1, 1]):
+            assert k.min() >= 0
+
+
+@pytest.mark.parametrize("ang", [0.0, 0.6, 2.0])
+def test_large_covariance_blurs_along_its_major_axis(ang):
+    """A covariance 9 u u^T, beyond the largest level: clipped to 4 u u^T along the same axis u.
+    Read at the pixel centres, a sinusoid of f cycles per px along u comes out with the discrete
+    Gaussian's exp(-4 (1 - cos 2 pi f)) (0.47), one across u unchanged; tolerance: the taps'
+    bilinear reads off the grid attenuate f = 0.1 by at most 1 - cos(pi f) = 4.9 %, their cut
+    tails by TAP_TAIL. The axis taken from the clipped eigenvalue would swap the two (x kept,
+    y blurred for u = x)."""
+    f, N = 0.1, 120
+    u = np.array([np.cos(ang), np.sin(ang)])
+    n = np.array([-u[1], u[0]])
+    S = 9 * np.outer(u, u)
+    cov = np.broadcast_to(np.float32([S[0, 0], S[0, 1], S[1, 1]]), (N, N, 3)).copy()
+    yy, xx = np.mgrid[0:N, 0:N].astype(np.float32)
+    for d, expect in ((u, np.exp(-4 * (1 - np.cos(2 * np.pi * f)))), (n, 1.0)):
+        img = (0.5 + 0.4 * np.cos(2 * np.pi * f * (d[0] * xx + d[1] * yy)))[..., None].repeat(3, -1)
         out = remap_prefiltered(img.astype(np.float32), xx, yy, cov, np.ones((N, N), bool), LEVELS)
-        amp = _amplitude(out[4:-4, 4:-4, 0], fv) / 0.4
-        assert abs(amp - expect) < 1e-4, (sign, amp, expect)
+        amp = _amplitude(out[16:-16, 16:-16, 0], f * d) / 0.4
+        assert expect * (1 - 0.049 - 0.01) <= amp <= expect * 1.01, (ang, d, amp, expect)
 
 
 def _amplitude(img, fvec):

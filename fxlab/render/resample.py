@@ -74,8 +74,15 @@ def remap_points(image, px, py):
 
 
 def prefilter_weights(sigma, levels):
-    """Level index ``i`` and weight ``t`` of each sigma: the blur is interpolated linearly between
-    ``levels[i]`` and ``levels[i + 1]`` (``levels`` ascending, ``levels[0] = 0``).
+    """Level index ``i`` and weight ``t`` of each sigma: the blur is the mixture ``(1 - t) G_i +
+    t G_{i+1}`` of the image blurred at ``levels[i]`` and ``levels[i + 1]``, its weight chosen so
+    that the mixture's variance is ``sigma^2``: ``t = (sigma^2 - levels[i]^2) / (levels[i + 1]^2 -
+    levels[i]^2)``.
+
+    Parameters
+    ----------
+    sigma : array of sigmas (px), clipped to ``[0, levels[-1]]``.
+    levels : ascending sigmas (px), ``levels[0] = 0``.
 
     Returns
     -------
@@ -84,7 +91,8 @@ def prefilter_weights(sigma, levels):
     lv = np.asarray(levels, np.float64)
     sg = np.clip(np.asarray(sigma, np.float64), 0.0, lv[-1])
     i = np.clip(np.searchsorted(lv, sg, side="right") - 1, 0, len(lv) - 2)
-    t = ((sg - lv[i]) / (lv[i + 1] - lv[i])).astype(np.float32)
+    v = lv * lv
+    t = ((sg * sg - v[i]) / (v[i + 1] - v[i])).astype(np.float32)
     return i, t
 
 
@@ -129,11 +137,37 @@ def discrete_gaussian(t, n_max):
 
 def line_reach(t_max):
     """Taps (px each side) that hold all of the discrete Gaussian of variance ``t_max`` (px^2) but
-    :data:`TAP_TAIL` (a smaller variance needs no more)."""
+    :data:`TAP_TAIL` (a smaller variance needs no more). The definition, from the weights;
+    :func:`line_taps` gives the same from :data:`REACH_LIMITS` without computing them."""
     n_max = int(math.ceil(4 * math.sqrt(max(float(t_max), 0.0)))) + 2
     w = discrete_gaussian(np.array([float(t_max)]), n_max)[:, 0]
     kept = w[0] + 2 * np.cumsum(w[1:])  # the weight within +-k, k = 1 .. n_max
     return 1 + int(np.argmax(kept >= 1.0 - TAP_TAIL))
+
+
+#: ``REACH_LIMITS[k - 1]``: the largest variance (px^2) whose discrete Gaussian holds all but
+#: :data:`TAP_TAIL` within ``k`` taps each side (:func:`line_reach` <= k), ``k = 1 .. 12``: the
+#: root in ``t`` of ``exp(-t) (I_0(t) + 2 sum_{n=1..k} I_n(t)) = 1 - TAP_TAIL``, rounded down at
+#: 1e-5 (a variance between the stored and the true limit gets one more tap). Stored rather than
+#: solved at the first call; the tests solve them again by bisection.
+REACH_LIMITS = (0.09179, 0.40421, 0.95945, 1.74816, 2.76132, 3.9929, 5.4392, 7.09796, 8.9678, 11.04785,
+                13.33756, 15.8366)
+
+
+def line_taps(var):
+    """:func:`line_reach` of each variance ``var`` (px^2, array), from :data:`REACH_LIMITS`
+    (:func:`line_reach` itself beyond the last).
+
+    Returns
+    -------
+    int64 array like ``var``, taps each side (>= 1).
+    """
+    var = np.asarray(var, np.float64)
+    k = 1 + np.searchsorted(np.asarray(REACH_LIMITS), var, side="left")
+    far = var > REACH_LIMITS[-1]
+    if far.any():
+        k[far] = [line_reach(v) for v in var[far]]
+    return k
 
 
 @functools.lru_cache(maxsize=8)
@@ -153,7 +187,8 @@ def prefilter_reach(levels):
     int, px.
     """
     v = float(levels[-1]) ** 2
-    return max(line_reach(v * (1 - f)) + int(math.ceil(4 * math.sqrt(v * f))) for f in np.linspace(0, 1, 65)) + 2
+    f = np.linspace(0, 1, 65)
+    return int((line_taps(v * (1 - f)) + np.ceil(4 * np.sqrt(v * f)).astype(np.int64)).max()) + 2
 
 
 def remap_prefiltered(image, mx, my, cov, where, levels):
@@ -161,16 +196,21 @@ def remap_prefiltered(image, mx, my, cov, where, levels):
     ``cov`` (an elliptical weighted average: the anti-aliasing prefilter of a warp that compresses
     the image along some direction, and only along it).
 
-    A covariance whose trace is at most :data:`SMALL_VAR` (a compression below about 1.18x, most
-    pixels of a warp) is applied as the variance-matched 3x3 stencil
-    ``I + (s_xx D_xx + 2 s_xy D_xy + s_yy D_yy) / 2`` (``D``: the image's central second
-    differences, read at the map point): along a direction ``u`` the kernel
-    ``[t/2, 1 - t, t/2]`` of variance ``t``, within ``2 t^2`` of the discrete Gaussian's response.
+    A covariance whose trace is at most :data:`SMALL_VAR` (a compression below about 1.06x) is
+    applied as a variance-matched 3x3 stencil read at the map point, second differences along the
+    axes and the diagonals (:func:`_stencil_weights`): with ``m = min(|s_xy|, s_xx, s_yy)``,
+    ``I + ((s_xx - m) D_xx + (s_yy - m) D_yy + m D_+-) / 2`` (``D_+-``: along the diagonal of
+    ``s_xy``'s sign), plus ``(|s_xy| - m) D_xy`` (the mixed difference, whose diagonal weights are
+    signed) where ``|s_xy| > m``. Where ``|s_xy| <= min(s_xx, s_yy)`` its weights are non-negative
+    and each direction ``d`` gets ``[c, 1 - 2c, c]`` (variance ``2 c``), within :data:`TAP_TAIL`
+    of that direction's discrete Gaussian at any frequency; a pattern constant along a covariance
+    ``t u u^T`` with ``u`` on an axis or a diagonal passes unchanged.
     A larger one, ``lambda_2 I + (lambda_1 - lambda_2) u u^T`` (eigenvalues ``lambda_1 >=
     lambda_2``, major axis ``u``), is applied per pixel as its two parts: the isotropic ``sigma =
-    sqrt(lambda_2)`` interpolated between copies of ``image`` blurred at ``levels``
-    (:func:`prefilter_weights`), and along ``u`` the discrete Gaussian of variance ``lambda_1 -
-    lambda_2`` (:func:`discrete_gaussian`) as taps 1 px apart, each tap an isotropic sample.
+    sqrt(lambda_2)`` as the variance-weighted mixture of copies of ``image`` blurred at
+    ``levels`` (:func:`prefilter_weights`), and along ``u`` the discrete Gaussian of variance
+    ``lambda_1 - lambda_2`` (:func:`discrete_gaussian`) as taps 1 px apart, each tap an isotropic
+    sample.
     Where the map keeps or magnifies the image (``cov = 0``) the sample is plain bilinear, at full
     sharpness.
 
@@ -195,31 +235,24 @@ def remap_prefiltered(image, mx, my, cov, where, levels):
         rows, cols = np.flatnonzero(small.any(1)), np.flatnonzero(small.any(0))
         box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
         bx, by = mx[box], my[box]
-        dxx, dyy, dxy = (_remap(d, bx, by) for d in _second_differences(image))
         sb = small[box]
-        # 1/2 (s_xx D_xx + 2 s_xy D_xy + s_yy D_yy), zero where the pixel is not small
-        wx = np.where(sb, sxx[box], np.float32(0.0))
-        wx *= 0.5
-        wy = np.where(sb, syy[box], np.float32(0.0))
-        wy *= 0.5
-        wxy = np.where(sb, sxy[box], np.float32(0.0))
+        z = np.float32(0.0)
+        coef = _stencil_weights(*(np.where(sb, q[box], z) for q in (sxx, sxy, syy)))  # 0 where not small
         o = out[box]
-        o += dxx * wx[..., None]
-        o += dyy * wy[..., None]
-        o += dxy * wxy[..., None]
+        for d, c in zip(_second_differences(image), coef):
+            o += _remap(d, bx, by) * c[..., None]
     large = where & (tr > SMALL_VAR)
     if large.any():
         yy, xx = np.nonzero(large)
-        out[yy, xx] = _sample_cov(image, mx[yy, xx], my[yy, xx], sxx[yy, xx], sxy[yy, xx], syy[yy, xx], lv,
-                                  out[yy, xx])
+        out[yy, xx] = _sample_cov(image, mx[yy, xx], my[yy, xx], sxx[yy, xx], sxy[yy, xx], syy[yy, xx], lv)
     return out
 
 
-#: Largest trace (px^2) of a covariance :func:`remap_prefiltered` applies as the 3x3 stencil:
-#: the largest variance whose discrete Gaussian lies within one tap each side but for
-#: :data:`TAP_TAIL` (0.0918 px^2, :func:`line_reach`; rounded down); the stencil's centre weight
-#: ``1 - trace`` stays above 0.9.
-SMALL_VAR = 0.0917
+#: Largest trace (px^2) of a covariance :func:`remap_prefiltered` applies as the 3x3 stencil: the
+#: stencil's response ``1 - x`` differs from its discrete Gaussians' ``exp(-x)`` by ``exp(-x) -
+#: (1 - x)``, largest at ``x = 2 trace`` (the Nyquist frequency), so the trace ``t`` with
+#: ``exp(-2 t) - (1 - 2 t) = TAP_TAIL``, the error the taps may make (0.03158 px^2; rounded down).
+SMALL_VAR = 0.0315
 
 #: Smallest line variance (px^2) filtered per pixel: its response differs from 1 by less than
 #: ``1 - exp(-2 var) < 2e-4`` at any frequency.
@@ -227,59 +260,74 @@ LINE_VAR_MIN = 1e-4
 
 
 def _second_differences(image):
-    """``D_xx, D_yy, D_xy`` of ``image`` (each like it, float32): central differences at unit
-    spacing (``D_xy`` the product of the two first central differences: the four diagonal
-    neighbours over 4); edges reflected. Separable passes."""
+    """``D_xx, D_yy, D_+, D_-`` of ``image`` (each like it, float32): second differences at unit
+    steps along x, y and the diagonals ``(1, 1)`` and ``(1, -1)`` (``f(p + d) - 2 f(p) + f(p -
+    d)``); edges reflected."""
     d2 = np.array([1.0, -2.0, 1.0], np.float32)
-    d1 = np.array([-0.5, 0.0, 0.5], np.float32)
     one = np.array([1.0], np.float32)
+    kp = np.array([[1, 0, 0], [0, -2, 0], [0, 0, 1]], np.float32)  # rows y, columns x
     return (cv2.sepFilter2D(image, -1, d2, one), cv2.sepFilter2D(image, -1, one, d2),
-            cv2.sepFilter2D(image, -1, d1, d1))
+            cv2.filter2D(image, -1, kp), cv2.filter2D(image, -1, kp[:, ::-1].copy()))
 
 
-def _sample_cov(image, px, py, a, b, c, lv, centre):
+def _stencil_weights(a, b, c):
+    """Coefficients (4 arrays like ``a``) of :func:`_second_differences`' ``D_xx, D_yy, D_+, D_-``
+    in the 3x3 stencil of covariance ``[[a, b], [b, c]]`` (px^2; :func:`remap_prefiltered`): a
+    coefficient ``w`` on a direction's difference is the kernel ``[w, 1 - 2 w, w]`` along it
+    (variance ``2 w``); the diagonals carry ``m = min(|b|, a, c)`` of the covariance, the mixed
+    difference ``D_xy = (D_+ - D_-) / 4`` the rest of ``b``."""
+    m = np.minimum(np.abs(b), np.minimum(a, c))
+    r = b - np.sign(b) * m  # the part of b no non-negative 3x3 kernel carries
+    half = np.float32(0.5)
+    return (half * (a - m), half * (c - m), half * np.where(b > 0, m, 0) + 0.25 * r,
+            half * np.where(b < 0, m, 0) - 0.25 * r)
+
+
+def _sample_cov(image, px, py, a, b, c, lv):
     """Samples (M, C) at points ``px, py`` (M,) each filtered by its covariance ``[[a, b], [b, c]]``
-    (px^2) as in :func:`remap_prefiltered`: the isotropic part's levels, then the line's taps;
-    ``centre`` (M, C) holds the unfiltered bilinear samples."""
+    (px^2) as in :func:`remap_prefiltered`: the isotropic part's levels at the centre and at the
+    line's taps, all in one :func:`_sample_points` call, then the taps' weights."""
     half = 0.5 * (a + c)
     rad = np.sqrt(0.25 * (a - c) ** 2 + b * b)
-    l1 = np.minimum(half + rad, np.float32(lv[-1] ** 2))
-    l2 = np.clip(half - rad, 0.0, l1)
-    sigma = np.sqrt(l2)  # the isotropic part
-    var = l1 - l2  # the line part's variance
-    blur1 = None
-    if ((sigma > 0) & (sigma <= lv[1])).any():
-        blur1 = cv2.GaussianBlur(image, (0, 0), lv[1])
-    vals = _sample_points(image, blur1, px, py, sigma, lv, centre)
-    on = var > LINE_VAR_MIN
-    if not on.any():
-        return vals
-    # the eigenvector of l1: (b, l1 - a) or (l1 - c, b), the better conditioned of the two
-    u1y, u2x = l1 - a, l1 - c
+    e1 = half + rad
+    # the major axis from the unclipped eigenvalue: (b, e1 - a) or (e1 - c, b), the better
+    # conditioned of the two (with e1 clipped first, the wrong one wins once e1 - c is small)
+    u1y, u2x = e1 - a, e1 - c
     n1, n2 = b * b + u1y * u1y, u2x * u2x + b * b
     one = n1 >= n2
     ux, uy = np.where(one, b, u2x), np.where(one, u1y, b)
     nrm = np.sqrt(np.maximum(np.where(one, n1, n2), np.float32(1e-30)))
     ux /= nrm
     uy /= nrm
-    idx = np.flatnonzero(on)
-    reach = np.ones(len(idx), np.int64)
-    for k in range(2, line_reach(float(var[idx].max())) + 1):
-        reach[var[idx] > _reach_limit(k - 1)] = k
+    l1 = np.minimum(e1, np.float32(lv[-1] ** 2))
+    l2 = np.clip(half - rad, 0.0, l1)
+    sigma = np.sqrt(l2)  # the isotropic part
+    var = l1 - l2  # the line part's variance
+    M = len(px)
+    idx = np.flatnonzero(var > LINE_VAR_MIN)
+    reach = line_taps(var[idx])
+    qx, qy, sg, groups, n0 = [px], [py], [sigma], [], M
     for K in np.unique(reach):
         sel = idx[reach == K]
         K, m = int(K), len(sel)
-        w = _weights(var[sel], K)  # (K + 1, m)
-        w /= w[0] + 2 * w[1:].sum(0)
-        # all the off-centre taps at once: offsets -K .. -1, 1 .. K
+        # the off-centre taps: offsets -K .. -1, 1 .. K
         k = np.concatenate([np.arange(-K, 0), np.arange(1, K + 1)]).astype(np.float32)[:, None]
-        qx = (px[sel][None, :] + k * ux[sel][None, :]).ravel()
-        qy = (py[sel][None, :] + k * uy[sel][None, :]).ravel()
-        sg = np.broadcast_to(sigma[sel][None, :], (2 * K, m)).ravel()
-        v = _sample_points(image, blur1, qx, qy, sg, lv).reshape(2 * K, m, -1)
+        qx.append((px[sel][None, :] + k * ux[sel][None, :]).ravel())
+        qy.append((py[sel][None, :] + k * uy[sel][None, :]).ravel())
+        sg.append(np.broadcast_to(sigma[sel][None, :], (2 * K, m)).ravel())
+        groups.append((K, sel, n0))
+        n0 += 2 * K * m
+    sg = np.concatenate(sg)
+    blur1 = cv2.GaussianBlur(image, (0, 0), lv[1]) if ((sg > 0) & (sg <= lv[1])).any() else None
+    v = _sample_points(image, blur1, np.concatenate(qx), np.concatenate(qy), sg, lv)
+    vals = v[:M]
+    for K, sel, n0 in groups:
+        m = len(sel)
+        w = _weights(var[sel], K, lv[-1] ** 2)  # (K + 1, m)
+        w /= w[0] + 2 * w[1:].sum(0)
         wk = np.concatenate([w[K:0:-1], w[1:]])  # the weights of the offsets -K .. -1, 1 .. K
         acc = vals[sel] * w[0][:, None]
-        acc += np.einsum("km,kmc->mc", wk, v)
+        acc += np.einsum("km,kmc->mc", wk, v[n0:n0 + 2 * K * m].reshape(2 * K, m, -1))
         vals[sel] = acc
     return vals
 
@@ -292,7 +340,7 @@ def _sample_points(image, blur1, px, py, sigma, lv, base=None):
     vals = remap_points(image, px, py) if base is None else base.copy()
     first = (sigma > 0) & (sigma <= lv[1])
     if first.any():
-        t = (sigma[first] / np.float32(lv[1]))[:, None]
+        t = prefilter_weights(sigma[first], lv[:2])[1][:, None]
         vals[first] += t * (remap_points(blur1, px[first], py[first]) - vals[first])
     rest = sigma > lv[1]
     if rest.any():
@@ -305,17 +353,21 @@ def _sample_points(image, blur1, px, py, sigma, lv, base=None):
 #: 3e-6, ``|T''| <= 3/2``), far below an 8-bit level.
 WEIGHT_STEPS = 256
 
-_TABLES = {}
-_REACH_LIMITS = {}
+
+@functools.lru_cache(maxsize=4)
+def _weight_table(v_max):
+    """:func:`discrete_gaussian` at the variances ``0 .. v_max`` (px^2, steps 1/WEIGHT_STEPS)
+    and the offsets ``0 .. line_taps(v_max)``, float32 (offsets, variances)."""
+    n = int(math.ceil(v_max * WEIGHT_STEPS)) + 2
+    k = int(line_taps(v_max))
+    return discrete_gaussian(np.arange(n) / WEIGHT_STEPS, k).astype(np.float32)
 
 
-def _weights(var, k_max):
+def _weights(var, k_max, v_max):
     """:func:`discrete_gaussian` weights ``(k_max + 1,) + var.shape`` float32 of the variances
-    ``var`` (px^2, 0 .. 16), interpolated linearly in a table computed once per ``k_max``."""
-    if k_max not in _TABLES:
-        n = 16 * WEIGHT_STEPS + 2
-        _TABLES[k_max] = discrete_gaussian(np.arange(n) / WEIGHT_STEPS, k_max).astype(np.float32)
-    tab = _TABLES[k_max]
+    ``var`` (px^2, 0 .. ``v_max``; ``k_max <= line_taps(v_max)``), interpolated linearly in the
+    table of :func:`_weight_table` (its first rows: a row does not depend on how many follow)."""
+    tab = _weight_table(float(v_max))[:k_max + 1]
     pos = np.asarray(var, np.float32) * np.float32(WEIGHT_STEPS)
     i0 = np.minimum(pos.astype(np.int32), tab.shape[1] - 2)
     fr = pos - i0
@@ -324,18 +376,6 @@ def _weights(var, k_max):
     hi *= fr
     lo += hi
     return lo
-
-
-def _reach_limit(k):
-    """The largest variance (px^2) whose discrete Gaussian :func:`line_reach` holds within ``k``
-    taps (bisection, cached)."""
-    if k not in _REACH_LIMITS:
-        lo, hi = 0.0, 64.0
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if line_reach(mid) <= k else (lo, mid)
-        _REACH_LIMITS[k] = lo
-    return _REACH_LIMITS[k]
 
 
 #: Side (px of the read image) of the tiles :func:`remap_prefiltered` blurs its strongly
