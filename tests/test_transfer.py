@@ -674,3 +674,73 @@ def test_pale_seam_count_finds_a_pale_line_between_closed_lips_and_spares_plain_
     # every lip pixel off the meeting line left out: no colour to compare with, no count
     n_un, band_un = pale_seam_count(pale, L, L, exclude=lips & ~line)
     assert np.isnan(n_un) and band_un == int(line.sum())
+
+
+# -- the carried mouth interior ------------------------------------------------------------------
+def test_shown_interior_gain_matches_teeth_to_teeth_whatever_the_cavity():
+    """The carried interior's calibration compares the two interiors' teeth (their brightest
+    tenth), so the amount of dark cavity or red tongue in either does not move it. A ratio of the
+    mean colours over all pixels -- teeth against a dark gap -- is off by the mixtures' ratio."""
+    import fxlab.transfer.interior as itr
+    rng = np.random.default_rng(0)
+
+    def mouth(n, teeth_frac, teeth, rest):
+        k = int(teeth_frac * n)
+        x = np.vstack([np.tile(teeth, (k, 1)), np.tile(rest, (n - k, 1))]).astype(np.float64)
+        return np.clip(x * rng.normal(1, 0.02, x.shape), 0, None)
+
+    src_teeth, tgt_teeth = np.array([0.9, 0.9, 0.88]), np.array([0.5, 0.42, 0.28])
+    src = mouth(4000, 0.15, src_teeth, [0.45, 0.12, 0.10])   # white teeth, a bright red tongue
+    tgt = mouth(800, 0.40, tgt_teeth, [0.02, 0.015, 0.012])  # yellow teeth over a dark gap
+    g = itr.shown_interior_gain(src, tgt)
+    np.testing.assert_allclose(g * src_teeth, tgt_teeth, rtol=0.03)
+    naive = tgt.mean(0) / src.mean(0)
+    assert np.abs(naive * src_teeth / tgt_teeth - 1).max() > 0.3  # the mean ratio would not
+    # the cavity's share does not matter: half as much gap, the same gain
+    g2 = itr.shown_interior_gain(src, mouth(800, 0.7, tgt_teeth, [0.02, 0.015, 0.012]))
+    np.testing.assert_allclose(g2, g, rtol=0.03)
+    # too few target pixels to hold a tenth of CALIBRATION_PIXELS: no calibration; bounded gain
+    assert itr.shown_interior_gain(src, tgt[: 10 * itr.CALIBRATION_PIXELS - 1]) is None
+    assert itr.shown_interior_gain(src * 100, tgt).min() >= 0.2
+
+
+def test_enclosed_marks_only_regions_no_border_touches():
+    from fxlab.transfer.formation import _enclosed
+    h, w = 20, 30
+    g = np.zeros((h, w), bool)
+    g[2:5, 3:27] = True   # a strip under the upper lip (row 1)
+    g[12:14, 10:18] = True  # a sliver inside the new interior
+    border = np.zeros((h, w), bool)
+    border[1, :] = True
+    rows, cols = np.mgrid[:h, :w]
+    flat = (rows * w + cols).ravel()
+    e = _enclosed(g.ravel(), border.ravel(), flat, (h, w)).reshape(h, w)
+    assert e[12:14, 10:18].all() and not e[2:5].any() and not e[~g].any()
+
+
+def test_carried_interior_shows_the_source_interior_not_its_lips():
+    """Points mapped just past the source's inner lip read the source's interior continued, not its
+    (here magenta) lips: the carried layer ends at the source's mouth opening."""
+    import cv2
+    import fxlab.transfer.interior as itr
+    size = 200
+    img = np.full((size, size, 3), (0.8, 0.6, 0.5), np.float32)  # skin
+    t = np.linspace(0, 2 * np.pi, 13)[:-1]
+    c = np.array([100.0, 120.0])
+    outer = c + np.column_stack([40 * np.cos(t), 24 * np.sin(t)])
+    t8 = np.linspace(0, 2 * np.pi, 9)[:-1]
+    inner = c + np.column_stack([30 * np.cos(t8), 14 * np.sin(t8)])
+    cv2.fillPoly(img, [np.round(outer).astype(np.int32)], (0.85, 0.1, 0.6))  # magenta lips
+    cv2.fillPoly(img, [np.round(inner).astype(np.int32)], (0.25, 0.12, 0.1))  # a dark cavity
+    L = np.zeros((68, 2))
+    L[:48] = c + [0, -60]
+    L[48:60], L[60:68] = outer, inner
+    # the target's points: a ring 1.5-3 px outside the inner lip (the new lips' feathered edge)
+    d = inner - c
+    ring = np.vstack([c + d * f for f in (1.05, 1.1, 1.15)])
+    col, info = itr.source_interior(img, L, L, ring, target_skin_lin=np.array([0.5, 0.3, 0.25]),
+                                    target_detail_ratio=float("nan"), scale=1.0,
+                                    light_ratio=np.ones((len(ring), 3), np.float32))
+    from fxlab.core.images import linear_to_srgb
+    srgb = linear_to_srgb(col)
+    assert np.abs(srgb - np.array([0.25, 0.12, 0.1])).max() < 0.05, srgb
