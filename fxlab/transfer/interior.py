@@ -10,6 +10,9 @@ opens, a strip of eyeball under a lid that opens -- gets its colour ``I(x)`` her
   The carried pixels are matched to the target: brightness by the two fits' SH shadings of the
   same surface points (:func:`fxlab.transfer.shading.light_ratio`; without fitted lights, by the
   ratio of the two photos' median skin luminances and the lights' colours, :func:`interior_gain`),
+  and, where the target still shows its own interior in the new opening, its teeth calibrate the
+  carried ones (:func:`shown_interior_gain`); the carried layer is the source's mouth opening
+  alone, its lips replaced by the interior continued;
   sharpness by a Gaussian blur chosen so that the
   source's skin around the mouth has the target's ratio of fine to coarse detail, and grain by
   adding grey noise up to the target's measured noise level (:func:`noise_sigma`).
