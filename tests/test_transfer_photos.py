@@ -70,23 +70,29 @@ OLD_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): 33, ("deca_exp_8.jpg", "d3d
 #: Speckle of the current image formation on these pairs (at the same place, at the warp's source
 #: points: ``speckle_count(..., source_xy=...)``), measured with the landmarks transfer_expression
 #: detects (the counts' history and causes: docs/method.md). Not zero: the issue's target is not met.
-NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (14, 3), ("deca_exp_8.jpg", "d3d_000031.jpg"): (5, 2),
+NEW_SPECKLE = {("deca_exp_6.jpg", "d3d_000055.jpg"): (14, 3), ("deca_exp_8.jpg", "d3d_000031.jpg"): (6, 3),
                ("deca_exp_0.jpg", "deca_AFLW2000_image00302.jpg"): (0, 0),
                ("d3d_000055.jpg", "deca_exp_6.jpg"): (14, 1)}
+
+#: How much a pair's speckle count moves with the landmark detector's build (the count itself is
+#: deterministic for one build): the same four pairs from an earlier landmark run's fits gave
+#: 8/2, 5/2, 0/0, 13/0 against 7/1, 3/1, 0/0, 11/1, changes of at most 2 per pair and on average
+#: 1.25 (same place) and 0.75 (at the source points) per pair.
+SPECKLE_BUILD_MAX = 2
+SPECKLE_BUILD_MEAN = (1.25, 0.75)
 
 
 @pytest.mark.parametrize("pair", sorted(OLD_SPECKLE))
 def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     """Speckle outside the mouth interior at most half the old code's; the blend adds no seam.
 
-    Measured (landmarks detected by transfer_expression): speckle 14, 5, 0, 14 (same place) and
-    3, 2, 0, 1 at the warp's source points (the photo's own dots carried by the warp excused); old
+    Measured (landmarks detected by transfer_expression): speckle 14, 6, 0, 14 (same place) and
+    3, 3, 0, 1 at the warp's source points (the photo's own dots carried by the warp excused); old
     code, same place, dlib landmarks: 33, 37, 17. Seam score at the changed region's boundary
     0.981, 0.995, 0.959, 0.976 (hard paste 0.982, 0.995, 0.955, 0.976): the change ends where the
     continued displacement is below 1/64 px, so no edge is cut into the photo. Bounds: the issue's
-    seam target 1.02; speckle 1.5x the measured count plus 3 (the fits vary a little with the
-    landmark detector's build: the same pairs from an earlier landmark run's fits give 8/2, 5/2,
-    0/0, 13/0, up to 3 pixels from these).
+    seam target 1.02; speckle the measured count plus the largest change a landmark build made to
+    one pair (SPECKLE_BUILD_MAX).
     """
     import cv2
     from fxlab.metrics import seam_score, speckle_count
@@ -107,7 +113,7 @@ def test_real_pairs_have_no_new_speckle_and_no_seam(pair):
     assert np.array_equal(res.image[~res.blend_mask], tgt[~res.blend_mask])
     if OLD_SPECKLE[pair] is not None:
         assert sp_same <= OLD_SPECKLE[pair] // 2
-    assert sp_same <= 1.5 * NEW_SPECKLE[pair][0] + 3 and sp <= 1.5 * NEW_SPECKLE[pair][1] + 3
+    assert sp_same <= NEW_SPECKLE[pair][0] + SPECKLE_BUILD_MAX and sp <= NEW_SPECKLE[pair][1] + SPECKLE_BUILD_MAX
     assert seam <= hard + 0.005 and seam <= 1.02
 
 
@@ -120,13 +126,14 @@ SPECKLE_PAIRS = [(a, b) for a in FOUR for b in FOUR if a != b] + \
 #: Speckle outside the mouth interior summed over SPECKLE_PAIRS (same place, at the warp's source
 #: points), measured with the landmarks prepare_photo detects and the Jacobian-matched elliptical
 #: prefilter (docs/method.md: what the pixels are). Not zero: the issue's target is not met.
-SPECKLE_TOTAL = (187, 71)
+SPECKLE_TOTAL = (192, 74)
 
 
 def test_speckle_total_on_fourteen_pairs():
-    """The speckle total over SPECKLE_PAIRS at most the measured level plus three Poisson
-    deviations of it (the fits vary a little with the landmark detector's build), so a change that
-    adds dots anywhere on these pairs fails."""
+    """The speckle total over SPECKLE_PAIRS at most the measured level plus what a landmark build
+    moves it by: the measured mean change per pair (SPECKLE_BUILD_MEAN) times the 14 pairs, 18 /
+    11 (the count is deterministic for one build, not a Poisson draw), so a change that adds dots
+    anywhere on these pairs fails."""
     import cv2
     from fxlab.metrics import speckle_count
     from fxlab.transfer.pipeline import load_photo, prepare_photo, transfer_photos
@@ -143,8 +150,8 @@ def test_speckle_total_on_fourteen_pairs():
         tot += [speckle_count(res.image, tgt, ~mouth), speckle_count(res.image, tgt, ~mouth, source_xy=res.render.source_xy)]
     print(f"\nspeckle over {len(SPECKLE_PAIRS)} pairs: {tot[0]} same place / {tot[1]} at the source points "
           f"(measured {SPECKLE_TOTAL})")
-    for got, ref in zip(tot, SPECKLE_TOTAL):
-        assert got <= ref + 3 * np.sqrt(ref)
+    for got, ref, per_pair in zip(tot, SPECKLE_TOTAL, SPECKLE_BUILD_MEAN):
+        assert got <= ref + np.ceil(per_pair * len(SPECKLE_PAIRS))
 
 
 def test_transfer_gallery_writes_one_figure_per_pair(tmp_path):
