@@ -232,15 +232,22 @@ def remap_prefiltered(image, mx, my, cov, where, levels):
     tr = sxx + syy
     small = where & (tr > 0) & (tr <= SMALL_VAR)
     if small.any():
-        rows, cols = np.flatnonzero(small.any(1)), np.flatnonzero(small.any(0))
-        box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-        bx, by = mx[box], my[box]
-        sb = small[box]
-        z = np.float32(0.0)
-        coef = _stencil_weights(*(np.where(sb, q[box], z) for q in (sxx, sxy, syy)))  # 0 where not small
-        o = out[box]
-        for d, c in zip(_second_differences(image), coef):
-            o += _remap(d, bx, by) * c[..., None]
+        yy, xx = np.nonzero(small)
+        px, py = mx[yy, xx], my[yy, xx]
+        # the differences on the window these samples read (+1 px for the differences' own
+        # neighbours; where the window meets the image's edge, the same reflection)
+        H, W = image.shape[:2]
+        x0 = min(W - 1, max(0, int(math.floor(float(px.min()))) - 1))
+        x1 = max(x0 + 1, min(W, int(math.floor(float(px.max()))) + 3))
+        y0 = min(H - 1, max(0, int(math.floor(float(py.min()))) - 1))
+        y1 = max(y0 + 1, min(H, int(math.floor(float(py.max()))) + 3))
+        px -= np.float32(x0)
+        py -= np.float32(y0)
+        acc = out[yy, xx]
+        for d, c in zip(_second_differences(image[y0:y1, x0:x1]), _stencil_weights(sxx[yy, xx], sxy[yy, xx],
+                                                                                     syy[yy, xx])):
+            acc += remap_points(d, px, py) * c[:, None]
+        out[yy, xx] = acc
     large = where & (tr > SMALL_VAR)
     if large.any():
         yy, xx = np.nonzero(large)
