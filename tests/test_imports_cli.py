@@ -41,11 +41,22 @@ def test_commands_import_no_heavy_extras(which, pair_files, tmp_path):
 def test_a_refused_call_imports_no_fitting_stack(pair_files, tmp_path):
     """Bad options fail before the fitting stack (numba, scipy.linalg) is imported: only the
     invoked command's module is loaded, and its checks come first."""
-    watch = ("numba", "scipy", "fxlab.fitting", "fxlab.transfer.pipeline", "cv2")
+    watch = ("numpy", "numba", "scipy", "fxlab.fitting", "fxlab.transfer.pipeline", "cv2")
     for argv in (["fit-landmarks", "--landmarks", pair_files / "target.json", "--image-size", "256", "256",
                   "--out", tmp_path / "fit.png"],
-                 ["transfer", pair_files / "source.png", pair_files / "target.png", "-o", tmp_path / "o.txt"]):
+                 ["transfer", pair_files / "source.png", pair_files / "target.png", "-o", tmp_path / "o.txt"],
+                 ["transfer", pair_files / "source.png", pair_files / "target.png", "-o", tmp_path / "o.png",
+                  "--intensity", "-1"],
+                 ["transfer-gallery", pair_files / "source.png", pair_files / "target.png", "-o", tmp_path / "g",
+                  "--height", "8"]):
         assert _modules(argv, tmp_path, watch=watch, rc=2) == [], argv[0]
+    # --help too (argparse exits 0 before main returns)
+    probe = ("import sys; from fxlab.cli import main\ntry:\n    main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
+             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numpy', 'numba', 'scipy', 'cv2')))")
+    for cmd in ("transfer", "transfer-gallery", "fit-landmarks"):
+        r = subprocess.run([sys.executable, "-c", probe, cmd, "--help"], cwd=tmp_path, capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 0 and r.stdout.strip().splitlines()[-1] == "[]", (cmd, r.stdout[-500:], r.stderr[-2000:])
 
 
 def test_the_command_line_sets_one_blas_thread_before_numpy_loads(tmp_path):

@@ -17,7 +17,7 @@ beta, expression_names, landmarks_fit, rmse_px and timings_ms.
 """
 from __future__ import annotations
 
-import numpy as np
+import math
 
 from ..core.errors import InvalidInputError
 from ..core.outputs import check_output_file
@@ -59,9 +59,11 @@ def _check_size(W, H):
 def run(args):
     if args.image_size is not None:
         _check_size(*args.image_size)
-    if args.landmark_sigma is not None and not (args.landmark_sigma > 0 and np.isfinite(args.landmark_sigma)):
+    if args.landmark_sigma is not None and not (args.landmark_sigma > 0 and math.isfinite(args.landmark_sigma)):
         raise InvalidInputError(f"--landmark-sigma must be a positive number of pixels, got {args.landmark_sigma}")
     out = check_output_file(args.out, "json", option="--out")
+    import numpy as np  # after the checks: a refused call loads no NumPy
+
     from ..fitting import fit_landmarks
     from ..landmarks import read_landmarks
     from ..model import load_model
@@ -78,7 +80,7 @@ def run(args):
         _check_size(W, H)
     if args.focal_px is not None:
         lo, hi = (k * max(W, H) for k in FOCAL_RANGE)
-        if not (np.isfinite(args.focal_px) and lo <= args.focal_px <= hi):
+        if not (math.isfinite(args.focal_px) and lo <= args.focal_px <= hi):
             raise InvalidInputError(f"--focal-px {args.focal_px:g}: expected a focal length between {lo:g} and "
                                     f"{hi:g} pixels for a {W}x{H} image ({FOCAL_RANGE[0]:g} to {FOCAL_RANGE[1]:g} "
                                     "times its longer side)")

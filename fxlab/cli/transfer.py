@@ -55,7 +55,7 @@ def add_arguments(p):
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="batch mode: run N processes, each with cores/N threads (default 1)")
     p.add_argument("--intensity", type=float, default=1.0, help="amount of the source expression (default 1)")
-    from ..transfer.params import REGION_CHOICES, REGION_HELP
+    from ..transfer.options import REGION_CHOICES, REGION_HELP
 
     p.add_argument("--regions", nargs="+", choices=REGION_CHOICES, default=None, help=REGION_HELP)
     p.add_argument("--mode", choices=["replace", "relative"], default="replace",
@@ -87,7 +87,7 @@ def options(args):
 
 
 def _check_common(args):
-    from ..transfer.params import check_options
+    from ..transfer.options import check_options
 
     check_options(intensity=args.intensity, regions=args.regions, mode=args.mode,
                   composite_method=args.composite, mouth_fill=args.mouth_fill)

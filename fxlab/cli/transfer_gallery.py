@@ -25,7 +25,7 @@ NO_FACE_ADVICE = "crop the photo so that the face fills more of it, or leave the
 
 
 def add_arguments(p):
-    from ..transfer.params import REGION_CHOICES, REGION_HELP
+    from ..transfer.options import REGION_CHOICES, REGION_HELP
 
     p.add_argument("photos", nargs="+", help="two or more face photos; every ordered pair of distinct photos is shown")
     p.add_argument("-o", "--output", required=True, metavar="OUT_DIR", help="folder for the pair PNGs and index.md")

@@ -25,8 +25,7 @@ import math
 import numpy as np
 
 from ..core.errors import InvalidInputError
-
-METHODS = ("pyramid", "poisson", "alpha")
+from .options import COMPOSITE_METHODS as METHODS  # one list, checked without NumPy
 
 
 def face_blend_mask(mask, *, margin_px=None, feather_px=None, inner_px=0.0):

@@ -33,21 +33,8 @@ import numpy as np
 
 from ..camera import Camera
 from ..core.errors import InvalidInputError
-from .composite import METHODS
-
-#: Expression groups and the blendshape-name prefixes (lower case) that belong to them.
-REGION_PREFIXES = {
-    "brows": ("brow",),
-    "eyes": ("eye", "pupildilate"),
-    "mouth": ("jaw", "mouth", "cheek", "nose"),
-}
-#: Other accepted spellings of the groups.
-REGION_ALIASES = {"brow": "brows", "eye": "eyes", "jaw": "mouth", "mouth_jaw": "mouth", "mouth/jaw": "mouth"}
-#: The ``--regions`` choices of every command (``fxlab transfer``, ``transfer-gallery``) and their help.
-REGION_CHOICES = (*REGION_PREFIXES, "jaw")
-REGION_HELP = ("transfer only these expression groups: brows, eyes, mouth (the jaw, mouth, cheek and nose "
-               "blendshapes), jaw (same as mouth); default: all")
-MODES = ("replace", "relative")
+from .options import (MODES, REGION_ALIASES, REGION_CHOICES, REGION_HELP, REGION_PREFIXES,  # noqa: F401  (re-exported)
+                      check_options, normalise_regions)
 
 
 @dataclass
@@ -104,22 +91,6 @@ class FaceParams:
         """A copy with another expression (camera, identity, colour and lighting shared)."""
         return FaceParams(self.camera, self.alpha, np.asarray(beta, np.float64), self.gamma,
                           self.sh_coeffs, self.albedo, dict(self.meta))
-
-
-def normalise_regions(regions):
-    """``None`` (all) or an iterable of group names -> sorted tuple of canonical names."""
-    if regions is None:
-        return tuple(sorted(REGION_PREFIXES))
-    if isinstance(regions, str):
-        regions = [r for r in regions.replace(",", " ").split() if r]
-    out = set()
-    for r in regions:
-        key = REGION_ALIASES.get(str(r).lower(), str(r).lower())
-        if key not in REGION_PREFIXES:
-            raise InvalidInputError(f"unknown expression region {r!r}; choose from "
-                                    f"{', '.join(REGION_PREFIXES)} (alias: jaw = mouth)")
-        out.add(key)
-    return tuple(sorted(out))
 
 
 def region_of_blendshape(name):
@@ -219,27 +190,3 @@ def transfer_parameters(model, target_fit, source_fit, *, intensity=1.0, regions
     out.meta.update(beta_target=t.beta.copy(), beta_source=s.beta.copy(), mode=mode,
                     intensity=float(intensity), regions=normalise_regions(regions))
     return out
-
-
-def check_options(*, intensity=1.0, regions=None, mode="replace", composite_method="pyramid",
-                  mouth_fill="source"):
-    """Refuse bad transfer options at the door (InvalidInputError naming the argument).
-
-    Checks ``intensity`` (finite, >= 0), ``regions`` (names of :data:`REGION_PREFIXES` or
-    aliases), ``mode``, ``composite_method`` (:data:`fxlab.transfer.composite.METHODS`) and
-    ``mouth_fill`` without importing the fitting stack (the command line calls it first).
-    """
-    try:
-        ok = bool(np.isfinite(float(intensity))) and float(intensity) >= 0
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise InvalidInputError(f"intensity must be a finite number >= 0, got {intensity!r}")
-    if mode not in ("replace", "relative"):
-        raise InvalidInputError(f"mode must be 'replace' or 'relative', got {mode!r}")
-    if composite_method not in METHODS:
-        raise InvalidInputError(f"composite_method must be one of {', '.join(METHODS)}, got {composite_method!r}")
-    if mouth_fill not in ("model", "source"):
-        raise InvalidInputError(f"mouth_fill must be 'model' or 'source', got {mouth_fill!r}")
-    if regions is not None:
-        normalise_regions(regions)  # raises on an unknown name
