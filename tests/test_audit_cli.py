@@ -29,11 +29,15 @@ def small_face(tmp_path_factory):
     return p
 
 
+def _noise_photo(folder, name, seed):
+    p = folder / name
+    write_image(p, np.random.default_rng(seed).uniform(0, 1, (200, 200, 3)))
+    return p
+
+
 @pytest.fixture(scope="module")
 def noise(tmp_path_factory):
-    p = tmp_path_factory.mktemp("noise") / "noise.png"
-    write_image(p, np.random.default_rng(0).uniform(0, 1, (200, 200, 3)))
-    return p
+    return _noise_photo(tmp_path_factory.mktemp("noise"), "noise.png", 0)
 
 
 def test_transfer_falls_back_to_dlib_like_landmarks(small_face, pair_files, tmp_path, capsys):
@@ -81,8 +85,12 @@ def test_gallery_skips_a_photo_without_a_face_and_leaves_no_empty_folder(noise, 
     assert sorted(p.name for p in out.iterdir()) == ["index.md", "pair_source__target.png", "pair_target__source.png"]
     # nothing written (every pair skipped, or a bad model): no folder
     empty = tmp_path / "g2"
-    assert main(["transfer-gallery", str(noise), str(noise.with_name("noise.png")), "-o", str(empty)]) == 2
-    capsys.readouterr()
+    noise2 = _noise_photo(tmp_path, "noise2.png", 1)
+    rc = main(["transfer-gallery", str(noise), str(noise2), "-o", str(empty)])
+    cap = capsys.readouterr()
+    assert rc == 2, cap.err  # two faceless photos: their 2 pairs, each counted once
+    assert "skipping its 2 pairs" in cap.err and "skipping 0 more pairs" in cap.err
+    assert "no pair figure written (2 pairs skipped)" in cap.out and not empty.exists()
     wrong = tmp_path / "wrong.h5"
     import h5py
     with h5py.File(wrong, "w") as f:

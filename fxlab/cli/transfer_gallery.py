@@ -48,9 +48,11 @@ def run(args):
     skipped = []
 
     def no_face(name, err, n_pairs):
+        # n_pairs leaves out the pairs already skipped for an earlier photo
+        what = f"skipping {n_pairs} more" if skipped else f"skipping its {n_pairs}"
         skipped.append(n_pairs)
-        print(f"fxlab transfer-gallery: error: {err.with_advice(NO_FACE_ADVICE)}; skipping its "
-              f"{n_pairs} pair{'s' if n_pairs != 1 else ''}", file=sys.stderr)
+        print(f"fxlab transfer-gallery: error: {err.with_advice(NO_FACE_ADVICE)}; {what} "
+              f"pair{'s' if n_pairs != 1 else ''}", file=sys.stderr)
 
     # the photos are read (and refused) before the model loads and before any fit
     written = transfer_gallery(list(args.photos), args.output, model=args.model, height=args.height,

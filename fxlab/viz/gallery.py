@@ -71,8 +71,9 @@ def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, on_
     height : px of each panel.
     on_no_face : callable ``on_no_face(name, error, n_pairs)``, optional
         Where no face is found in a photo: None raises the :class:`~fxlab.core.errors.NoFaceError`;
-        a callable is told (the photo's name, the error, how many pairs are skipped) and the
-        photo's pairs are left out.
+        a callable is told (the photo's name, the error, how many more pairs are skipped: the
+        photo's pairs less those already skipped for an earlier photo, so that the counts add
+        up to the pairs left out) and the photo's pairs are left out.
     **options : the fit options ``dense``, ``refine``, ``fit_max_side`` of
         :func:`fxlab.transfer.pipeline.prepare_photo`; the rest go to
         :func:`fxlab.transfer.pipeline.transfer_photos` (e.g. ``regions``).
@@ -101,14 +102,16 @@ def transfer_gallery(photos, out_dir, *, pairs=None, model=None, height=256, on_
     model = check_model(model)
     fit_kw = {k: options.pop(k) for k in ("dense", "refine", "fit_max_side") if k in options}
     used = sorted({k for pair in pairs for k in pair})
-    fits = {}
+    fits, failed = {}, set()
     for k in used:
         try:
             fits[k] = prepare_photo(model, *loaded[k], what=names[k], **fit_kw)
         except NoFaceError as e:
             if on_no_face is None:
                 raise
-            on_no_face(names[k], e, sum(k in pair for pair in pairs))
+            # pairs left out because of this photo, a pair of two faceless photos counted once
+            on_no_face(names[k], e, sum(k in pair and not failed.intersection(pair) for pair in pairs))
+            failed.add(k)
     written, lines = [], ["# Transfer gallery", "", "source | target | output | output's mouth (2x)", ""]
     for i, j in pairs:
         if i not in fits or j not in fits:
