@@ -23,7 +23,6 @@ from ..fitting import fit_landmarks
 from ..fitting.dense import fit_dense
 from ..fitting.expression_prior import landmark_fit_kwargs
 from ..landmarks import LandmarkResult, find_face, read_landmarks
-from ..landmarks.detect import SEARCH_MAX_SIDE
 from ..model import MorphableModel, load_model
 from .composite import composite
 from .params import FaceParams, check_options, transfer_parameters
@@ -45,8 +44,6 @@ SEED_SECONDS = {"landmarks": 17.2, "camera": 57.0, "shape_expression": 1.3, "col
 #: Longest image side (px) the fits run at; larger photos are fitted on a downscaled copy and
 #: rendered and composited at full resolution.
 FIT_MAX_SIDE = 1024
-#: Longest side (px) of the copy searched for a face when the detector finds none at full size.
-DETECT_MAX_SIDE = SEARCH_MAX_SIDE
 
 
 @dataclass
