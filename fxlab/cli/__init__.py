@@ -24,6 +24,17 @@ os.environ.setdefault(BLAS_THREADS_VAR, "1")
 
 from ..core.errors import FxlabError, NoFaceError
 
+#: Largest exit status of a command that counts what it skipped (``fxlab transfer``'s batches,
+#: ``transfer-gallery``): the count, capped.
+MAX_EXIT = 100
+#: How to make a landmark file, for the advice of the commands that read one.
+MAKE_LANDMARKS = "fxlab landmarks PHOTO --box X0 Y0 X1 Y1 -o L.json makes them"
+
+
+def print_error(command, message):
+    """Print a command's one-line error, ``fxlab COMMAND: error: MESSAGE``, to stderr."""
+    print(f"fxlab {command}: error: {message}", file=sys.stderr)
+
 #: command name -> (module under fxlab.cli, one-line help)
 COMMANDS = {
     "convert-ict": ("convert_ict", "build fxlab's HDF5 model file from an ICT-FaceKit checkout"),
@@ -116,7 +127,7 @@ def main(argv=None):
     except FxlabError as e:
         if isinstance(e, NoFaceError):
             e = e.with_advice(getattr(args, "_no_face_advice", None))
-        print(f"fxlab {args.command}: error: {e}", file=sys.stderr)
+        print_error(args.command, e)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
@@ -126,8 +137,8 @@ def main(argv=None):
         cv2 = sys.modules.get("cv2")
         if cv2 is not None and isinstance(e, cv2.error):
             msg = " ".join(str(e).split())
-            print(f"fxlab {args.command}: error: OpenCV could not process the input "
-                  f"({msg[-200:]}); check the sizes and values given", file=sys.stderr)
+            print_error(args.command, f"OpenCV could not process the input ({msg[-200:]}); check the sizes "
+                        "and values given")
             return 2
         raise
 

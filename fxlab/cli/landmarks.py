@@ -17,15 +17,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..core.errors import InvalidInputError
+from ..core.errors import InvalidInputError, NoFaceError
 
 #: what ``-o`` may be: fxlab's landmark JSON or an iBUG .pts file
 OUTPUT_SUFFIXES = (".json", ".pts")
 BACKEND_CHOICES = ("auto", "mediapipe", "dlib", "onnx", "file")
 SCHEME_CHOICES = ("ibug68", "mediapipe478", "native")
 #: what a "no face found" error advises (fxlab.cli)
-NO_FACE_ADVICE = ("use a photo with a frontal face larger than about 40 pixels, give the face box "
-                  "(--box X0 Y0 X1 Y1), or read the landmarks from a file (--backend file)")
+NO_FACE_ADVICE = (f"{NoFaceError.SIZE_ADVICE}, give the face box (--box X0 Y0 X1 Y1), or read the landmarks "
+                  "from a file (--backend file)")
 
 
 def add_arguments(p):

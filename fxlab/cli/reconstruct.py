@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InvalidInputError
+from . import MAKE_LANDMARKS
 from ..core.io import current_umask
 from ..core.outputs import check_output_dir
 
@@ -33,8 +34,7 @@ OUTPUT_FILES = ("landmarks.png", "blend.png", "geometry.png", "colour.png", "fig
 
 
 #: what a "no face found" error advises (fxlab.cli)
-NO_FACE_ADVICE = ("give the landmarks with --landmarks L.json (fxlab landmarks PHOTO --box X0 Y0 X1 Y1 "
-                  "-o L.json makes them)")
+NO_FACE_ADVICE = f"give the landmarks with --landmarks L.json ({MAKE_LANDMARKS})"
 
 
 def add_arguments(p):

@@ -32,14 +32,11 @@ from pathlib import Path
 from ..core.errors import InvalidInputError
 from ..core.outputs import IMAGE_SUFFIXES, check_output_dir, check_output_file
 from ..core.threads import keep_freed_memory, limit_threads, threads_per_worker
-
-#: Largest exit status of a batch (the number of failed pairs, capped).
-MAX_EXIT = 100
-_MAKE_LANDMARKS = "fxlab landmarks PHOTO --box X0 Y0 X1 Y1 -o L.json makes them"
+from . import MAKE_LANDMARKS, MAX_EXIT
 #: what a "no face found" error advises: one pair (fxlab.cli), and a pair of a batch
-NO_FACE_ADVICE = f"give that photo's landmarks with --landmarks-source / --landmarks-target L.json ({_MAKE_LANDMARKS})"
+NO_FACE_ADVICE = f"give that photo's landmarks with --landmarks-source / --landmarks-target L.json ({MAKE_LANDMARKS})"
 BATCH_NO_FACE_ADVICE = (f"transfer that pair alone (SOURCE TARGET -o OUT.png) with --landmarks-source / "
-                        f"--landmarks-target L.json ({_MAKE_LANDMARKS})")
+                        f"--landmarks-target L.json ({MAKE_LANDMARKS})")
 
 
 def add_arguments(p):

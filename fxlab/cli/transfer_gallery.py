@@ -13,13 +13,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import sys
-
 from ..core.errors import InvalidInputError
 from ..core.outputs import check_output_dir
+from . import MAX_EXIT, print_error
 
-#: Largest exit status (the number of pairs skipped, capped), as in ``fxlab transfer``'s batches.
-MAX_EXIT = 100
 #: what a "no face found" error advises (this command has no landmark options)
 NO_FACE_ADVICE = "crop the photo so that the face fills more of it, or leave the photo out"
 
@@ -51,8 +48,7 @@ def run(args):
         # n_pairs leaves out the pairs already skipped for an earlier photo
         what = f"skipping {n_pairs} more" if skipped else f"skipping its {n_pairs}"
         skipped.append(n_pairs)
-        print(f"fxlab transfer-gallery: error: {err.with_advice(NO_FACE_ADVICE)}; {what} "
-              f"pair{'s' if n_pairs != 1 else ''}", file=sys.stderr)
+        print_error(args.command, f"{err.with_advice(NO_FACE_ADVICE)}; {what} pair{'s' if n_pairs != 1 else ''}")
 
     # the photos are read (and refused) before the model loads and before any fit
     written = transfer_gallery(list(args.photos), args.output, model=args.model, height=args.height,

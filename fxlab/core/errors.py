@@ -29,6 +29,9 @@ class NoFaceError(FxlabError):
         advises an option the command does not have.
     """
 
+    #: The first advice of every face search's message, the API's and each command's.
+    SIZE_ADVICE = "use a photo with a frontal face larger than about 40 pixels"
+
     def __init__(self, finding, advice=None):
         self.finding, self.advice = str(finding), advice
         super().__init__(self.finding if not advice else f"{self.finding}; {advice}")

@@ -19,8 +19,7 @@ SCHEME_CHOICES = (IBUG68, MEDIAPIPE478, "native")
 
 #: What to do when no face is found, in the Python API's words (a command gives its own options:
 #: :meth:`fxlab.core.errors.NoFaceError.with_advice`).
-NO_FACE_ADVICE = ("use a photo with a frontal face larger than about 40 pixels, or give the face box "
-                  "(box=...) or the landmarks (backend='file')")
+NO_FACE_ADVICE = f"{NoFaceError.SIZE_ADVICE}, or give the face box (box=...) or the landmarks (backend='file')"
 #: Longest side (px) of the copy :func:`find_face` searches when the detectors find no face at full size.
 SEARCH_MAX_SIDE = 512
 
