@@ -884,7 +884,26 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     a_bin.reshape(-1)[flat] = interior
     a_bin = _median3(a_bin).astype(np.float32)
     px_per_mm = camw.focal_px / max(float(np.median(Vn[rm.used, 2])), 1e-6)
-    sig = max(0.5, LIP_EDGE_MM * px_per_mm)
+    # the lip edge as the target's camera sees it: the lip's rounded edge (LIP_EDGE_MM, face units)
+    # spread by the target's blur beyond a native photo's (an upscaled photo: several working px);
+    # the carried source tells that blur (itr.target_excess_blur), so it is measured first
+    prepared, excess = None, 0.0
+    if carry_source and (interior & (kind_px == MOUTH)).any():
+        src = source_image if _is_rgb32(source_image) else as_rgb_float(source_image)
+        Ln = cam.project(model.landmark_geometry(new.alpha, new.beta))
+        if "detail_ratio" not in tf:  # the target's alone: kept with its fields
+            tf["detail_ratio"] = itr.detail_ratio(T_work @ LUMA.astype(np.float32), valid)
+        prepared = itr.prepare_source(src, src_lmk, Ln, target_detail_ratio=tf["detail_ratio"], scale=s)
+        # (the target's skin around its mouth, as the source's: a crop bounds the cost)
+        m_lo, m_hi = Lw[48:60].min(0), Lw[48:60].max(0)
+        m_pad = 0.6 * float((m_hi - m_lo).max())
+        cy0, cx0 = int(max(0, m_lo[1] - m_pad)), int(max(0, m_lo[0] - m_pad))
+        cy1, cx1 = int(min(h, m_hi[1] + m_pad + 1)), int(min(w, m_hi[0] + m_pad + 1))
+        m_skin = valid[cy0:cy1, cx0:cx1] & ~fill_polygon(Lw[48:60] - [cx0, cy0], (cy1 - cy0, cx1 - cx0))
+        excess = itr.target_excess_blur(prepared["source_blur_px"], prepared["blur_px"],
+                                        T_work[cy0:cy1, cx0:cx1] @ LUMA.astype(np.float32), m_skin,
+                                        prepared["detail_ratio"])
+    sig = math.hypot(max(0.5, LIP_EDGE_MM * px_per_mm), excess)
     a_img = np.clip(cv2.GaussianBlur(a_bin, (0, 0), sig), 0, 1) if a_bin.any() else a_bin
     cov = r_new.mask
     a_img[~cov] = 0.0
@@ -956,13 +975,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             mouth_need = need & ~eye_px & (rows >= rows[mi].min() - reach) & (rows <= rows[mi].max() + reach) & \
                 (cols >= cols[mi].min() - reach) & (cols <= cols[mi].max() + reach)
         if mouth_need.any() and src_lmk is not None:
-            src = source_image if _is_rgb32(source_image) else as_rgb_float(source_image)
             Ls = src_lmk
-            if carry_source:
-                Ln = cam.project(model.landmark_geometry(new.alpha, new.beta))
+            if carry_source and prepared is not None:
                 pts = to_full(np.column_stack([cols[mouth_need], rows[mouth_need]]).astype(np.float64))
-                if "detail_ratio" not in tf:  # the target's alone: kept with its fields
-                    tf["detail_ratio"] = itr.detail_ratio(T_work @ LUMA.astype(np.float32), valid)
                 ratio_t = tf["detail_ratio"]
                 lr = None
                 Vs_model, ns_model = _model_mesh(model, rm, sp.alpha, sp.beta, _fitted_mesh(sp, source_fit))
@@ -975,7 +990,9 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                     lr = np.full((int(mouth_need.sum()), 3), lr_c, np.float32)
                 vals, inf = itr.source_interior(src, Ls, Ln, pts, target_skin_lin=skin_lin,
                                                 target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
-                                                target_detail_ratio=ratio_t, scale=s, light_ratio=lr)
+                                                target_detail_ratio=ratio_t, scale=s, light_ratio=lr,
+                                                prepared=prepared)
+                inf["excess_blur_px"] = excess
                 gap_src = mouth_opening_mm(model, Vs_model)
                 opening_src = inf.pop("opening_linear")  # the source's own interior, in the target's light
                 ap_src = np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
@@ -1123,9 +1140,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         q_eff[..., 1] = np.where(kv, at_y[i0:i1, None], qimg[i0:i1, j0:j1, 1])
         disc[i0:i1, j0:j1] = discontinuities(q_eff, 1.0 / s)
     if s < 1:
-        disc = cv2.resize(disc.astype(np.uint8), (bw, bh), interpolation=cv2.INTER_NEAREST) > 0
-    antialias_discontinuities(out[y0:y1, x0:x1], disc)
-    mask[y0:y1, x0:x1] |= disc
+        # the cells' mask at full resolution by bilinear interpolation and a cell's footprint
+        disc = np.clip(cv2.resize(disc.astype(np.float32), (bw, bh), interpolation=cv2.INTER_LINEAR), 0.0, 1.0)
+    antialias_discontinuities(out[y0:y1, x0:x1], disc, radius=max(1.0, 1.0 / s))
+    mask[y0:y1, x0:x1] |= disc > 0
     info["colour_gain"] = info.get("model_gain", np.ones(3))
     timings["assemble"] = (time.perf_counter() - t3) * 1e3
     timings["total"] = (time.perf_counter() - t0) * 1e3

@@ -284,9 +284,94 @@ def interior_gain(target_skin_lin, source_skin_lin, target_light=None, source_li
     return np.clip(g, 0.2, 5.0)
 
 
+#: Blur (Gaussian sigma, px) of a photo at its native resolution: the pixel's aperture (a box,
+#: sigma 1/sqrt(12) = 0.29 px) with demosaicing and the lens spread a point over about a pixel.
+#: A patch magnified by ``f > 1`` has ``f`` times this (in the magnified px): the resampling cannot
+#: add the detail its pixels never held.
+NATIVE_BLUR_PX = 0.5
+
+
+def target_excess_blur(source_blur_px, added_blur_px, target_gray, target_mask, source_ratio):
+    """The target's blur beyond a native photo's, ``sqrt(b_t^2 - NATIVE_BLUR_PX^2)`` (working px).
+
+    The target's blur ``b_t`` is known relative to the carried source's ``b_s`` (its
+    :data:`NATIVE_BLUR_PX` times its magnification): ``b_t^2 = b_s^2 + b^2`` where the source
+    needed the blur ``b`` to match the target's detail (:func:`match_blur`); where it needed none,
+    the target is the sharper one and ``b_t^2 = b_s^2 - b'^2`` with ``b'`` the blur the target
+    needs to match the source's detail ``source_ratio``. An upscaled (blurry) photo has a large
+    excess: its lip edges are that much softer than :data:`~fxlab.transfer.formation.LIP_EDGE_MM`.
+
+    Parameters
+    ----------
+    source_blur_px, added_blur_px : float, ``b_s`` and ``b`` (working px).
+    target_gray : (h, w) float32 luma near the target's mouth; target_mask : (h, w) bool, its skin.
+    source_ratio : the carried source's :func:`detail_ratio` at the working scale.
+
+    Returns
+    -------
+    float >= 0, working px.
+    """
+    if added_blur_px > 0:
+        b2 = source_blur_px ** 2 + added_blur_px ** 2
+    else:
+        b2 = source_blur_px ** 2 - match_blur(target_gray, target_mask, source_ratio) ** 2
+    return float(math.sqrt(max(0.0, b2 - NATIVE_BLUR_PX ** 2)))
+
+
+def prepare_source(source_image, source_landmarks, target_landmarks_new, *, target_detail_ratio, scale):
+    """The source photo's mouth patch at the working scale, blurred to the target's sharpness.
+
+    Parameters
+    ----------
+    source_image : (Hs, Ws, 3) sRGB float32; source_landmarks : (68, 2) px in the source.
+    target_landmarks_new : (68, 2) px, the output face's landmarks (target photo px).
+    target_detail_ratio : the target skin's :func:`detail_ratio` at the working resolution.
+    scale : working px per target px (<= 1).
+
+    Returns
+    -------
+    dict: ``patch`` (ph, pw, 3) sRGB float32 at the working scale, ``landmarks`` (68, 2) in it,
+    ``blur_px`` (the blur added, working px), ``source_blur_px`` (the patch's own blur before it,
+    :data:`NATIVE_BLUR_PX` times its magnification), ``detail_ratio`` (of its skin before the blur),
+    ``noise`` (its noise after it).
+    """
+    Ls = np.asarray(source_landmarks, np.float64)
+    Lt = np.asarray(target_landmarks_new, np.float64)
+    # source px per working px, from the mouth widths
+    k = np.linalg.norm(Ls[54] - Ls[48]) / max(np.linalg.norm(Lt[54] - Lt[48]) * scale, 1e-6)
+    Hs, Ws = source_image.shape[:2]
+    lo, hi = Ls[48:68].min(0), Ls[48:68].max(0)
+    pad = 0.6 * (hi - lo).max()
+    x0, y0 = int(max(0, math.floor(lo[0] - pad))), int(max(0, math.floor(lo[1] - pad)))
+    x1, y1 = int(min(Ws, math.ceil(hi[0] + pad) + 1)), int(min(Hs, math.ceil(hi[1] + pad) + 1))
+    patch = np.asarray(source_image[y0:y1, x0:x1], np.float32)
+    # resample the patch to the working scale: area filter when reducing (no aliasing); bicubic
+    # when magnifying (bilinear's kinks at every source pixel show as a grid of creases once the
+    # patch is a few times larger than the source: a blocky interior on a large photo)
+    f = 1.0 / k
+    pw, ph = max(2, int(round(patch.shape[1] * f))), max(2, int(round(patch.shape[0] * f)))
+    small = cv2.resize(patch, (pw, ph), interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_CUBIC)
+    if f > 1:
+        np.clip(small, 0.0, 1.0, out=small)  # (the cubic's overshoot)
+    fx, fy = pw / patch.shape[1], ph / patch.shape[0]
+    Lp = np.column_stack([(Ls[:, 0] - x0 + 0.5) * fx - 0.5, (Ls[:, 1] - y0 + 0.5) * fy - 0.5])
+    # sharpness: the source's skin around the mouth (outside the outer lip) vs the target's skin
+    ring = np.zeros((ph, pw), np.uint8)
+    cv2.fillPoly(ring, [np.round(Lp[48:60] + 0.6 * (Lp[48:60] - Lp[48:60].mean(0))).astype(np.int32)], 1)
+    cv2.fillPoly(ring, [np.round(Lp[48:60]).astype(np.int32)], 0)
+    gray = small @ LUMA.astype(np.float32)
+    ratio = detail_ratio(gray, ring > 0)
+    blur = match_blur(gray, ring > 0, target_detail_ratio)
+    if blur > 0:
+        small = cv2.GaussianBlur(small, (0, 0), blur)
+    noise = noise_sigma(small @ LUMA.astype(np.float32), ring > 0)
+    return {"patch": small, "landmarks": Lp, "blur_px": blur, "source_blur_px": NATIVE_BLUR_PX * max(1.0, f),
+            "detail_ratio": ratio, "noise": noise}
+
+
 def source_interior(source_image, source_landmarks, target_landmarks_new, target_points, *,
                     target_skin_lin, target_detail_ratio, scale, target_light=None, source_light=None,
-                    light_ratio=None):
+                    light_ratio=None, prepared=None):
     """The source photo's mouth interior carried onto target pixels (linear RGB, matched).
 
     Parameters
@@ -302,6 +387,7 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
         the lights' colours (:func:`interior_gain`).
     target_detail_ratio : the target skin's :func:`detail_ratio` at the working resolution.
     scale : working px per target px (<= 1).
+    prepared : :func:`prepare_source`'s result for these arguments, or None (computed here).
 
     Returns
     -------
@@ -310,28 +396,11 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
     """
     Ls = np.asarray(source_landmarks, np.float64)
     Lt = np.asarray(target_landmarks_new, np.float64)
-    # source px per working px, from the mouth widths
-    k = np.linalg.norm(Ls[54] - Ls[48]) / max(np.linalg.norm(Lt[54] - Lt[48]) * scale, 1e-6)
-    Hs, Ws = source_image.shape[:2]
-    lo, hi = Ls[48:68].min(0), Ls[48:68].max(0)
-    pad = 0.6 * (hi - lo).max()
-    x0, y0 = int(max(0, math.floor(lo[0] - pad))), int(max(0, math.floor(lo[1] - pad)))
-    x1, y1 = int(min(Ws, math.ceil(hi[0] + pad) + 1)), int(min(Hs, math.ceil(hi[1] + pad) + 1))
-    patch = np.asarray(source_image[y0:y1, x0:x1], np.float32)
-    f = 1.0 / k  # resample the patch to the working scale (area filter: no aliasing)
-    pw, ph = max(2, int(round(patch.shape[1] * f))), max(2, int(round(patch.shape[0] * f)))
-    small = cv2.resize(patch, (pw, ph), interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
-    fx, fy = pw / patch.shape[1], ph / patch.shape[0]
-    Lp = np.column_stack([(Ls[:, 0] - x0 + 0.5) * fx - 0.5, (Ls[:, 1] - y0 + 0.5) * fy - 0.5])
-    # sharpness: the source's skin around the mouth (outside the outer lip) vs the target's skin
-    ring = np.zeros((ph, pw), np.uint8)
-    cv2.fillPoly(ring, [np.round(Lp[48:60] + 0.6 * (Lp[48:60] - Lp[48:60].mean(0))).astype(np.int32)], 1)
-    cv2.fillPoly(ring, [np.round(Lp[48:60]).astype(np.int32)], 0)
-    gray = small @ LUMA.astype(np.float32)
-    blur = match_blur(gray, ring > 0, target_detail_ratio)
-    if blur > 0:
-        small = cv2.GaussianBlur(small, (0, 0), blur)
-    noise = noise_sigma(small @ LUMA.astype(np.float32), ring > 0)
+    if prepared is None:
+        prepared = prepare_source(source_image, Ls, Lt, target_detail_ratio=target_detail_ratio, scale=scale)
+    small, Lp = prepared["patch"], prepared["landmarks"]
+    blur, noise = prepared["blur_px"], prepared["noise"]
+    ph, pw = small.shape[:2]
     # the carried layer is the source's interior alone: beyond its mouth opening (the inner-lip
     # polygon grown over the teeth, :func:`~fxlab.transfer.warp.photo_mouth_opening`) are its lips,
     # which the target's own lips replace; there the interior is continued (pull-push), so neither

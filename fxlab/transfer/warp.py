@@ -532,7 +532,7 @@ def discontinuities(q_grid, step=1.0, *, reach_px=CONTINUITY_PX):
     return out
 
 
-def antialias_discontinuities(image, where):
+def antialias_discontinuities(image, where, radius=1.0):
     """The output's pixels beside a discontinuity of the warp, each the coverage-weighted mean of
     the surfaces that meet in its footprint.
 
@@ -544,9 +544,17 @@ def antialias_discontinuities(image, where):
     neighbour's sample stands for the surface on its side with the share of the footprint it
     covers. Pixels away from discontinuities keep their point samples (their sharpness).
 
+    Where the warp was formed on a coarser grid (``radius`` output px per cell), the samples
+    across a discontinuity are those of a cell, so the footprint is a cell's tent (half-width
+    ``2 radius`` px), and ``where`` -- the cells' mask brought to the output by bilinear
+    interpolation -- weighs it in: a mask upsampled by nearest neighbour would leave the cells'
+    stair steps along every lip and lid edge of a large photo.
+
     Parameters
     ----------
-    image : (H, W, C) float32, the output (modified in place); where : (H, W) bool.
+    image : (H, W, C) float32, the output (modified in place).
+    where : (H, W) bool, or float32 weight in [0, 1] (the footprint's share of each pixel).
+    radius : output px per cell of the grid the discontinuities were found on (>= 1).
 
     Returns
     -------
@@ -554,6 +562,22 @@ def antialias_discontinuities(image, where):
     """
     if not where.any():
         return image
+    r, c = np.nonzero(where)
+    n = max(1, int(math.ceil(2 * radius)) - 1)
+    r0, r1 = max(0, r.min() - n), min(where.shape[0], r.max() + n + 1)
+    c0, c1 = max(0, c.min() - n), min(where.shape[1], c.max() + n + 1)
+    sub = image[r0:r1, c0:c1]
+    k = np.maximum(0.0, 1.0 - np.abs(np.arange(-n, n + 1)) / (2.0 * max(1.0, radius))).astype(np.float32)
+    k /= k.sum()
+    filt = cv2.sepFilter2D(sub, -1, k, k, borderType=cv2.BORDER_REPLICATE)
+    wr = where[r0:r1, c0:c1]
+    if wr.dtype == bool:
+        np.copyto(sub, filt, where=wr[..., None])
+    else:
+        filt -= sub
+        filt *= wr[..., None]
+        sub += filt
+    return image
     r, c = np.nonzero(where)
     r0, r1 = max(0, r.min() - 1), min(where.shape[0], r.max() + 2)
     c0, c1 = max(0, c.min() - 1), min(where.shape[1], c.max() + 2)
