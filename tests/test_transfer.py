@@ -744,3 +744,51 @@ def test_carried_interior_shows_the_source_interior_not_its_lips():
     from fxlab.core.images import linear_to_srgb
     srgb = linear_to_srgb(col)
     assert np.abs(srgb - np.array([0.25, 0.12, 0.1])).max() < 0.05, srgb
+
+
+def test_upscaled_target_gives_the_same_mouth_after_downscaling(model, pair):
+    """A target upscaled 3x (bicubic), rendered on the same working grid as the original, gives
+    after area downscaling the original's output: the full-resolution assembly adds no stair steps
+    of the working grid's cells at the carried interior's lip edge (where the warp jumps) nor
+    elsewhere. The discontinuities' mask upsampled by nearest neighbour with a one-output-pixel
+    footprint gave 35.9 dB on the edge ring and 45.9 dB on the rest of the change; a working
+    cell's footprint under a bilinear mask gives 37.4 and 47.4 (deterministic: seeded grain)."""
+    import cv2
+    k = 3
+    new = transfer_parameters(model, pair.target_params, pair.source_params)
+    kw = dict(mouth_fill="source", source_image=pair.source, source_fit=pair.source_params)
+    one = render_transfer(model, pair.target, pair.target_params, new, **kw)
+    y0, y1, x0, x1 = one.box
+    H, W = pair.target.shape[:2]
+    big = np.clip(cv2.resize(pair.target, (W * k, H * k), interpolation=cv2.INTER_CUBIC), 0.0, 1.0)
+
+    def scaled(p):
+        return FaceParams(p.camera.scaled(k), p.alpha, p.beta, p.gamma, p.sh_coeffs)
+
+    r = render_transfer(model, big, scaled(pair.target_params), scaled(new), work_max_side=max(y1 - y0, x1 - x0), **kw)
+    assert abs(r.scale - 1.0 / k) < 0.01
+    down = cv2.resize(r.image, (W, H), interpolation=cv2.INTER_AREA)
+    m = (one.filled & (one.kind == MOUTH)).astype(np.uint8)
+    assert m.sum() > 200
+    ring = (cv2.dilate(m, np.ones((7, 7), np.uint8)) - cv2.erode(m, np.ones((7, 7), np.uint8))) > 0
+    rest = one.mask & ~(cv2.dilate(m, np.ones((15, 15), np.uint8)) > 0)
+    # 1 dB above the nearest-neighbour mask's figures, 0.5 dB below what the model gives
+    assert psnr(down, one.image, ring) > 36.9
+    assert psnr(down, one.image, rest) > 46.9
+
+
+def test_discontinuity_footprint_is_a_cell_tent():
+    """One output px per cell: the 1/4, 1/2, 1/4 tent; r px per cell: a tent of half-width 2 r
+    (sums to 1), weighed in by a float mask (0: untouched, 1: the filtered value)."""
+    from fxlab.transfer.warp import antialias_discontinuities
+    img = np.zeros((21, 21, 3), np.float32)
+    img[10, 10] = 1.0
+    a = antialias_discontinuities(img.copy(), np.ones((21, 21), bool))
+    assert np.allclose(a[9:12, 10, 0], [0.125, 0.25, 0.125])
+    b = antialias_discontinuities(img.copy(), np.ones((21, 21), bool), radius=2.5)
+    t = np.maximum(0, 1 - np.abs(np.arange(-4, 5)) / 5.0)
+    t /= t.sum()
+    assert np.allclose(b[10, 6:15, 0], t * t[4], atol=1e-6) and abs(b[..., 0].sum() - 1.0) < 1e-5
+    w = np.full((21, 21), 0.5, np.float32)
+    c = antialias_discontinuities(img.copy(), w, radius=2.5)
+    assert np.allclose(c, 0.5 * img + 0.5 * b, atol=1e-6)
