@@ -21,12 +21,20 @@ def test_notice_only_when_nothing_is_compiled(tmp_path, monkeypatch, capsys):
         assert os.environ[nc.NOTICE_ENV] == "1"
         nc.compile_kernels("tests.notice_kernels", {"k": (_kernel, "f8(f8)", {})})
         assert capsys.readouterr().err == ""  # once a process (and its workers)
-        # a JIT cache that holds the module's kernels: they load, nothing to announce
-        monkeypatch.delenv(nc.NOTICE_ENV)
+        # an index older than the kernels' source (numba recompiles it): announced
         (tmp_path / "numba" / "x").mkdir(parents=True)
-        (tmp_path / "numba" / "x" / "notice_kernels._kernel-8.py312.nbi").write_bytes(b"")
-        nc.compile_kernels("tests.notice_kernels", {"k": (_kernel, "f8(f8)", {})})
-        assert capsys.readouterr().err == ""
+        index = tmp_path / "numba" / "x" / "notice_kernels._kernel-8.py312.nbi"
+        index.write_bytes(b"")
+        os.utime(index, (os.stat(__file__).st_mtime - 10,) * 2)
+        for stale, expect in ((True, 1), (False, 0)):
+            if not stale:  # a JIT cache that holds the module's current kernels: they load, nothing to announce
+                os.utime(index, None)
+            monkeypatch.delenv(nc.NOTICE_ENV)
+            nc._jit_index_files.cache_clear()  # the folder is listed once per process
+            nc.compile_kernels("tests.notice_kernels", {"k": (_kernel, "f8(f8)", {})})
+            assert capsys.readouterr().err.count("numba_cache build") == expect, stale
+            monkeypatch.setenv(nc.NOTICE_ENV, "1")
         assert k.k is not None
     finally:
         nc.aot_library.cache_clear()
+        nc._jit_index_files.cache_clear()

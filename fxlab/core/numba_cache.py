@@ -258,7 +258,8 @@ def compile_kernels(module, specs):
         if all(v is not None for v in out.values()):
             return types.SimpleNamespace(**out)
         out = {}
-    notice_compiling(module, configure_numba_cache())
+    first = next(iter(specs.values()))[0]
+    notice_compiling(module, configure_numba_cache(), getattr(getattr(first, "__code__", None), "co_filename", None))
     from numba import njit
 
     jitted = {}  # one dispatcher per function: names that export one function for several signatures share it
@@ -276,15 +277,54 @@ NOTICE = ("fxlab: compiling fxlab's kernels for this CPU (first run, about 20-40
           "(build them ahead with: python3 -m fxlab.core.numba_cache build)")
 
 
-def notice_compiling(module, jit_cache):
+@functools.lru_cache(maxsize=4)
+def _jit_index_files(jit_cache):
+    """Numba's index files (``.nbi``) in its cache folder ``jit_cache``: file-name stem (the
+    kernel module's file name) -> their paths. One listing per process: with ``$NUMBA_CACHE_DIR``
+    set, numba keeps them one folder deep (a folder per source folder)."""
+    files = {}
+    try:
+        with os.scandir(jit_cache) as top:
+            folders = [e.path for e in top if e.is_dir()]
+    except OSError:
+        return files
+    for folder in folders:
+        try:
+            with os.scandir(folder) as it:
+                for e in it:
+                    if e.name.endswith(".nbi"):
+                        files.setdefault(e.name.split(".", 1)[0], []).append(e.path)
+        except OSError:
+            continue
+    return files
+
+
+def _written_since(paths, t):
+    """Whether one of the files ``paths`` was modified at or after time ``t`` (s)."""
+    for p in paths:
+        try:
+            if os.stat(p).st_mtime >= t:
+                return True
+        except OSError:
+            continue
+    return False
+
+
+def notice_compiling(module, jit_cache, source=None):
     """Say on stderr (one line, once) that the kernels are about to be compiled: no AOT library,
-    and numba's cache folder ``jit_cache`` holds no compiled kernel of ``module`` (its ``.nbi``
-    index files), so the first calls wait for the JIT."""
+    and numba's cache folder ``jit_cache`` holds no index file (``.nbi``) of ``module`` written
+    since its ``source`` file (path; None: any) last changed, so the first calls wait for the JIT."""
     if os.environ.get(NOTICE_ENV):
         return
     stem = module.rsplit(".", 1)[-1]
-    if jit_cache and any(Path(jit_cache).rglob(f"{stem}.*.nbi")):
-        return
+    if jit_cache:
+        try:
+            changed = os.stat(source).st_mtime if source else 0.0
+        except OSError:
+            changed = 0.0
+        # numba rewrites a module's index when it recompiles a changed source
+        if _written_since(_jit_index_files(jit_cache).get(stem, ()), changed):
+            return
     os.environ[NOTICE_ENV] = "1"
     print(NOTICE, file=sys.stderr, flush=True)
 
