@@ -13,7 +13,8 @@ One equation gives every output pixel (linear RGB, ``lin``/``srgb``: :mod:`fxlab
   the new and the old normals.
 * ``I(x)``, ``a(x)`` -- **what the photo never showed** (:mod:`fxlab.transfer.interior`): the mouth
   interior and newly visible eyeball, with ``a`` its weight (1 inside, feathered over
-  :data:`LIP_EDGE_MM` at the lip edge), plus grain to the target's noise level.
+  :data:`LIP_EDGE_MM` at the lip edge, spread by the target's blur beyond a native photo's,
+  :func:`fxlab.transfer.interior.target_excess_blur`), plus grain to the target's noise level.
 * ``c(x)`` -- **what changes**: 1 where the pixel moved by more than :data:`CHANGE_EPS_PX`, its
   shading changed or it shows an interior; 0 elsewhere, so the photo's own pixels are kept bit
   for bit. With detected landmarks (``outline``) skin changes only inside the moved face outline
