@@ -345,14 +345,9 @@ def prepare_source(source_image, source_landmarks, target_landmarks_new, *, targ
     x0, y0 = int(max(0, math.floor(lo[0] - pad))), int(max(0, math.floor(lo[1] - pad)))
     x1, y1 = int(min(Ws, math.ceil(hi[0] + pad) + 1)), int(min(Hs, math.ceil(hi[1] + pad) + 1))
     patch = np.asarray(source_image[y0:y1, x0:x1], np.float32)
-    # resample the patch to the working scale: area filter when reducing (no aliasing); bicubic
-    # when magnifying (bilinear's kinks at every source pixel show as a grid of creases once the
-    # patch is a few times larger than the source: a blocky interior on a large photo)
-    f = 1.0 / k
+    f = 1.0 / k  # resample the patch to the working scale (area filter: no aliasing)
     pw, ph = max(2, int(round(patch.shape[1] * f))), max(2, int(round(patch.shape[0] * f)))
-    small = cv2.resize(patch, (pw, ph), interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_CUBIC)
-    if f > 1:
-        np.clip(small, 0.0, 1.0, out=small)  # (the cubic's overshoot)
+    small = cv2.resize(patch, (pw, ph), interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
     fx, fy = pw / patch.shape[1], ph / patch.shape[0]
     Lp = np.column_stack([(Ls[:, 0] - x0 + 0.5) * fx - 0.5, (Ls[:, 1] - y0 + 0.5) * fy - 0.5])
     # sharpness: the source's skin around the mouth (outside the outer lip) vs the target's skin
