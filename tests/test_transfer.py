@@ -677,31 +677,66 @@ def test_pale_seam_count_finds_a_pale_line_between_closed_lips_and_spares_plain_
 
 
 # -- the carried mouth interior ------------------------------------------------------------------
-def test_shown_interior_gain_matches_teeth_to_teeth_whatever_the_cavity():
-    """The carried interior's calibration compares the two interiors' teeth (their brightest
-    tenth), so the amount of dark cavity or red tongue in either does not move it. A ratio of the
-    mean colours over all pixels -- teeth against a dark gap -- is off by the mixtures' ratio."""
+def test_shown_interior_gain_is_the_teeth_means_ratio_or_none():
+    """Teeth against teeth: the ratio of the two sets' mean colours, clamped to GAIN_RANGE; no
+    calibration where either side has fewer than CALIBRATION_PIXELS teeth."""
     import fxlab.transfer.interior as itr
     rng = np.random.default_rng(0)
+    src = np.clip(np.array([0.9, 0.9, 0.88]) * rng.normal(1, 0.02, (400, 3)), 0, None)
+    tgt = np.clip(np.array([0.5, 0.42, 0.28]) * rng.normal(1, 0.02, (60, 3)), 0, None)
+    np.testing.assert_allclose(itr.shown_interior_gain(src, tgt), tgt.mean(0) / src.mean(0), rtol=1e-12)
+    n = itr.CALIBRATION_PIXELS
+    assert itr.shown_interior_gain(src, tgt[: n - 1]) is None
+    assert itr.shown_interior_gain(src[: n - 1], tgt) is None
+    assert itr.shown_interior_gain(src, tgt[:n]) is not None
+    assert np.allclose(itr.shown_interior_gain(src * 100, tgt), itr.GAIN_RANGE[0])
 
-    def mouth(n, teeth_frac, teeth, rest):
-        k = int(teeth_frac * n)
-        x = np.vstack([np.tile(teeth, (k, 1)), np.tile(rest, (n - k, 1))]).astype(np.float64)
-        return np.clip(x * rng.normal(1, 0.02, x.shape), 0, None)
 
-    src_teeth, tgt_teeth = np.array([0.9, 0.9, 0.88]), np.array([0.5, 0.42, 0.28])
-    src = mouth(4000, 0.15, src_teeth, [0.45, 0.12, 0.10])   # white teeth, a bright red tongue
-    tgt = mouth(800, 0.40, tgt_teeth, [0.02, 0.015, 0.012])  # yellow teeth over a dark gap
-    g = itr.shown_interior_gain(src, tgt)
-    np.testing.assert_allclose(g * src_teeth, tgt_teeth, rtol=0.03)
-    naive = tgt.mean(0) / src.mean(0)
-    assert np.abs(naive * src_teeth / tgt_teeth - 1).max() > 0.3  # the mean ratio would not
-    # the cavity's share does not matter: half as much gap, the same gain
-    g2 = itr.shown_interior_gain(src, mouth(800, 0.7, tgt_teeth, [0.02, 0.015, 0.012]))
-    np.testing.assert_allclose(g2, g, rtol=0.03)
-    # too few target pixels to hold a tenth of CALIBRATION_PIXELS: no calibration; bounded gain
-    assert itr.shown_interior_gain(src, tgt[: 10 * itr.CALIBRATION_PIXELS - 1]) is None
-    assert itr.shown_interior_gain(src * 100, tgt).min() >= 0.2
+@pytest.fixture(scope="module")
+def half_open(model):
+    """A synthetic pair whose target's mouth is half as open as the source's (its old opening
+    shows in the new one), with the target's inner-lip polygon (photo px)."""
+    from fxlab.transfer.synthetic import strong_expression, synthetic_pair
+    beta = strong_expression(model, np.random.default_rng(3))
+    p = synthetic_pair(model, 5, width=512, height=512, source_beta=beta, target_beta=0.7 * beta)
+    t = p.target_params
+    L = t.camera.project(model.landmark_geometry(t.alpha, t.beta))
+    return p, L
+
+
+def _render_painted(model, half_open, colour_srgb):
+    from fxlab.transfer.warp import fill_polygon
+    p, L = half_open
+    img = p.target.copy()
+    img[fill_polygon(L[60:68], img.shape[:2])] = colour_srgb
+    new = transfer_parameters(model, p.target_params, p.source_params)
+    return render_transfer(model, img, p.target_params, new, mouth_fill="source", source_image=p.source,
+                           source_fit=p.source_params).info["source"]
+
+
+def test_carried_interior_is_calibrated_on_the_targets_teeth_only(model, half_open):
+    """Where the target's old opening still shows, its teeth (not the lips' colour, brighter than
+    them) calibrate the carried interior; a target showing only its dark gap, or only lip colour
+    (a closed mouth's inner-lip polygon), has no teeth: the light-ratio path, uncalibrated. The
+    brightest tenth of the shown pixels gave a gain on the gap or on the lips."""
+    import fxlab.transfer.interior as itr
+    from fxlab.core.images import srgb_to_linear
+    from fxlab.transfer.warp import fill_polygon, inner_lip, lip_colour
+    p, L = half_open
+    assert itr.mouth_is_open(L)
+    lips = p.target[fill_polygon(L[48:60], p.target.shape[:2]) & ~fill_polygon(inner_lip(L), p.target.shape[:2])]
+    lip_mean = lip_colour(lips)[0]
+    gap = _render_painted(model, half_open, (0.03, 0.02, 0.02))
+    lip = _render_painted(model, half_open, lip_mean)
+    for inf in (gap, lip):
+        assert "shown_gain" not in inf
+        np.testing.assert_allclose(inf["gain"], gap["gain"], rtol=1e-6)  # the light ratio's
+    # teeth: the gain follows the target's teeth colour, channel by channel (the source's teeth
+    # and the aperture's light cancel in the ratio of two)
+    t1, t2 = np.array([0.92, 0.9, 0.85]), np.array([0.85, 0.75, 0.6])
+    g1 = _render_painted(model, half_open, t1)["shown_gain"]
+    g2 = _render_painted(model, half_open, t2)["shown_gain"]
+    np.testing.assert_allclose(g2 / g1, srgb_to_linear(t2) / srgb_to_linear(t1), rtol=1e-4)
 
 
 def test_enclosed_marks_only_regions_no_border_touches():

@@ -57,7 +57,7 @@ from .mesh import EYE, MOUTH, SKIN, region_support, render_mesh
 from .params import FaceParams
 from .shading import LIGHT_RATIO_RANGE, LUMA, RATIO_RANGE, aperture_light, frontal_lighting, light_ratio, shading_ratio
 from .warp import (antialias_discontinuities, backward_warp, discontinuities, face_outline, face_region, fill_invalid,
-                   fill_polygon, inner_lip, lip_colour, prefilter_covariance, resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
+                   fill_polygon, inner_lip, beyond_lip_colour, lip_colour, prefilter_covariance, resolve_slivers, PREFILTER_SIGMAS, valid_source_mask)
 
 #: Longest side (px) of the grid the fields are formed on: the fits' resolution
 #: (:data:`fxlab.transfer.pipeline.FIT_MAX_SIDE`); the face is not known more finely than that.
@@ -334,7 +334,8 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
                # where the photo shows eyeball (its openings less the lid margin at their rim)
                old_eye=_photo_eyeball(r_old, kind_t, Lw, (h, w), eye_margin_px),
                face=face,
-               gray=itr.is_grayscale(T_work, valid), skin_lin=itr.skin_colour(T_work, Lw))
+               gray=itr.is_grayscale(T_work, valid), skin_lin=itr.skin_colour(T_work, Lw),
+               lip_fit=_lip_fit(T_work, Lw))
     for a in list(val.values()) + [getattr(r_old, k, None) for k in ("triangle_id", "bary", "depth")]:
         if isinstance(a, np.ndarray):
             a.setflags(write=False)
@@ -344,6 +345,26 @@ def _target_fields(model, img, box, s, shape, camw, Vo, F, kind_t, Lw, bound_by_
     while len(_MESH_CACHE) > MESH_CACHE_SIZE:
         _MESH_CACHE.popitem(last=False)
     return val
+
+
+def _blur_reach(sigma):
+    """Radius (px) of ``cv2.GaussianBlur(float image, (0, 0), sigma)``'s kernel: OpenCV sizes it
+    ``round(2 * 4 sigma + 1) | 1`` for floating-point images (4 sigma each side)."""
+    return (int(round(8.0 * sigma + 1.0)) | 1) // 2
+
+
+def _lip_fit(photo, landmarks):
+    """The photo's lip colour (:func:`~fxlab.transfer.warp.lip_colour` of its lip band, the outer
+    less the inner lip polygon; on the outer polygon's box), or None."""
+    L = np.asarray(landmarks, np.float64)
+    H, W = photo.shape[:2]
+    c0, r0 = np.clip(np.floor(L[48:60].min(0)).astype(int) - 1, 0, [W, H])
+    c1, r1 = np.clip(np.ceil(L[48:60].max(0)).astype(int) + 2, 0, [W, H])
+    if c1 <= c0 or r1 <= r0:
+        return None
+    box = (r1 - r0, c1 - c0)
+    band = fill_polygon(L[48:60] - [c0, r0], box) & ~fill_polygon(inner_lip(L) - [c0, r0], box)
+    return lip_colour(photo[r0:r1, c0:c1][band])
 
 
 def _photo_eyeball(raster_old, kind, landmarks, shape, margin_px):
@@ -788,6 +809,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         Vn = cam.to_camera(model.geometry(new.alpha, new.beta))
     gap_old = mouth_opening_mm(model, Vo)  # distances: the camera frame does as well as the model's
     gap_new = gap_old if Vn is Vo else mouth_opening_mm(model, Vn)
+    # the light the new lip gap lets into the cavity relative to the old (aperture_light); the
+    # photo's own interior read in the new opening takes it, its teeth (lit directly) at most 1
+    ap_gap = aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3) if gap_old > 0 else 1.0
+    r_raw = min(1.0, ap_gap) if shading else 1.0
     lighting = "fit" if old.sh_coeffs is not None else "frontal"
     L = old.sh_coeffs if old.sh_coeffs is not None else frontal_lighting()
 
@@ -865,7 +890,8 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     # the photo does not show (in its eye opening or where its fit shows the eye); everything
     # else reads the photo
     interior = np.where(kind_px == MOUTH, ~(wp["seen"] & in_old_mouth), eye_px & ~np.take(old_eye_w, qflat))
-    shown, shadow = None, None  # the photo's own mouth interior, read in the new opening; its shadow
+    # the photo's own mouth interior, read in the new opening; its shadow; its teeth ((K, 3) sRGB)
+    shown, shadow, shown_teeth = None, None, None
     if Vn is not Vo and (interior & (kind_px == MOUTH)).any():
         shown = (kind_px == MOUTH) & ~interior
         # a piece of the photo's opening read inside the new interior, touching none of the lips
@@ -875,11 +901,15 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         interior = interior | island
         shown = shown & ~island
         # the cavity's shadow -- the photo's interior darker than its lips' mean (Rec. 709 luma) --
-        # is lit through the lip gap; the teeth in front are lit directly
-        lipfit = lip_colour(T_work[fill_polygon(Lw[48:60], (h, w)) & ~fill_polygon(inner_lip(Lw), (h, w))])
+        # is lit through the lip gap; the teeth in front (not the lips' colour and brighter than
+        # them, warp.beyond_lip_colour) are lit directly and calibrate a carried interior
+        lipfit = tf["lip_fit"]
         if lipfit is not None and shown.any():
-            y = np.take(T_work.reshape(-1, 3), qflat, axis=0) @ LUMA.astype(np.float32)
-            shadow = shown & (y <= float(lipfit[0] @ LUMA))
+            sh_i = shown.nonzero()[0]
+            c_shown = np.take(T_work.reshape(-1, 3), qflat[sh_i], axis=0)
+            shadow = np.zeros_like(shown)
+            shadow[sh_i] = c_shown @ LUMA.astype(np.float32) <= float(lipfit[0] @ LUMA)
+            shown_teeth = c_shown[beyond_lip_colour(c_shown, lipfit)]
     raw = ((kind_px == MOUTH) | eye_px) & ~interior  # the photo's own interior, read unfilled
     a_bin = np.zeros((h, w), np.uint8)
     a_bin.reshape(-1)[flat] = interior
@@ -926,11 +956,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
         r_px[behind] = 1.0  # the eyeball behind the lid: its light does not change
     if shading and Vn is not Vo:
         # the photo's own interior, read where it still shows, gets the light of the new opening
-        r_px[raw & (kind_px == MOUTH)] = min(1.0, aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3)) \
-            if gap_old > 0 else 1.0
-        if shadow is not None and gap_old > 0:
+        r_px[raw & (kind_px == MOUTH)] = r_raw
+        if shadow is not None:
             # the cavity's shadow takes the new opening's light, brighter too (aperture_light)
-            r_px[shadow & raw] = min(LIGHT_RATIO_RANGE[1], aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3))
+            r_px[shadow & raw] = min(LIGHT_RATIO_RANGE[1], ap_gap)
     timings["warp_shade"] = (time.perf_counter() - t1) * 1e3
 
     # --- interior: what the photo never showed --------------------------------------------
@@ -968,18 +997,23 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             I_px[mouth_need] = model_px[mouth_need] * g.astype(np.float32)
             info["model_interior_gain"] = g
         interior_source = "model" if mouth_need.any() else None
-        if mouth_need.any() and carry_source:
+        if mouth_need.any() and carry_source and prepared is not None:
             # the interior's feathered edge over the lips around it (within the feather's reach of
             # the mouth's interior) shows the carried interior too, not the model's lips
             mi = mouth_need.nonzero()[0]
-            reach = int(math.ceil(3 * sig)) + 1
+            reach = _blur_reach(sig)
             mouth_need = need & ~eye_px & (rows >= rows[mi].min() - reach) & (rows <= rows[mi].max() + reach) & \
                 (cols >= cols[mi].min() - reach) & (cols <= cols[mi].max() + reach)
-        if mouth_need.any() and src_lmk is not None:
-            Ls = src_lmk
-            if carry_source and prepared is not None:
-                pts = to_full(np.column_stack([cols[mouth_need], rows[mouth_need]]).astype(np.float64))
-                ratio_t = tf["detail_ratio"]
+            pts = to_full(np.column_stack([cols[mouth_need], rows[mouth_need]]).astype(np.float64))
+            # the target's own teeth, where they still show (lit directly: r_raw), calibrate the
+            # carried interior: the source's teeth to the target's, in the target's exposure and
+            # white balance (a gain per channel, as for the model's); it replaces the light ratio
+            # and the aperture's, which it holds
+            g = None if shown_teeth is None else \
+                itr.shown_interior_gain(prepared["teeth_linear"], srgb_to_linear(shown_teeth) * np.float32(r_raw))
+            if g is not None:
+                lr = np.broadcast_to(g.astype(np.float32), (len(pts), 3))
+            else:
                 lr = None
                 Vs_model, ns_model = _model_mesh(model, rm, sp.alpha, sp.beta, _fitted_mesh(sp, source_fit))
                 if old.sh_coeffs is not None and sp.sh_coeffs is not None:
@@ -988,31 +1022,22 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
                     # shading detail, so a per-pixel ratio would only add the mesh's noise)
                     lr_v = light_ratio(n_new, L, ns_model @ sp.camera.R.T, sp.sh_coeffs, shaded_target=sh_new)
                     lr_c = np.median(np.einsum("mk,mk->m", wp["bary"][mouth_need], lr_v[F[tri[mouth_need]]]))
-                    lr = np.full((int(mouth_need.sum()), 3), lr_c, np.float32)
-                vals, inf = itr.source_interior(src, Ls, Ln, pts, target_skin_lin=skin_lin,
-                                                target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
-                                                target_detail_ratio=ratio_t, scale=s, light_ratio=lr,
-                                                prepared=prepared)
-                inf["excess_blur_px"] = excess
+                    lr = np.full((len(pts), 3), lr_c, np.float32)
+            vals, inf = itr.source_interior(src, src_lmk, Ln, pts, target_skin_lin=skin_lin,
+                                            target_light=old.sh_coeffs, source_light=sp.sh_coeffs,
+                                            target_detail_ratio=tf["detail_ratio"], scale=s, light_ratio=lr,
+                                            prepared=prepared)
+            inf["excess_blur_px"] = excess
+            if g is None:
+                # the lip gap's light, the source's opening to the new one
                 gap_src = mouth_opening_mm(model, Vs_model)
-                opening_src = inf.pop("opening_linear")  # the source's own interior, in the target's light
-                ap_src = np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
-                vals = vals * ap_src
-                if shown is not None:
-                    # the target's own interior, where it still shows (teeth lit directly: the capped
-                    # aperture ratio), calibrates the carried one: its teeth to the target's teeth,
-                    # in the target's exposure and white balance (a gain per channel, as for the model's)
-                    r_raw = min(1.0, aperture_light(gap_new) / max(aperture_light(gap_old), 1e-3)) \
-                        if (shading and gap_old > 0) else 1.0
-                    photo_shown = srgb_to_linear(np.take(T_work.reshape(-1, 3), qflat[shown], axis=0)) * np.float32(r_raw)
-                    g = itr.shown_interior_gain(opening_src * ap_src, photo_shown)
-                    if g is not None:
-                        vals = vals * g.astype(np.float32)
-                        inf = dict(inf, shown_gain=g)
-                I_px[mouth_need] = vals
-                mouth_from_source = mouth_need
-                info.update(source=inf)
-                interior_source = "source"
+                vals = vals * np.float32(min(1.0, aperture_light(gap_new) / max(aperture_light(gap_src), 1e-3)))
+            else:
+                inf["shown_gain"] = g
+            I_px[mouth_need] = vals
+            mouth_from_source = mouth_need
+            info.update(source=inf)
+            interior_source = "source"
         eye_need = need & eye_px
         if eye_need.any():
             # the eyeball under a lid that opens: the photo's visible eyeball continued (the

@@ -206,59 +206,52 @@ def skin_colour(image, landmarks, shape=None):
 CALIBRATION_PIXELS = 20
 
 
+#: Bounds of any colour gain taking one photo's (or the model's) colours to a target photo's: beyond
+#: a factor 5 either way the albedo model or the material compared, not the light, is off (a factor
+#: 5 is more than any camera exposure difference in the development photos).
+GAIN_RANGE = (0.2, 5.0)
+
+
 def model_colour_gain(model_lin, photo_lin, *, min_pixels=50):
     """Per-channel least-squares gain (3,) taking model colours (M, 3) to photo colours (M, 3).
 
-    Clamped to [0.2, 5]: beyond it the albedo model, not the light, is off (a factor 5 either way
-    is more than any camera exposure difference in the development photos). Fewer than
-    ``min_pixels`` pairs: no gain (ones).
+    Clamped to :data:`GAIN_RANGE`. Fewer than ``min_pixels`` pairs: no gain (ones).
     """
     m, p = np.asarray(model_lin, np.float64), np.asarray(photo_lin, np.float64)
     if len(m) < min_pixels:
         return np.ones(3)
-    return np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), 0.2, 5.0)
+    return np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), *GAIN_RANGE)
 
 
-#: The brightest fraction (by luminance) of a mouth interior that stands for its teeth when two
-#: interiors are compared: teeth are the interior's brightest material, and a mouth that shows any
-#: shows more than a tenth of its opening as teeth (the rest -- cavity, tongue, the gap's shadow --
-#: differs between two mouths in amount, not only in colour, so means over all of it compare
-#: unlike things).
-TEETH_FRACTION = 0.1
+def shown_interior_gain(source_teeth_lin, target_teeth_lin, *, min_pixels=CALIBRATION_PIXELS):
+    """Per-channel gain (3,) taking the source photo's teeth to the target photo's own teeth.
 
-
-def _brightest_mean(lin, fraction):
-    """Mean colour (3,) of the brightest ``fraction`` of (M, 3) linear RGB colours (by luminance)."""
-    y = lin @ LUMA
-    k = max(1, int(math.ceil(fraction * len(y))))
-    return lin[np.argpartition(-y, k - 1)[:k]].mean(0)
-
-
-def shown_interior_gain(carried_lin, photo_lin, *, min_pixels=CALIBRATION_PIXELS, fraction=TEETH_FRACTION):
-    """Per-channel gain (3,) taking a carried mouth interior to the target's own interior.
-
-    Where the target photo showed its own interior (teeth, the gap's shadow) and the source's
-    interior now replaces it, the target's pixels say how its teeth look in its light: the ratio
-    of the mean colours of the brightest ``fraction`` of each (:data:`TEETH_FRACTION`: the teeth)
+    Where the target photo showed its own teeth and the source's interior now replaces them, the
+    target's pixels say how its teeth look in its light: the ratio of the two sets' mean colours
     calibrates the carried interior's brightness and colour -- the target's exposure, white
     balance and teeth -- as the photo's visible interior calibrates the model's
-    (:func:`model_colour_gain`). Statistics of each, not pairs of pixels: the two interiors are
-    registered differently (lip contours vs the mesh). Clamped to [0.2, 5] (:func:`model_colour_gain`).
+    (:func:`model_colour_gain`). Teeth against teeth only (each photo's pixels in its mouth
+    opening not the lips' colour and brighter than them, :func:`~fxlab.transfer.warp.beyond_lip_colour`):
+    the rest of an interior -- cavity, tongue, the gap's shadow, a closed mouth's lip line --
+    differs between two mouths in amount, not only in colour. Statistics of each, not pairs of
+    pixels: the two are registered differently (lip contours vs the mesh). Clamped to
+    :data:`GAIN_RANGE`.
 
     Parameters
     ----------
-    carried_lin : (M, 3) linear RGB, the carried interior (all of it).
-    photo_lin : (K, 3) linear RGB, the target photo's own interior.
-    min_pixels : fewest pixels of the target's (:data:`CALIBRATION_PIXELS`) after taking its fraction.
+    source_teeth_lin : (M, 3) linear RGB, the source photo's teeth as carried (un-gained).
+    target_teeth_lin : (K, 3) linear RGB, the target photo's teeth in the new opening's light.
+    min_pixels : fewest teeth pixels on each side (:data:`CALIBRATION_PIXELS`).
 
     Returns
     -------
-    (3,) float64 gain, or None where the target shows fewer than ``min_pixels / fraction`` pixels.
+    (3,) float64 gain, or None (no calibration) where either side shows fewer than ``min_pixels``.
     """
-    c, p = np.asarray(carried_lin, np.float64).reshape(-1, 3), np.asarray(photo_lin, np.float64).reshape(-1, 3)
-    if fraction * len(p) < min_pixels or len(c) == 0:
+    c = np.asarray(source_teeth_lin, np.float64).reshape(-1, 3)
+    p = np.asarray(target_teeth_lin, np.float64).reshape(-1, 3)
+    if len(p) < min_pixels or len(c) < min_pixels:
         return None
-    return np.clip(_brightest_mean(p, fraction) / np.maximum(_brightest_mean(c, fraction), 1e-6), 0.2, 5.0)
+    return np.clip(p.mean(0) / np.maximum(c.mean(0), 1e-6), *GAIN_RANGE)
 
 
 def interior_gain(target_skin_lin, source_skin_lin, target_light=None, source_light=None):
@@ -267,7 +260,7 @@ def interior_gain(target_skin_lin, source_skin_lin, target_light=None, source_li
     Brightness: the ratio of the two photos' skin luminances. Colour: the ratio of the two fitted
     lights' colours (their SH DC terms, normalised to unit luminance) when both are known, else
     none -- the skin's colour ratio would carry the two people's skin tones onto the teeth and
-    tongue. Clamped to [0.2, 5] (see :func:`model_colour_gain`).
+    tongue. Clamped to :data:`GAIN_RANGE`.
 
     Parameters
     ----------
@@ -281,7 +274,7 @@ def interior_gain(target_skin_lin, source_skin_lin, target_light=None, source_li
         ct, cs = np.asarray(target_light)[0], np.asarray(source_light)[0]
         if (ct > 0).all() and (cs > 0).all():
             g *= (ct / float(ct @ LUMA)) / (cs / float(cs @ LUMA))
-    return np.clip(g, 0.2, 5.0)
+    return np.clip(g, *GAIN_RANGE)
 
 
 #: Blur (Gaussian sigma, px) of a photo at its native resolution: the pixel's aperture (a box,
@@ -333,7 +326,9 @@ def prepare_source(source_image, source_landmarks, target_landmarks_new, *, targ
     dict: ``patch`` (ph, pw, 3) sRGB float32 at the working scale, ``landmarks`` (68, 2) in it,
     ``blur_px`` (the blur added, working px), ``source_blur_px`` (the patch's own blur before it,
     :data:`NATIVE_BLUR_PX` times its magnification), ``detail_ratio`` (of its skin before the blur),
-    ``noise`` (its noise after it).
+    ``noise`` (its noise after it), ``opening`` (ph, pw) bool (its mouth opening,
+    :func:`~fxlab.transfer.warp.photo_mouth_opening`) and ``teeth_linear`` (K, 3) linear RGB (the
+    opening's pixels brighter than its lips, :func:`shown_interior_gain`).
     """
     Ls = np.asarray(source_landmarks, np.float64)
     Lt = np.asarray(target_landmarks_new, np.float64)
@@ -360,8 +355,9 @@ def prepare_source(source_image, source_landmarks, target_landmarks_new, *, targ
     if blur > 0:
         small = cv2.GaussianBlur(small, (0, 0), blur)
     noise = noise_sigma(small @ LUMA.astype(np.float32), ring > 0)
+    opening, teeth = photo_mouth_opening(small, Lp, fill_polygon(inner_lip(Lp), (ph, pw)), teeth=True)
     return {"patch": small, "landmarks": Lp, "blur_px": blur, "source_blur_px": NATIVE_BLUR_PX * max(1.0, f),
-            "detail_ratio": ratio, "noise": noise}
+            "detail_ratio": ratio, "noise": noise, "opening": opening, "teeth_linear": srgb_to_linear(small[teeth])}
 
 
 def source_interior(source_image, source_landmarks, target_landmarks_new, target_points, *,
@@ -386,8 +382,7 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
 
     Returns
     -------
-    colours (M, 3) float32 linear RGB; info dict (``gain``, ``blur_px``, ``noise``, and
-    ``opening_linear``: (K, 3) linear RGB, the source's own mouth opening with that gain).
+    colours (M, 3) float32 linear RGB; info dict (``gain``, ``blur_px``, ``noise``).
     """
     Ls = np.asarray(source_landmarks, np.float64)
     Lt = np.asarray(target_landmarks_new, np.float64)
@@ -395,13 +390,11 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
         prepared = prepare_source(source_image, Ls, Lt, target_detail_ratio=target_detail_ratio, scale=scale)
     small, Lp = prepared["patch"], prepared["landmarks"]
     blur, noise = prepared["blur_px"], prepared["noise"]
-    ph, pw = small.shape[:2]
     # the carried layer is the source's interior alone: beyond its mouth opening (the inner-lip
     # polygon grown over the teeth, :func:`~fxlab.transfer.warp.photo_mouth_opening`) are its lips,
     # which the target's own lips replace; there the interior is continued (pull-push), so neither
     # a point mapped just past the inner lip nor the interior's feathered edge shows the source's lips
-    opening = photo_mouth_opening(small, Lp, fill_polygon(inner_lip(Lp), (ph, pw)))
-    shown_src = small[opening]
+    opening = prepared["opening"]
     if opening.any():
         small = fill_invalid(small, opening)
     # map the target points to the source patch
@@ -416,5 +409,4 @@ def source_interior(source_image, source_landmarks, target_landmarks_new, target
     else:
         gain = interior_gain(target_skin_lin, skin_colour(source_image, Ls), target_light, source_light)
         lin = srgb_to_linear(vals) * gain
-    return lin.astype(np.float32), {"gain": gain, "blur_px": blur, "noise": noise,
-                                    "opening_linear": srgb_to_linear(shown_src) * np.asarray(gain, np.float32)}
+    return lin.astype(np.float32), {"gain": gain, "blur_px": blur, "noise": noise}

@@ -155,7 +155,7 @@ def beyond_lip_colour(x, fit):
     return (_mahalanobis2(d, cov) > LIP_COLOUR_CHI2) & (d @ LUMA > 0)
 
 
-def photo_mouth_opening(photo, landmarks, base):
+def photo_mouth_opening(photo, landmarks, base, *, teeth=False):
     """(H, W) bool, where the photo shows its mouth interior: ``base`` (the inner-lip polygon and
     the old mesh's mouth) grown, inside the outer-lip polygon 48-59, over every pixel connected to
     it whose colour is not the lips' (:data:`LIP_COLOUR_CHI2`) and is brighter than theirs: the
@@ -173,39 +173,45 @@ def photo_mouth_opening(photo, landmarks, base):
     ----------
     photo : (H, W, 3) float32 sRGB on the grid; landmarks : (68, 2) px on the grid;
     base : (H, W) bool, the opening the landmarks and the mesh give.
+    teeth : also return the opening's pixels brighter than the lips (:func:`beyond_lip_colour`).
 
     Returns
     -------
-    (H, W) bool, ``base`` or more.
+    (H, W) bool, ``base`` or more; with ``teeth``, also (H, W) bool, its teeth (none without a lip fit).
     """
     L = np.asarray(landmarks, np.float64)
     H, W = base.shape
     # on the outer-lip polygon's box (the growth stays inside the polygon)
     c0, r0 = np.clip(np.floor(L[48:60].min(0)).astype(int) - 1, 0, [W, H])
     c1, r1 = np.clip(np.ceil(L[48:60].max(0)).astype(int) + 2, 0, [W, H])
+    none = (base, np.zeros_like(base)) if teeth else base
     if c1 <= c0 or r1 <= r0:
-        return base
+        return none
     sub = base[r0:r1, c0:c1]
     outer = fill_polygon(L[48:60] - [c0, r0], sub.shape)
     band = outer & ~sub
     if int(band.sum()) < 20 or not sub.any():
-        return base
+        return none
     pix = np.asarray(photo[r0:r1, c0:c1], np.float64)
     fit = lip_colour(pix[band])
     if fit is None:
-        return base
-    cand = sub.copy()
+        return none
+    bright = np.zeros_like(sub)
     # brighter than the lips: the teeth (a lip rim darker than the lips is their own shading, next
     # to the cavity's shadow, and stays lip)
-    cand[outer] = beyond_lip_colour(pix[outer], fit)
-    cand |= sub
+    bright[outer] = beyond_lip_colour(pix[outer], fit)
+    cand = bright | sub
     n, lab = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
     keep = np.zeros(n, bool)
     keep[np.unique(lab[sub])] = True
     keep[0] = False
     out = base.copy()
     out[r0:r1, c0:c1] |= keep[lab]
-    return out
+    if not teeth:
+        return out
+    tee = np.zeros_like(base)
+    tee[r0:r1, c0:c1] = keep[lab] & bright
+    return out, tee
 
 
 def valid_source_mask(raster_old, kind, landmarks, *, bound_by_outline=True, inset=OUTLINE_INSET, mouth_open=True,
