@@ -690,6 +690,11 @@ def test_shown_interior_gain_is_the_teeth_means_ratio_or_none():
     assert itr.shown_interior_gain(src[: n - 1], tgt) is None
     assert itr.shown_interior_gain(src, tgt[:n]) is not None
     assert np.allclose(itr.shown_interior_gain(src * 100, tgt), itr.GAIN_RANGE[0])
+    # the teeth compared are away from their set's edge (a slit's pixels mix in the lips and gap)
+    m = np.zeros((7, 12), bool)
+    m[2:5, 1:11] = True
+    u = itr.unmixed(m)
+    assert u[3, 2:10].all() and u.sum() == 8
 
 
 @pytest.fixture(scope="module")

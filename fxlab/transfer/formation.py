@@ -909,7 +909,10 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
             c_shown = np.take(T_work.reshape(-1, 3), qflat[sh_i], axis=0)
             shadow = np.zeros_like(shown)
             shadow[sh_i] = c_shown @ LUMA.astype(np.float32) <= float(lipfit[0] @ LUMA)
-            shown_teeth = c_shown[beyond_lip_colour(c_shown, lipfit)]
+            tee = np.zeros((h, w), np.uint8)
+            tee.reshape(-1)[flat[sh_i]] = beyond_lip_colour(c_shown, lipfit)
+            tee = np.take(itr.unmixed(tee), flat[sh_i])
+            shown_teeth = c_shown[tee]
     raw = ((kind_px == MOUTH) | eye_px) & ~interior  # the photo's own interior, read unfilled
     a_bin = np.zeros((h, w), np.uint8)
     a_bin.reshape(-1)[flat] = interior

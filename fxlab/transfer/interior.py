@@ -223,6 +223,13 @@ def model_colour_gain(model_lin, photo_lin, *, min_pixels=50):
     return np.clip((m * p).sum(0) / np.maximum((m * m).sum(0), 1e-12), *GAIN_RANGE)
 
 
+def unmixed(mask):
+    """(H, W) bool, the pixels of ``mask`` whose 3x3 neighbourhood is all ``mask``: away from its
+    edge, where a pixel's footprint (the lens and demosaicing spread it over about a pixel,
+    :data:`NATIVE_BLUR_PX`) mixes in its neighbours' colour -- the lips', the gap's shadow."""
+    return cv2.erode(np.asarray(mask, np.uint8), np.ones((3, 3), np.uint8), borderValue=0) > 0
+
+
 def shown_interior_gain(source_teeth_lin, target_teeth_lin, *, min_pixels=CALIBRATION_PIXELS):
     """Per-channel gain (3,) taking the source photo's teeth to the target photo's own teeth.
 
@@ -357,7 +364,7 @@ def prepare_source(source_image, source_landmarks, target_landmarks_new, *, targ
     noise = noise_sigma(small @ LUMA.astype(np.float32), ring > 0)
     opening, teeth = photo_mouth_opening(small, Lp, fill_polygon(inner_lip(Lp), (ph, pw)), teeth=True)
     return {"patch": small, "landmarks": Lp, "blur_px": blur, "source_blur_px": NATIVE_BLUR_PX * max(1.0, f),
-            "detail_ratio": ratio, "noise": noise, "opening": opening, "teeth_linear": srgb_to_linear(small[teeth])}
+            "detail_ratio": ratio, "noise": noise, "opening": opening, "teeth_linear": srgb_to_linear(small[unmixed(teeth)])}
 
 
 def source_interior(source_image, source_landmarks, target_landmarks_new, target_points, *,
