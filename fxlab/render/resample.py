@@ -232,8 +232,10 @@ def remap_prefiltered(image, mx, my, cov, where, levels):
     tr = sxx + syy
     small = where & (tr > 0) & (tr <= SMALL_VAR)
     if small.any():
-        yy, xx = np.nonzero(small)
-        px, py = mx[yy, xx], my[yy, xx]
+        # flat indices and np.take: the same gathers as [yy, xx], without the 2-d fancy-index overhead
+        at = np.flatnonzero(small)
+        px, py = np.take(mx, at), np.take(my, at)
+        cv = np.take(cov.reshape(-1, 3), at, axis=0)
         # the differences on the window these samples read (+1 px for the differences' own
         # neighbours; where the window meets the image's edge, the same reflection)
         H, W = image.shape[:2]
@@ -243,15 +245,17 @@ def remap_prefiltered(image, mx, my, cov, where, levels):
         y1 = max(y0 + 1, min(H, int(math.floor(float(py.max()))) + 3))
         px -= np.float32(x0)
         py -= np.float32(y0)
-        acc = out[yy, xx]
-        for d, c in zip(_second_differences(image[y0:y1, x0:x1]), _stencil_weights(sxx[yy, xx], sxy[yy, xx],
-                                                                                     syy[yy, xx])):
+        flat_out = out.reshape(-1, out.shape[-1])
+        acc = np.take(flat_out, at, axis=0)
+        for d, c in zip(_second_differences(image[y0:y1, x0:x1]), _stencil_weights(cv[:, 0], cv[:, 1], cv[:, 2])):
             acc += remap_points(d, px, py) * c[:, None]
-        out[yy, xx] = acc
+        flat_out[at] = acc
     large = where & (tr > SMALL_VAR)
     if large.any():
-        yy, xx = np.nonzero(large)
-        out[yy, xx] = _sample_cov(image, mx[yy, xx], my[yy, xx], sxx[yy, xx], sxy[yy, xx], syy[yy, xx], lv)
+        at = np.flatnonzero(large)
+        cv = np.take(cov.reshape(-1, 3), at, axis=0)
+        out.reshape(-1, out.shape[-1])[at] = _sample_cov(image, np.take(mx, at), np.take(my, at), cv[:, 0], cv[:, 1],
+                                                         cv[:, 2], lv)
     return out
 
 
@@ -345,10 +349,16 @@ def _sample_points(image, blur1, px, py, sigma, lv, base=None):
     ``lv[1]``, needed where some ``sigma`` lies in (0, lv[1]]); ``base``: the unblurred samples
     if known."""
     vals = remap_points(image, px, py) if base is None else base.copy()
-    first = (sigma > 0) & (sigma <= lv[1])
-    if first.any():
-        t = prefilter_weights(sigma[first], lv[:2])[1][:, None]
-        vals[first] += t * (remap_points(blur1, px[first], py[first]) - vals[first])
+    first = np.flatnonzero((sigma > 0) & (sigma <= lv[1]))
+    if len(first):
+        # (flat indices and np.take: the boolean mask's gathers, faster)
+        t = prefilter_weights(np.take(sigma, first), lv[:2])[1][:, None]
+        v0 = np.take(vals, first, axis=0)
+        d = remap_points(blur1, np.take(px, first), np.take(py, first))
+        d -= v0
+        d *= t
+        d += v0
+        vals[first] = d
     rest = sigma > lv[1]
     if rest.any():
         vals[rest] = _sample_levels(image, px[rest], py[rest], sigma[rest], lv, vals[rest])

@@ -428,8 +428,12 @@ def backward_warp(raster_new, raster_old, V_old, triangles, cam, to_work):
     """
     rows, cols, tri, bary = raster_new.pixels()
     b = bary.astype(np.float64)
+    # X = sum_k b_k V[F_k], summed in k's order (as einsum does), one (M, 3) gather per corner;
     # np.take: the same gather as fancy indexing, without its multi-dimensional index overhead
-    X_old = np.einsum("mk,mkc->mc", b, np.take(V_old, np.take(triangles, tri, axis=0), axis=0))
+    F_px = np.take(triangles, tri, axis=0)
+    X_old = np.take(V_old, F_px[:, 0], axis=0) * b[:, 0:1]  # (float64, whatever V_old's type)
+    for k in (1, 2):
+        X_old += np.take(V_old, F_px[:, k], axis=0) * b[:, k:k + 1]
     z_ok = X_old[:, 2] >= 1e-6  # (max(z, 1e-6) is z there: no clamped copy when all are)
     q = cam.project_camera(X_old if z_ok.all() else np.column_stack([X_old[:, :2], np.maximum(X_old[:, 2], 1e-6)]))
     qw = to_work(q)
