@@ -220,14 +220,20 @@ def _work_camera(cam, box, s, w, h):
                   (cam.cy - y0 + 0.5) * s - 0.5, w, h)
 
 
-def _face_box(cam, pts_sets, H, W):
-    # per set, then combined: the same bounds as one stacked array, without stacking the copies
-    ends = []
+def _projected_ends(cam, pts):
+    """The projected bounds ``[lo, hi]`` (2,) px of camera-frame points (N, 3) mm in front of the
+    camera, or ``[]`` when none is."""
+    z = pts[:, 2] > 1e-6
+    p = cam.project_camera(pts if z.all() else pts[z])
+    return [p.min(0), p.max(0)] if len(p) else []
+
+
+def _face_box(cam, pts_sets, H, W, ends=()):
+    # per set, then combined: the same bounds as one stacked array, without stacking the copies;
+    # ``ends``: bounds (:func:`_projected_ends`) of sets already projected
+    ends = list(ends)
     for pts in pts_sets:
-        z = pts[:, 2] > 1e-6
-        p = cam.project_camera(pts if z.all() else pts[z])
-        if len(p):
-            ends += [p.min(0), p.max(0)]
+        ends += _projected_ends(cam, pts)
     if not ends:
         return None
     lo, hi = np.floor(np.min(ends[0::2], axis=0)), np.ceil(np.max(ends[1::2], axis=0))
@@ -260,6 +266,25 @@ def _cached(key, model, compute):
     while len(_MESH_CACHE) > MESH_CACHE_SIZE:
         _MESH_CACHE.popitem(last=False)
     return val
+
+
+_CAMERA_MESH = []  # [(V_model, camera key, Vo, ends)]: the last target's old mesh, camera frame
+
+
+def _camera_mesh(cam, V_model, used):
+    """The model-frame vertices ``V_model`` (N, 3) mm in ``cam``'s frame (N, 3) mm (read-only), and
+    the projected bounds of the rendered ones ``used`` (:func:`_projected_ends`). Kept for the last
+    target: a batch or a slider transfers onto one target many times. Found by ``V_model`` itself
+    (a kept read-only array, :func:`_model_mesh`) and the camera's values."""
+    key = (np.asarray(cam.rvec, np.float64).tobytes(), np.asarray(cam.t, np.float64).tobytes(),
+           float(cam.focal_px), float(cam.cx), float(cam.cy))
+    if _CAMERA_MESH and _CAMERA_MESH[0][0] is V_model and _CAMERA_MESH[0][1] == key and not V_model.flags.writeable:
+        return _CAMERA_MESH[0][2], _CAMERA_MESH[0][3]
+    Vo = cam.to_camera(V_model)
+    ends = _projected_ends(cam, np.take(Vo, used, axis=0))
+    Vo.setflags(write=False)
+    _CAMERA_MESH[:] = [(V_model, key, Vo, ends)]
+    return Vo, ends
 
 
 def _rendered_vertices(model, rm):
@@ -792,7 +817,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     rm = render_mesh(model)
     F, kind_t = rm.triangles, rm.kind
     V_model, n_model = _model_mesh(model, rm, old.alpha, old.beta, _fitted_mesh(old, target_fit))
-    Vo = cam.to_camera(V_model)
+    Vo, ends_o = _camera_mesh(cam, V_model, rm.used)
     same_shape = np.array_equal(new.beta, old.beta) and np.array_equal(new.alpha, old.alpha)
     regions = (new.meta or {}).get("regions")
     wv = region_support(model, Vo, regions) if (regions and not same_shape) else None
@@ -816,8 +841,7 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     lighting = "fit" if old.sh_coeffs is not None else "frontal"
     L = old.sh_coeffs if old.sh_coeffs is not None else frontal_lighting()
 
-    box = _face_box(cam, [np.take(Vo, rm.used, axis=0)] + ([] if Vn is Vo else [np.take(Vn, rm.used, axis=0)]),
-                    H, W)
+    box = _face_box(cam, [] if Vn is Vo else [np.take(Vn, rm.used, axis=0)], H, W, ends=ends_o)
     if box is None:
         box = (0, min(H, 2), 0, min(W, 2))
     y0, y1, x0, x1 = box
