@@ -786,6 +786,38 @@ def test_carried_interior_shows_the_source_interior_not_its_lips():
     assert np.abs(srgb - np.array([0.25, 0.12, 0.1])).max() < 0.05, srgb
 
 
+def test_prepared_source_is_kept_for_its_patch_only():
+    """:func:`prepare_source` returns its kept result for the same patch and arguments (read-only,
+    the same values as computed anew), and computes anew once the photo's patch changes in place."""
+    import cv2
+    import fxlab.transfer.interior as itr
+    rng = np.random.default_rng(3)
+    img = np.clip(0.6 + 0.05 * rng.standard_normal((200, 200, 3)), 0, 1).astype(np.float32)
+    t = np.linspace(0, 2 * np.pi, 13)[:-1]
+    c = np.array([100.0, 120.0])
+    outer = c + np.column_stack([40 * np.cos(t), 24 * np.sin(t)])
+    t8 = np.linspace(0, 2 * np.pi, 9)[:-1]
+    inner = c + np.column_stack([30 * np.cos(t8), 14 * np.sin(t8)])
+    cv2.fillPoly(img, [np.round(outer).astype(np.int32)], (0.85, 0.1, 0.6))
+    cv2.fillPoly(img, [np.round(inner).astype(np.int32)], (0.9, 0.9, 0.85))  # teeth
+    L = np.zeros((68, 2))
+    L[:48] = c + [0, -60]
+    L[48:60], L[60:68] = outer, inner
+    Lt = (L - c) * 0.8 + c
+    args = dict(target_detail_ratio=0.3, scale=1.0)
+    a = itr.prepare_source(img, L, Lt, **args)
+    b = itr.prepare_source(img, L, Lt, **args)
+    assert not b["patch"].flags.writeable
+    itr._PREPARED.clear()
+    fresh = itr.prepare_source(img, L, Lt, **args)
+    for k in a:
+        assert np.array_equal(a[k], fresh[k]) and np.array_equal(b[k], fresh[k]), k
+    img[100:140, 80:120] = 0.1  # the cavity darkened in place: the kept result no longer holds
+    c2 = itr.prepare_source(img, L, Lt, **args)
+    assert not np.array_equal(c2["patch"], a["patch"])
+    assert len(c2["teeth_linear"]) < len(a["teeth_linear"])
+
+
 def test_upscaled_target_gives_the_same_mouth_after_downscaling(model, pair):
     """A target upscaled 3x (bicubic), rendered on the same working grid as the original, gives
     after area downscaling the original's output: the full-resolution assembly adds no stair steps

@@ -347,6 +347,11 @@ def prepare_source(source_image, source_landmarks, target_landmarks_new, *, targ
     x0, y0 = int(max(0, math.floor(lo[0] - pad))), int(max(0, math.floor(lo[1] - pad)))
     x1, y1 = int(min(Ws, math.ceil(hi[0] + pad) + 1)), int(min(Hs, math.ceil(hi[1] + pad) + 1))
     patch = np.asarray(source_image[y0:y1, x0:x1], np.float32)
+    # the result is a function of the patch, the landmarks, k and the target's ratio: kept for the
+    # last of these (a re-render of one pair with other options), found by comparing the patch
+    key = (x0, y0, x1, y1, Ls.tobytes(), float(k), float(target_detail_ratio))
+    if _PREPARED and _PREPARED[0][0] == key and np.array_equal(_PREPARED[0][1], patch):
+        return dict(_PREPARED[0][2])
     f = 1.0 / k  # resample the patch to the working scale (area filter: no aliasing)
     pw, ph = max(2, int(round(patch.shape[1] * f))), max(2, int(round(patch.shape[0] * f)))
     small = cv2.resize(patch, (pw, ph), interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
@@ -363,8 +368,16 @@ def prepare_source(source_image, source_landmarks, target_landmarks_new, *, targ
         small = cv2.GaussianBlur(small, (0, 0), blur)
     noise = noise_sigma(small @ LUMA.astype(np.float32), ring > 0)
     opening, teeth = photo_mouth_opening(small, Lp, fill_polygon(inner_lip(Lp), (ph, pw)), teeth=True)
-    return {"patch": small, "landmarks": Lp, "blur_px": blur, "source_blur_px": NATIVE_BLUR_PX * max(1.0, f),
-            "detail_ratio": ratio, "noise": noise, "opening": opening, "teeth_linear": srgb_to_linear(small[unmixed(teeth)])}
+    out = {"patch": small, "landmarks": Lp, "blur_px": blur, "source_blur_px": NATIVE_BLUR_PX * max(1.0, f),
+           "detail_ratio": ratio, "noise": noise, "opening": opening, "teeth_linear": srgb_to_linear(small[unmixed(teeth)])}
+    for a in out.values():
+        if isinstance(a, np.ndarray):
+            a.setflags(write=False)
+    _PREPARED[:] = [(key, patch.copy(), out)]  # (a copy: the caller's photo may change)
+    return dict(out)
+
+
+_PREPARED = []  # [(key, patch, result)]: :func:`prepare_source`'s last result
 
 
 def source_interior(source_image, source_landmarks, target_landmarks_new, target_points, *,
