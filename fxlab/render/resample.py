@@ -318,8 +318,12 @@ def _sample_cov(image, px, py, a, b, c, lv):
     idx = np.flatnonzero(var > LINE_VAR_MIN)
     reach = line_taps(var[idx])
     qx, qy, sg, groups, n0 = [px], [py], [sigma], [], M
-    for K in np.unique(reach):
-        sel = idx[reach == K]
+    # the points by reach, each group in increasing index (a stable sort: idx[reach == K])
+    order = np.argsort(reach, kind="stable")
+    counts = np.bincount(reach) if len(reach) else np.zeros(0, np.int64)
+    ends = np.cumsum(counts)
+    for K in np.flatnonzero(counts):
+        sel = np.take(idx, order[ends[K] - counts[K]:ends[K]])
         K, m = int(K), len(sel)
         # the off-centre taps: offsets -K .. -1, 1 .. K
         k = np.concatenate([np.arange(-K, 0), np.arange(1, K + 1)]).astype(np.float32)[:, None]

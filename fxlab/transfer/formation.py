@@ -852,7 +852,11 @@ def render_transfer(model, image, target_fit, new_params, *, shading=True, ratio
     off = np.array([x0, y0], np.float64)
 
     def to_work(q):
-        return (q - off + 0.5) * s - 0.5
+        w = q - off  # ((q - off + 0.5) * s - 0.5, in place)
+        w += 0.5
+        w *= s
+        w -= 0.5
+        return w
 
     def to_full(q):
         return (q + 0.5) / s - 0.5 + off
