@@ -136,6 +136,8 @@ def accuracy_table(metrics):
     ['Shape recovery', 'mm', '2', '2']
     >>> "1 of 3 faces failed" in t["caption"]
     True
+    >>> accuracy_table([{"vertex_rmse_mm": 1.0}, {"kind": "pair"}])["caption"]
+    'Accuracy over 1 synthetic face(s) and 1 transfer pair(s) with ground truth.'
     """
     rows = []
     for key, (label, unit, _) in METRICS.items():
@@ -145,7 +147,11 @@ def accuracy_table(metrics):
         rows.append([label, unit, str(v.size), _fmt(float(np.median(v))), _fmt(float(np.mean(v))),
                      _fmt(float(np.percentile(v, 90))), _fmt(float(np.max(v)))])
     failed = sum(1 for m in metrics if "error" in m)
-    caption = f"Accuracy over {len(metrics)} synthetic face(s) with ground truth."
+    n_pairs = sum(1 for m in metrics if m.get("kind") == "pair")
+    what = f"{len(metrics) - n_pairs} synthetic face(s)"
+    if n_pairs:
+        what += f" and {n_pairs} transfer pair(s)"
+    caption = f"Accuracy over {what} with ground truth."
     if failed:
         caption += f" {failed} of {len(metrics)} faces failed and are not in the statistics."
     missed = sum(1 for m in metrics if m.get("detected") is False)
