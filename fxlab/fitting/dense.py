@@ -258,7 +258,8 @@ def _fit_dense(model, image, landmarks, *, refine=True, colour="sh", settings=No
     Examples
     --------
     >>> fit = fit_dense(model, image, landmarks)          # doctest: +SKIP
-    >>> fit.psnr_db > 30, fit.timings_ms["refine"] < 1000  # doctest: +SKIP
+    >>> fit.psnr_db, fit.timings_ms                       # doctest: +SKIP
+    (27.3, {...})
     """
     t0 = time.perf_counter()
     if colour not in ("sh", "seed"):
