@@ -89,7 +89,7 @@ def test_gallery_skips_a_photo_without_a_face_and_leaves_no_empty_folder(noise, 
     rc = main(["transfer-gallery", str(noise), str(noise2), "-o", str(empty)])
     cap = capsys.readouterr()
     assert rc == 2, cap.err  # two faceless photos: their 2 pairs, each counted once
-    assert "skipping its 2 pairs" in cap.err and "skipping 0 more pairs" in cap.err
+    assert "skipping its 2 pairs" in cap.err and "its pairs are already skipped" in cap.err
     assert "no pair figure written (2 pairs skipped)" in cap.out and not empty.exists()
     wrong = tmp_path / "wrong.h5"
     import h5py

@@ -195,3 +195,17 @@ def test_match_face_picks_the_overlapping_box():
     assert match_face(boxes, t) == 1
     assert match_face([[0, 0, 60, 60]], t) is None
     assert match_face(np.zeros((0, 4)), t) is None
+
+
+def test_find_face_on_a_large_photo_without_a_face_names_the_photo(tmp_path):
+    """Past the downscaled search, the error is the full-size one: it names the file."""
+    import cv2
+    from fxlab.core import NoFaceError
+    from fxlab.landmarks import find_face
+    from fxlab.landmarks.detect import SEARCH_MAX_SIDE
+    rng = np.random.default_rng(0)
+    side = SEARCH_MAX_SIDE + 200   # large enough for the downscaled search to run
+    path = tmp_path / "no_face_here.png"
+    cv2.imwrite(str(path), (rng.random((side, side, 3)) * 40 + 100).astype(np.uint8))
+    with pytest.raises(NoFaceError, match="no_face_here.png"):
+        find_face(path)

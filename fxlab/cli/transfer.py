@@ -52,16 +52,16 @@ def add_arguments(p):
     p.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="batch mode: run N processes, each with cores/N threads (default 1)")
     p.add_argument("--intensity", type=float, default=1.0, help="amount of the source expression (default 1)")
-    from ..transfer.options import REGION_CHOICES, REGION_HELP
+    from ..transfer.options import COMPOSITE_METHODS, MODES, MOUTH_FILLS, REGION_CHOICES, REGION_HELP
 
     p.add_argument("--regions", nargs="+", choices=REGION_CHOICES, default=None, help=REGION_HELP)
-    p.add_argument("--mode", choices=["replace", "relative"], default="replace",
+    p.add_argument("--mode", choices=MODES, default="replace",
                    help="replace the target's expression (default) or add the source's change")
     p.add_argument("--refine", action="store_true", help="photometric refinement of both fits")
     p.add_argument("--sparse-only", action="store_true", help="skip the colour/lighting fit")
-    p.add_argument("--composite", choices=["pyramid", "poisson", "alpha"], default="pyramid",
+    p.add_argument("--composite", choices=COMPOSITE_METHODS, default="pyramid",
                    help="blending method (default: Laplacian pyramid)")
-    p.add_argument("--mouth-fill", choices=["model", "source"], default="source",
+    p.add_argument("--mouth-fill", choices=MOUTH_FILLS, default="source",
                    help="fill a newly opened mouth from the source photo (default) or the model")
     p.add_argument("--no-outline", action="store_true",
                    help="do not bound the change by the target's landmark face outline")

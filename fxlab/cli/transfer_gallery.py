@@ -46,9 +46,13 @@ def run(args):
 
     def no_face(name, err, n_pairs):
         # n_pairs leaves out the pairs already skipped for an earlier photo
-        what = f"skipping {n_pairs} more" if skipped else f"skipping its {n_pairs}"
+        plural = "s" if n_pairs != 1 else ""
+        if not n_pairs:
+            what = "its pairs are already skipped"
+        else:
+            what = f"skipping {n_pairs} more pair{plural}" if skipped else f"skipping its {n_pairs} pair{plural}"
         skipped.append(n_pairs)
-        print_error(args.command, f"{err.with_advice(NO_FACE_ADVICE)}; {what} pair{'s' if n_pairs != 1 else ''}")
+        print_error(args.command, f"{err.with_advice(NO_FACE_ADVICE)}; {what}")
 
     # the photos are read (and refused) before the model loads and before any fit
     written = transfer_gallery(list(args.photos), args.output, model=args.model, height=args.height,

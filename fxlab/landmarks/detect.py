@@ -63,7 +63,7 @@ def find_face(image, *, face_index=None, scheme=IBUG68, **options):
 
     try:
         return detect_landmarks(image, face_index=face_index, scheme=scheme, **options)
-    except NoFaceError:
+    except NoFaceError as first:
         if options.get("box") is not None or options.get("backend") == "file":
             raise
         img, _ = load_image(image)
@@ -72,7 +72,10 @@ def find_face(image, *, face_index=None, scheme=IBUG68, **options):
         if s == 1.0:
             raise
         small = cv2.resize(img, (int(round(W * s)), int(round(H * s))), interpolation=cv2.INTER_AREA)
-        found = detect_landmarks(small, face_index=face_index, scheme=scheme, **options)
+        try:
+            found = detect_landmarks(small, face_index=face_index, scheme=scheme, **options)
+        except NoFaceError:
+            raise first from None  # the full-size search's message names the photo and its size
         rest = {k: v for k, v in options.items() if k != "box"}
         res = detect_landmarks(img, box=tuple(np.asarray(found.box) / s), scheme=scheme, **rest)
         res.n_faces, res.face_index = found.n_faces, found.face_index

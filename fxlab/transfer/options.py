@@ -61,10 +61,10 @@ def check_options(*, intensity=1.0, regions=None, mode="replace", composite_meth
     if not ok:
         raise InvalidInputError(f"intensity must be a finite number >= 0, got {intensity!r}")
     if mode not in MODES:
-        raise InvalidInputError(f"mode must be 'replace' or 'relative', got {mode!r}")
+        raise InvalidInputError(f"mode must be {' or '.join(map(repr, MODES))}, got {mode!r}")
     if composite_method not in COMPOSITE_METHODS:
         raise InvalidInputError(f"composite_method must be one of {', '.join(COMPOSITE_METHODS)}, got {composite_method!r}")
     if mouth_fill not in MOUTH_FILLS:
-        raise InvalidInputError(f"mouth_fill must be 'model' or 'source', got {mouth_fill!r}")
+        raise InvalidInputError(f"mouth_fill must be {' or '.join(map(repr, MOUTH_FILLS))}, got {mouth_fill!r}")
     if regions is not None:
         normalise_regions(regions)  # raises on an unknown name
