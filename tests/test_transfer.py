@@ -468,6 +468,7 @@ def test_benchmark_render_composite_sizes(model):
     import time
     import tracemalloc
     import fxlab.transfer.formation as formation
+    import fxlab.transfer.interior as itr
     rows = []
     for mp in (0.262144, 6.0, 24.0, 80.0):
         if mp > 30 and os.environ.get("FXLAB_BENCH_80MP", "1") == "0":
@@ -482,6 +483,7 @@ def test_benchmark_render_composite_sizes(model):
             for _ in range(5 if mp < 1 else 1):
                 if cold:
                     formation._MESH_CACHE.clear()
+                    itr._PREPARED.clear()
                 t0, c0 = time.perf_counter(), time.process_time()
                 out, rend, dil, _, _ = run()
                 ts.append(time.perf_counter() - t0)
@@ -807,14 +809,14 @@ def test_prepared_source_is_kept_for_its_patch_only():
     args = dict(target_detail_ratio=0.3, scale=1.0)
     a = itr.prepare_source(img, L, Lt, **args)
     b = itr.prepare_source(img, L, Lt, **args)
-    assert not b["patch"].flags.writeable
+    assert b["patch"] is a["patch"] and not b["patch"].flags.writeable  # the kept result
     itr._PREPARED.clear()
     fresh = itr.prepare_source(img, L, Lt, **args)
     for k in a:
         assert np.array_equal(a[k], fresh[k]) and np.array_equal(b[k], fresh[k]), k
     img[100:140, 80:120] = 0.1  # the cavity darkened in place: the kept result no longer holds
     c2 = itr.prepare_source(img, L, Lt, **args)
-    assert not np.array_equal(c2["patch"], a["patch"])
+    assert c2["patch"] is not a["patch"] and not np.array_equal(c2["patch"], a["patch"])
     assert len(c2["teeth_linear"]) < len(a["teeth_linear"])
 
 

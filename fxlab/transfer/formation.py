@@ -268,22 +268,24 @@ def _cached(key, model, compute):
     return val
 
 
-_CAMERA_MESH = []  # [(V_model, camera key, Vo, ends)]: the last target's old mesh, camera frame
+_CAMERA_MESH = []  # [(V_model, used, camera key, Vo, ends)]: the last target's old mesh, camera frame
 
 
 def _camera_mesh(cam, V_model, used):
     """The model-frame vertices ``V_model`` (N, 3) mm in ``cam``'s frame (N, 3) mm (read-only), and
     the projected bounds of the rendered ones ``used`` (:func:`_projected_ends`). Kept for the last
     target: a batch or a slider transfers onto one target many times. Found by ``V_model`` itself
-    (a kept read-only array, :func:`_model_mesh`) and the camera's values."""
+    (a kept read-only array, :func:`_model_mesh`), ``used`` itself and the camera's values."""
     key = (np.asarray(cam.rvec, np.float64).tobytes(), np.asarray(cam.t, np.float64).tobytes(),
            float(cam.focal_px), float(cam.cx), float(cam.cy))
-    if _CAMERA_MESH and _CAMERA_MESH[0][0] is V_model and _CAMERA_MESH[0][1] == key and not V_model.flags.writeable:
-        return _CAMERA_MESH[0][2], _CAMERA_MESH[0][3]
+    if _CAMERA_MESH:
+        V0, used0, key0, Vo, ends = _CAMERA_MESH[0]
+        if V0 is V_model and used0 is used and key0 == key and not V_model.flags.writeable:
+            return Vo, ends
     Vo = cam.to_camera(V_model)
     ends = _projected_ends(cam, np.take(Vo, used, axis=0))
     Vo.setflags(write=False)
-    _CAMERA_MESH[:] = [(V_model, key, Vo, ends)]
+    _CAMERA_MESH[:] = [(V_model, used, key, Vo, ends)]
     return Vo, ends
 
 
